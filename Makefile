@@ -1,0 +1,35 @@
+# Two entry points for a fresh clone: `make bench` (set up + main job) and
+# `make test` (set up + tests). Everything installs into .venv/.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.installed
+
+.PHONY: setup bench test test-all microbench clean
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install -q --upgrade pip
+	# The CPU build of torch first: a looser spec would pull a multi-GB CUDA build.
+	$(BIN)/pip install -q torch==2.13.0
+	$(BIN)/pip install -q -e '.[test]'
+	touch $(STAMP)
+
+bench: setup
+	$(BIN)/perdpp maze show map1
+	$(BIN)/perdpp maze show map2
+	$(BIN)/perdpp maze show map3
+
+test: setup
+	$(BIN)/python -m pytest -q -m "not slow" --benchmark-disable
+
+test-all: setup
+	$(BIN)/python -m pytest -q --benchmark-disable
+
+microbench: setup
+	$(BIN)/python -m pytest -q tests/benchmarks --benchmark-only
+
+clean:
+	rm -rf $(VENV) build *.egg-info .pytest_cache .benchmarks

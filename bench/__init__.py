@@ -1,0 +1,1 @@
+"""perdpp-bench's command line, benchmark grids, results store and leaderboards."""

@@ -1,0 +1,1 @@
+"""samplers package (being built)."""
