@@ -1,1 +1,45 @@
-"""envs package (being built)."""
+"""Grid-maze environments of the PER-DPP benchmark: maps, generator, oracle, Gymnasium envs.
+
+Importing this package registers the ``perdpp/Maze-*`` Gymnasium ids
+(see :mod:`envs.registration`). It imports numpy, numba and gymnasium only
+(matplotlib lazily, for :func:`envs.render.draw_png`).
+"""
+
+from __future__ import annotations
+
+from envs import render
+from envs.catalog import FAMILIES, Family, load_map, paper_maps
+from envs.dynamics import ACTION_NAMES, ACTIONS, OBS_SIZE, Rewards
+from envs.generator import LAYOUTS, generate
+from envs.maze_env import MazeEnv
+from envs.maze_map import MazeMap, parse_map
+from envs.oracle import Solution, count_turns, solve
+from envs.registration import env_ids, register_envs
+from envs.starts import valid_starts
+from envs.vector_env import MazeVectorEnv
+
+register_envs()
+
+__all__ = [
+    "ACTIONS",
+    "ACTION_NAMES",
+    "FAMILIES",
+    "LAYOUTS",
+    "OBS_SIZE",
+    "Family",
+    "MazeEnv",
+    "MazeMap",
+    "MazeVectorEnv",
+    "Rewards",
+    "Solution",
+    "count_turns",
+    "env_ids",
+    "generate",
+    "load_map",
+    "paper_maps",
+    "parse_map",
+    "register_envs",
+    "render",
+    "solve",
+    "valid_starts",
+]

@@ -1,0 +1,85 @@
+"""Gymnasium ids for every maze, registered when ``envs`` is imported.
+
+=============================  ==============================================
+id                             map
+=============================  ==============================================
+``perdpp/Maze-Map1-v0``        paper Map 1 (random, dense)
+``perdpp/Maze-Map2-v0``        paper Map 2 (random, sparse)
+``perdpp/Maze-Map3-v0``        paper Map 3 (lower-left trap)
+``perdpp/Maze-v0``             ``map=`` anything :func:`envs.load_map` accepts
+``perdpp/Maze-<Family>-v0``    a generated family member, e.g.
+                               ``perdpp/Maze-Sparse16-v0``; ``maze_seed=`` picks
+                               the member (default: the family's first
+                               evaluation seed)
+=============================  ==============================================
+
+Every id has a ``vector_entry_point``, so ``gymnasium.make_vec(id, num_envs=N,
+vectorization_mode="vector_entry_point")`` returns a :class:`envs.MazeVectorEnv`.
+The episode limit is the env's own ``max_episode_steps`` (default 100), so no
+``TimeLimit`` wrapper is registered.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+
+from envs.catalog import FAMILIES, PAPER_MAPS
+from envs.maze_env import MazeEnv
+from envs.vector_env import MazeVectorEnv
+
+NAMESPACE = "perdpp"
+GENERIC_ID = f"{NAMESPACE}/Maze-v0"
+
+_ENTRY = "envs.maze_env:MazeEnv"
+_VECTOR_ENTRY = "envs.vector_env:MazeVectorEnv"
+
+
+def _family_map(family: str, maze_seed: int | None) -> str:
+    fam = FAMILIES[family]
+    seed = fam.eval_seeds[0] if maze_seed is None else int(maze_seed)
+    return f"{fam.name}@{seed}"
+
+
+def make_family_env(family: str, maze_seed: int | None = None, **kwargs: Any) -> MazeEnv:
+    """A :class:`MazeEnv` on ``family@maze_seed`` (default: the first evaluation seed)."""
+    return MazeEnv(map=_family_map(family, maze_seed), **kwargs)
+
+
+def make_family_vector_env(
+    num_envs: int, family: str, maze_seed: int | None = None, **kwargs: Any
+) -> MazeVectorEnv:
+    """A :class:`MazeVectorEnv` on ``family@maze_seed`` (default: the first evaluation seed)."""
+    return MazeVectorEnv(num_envs, map=_family_map(family, maze_seed), **kwargs)
+
+
+def env_specs() -> dict[str, dict[str, Any]]:
+    """id -> ``gymnasium.register`` keyword arguments, for every maze id."""
+    specs: dict[str, dict[str, Any]] = {}
+    for name in PAPER_MAPS:
+        specs[f"{NAMESPACE}/Maze-{name.capitalize()}-v0"] = {
+            "entry_point": _ENTRY, "vector_entry_point": _VECTOR_ENTRY, "kwargs": {"map": name},
+        }
+    specs[GENERIC_ID] = {
+        "entry_point": _ENTRY, "vector_entry_point": _VECTOR_ENTRY, "kwargs": {"map": "map1"},
+    }
+    for fam in FAMILIES.values():
+        specs[fam.env_id] = {
+            "entry_point": "envs.registration:make_family_env",
+            "vector_entry_point": "envs.registration:make_family_vector_env",
+            "kwargs": {"family": fam.name},
+        }
+    return specs
+
+
+def env_ids() -> tuple[str, ...]:
+    """Every maze id this package registers."""
+    return tuple(env_specs())
+
+
+def register_envs() -> None:
+    """Register every id with Gymnasium; ids already registered are left alone (reimport-safe)."""
+    for env_id, kwargs in env_specs().items():
+        if env_id not in gym.registry:
+            gym.register(id=env_id, **kwargs)
