@@ -1,0 +1,584 @@
+"""The results store: one SQLite file holding cells, claims, runs and metrics.
+
+Tables (schema version :data:`SCHEMA_VERSION`, kept in ``meta``):
+
+- ``experiments``: a named grid (a preset, a TOML file or command-line flags)
+  with its description, protocol text and spec.
+- ``cells``: one row per cell (config hash + seed), its claim state
+  (``pending``/``running``/``done``), the claim's owner and lease expiry.
+- ``experiment_cells``: which cells make up which experiment (a cell can serve
+  several experiments; it is run once).
+- ``runs``: one row per finished run of a cell: the full config with its hash,
+  agent, sampler, map and map digest, seed, code version, commit and dirty
+  flag, package versions, machine, the whole result JSON. ``--fresh`` marks
+  earlier runs ``superseded`` instead of deleting them.
+- ``epochs``: the per-epoch curve of each run; ``finals``: its final metrics.
+
+Concurrency: several processes may share a store. Every write is a short
+``BEGIN IMMEDIATE`` transaction (one writer at a time, readers unblocked in WAL
+mode), so a claim is atomic. A claim carries a lease its worker renews; a claim
+whose lease expired, or whose owner is a dead process on this host, may be
+taken over. A partial unique index allows one live run per cell, so a cell is
+never stored twice even if two workers finish it.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import socket
+import sqlite3
+import time
+import uuid
+from collections.abc import Iterable, Iterator, Sequence
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+SCHEMA_VERSION = 1
+DEFAULT_STORE = "results/perdpp.db"
+#: Seconds a claim stays valid without renewal. Workers renew at a third of it.
+DEFAULT_LEASE_S = 30.0
+
+_SCHEMA = """
+CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
+CREATE TABLE experiments (
+    name TEXT PRIMARY KEY,
+    source TEXT NOT NULL,
+    description TEXT NOT NULL,
+    protocol TEXT NOT NULL,
+    spec_json TEXT NOT NULL,
+    created_at REAL NOT NULL,
+    updated_at REAL NOT NULL
+);
+CREATE TABLE cells (
+    cell_key TEXT PRIMARY KEY,
+    config_hash TEXT NOT NULL,
+    seed INTEGER NOT NULL,
+    agent TEXT NOT NULL,
+    sampler TEXT NOT NULL,
+    map TEXT NOT NULL,
+    config_json TEXT NOT NULL,
+    state TEXT NOT NULL CHECK (state IN ('pending', 'running', 'done')),
+    owner TEXT,
+    lease_expires REAL,
+    attempts INTEGER NOT NULL DEFAULT 0,
+    last_error TEXT,
+    updated_at REAL NOT NULL
+);
+CREATE INDEX cells_state ON cells (state, config_hash);
+CREATE TABLE experiment_cells (
+    experiment TEXT NOT NULL REFERENCES experiments (name),
+    cell_key TEXT NOT NULL REFERENCES cells (cell_key),
+    label TEXT NOT NULL,
+    variant TEXT NOT NULL,
+    PRIMARY KEY (experiment, cell_key)
+);
+CREATE TABLE runs (
+    run_id INTEGER PRIMARY KEY AUTOINCREMENT,
+    cell_key TEXT NOT NULL REFERENCES cells (cell_key),
+    superseded INTEGER NOT NULL DEFAULT 0,
+    config_hash TEXT NOT NULL,
+    config_json TEXT NOT NULL,
+    agent TEXT NOT NULL,
+    sampler TEXT NOT NULL,
+    map TEXT NOT NULL,
+    map_digest TEXT NOT NULL,
+    seed INTEGER NOT NULL,
+    code_version TEXT NOT NULL,
+    git_commit TEXT NOT NULL,
+    git_dirty INTEGER NOT NULL,
+    packages_json TEXT NOT NULL,
+    machine_json TEXT NOT NULL,
+    worker TEXT NOT NULL,
+    group_seeds TEXT NOT NULL,
+    finished_at REAL NOT NULL,
+    result_json TEXT NOT NULL
+);
+CREATE UNIQUE INDEX runs_one_live ON runs (cell_key) WHERE superseded = 0;
+CREATE TABLE epochs (
+    run_id INTEGER NOT NULL REFERENCES runs (run_id),
+    epoch INTEGER NOT NULL,
+    success_rate REAL,
+    mean_return REAL,
+    episodes INTEGER,
+    mean_d REAL,
+    epsilon REAL,
+    wall_s REAL,
+    greedy_success REAL,
+    greedy_length REAL,
+    greedy_turns REAL,
+    extra_json TEXT NOT NULL,
+    PRIMARY KEY (run_id, epoch)
+);
+CREATE TABLE finals (
+    run_id INTEGER PRIMARY KEY REFERENCES runs (run_id),
+    final_success REAL,
+    convergence_epoch INTEGER,
+    greedy_success REAL,
+    path_length REAL,
+    turns REAL,
+    best_path_length REAL,
+    best_turns REAL,
+    optimal_length REAL,
+    optimal_turns REAL,
+    env_steps INTEGER,
+    wall_s REAL,
+    steps_per_s REAL
+);
+"""
+
+EPOCH_COLUMNS = (
+    "success_rate",
+    "mean_return",
+    "episodes",
+    "mean_d",
+    "epsilon",
+    "wall_s",
+    "greedy_success",
+    "greedy_length",
+    "greedy_turns",
+)
+FINAL_COLUMNS = (
+    "final_success",
+    "convergence_epoch",
+    "greedy_success",
+    "path_length",
+    "turns",
+    "best_path_length",
+    "best_turns",
+    "optimal_length",
+    "optimal_turns",
+    "env_steps",
+    "wall_s",
+    "steps_per_s",
+)
+
+
+class StoreError(Exception):
+    """The file is not a store this code can use (other schema, not SQLite)."""
+
+
+@dataclass(frozen=True)
+class CellRecord:
+    """What the store needs to know about a cell before it runs."""
+
+    cell_key: str
+    config_hash: str
+    seed: int
+    agent: str
+    sampler: str
+    map: str
+    config: dict[str, Any]
+    label: str = ""
+    variant: str = ""
+
+
+@dataclass(frozen=True)
+class Provenance:
+    """Where and with what a run was produced; recorded with every run."""
+
+    code_version: str
+    git_commit: str
+    git_dirty: bool
+    packages: dict[str, str] = field(default_factory=dict)
+    machine: dict[str, Any] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class ExperimentStatus:
+    """Cell counts of one experiment, as ``perdpp status`` shows them."""
+
+    name: str
+    done: int
+    running: int
+    total: int
+
+    @property
+    def left(self) -> int:
+        return self.total - self.done - self.running
+
+
+def new_owner() -> str:
+    """A claim owner id: host, pid and a random tag (pids get reused)."""
+    return f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
+
+
+def _owner_is_dead_here(owner: str | None) -> bool:
+    """True only when ``owner`` was a process on this host that no longer exists.
+
+    Lets a rerun right after ``kill -9`` take over at once instead of waiting
+    for the lease. Errs towards "alive": a reused pid just means waiting for
+    the lease to expire.
+    """
+    if not owner:
+        return False
+    parts = owner.split(":")
+    if len(parts) != 3 or parts[0] != socket.gethostname():
+        return False
+    try:
+        pid = int(parts[1])
+    except ValueError:
+        return False
+    if pid == os.getpid():
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    except PermissionError:
+        return False
+    # A zombie (killed, not yet reaped by its parent) still answers kill(0).
+    try:
+        with open(f"/proc/{pid}/stat", encoding="ascii") as fh:
+            return fh.read().rsplit(")", 1)[1].split()[0] == "Z"
+    except OSError:
+        return False
+
+
+def _read_schema_version(path: Path) -> int | None:
+    """The schema version of an existing store, read without writing to it."""
+    uri = f"file:{path.resolve()}?mode=ro"
+    try:
+        con = sqlite3.connect(uri, uri=True, timeout=30.0)
+    except sqlite3.Error as exc:
+        raise StoreError(f"{path}: cannot open as a results store ({exc})") from exc
+    try:
+        row = con.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
+    except sqlite3.DatabaseError as exc:
+        raise StoreError(f"{path}: not a perdpp results store ({exc})") from exc
+    finally:
+        con.close()
+    if row is None:
+        raise StoreError(f"{path}: not a perdpp results store (no schema version)")
+    return int(row[0])
+
+
+class Store:
+    """A results store on one SQLite file. Cheap to open; one per process/thread."""
+
+    def __init__(self, path: str | os.PathLike[str], *, create: bool = True) -> None:
+        self.path = Path(path)
+        exists = self.path.exists() and self.path.stat().st_size > 0
+        if exists:
+            version = _read_schema_version(self.path)
+            if version != SCHEMA_VERSION:
+                raise StoreError(
+                    f"{self.path}: store has schema version {version}, this perdpp reads version "
+                    f"{SCHEMA_VERSION}; use a new --store file (the old one was left untouched)"
+                )
+        elif not create:
+            raise StoreError(f"{self.path}: no such results store")
+        else:
+            self.path.parent.mkdir(parents=True, exist_ok=True)
+        # Autocommit mode: transactions are opened explicitly with BEGIN IMMEDIATE.
+        self._con = sqlite3.connect(self.path, timeout=60.0, isolation_level=None, check_same_thread=False)
+        self._con.row_factory = sqlite3.Row
+        self._con.execute("PRAGMA busy_timeout = 60000")
+        self._con.execute("PRAGMA journal_mode = WAL")
+        self._con.execute("PRAGMA foreign_keys = ON")
+        if not exists:
+            with self._write() as con:
+                # Another process may have created it between our check and here.
+                if con.execute("SELECT name FROM sqlite_master WHERE name = 'meta'").fetchone() is None:
+                    for stmt in _SCHEMA.split(";"):
+                        if stmt.strip():
+                            con.execute(stmt)
+                    con.execute("INSERT INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
+                    con.execute("INSERT INTO meta VALUES ('created_at', ?)", (repr(time.time()),))
+
+    def close(self) -> None:
+        self._con.close()
+
+    def __enter__(self) -> Store:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    @contextmanager
+    def _write(self) -> Iterator[sqlite3.Connection]:
+        """One IMMEDIATE transaction: the write lock is taken up front, so two
+        claimers can never both read a cell as free and both take it."""
+        con = self._con
+        con.execute("BEGIN IMMEDIATE")
+        try:
+            yield con
+        except BaseException:
+            con.execute("ROLLBACK")
+            raise
+        else:
+            con.execute("COMMIT")
+
+    # -- experiments and cells -------------------------------------------------
+
+    def register_experiment(
+        self,
+        name: str,
+        cells: Sequence[CellRecord],
+        *,
+        source: str,
+        description: str = "",
+        protocol: str = "",
+        spec: dict[str, Any] | None = None,
+    ) -> None:
+        """Record an experiment and its cells (idempotent: existing cells keep their state)."""
+        now = time.time()
+        with self._write() as con:
+            con.execute(
+                "INSERT INTO experiments VALUES (?, ?, ?, ?, ?, ?, ?) ON CONFLICT (name) DO UPDATE SET "
+                "source = excluded.source, description = excluded.description, protocol = excluded.protocol, "
+                "spec_json = excluded.spec_json, updated_at = excluded.updated_at",
+                (name, source, description, protocol, json.dumps(spec or {}, sort_keys=True), now, now),
+            )
+            con.execute("DELETE FROM experiment_cells WHERE experiment = ?", (name,))
+            for c in cells:
+                con.execute(
+                    "INSERT INTO cells (cell_key, config_hash, seed, agent, sampler, map, config_json, state, "
+                    "updated_at) VALUES (?, ?, ?, ?, ?, ?, ?, 'pending', ?) ON CONFLICT (cell_key) DO NOTHING",
+                    (c.cell_key, c.config_hash, c.seed, c.agent, c.sampler, c.map,
+                     json.dumps(c.config, sort_keys=True), now),
+                )
+                con.execute(
+                    "INSERT INTO experiment_cells VALUES (?, ?, ?, ?)",
+                    (name, c.cell_key, c.label or c.agent, c.variant),
+                )
+
+    def reset_cells(self, cell_keys: Iterable[str]) -> int:
+        """``--fresh``: supersede earlier runs of these cells and mark them pending."""
+        keys = list(cell_keys)
+        with self._write() as con:
+            for k in keys:
+                con.execute("UPDATE runs SET superseded = 1 WHERE cell_key = ? AND superseded = 0", (k,))
+                con.execute(
+                    "UPDATE cells SET state = 'pending', owner = NULL, lease_expires = NULL, "
+                    "updated_at = ? WHERE cell_key = ?",
+                    (time.time(), k),
+                )
+        return len(keys)
+
+    def cell_states(self, cell_keys: Iterable[str]) -> dict[str, str]:
+        """State of each given cell (``pending``/``running``/``done``)."""
+        keys = list(cell_keys)
+        out: dict[str, str] = {}
+        for i in range(0, len(keys), 500):
+            chunk = keys[i : i + 500]
+            q = f"SELECT cell_key, state FROM cells WHERE cell_key IN ({','.join('?' * len(chunk))})"
+            out.update({r["cell_key"]: r["state"] for r in self._con.execute(q, chunk)})
+        return out
+
+    # -- claims ----------------------------------------------------------------
+
+    def claim(self, owner: str, cell_keys: Sequence[str], lease_s: float = DEFAULT_LEASE_S) -> list[str]:
+        """Atomically claim those of ``cell_keys`` that are free.
+
+        Free means pending, or running under a lease that expired or an owner
+        that died on this host. Returns the keys now held by ``owner``.
+        """
+        if not cell_keys:
+            return []
+        now = time.time()
+        with self._write() as con:
+            q = (
+                "SELECT cell_key, state, owner, lease_expires FROM cells "
+                f"WHERE cell_key IN ({','.join('?' * len(cell_keys))})"
+            )
+            rows = {r["cell_key"]: r for r in con.execute(q, list(cell_keys))}
+            got = []
+            for key in cell_keys:
+                r = rows.get(key)
+                if r is None or r["state"] == "done":
+                    continue
+                if r["state"] == "running" and r["owner"] != owner:
+                    expired = r["lease_expires"] is not None and r["lease_expires"] < now
+                    if not expired and not _owner_is_dead_here(r["owner"]):
+                        continue
+                con.execute(
+                    "UPDATE cells SET state = 'running', owner = ?, lease_expires = ?, attempts = attempts + 1, "
+                    "updated_at = ? WHERE cell_key = ?",
+                    (owner, now + lease_s, now, key),
+                )
+                got.append(key)
+        return got
+
+    def renew(self, owner: str, cell_keys: Sequence[str], lease_s: float = DEFAULT_LEASE_S) -> int:
+        """Extend ``owner``'s leases on the cells it still holds; returns how many."""
+        if not cell_keys:
+            return 0
+        now = time.time()
+        with self._write() as con:
+            cur = con.execute(
+                f"UPDATE cells SET lease_expires = ? WHERE owner = ? AND state = 'running' "
+                f"AND cell_key IN ({','.join('?' * len(cell_keys))})",
+                [now + lease_s, owner, *cell_keys],
+            )
+            return cur.rowcount
+
+    def release(self, owner: str, cell_keys: Sequence[str], error: str | None = None) -> None:
+        """Give claims back (the run failed or was interrupted), noting the error."""
+        if not cell_keys:
+            return
+        with self._write() as con:
+            con.execute(
+                f"UPDATE cells SET state = 'pending', owner = NULL, lease_expires = NULL, last_error = ?, "
+                f"updated_at = ? WHERE owner = ? AND state = 'running' "
+                f"AND cell_key IN ({','.join('?' * len(cell_keys))})",
+                [error, time.time(), owner, *cell_keys],
+            )
+
+    # -- results ---------------------------------------------------------------
+
+    def commit_result(
+        self,
+        owner: str,
+        cell_key: str,
+        result: dict[str, Any],
+        provenance: Provenance,
+        *,
+        group_seeds: Sequence[int] = (),
+    ) -> bool:
+        """Store one finished cell in one transaction and mark it done.
+
+        Returns False (and stores nothing) when the cell is already done: a
+        worker that lost its lease and finished anyway must not duplicate it.
+        """
+        with self._write() as con:
+            row = con.execute("SELECT * FROM cells WHERE cell_key = ?", (cell_key,)).fetchone()
+            if row is None:
+                raise KeyError(f"unknown cell {cell_key}")
+            if row["state"] == "done":
+                return False
+            cur = con.execute(
+                "INSERT INTO runs (cell_key, config_hash, config_json, agent, sampler, map, map_digest, seed, "
+                "code_version, git_commit, git_dirty, packages_json, machine_json, worker, group_seeds, "
+                "finished_at, result_json) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (
+                    cell_key,
+                    row["config_hash"],
+                    row["config_json"],
+                    row["agent"],
+                    row["sampler"],
+                    row["map"],
+                    str(result.get("map_digest", "")),
+                    row["seed"],
+                    provenance.code_version,
+                    provenance.git_commit,
+                    int(provenance.git_dirty),
+                    json.dumps(provenance.packages, sort_keys=True),
+                    json.dumps(provenance.machine, sort_keys=True),
+                    owner,
+                    ",".join(str(s) for s in group_seeds),
+                    time.time(),
+                    json.dumps(result, sort_keys=True, default=_json_default),
+                ),
+            )
+            run_id = cur.lastrowid
+            for i, ep in enumerate(result.get("curve") or []):
+                extra = {k: v for k, v in ep.items() if k not in EPOCH_COLUMNS and k != "epoch"}
+                con.execute(
+                    f"INSERT INTO epochs VALUES (?, ?, {','.join('?' * len(EPOCH_COLUMNS))}, ?)",
+                    (run_id, int(ep.get("epoch", i)), *[_num(ep.get(c)) for c in EPOCH_COLUMNS],
+                     json.dumps(extra, sort_keys=True, default=_json_default)),
+                )
+            con.execute(
+                f"INSERT INTO finals VALUES (?, {','.join('?' * len(FINAL_COLUMNS))})",
+                (run_id, *[_num(result.get(c)) for c in FINAL_COLUMNS]),
+            )
+            con.execute(
+                "UPDATE cells SET state = 'done', owner = ?, lease_expires = NULL, last_error = NULL, "
+                "updated_at = ? WHERE cell_key = ?",
+                (owner, time.time(), cell_key),
+            )
+        return True
+
+    # -- reading ---------------------------------------------------------------
+
+    def experiments(self) -> list[dict[str, Any]]:
+        """Every experiment's row, oldest first."""
+        return [dict(r) for r in self._con.execute("SELECT * FROM experiments ORDER BY created_at, name")]
+
+    def status(self) -> list[ExperimentStatus]:
+        """Done / running (live lease) / total cells per experiment."""
+        now = time.time()
+        rows = self._con.execute(
+            "SELECT e.name AS name, COUNT(ec.cell_key) AS total, "
+            "COALESCE(SUM(c.state = 'done'), 0) AS done, "
+            "COALESCE(SUM(c.state = 'running' AND c.lease_expires >= ?), 0) AS running "
+            "FROM experiments e LEFT JOIN experiment_cells ec ON ec.experiment = e.name "
+            "LEFT JOIN cells c ON c.cell_key = ec.cell_key GROUP BY e.name ORDER BY e.created_at, e.name",
+            (now,),
+        )
+        return [ExperimentStatus(r["name"], int(r["done"]), int(r["running"]), int(r["total"])) for r in rows]
+
+    def runs(self, experiment: str | None = None) -> list[dict[str, Any]]:
+        """Live (not superseded) runs, with the experiment's label and variant.
+
+        Each dict has the run's columns, ``config`` and ``result`` decoded, and
+        ``label``/``variant`` when ``experiment`` is given.
+        """
+        if experiment is None:
+            q = "SELECT r.*, '' AS label, '' AS variant FROM runs r WHERE r.superseded = 0 ORDER BY r.run_id"
+            rows = self._con.execute(q)
+        else:
+            q = (
+                "SELECT r.*, ec.label AS label, ec.variant AS variant FROM runs r "
+                "JOIN experiment_cells ec ON ec.cell_key = r.cell_key "
+                "WHERE ec.experiment = ? AND r.superseded = 0 ORDER BY r.run_id"
+            )
+            rows = self._con.execute(q, (experiment,))
+        out = []
+        for r in rows:
+            d = dict(r)
+            d["config"] = json.loads(d.pop("config_json"))
+            d["result"] = json.loads(d.pop("result_json"))
+            d["packages"] = json.loads(d.pop("packages_json"))
+            d["machine"] = json.loads(d.pop("machine_json"))
+            d["git_dirty"] = bool(d["git_dirty"])
+            out.append(d)
+        return out
+
+    def count_runs(self, cell_key: str | None = None, *, live_only: bool = True) -> int:
+        """Number of stored runs (of one cell, or all)."""
+        q = "SELECT COUNT(*) FROM runs WHERE 1 = 1"
+        args: list[Any] = []
+        if live_only:
+            q += " AND superseded = 0"
+        if cell_key is not None:
+            q += " AND cell_key = ?"
+            args.append(cell_key)
+        return int(self._con.execute(q, args).fetchone()[0])
+
+    def table_names(self) -> list[str]:
+        """The store's tables, in schema order (for export)."""
+        return [r[0] for r in self._con.execute("SELECT name FROM sqlite_master WHERE type = 'table' "
+                                                 "AND name NOT LIKE 'sqlite_%' ORDER BY rowid")]
+
+    def iter_table(self, name: str) -> tuple[list[str], Iterator[sqlite3.Row]]:
+        """Column names and rows of one table (``name`` must be a store table)."""
+        if name not in self.table_names():
+            raise KeyError(name)
+        cur = self._con.execute(f'SELECT * FROM "{name}"')
+        return [d[0] for d in cur.description], iter(cur)
+
+
+def _num(value: Any) -> float | int | None:
+    """A metric as a SQL number; None, NaN-free (JSON-invalid) values become NULL."""
+    if value is None or isinstance(value, bool):
+        return None if value is None else int(value)
+    if isinstance(value, int):
+        return value
+    try:
+        f = float(value)
+    except (TypeError, ValueError):
+        return None
+    return None if f != f else f
+
+
+def _json_default(obj: Any) -> Any:
+    """numpy scalars and arrays in results serialise as plain JSON."""
+    if hasattr(obj, "tolist"):
+        return obj.tolist()
+    if hasattr(obj, "item"):
+        return obj.item()
+    raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
