@@ -1,1 +1,38 @@
-"""samplers package (being built)."""
+"""Replay samplers for experience-replay research: uniform, PER, DPP and PER-DPP.
+
+Quick use::
+
+    import samplers
+    buf = samplers.make("per_dpp", capacity=100_000, obs_shape=(10,), seed=0)
+    buf.add(obs, action, reward, next_obs, terminated, steps=1)
+    batch = buf.sample(32, td_fn=lambda cand: np.abs(learner.td(cand)))
+    buf.update_priorities(batch, np.abs(td))
+
+Only numpy and numba are imported. Hot loops are numba kernels compiled on
+first use and cached on disk (``cache=True``).
+"""
+
+from samplers.base import NoParams, Sampler
+from samplers.batch import Batch
+from samplers.buffer import ReplayBuffer
+from samplers.group import GroupedReplay
+from samplers.registry import ENTRY_POINT_GROUP, available, get, make, make_group, param_defaults, register
+
+# Built-in rules register themselves on import.
+from samplers import uniform as _uniform  # noqa: E402,F401
+from samplers import per as _per  # noqa: E402,F401
+
+__all__ = [
+    "Batch",
+    "ENTRY_POINT_GROUP",
+    "GroupedReplay",
+    "NoParams",
+    "ReplayBuffer",
+    "Sampler",
+    "available",
+    "get",
+    "make",
+    "make_group",
+    "param_defaults",
+    "register",
+]

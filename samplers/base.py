@@ -1,0 +1,142 @@
+"""The contract between the storage and a sampling rule, and parameter checks.
+
+A rule (``Sampler`` subclass) is always grouped: it serves ``S`` independent
+buffers that share one :class:`~samplers.storage.RingStorage` and are driven in
+lockstep, each with its own ``np.random.Generator``. A single buffer is the
+case ``S = 1`` (see :class:`samplers.ReplayBuffer`). Each rule lists its
+parameters, with defaults, as a frozen dataclass ``Params``; those field names
+are the config keys ``sampler.<name>``.
+"""
+
+from __future__ import annotations
+
+import abc
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, ClassVar
+
+import numpy as np
+
+from samplers.batch import Batch
+from samplers.storage import RingStorage
+
+#: Grouped TD callback: candidate Batch [S, K, ...] -> |TD error| array [S, K].
+GroupTdFn = Callable[[Batch], np.ndarray]
+
+
+@dataclass(frozen=True)
+class NoParams:
+    """A rule without parameters."""
+
+
+def check_real(name: str, value: Any, low: float | None = None, high: float | None = None,
+               low_open: bool = False) -> float:
+    """``value`` as a finite float within ``[low, high]`` (``(low, high]`` if ``low_open``)."""
+    if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    v = float(value)
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    if low is not None and (v <= low if low_open else v < low):
+        raise ValueError(f"{name} must be {'>' if low_open else '>='} {low}, got {value!r}")
+    if high is not None and v > high:
+        raise ValueError(f"{name} must be <= {high}, got {value!r}")
+    return v
+
+
+def check_int(name: str, value: Any, low: int) -> int:
+    """``value`` as an int >= ``low``."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise ValueError(f"{name} must be an integer, got {value!r}")
+    if value < low:
+        raise ValueError(f"{name} must be >= {low}, got {value!r}")
+    return int(value)
+
+
+def check_choice(name: str, value: Any, options: tuple[str, ...]) -> str:
+    """``value`` if it is one of ``options``."""
+    if value not in options:
+        raise ValueError(f"{name} must be one of {', '.join(map(repr, options))}; got {value!r}")
+    return str(value)
+
+
+def check_td(td: np.ndarray) -> None:
+    """Reject NaN, infinite or negative TD magnitudes (one clear ValueError)."""
+    if td.size and not (np.all(np.isfinite(td)) and td.min() >= 0.0):
+        bad = np.flatnonzero(~np.isfinite(td) | (td < 0))
+        first = tuple(int(i) for i in np.unravel_index(bad[0], td.shape))
+        raise ValueError(
+            f"td_errors must be finite and >= 0 (pass |delta|); got {td[first]!r} at position {first}"
+        )
+
+
+class Sampler(abc.ABC):
+    """A sampling rule over a grouped ring storage.
+
+    Subclasses set ``name`` (the registry key) and ``Params`` and implement
+    :meth:`sample`. The base implementations of :meth:`on_add` and
+    :meth:`update_priorities` accept and ignore (rules without priorities).
+    """
+
+    name: ClassVar[str] = ""
+    Params: ClassVar[type] = NoParams
+
+    def __init__(self, storage: RingStorage, rngs: list[np.random.Generator], params: Any) -> None:
+        if len(rngs) != storage.num_groups:
+            raise ValueError(f"need one generator per group ({storage.num_groups}), got {len(rngs)}")
+        self.storage = storage
+        self.rngs = rngs
+        self.params = params
+        self.samples = 0
+
+    def on_add(self, groups: np.ndarray, slots: np.ndarray) -> None:
+        """Called after ``storage.add`` wrote transitions to ``slots`` of ``groups`` (int64 [N])."""
+
+    @abc.abstractmethod
+    def sample(self, batch_size: int, td_fn: GroupTdFn | None = None) -> Batch:
+        """Abstract: return a grouped Batch ``[S, batch_size, ...]``.
+
+        ``td_fn`` is only used by rules that refresh candidate priorities.
+        """
+
+    def update_priorities(self, indices: np.ndarray, generations: np.ndarray | None,
+                          td_errors: np.ndarray) -> int:
+        """Store new priorities from ``|TD|`` magnitudes; returns how many were applied.
+
+        ``indices``/``generations`` int64 [S, B], ``td_errors`` float64 [S, B].
+        This base version validates and ignores (returns 0).
+        """
+        check_td(td_errors)
+        self._check_indices(indices)
+        return 0
+
+    def stats(self) -> dict[str, Any]:
+        """Counters; per-group values are arrays [S]."""
+        return {"samples": self.samples}
+
+    # helpers shared by the rules -------------------------------------------------
+
+    def _check_indices(self, indices: np.ndarray) -> None:
+        size = self.storage.size[:, None]
+        if indices.size and (indices.min() < 0 or np.any(indices >= size)):
+            raise ValueError("indices out of range of the filled part of the buffer")
+
+    def _check_can_sample(self, batch_size: int, distinct: bool) -> None:
+        if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)) or batch_size < 1:
+            raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
+        smallest = int(self.storage.size.min())
+        if smallest == 0:
+            empty = int(np.argmin(self.storage.size))
+            raise ValueError(f"cannot sample from an empty buffer (group {empty} has no transitions)")
+        if distinct and smallest < batch_size:
+            raise ValueError(
+                f"{self.name} draws {batch_size} distinct transitions but a buffer holds only {smallest}"
+            )
+
+    def _uniforms(self, count: int) -> np.ndarray:
+        """float64 [S, count] in [0, 1), row s drawn from group s's generator alone."""
+        u = np.empty((self.storage.num_groups, count), dtype=np.float64)
+        for s, rng in enumerate(self.rngs):
+            rng.random(out=u[s])
+        return u

@@ -1,0 +1,248 @@
+"""Proportional prioritized experience replay (Schaul et al. 2016).
+
+The seed paper's section 2.2 and Table 3.1 steps 6-8: transition ``j`` is drawn
+with probability ``P(j) = p_j / sum_k p_k`` where the stored priority is
+``p_j = (|delta_j| + eps) ** alpha``; its importance-sampling weight is
+``w_j = (N P(j)) ** -beta / max_k w_k``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from samplers.base import GroupTdFn, Sampler, check_choice, check_int, check_real, check_td
+from samplers.batch import Batch
+from samplers.registry import register
+from samplers.storage import GENERATION, RingStorage, gather_row
+from samplers.sum_tree import SumTree, propagate, set_leaf, set_leaves, walk
+
+_NORM_BUFFER, _NORM_BATCH = 0, 1
+
+
+@dataclass(frozen=True)
+class PERParams:
+    """Parameters of ``per`` (config keys ``sampler.<field>``).
+
+    Attributes:
+        alpha: priority exponent, ``>= 0`` (0 = uniform). Default 0.6.
+        beta0: initial IS exponent in ``[0, 1]``, annealed linearly to 1. Default 0.4.
+        beta_steps: number of ``sample()`` calls over which beta reaches 1. Default 100_000.
+        eps: added to ``|td|`` before the power, ``>= 0``, keeps priorities positive. Default 1e-6.
+        weight_norm: ``"buffer"`` divides by the largest weight any stored
+            transition could get (smallest priority, from the min tree; Schaul
+            et al.); ``"batch"`` by the largest weight in the batch. Default "buffer".
+    """
+
+    alpha: float = 0.6
+    beta0: float = 0.4
+    beta_steps: int = 100_000
+    eps: float = 1e-6
+    weight_norm: str = "buffer"
+
+    def __post_init__(self) -> None:
+        check_real("alpha", self.alpha, low=0.0)
+        check_real("beta0", self.beta0, low=0.0, high=1.0)
+        check_int("beta_steps", self.beta_steps, low=1)
+        check_real("eps", self.eps, low=0.0)
+        check_choice("weight_norm", self.weight_norm, ("buffer", "batch"))
+
+
+@njit(cache=True)
+def _on_add_kernel(sums, mins, offsets, depth, groups, slots, max_prio):
+    """New transitions get their group's running maximum priority. O(N depth 8)."""
+    n = slots.shape[0]
+    for k in range(n):
+        set_leaf(sums, mins, offsets, depth, groups[k], slots[k], max_prio[groups[k]])
+    propagate(sums, mins, offsets, depth, groups, slots, n)
+
+
+@njit(cache=True)
+def is_weights(sums, mins, offsets, depth, nodes, beta, norm, out_w):
+    """IS weights of leaves ``nodes`` int64 [S, B] into ``out_w`` float32 [S, B].
+
+    ``w_j / max w = (N P(j)) ** -beta / (N P_min) ** -beta = (p_j / p_min) ** -beta``:
+    ``N`` and the total cancel, which avoids the tiny ``P_min`` that breaks
+    implementations computing ``(N P) ** -beta`` directly. ``p_min`` is the
+    min-tree root (``norm == 0``) or the batch minimum (``norm == 1``). O(S B).
+    """
+    num_groups, b = nodes.shape
+    leaf_off = offsets[depth]
+    for s in range(num_groups):
+        if norm == 0:
+            p_min = mins[s, 0]
+        else:
+            p_min = np.inf
+            for k in range(b):
+                p = sums[s, leaf_off + nodes[s, k]]
+                if p < p_min:
+                    p_min = p
+        for k in range(b):
+            p = sums[s, leaf_off + nodes[s, k]]
+            out_w[s, k] = (p / p_min) ** (-beta)
+
+
+@njit(cache=True)
+def _sample_kernel(sums, mins, offsets, depth, u, beta, norm, rec, meta, d,
+                   out_idx, out_w, out_obs, out_act, out_rew, out_nobs, out_term, out_steps, out_gen):
+    """Stratified PER draw with the data gather fused in.
+
+    ``u`` float64 [S, B] uniforms in [0, 1); draw ``k`` of group ``s`` targets
+    ``(k + u[s, k]) * total_s / B`` (B equal strata of the total). Outputs are
+    [S, B] (obs ``[S, B, D]``). Returns the first group whose total priority is
+    not positive, or -1. O(S B (8 depth + D)), no allocation but the targets.
+    """
+    num_groups, b = u.shape
+    targets = np.empty((num_groups, b), dtype=np.float64)
+    for s in range(num_groups):
+        total = sums[s, 0]
+        if not total > 0.0:
+            return s
+        seg = total / b
+        for k in range(b):
+            targets[s, k] = (k + u[s, k]) * seg
+    walk(sums, offsets, depth, targets, out_idx)
+    is_weights(sums, mins, offsets, depth, out_idx, beta, norm, out_w)
+    for s in range(num_groups):
+        for k in range(b):
+            gather_row(rec, meta, d, s, out_idx[s, k], out_obs, out_act, out_rew, out_nobs,
+                       out_term, out_steps, out_gen, s, k)
+    return -1
+
+
+@njit(cache=True)
+def _update_kernel(sums, mins, offsets, depth, meta, size, check_gen, indices, generations, td,
+                   eps, alpha, max_prio):
+    """Set priorities ``(td + eps) ** alpha`` of ``indices`` [S, B] and propagate.
+
+    Validates everything first (returns ``(1, flat_pos)`` for a NaN/inf/negative
+    td, ``(2, flat_pos)`` for an index outside ``[0, size_s)``) so a rejected call
+    changes nothing. With ``check_gen`` a slot whose generation differs from
+    ``generations`` (overwritten since sampling) is skipped. Updates the running
+    maximum ``max_prio`` [S]. Returns ``(0, applied)``. O(S B depth 8).
+    """
+    num_groups, b = indices.shape
+    for s in range(num_groups):
+        for k in range(b):
+            v = td[s, k]
+            if not (np.isfinite(v) and v >= 0.0):
+                return 1, s * b + k
+            i = indices[s, k]
+            if i < 0 or i >= size[s]:
+                return 2, s * b + k
+    n = num_groups * b
+    groups = np.empty(n, dtype=np.int64)
+    leaves = np.empty(n, dtype=np.int64)
+    applied = 0
+    for s in range(num_groups):
+        for k in range(b):
+            pos = s * b + k
+            i = indices[s, k]
+            groups[pos] = s
+            if check_gen and meta[s, i, GENERATION] != generations[s, k]:
+                leaves[pos] = -1
+                continue
+            p = (td[s, k] + eps) ** alpha
+            set_leaf(sums, mins, offsets, depth, s, i, p)
+            if p > max_prio[s]:
+                max_prio[s] = p
+            leaves[pos] = i
+            applied += 1
+    propagate(sums, mins, offsets, depth, groups, leaves, n)
+    return 0, applied
+
+
+@register("per")
+class PERSampler(Sampler):
+    """Proportional PER over a float64 sum tree (fan-out 8) and min tree.
+
+    Sampling is stratified: the total priority is cut into ``B`` equal
+    segments and one draw is made in each. New transitions get the running
+    maximum priority (initially 1), so each is likely to be replayed at least
+    once. Weights follow :class:`PERParams.weight_norm`. ``beta`` for the
+    ``t``-th call (from 0) is ``beta0 + (1 - beta0) * min(1, t / beta_steps)``.
+    ``td_fn`` is ignored (see ``per_dpp``). ``update_priorities`` rejects NaN,
+    inf and negative values (pass ``|delta|``) and skips slots overwritten since
+    they were sampled when given their generations.
+
+    Cost: sample O(B (8 log_8 C + D)), update O(B 8 log_8 C), add O(N 8 log_8 C).
+
+    Parameters: see :class:`PERParams`.
+    """
+
+    Params = PERParams
+
+    def __init__(self, storage: RingStorage, rngs: list[np.random.Generator], params: PERParams) -> None:
+        super().__init__(storage, rngs, params)
+        self.tree = SumTree(storage.num_groups, storage.capacity)
+        self.max_prio = np.ones(storage.num_groups, dtype=np.float64)
+        self._norm = _NORM_BUFFER if params.weight_norm == "buffer" else _NORM_BATCH
+        self.beta = float(params.beta0)
+
+    # priorities ------------------------------------------------------------------
+
+    def on_add(self, groups: np.ndarray, slots: np.ndarray) -> None:
+        t = self.tree
+        _on_add_kernel(t.sums, t.mins, t.offsets, t.depth, groups, slots, self.max_prio)
+
+    def update_priorities(self, indices: np.ndarray, generations: np.ndarray | None,
+                          td_errors: np.ndarray) -> int:
+        t = self.tree
+        check_gen = generations is not None
+        gens = generations if check_gen else indices
+        code, info = _update_kernel(t.sums, t.mins, t.offsets, t.depth, self.storage.meta,
+                                    self.storage.size, check_gen, indices, gens, td_errors,
+                                    self.params.eps, self.params.alpha, self.max_prio)
+        if code == 1:
+            check_td(td_errors)  # builds the message
+        if code == 2:
+            raise ValueError(f"update_priorities: index out of the filled range at flat position {info}")
+        return int(info)
+
+    def priorities(self, indices: np.ndarray) -> np.ndarray:
+        """Stored priorities float64 [S, B] of slots ``indices`` [S, B]."""
+        leaves = self.tree.sums[:, self.tree.offsets[self.tree.depth]:]
+        return np.take_along_axis(leaves, indices, axis=1)
+
+    def probabilities(self, indices: np.ndarray) -> np.ndarray:
+        """Sampling probabilities ``P(j)`` float64 [S, B] of slots ``indices``."""
+        return self.priorities(indices) / self.tree.sums[:, :1]
+
+    # sampling --------------------------------------------------------------------
+
+    def _next_beta(self) -> float:
+        p = self.params
+        frac = min(1.0, self.samples / p.beta_steps)
+        self.beta = p.beta0 + (1.0 - p.beta0) * frac
+        self.samples += 1
+        return self.beta
+
+    def _draw(self, count: int, beta: float) -> Batch:
+        """``count`` stratified PER draws per group, gathered, with IS weights."""
+        st = self.storage
+        t = self.tree
+        u = self._uniforms(count)
+        out = st.empty_batch(st.num_groups, count)
+        bad = _sample_kernel(t.sums, t.mins, t.offsets, t.depth, u, beta, self._norm, st.rec, st.meta,
+                             st.obs_dim, out.indices, out.weights, out.obs, out.actions, out.rewards,
+                             out.next_obs, out.terminated, out.steps, out.generations)
+        if bad >= 0:
+            raise ValueError(f"group {bad} has zero total priority (eps = 0 and all |td| = 0?)")
+        return st.shape_obs(out)
+
+    def sample(self, batch_size: int, td_fn: GroupTdFn | None = None) -> Batch:
+        self._check_can_sample(batch_size, distinct=False)
+        return self._draw(batch_size, self._next_beta())
+
+    def stats(self) -> dict:
+        return {
+            "samples": self.samples,
+            "beta": self.beta,
+            "max_priority": self.max_prio.copy(),
+            "total_priority": self.tree.total(),
+        }
+
+
+__all__ = ["PERParams", "PERSampler", "is_weights", "set_leaves"]

@@ -1,0 +1,119 @@
+"""Sampler registry: a dict filled by a decorator and the ``perdpp.samplers`` entry points."""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Sequence
+from importlib.metadata import entry_points
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from samplers.base import Sampler
+    from samplers.buffer import ReplayBuffer
+    from samplers.group import GroupedReplay
+
+ENTRY_POINT_GROUP = "perdpp.samplers"
+
+_REGISTRY: dict[str, type["Sampler"]] = {}
+_entry_points_loaded = False
+
+
+def register(name: str) -> Callable[[type["Sampler"]], type["Sampler"]]:
+    """Class decorator: register a :class:`samplers.Sampler` subclass under ``name``."""
+
+    def deco(cls: type["Sampler"]) -> type["Sampler"]:
+        if name in _REGISTRY and _REGISTRY[name] is not cls:
+            raise ValueError(f"sampler {name!r} is already registered by {_REGISTRY[name].__qualname__}")
+        cls.name = name
+        _REGISTRY[name] = cls
+        return cls
+
+    return deco
+
+
+def _load_entry_points() -> None:
+    # Third-party samplers: an entry point ``name = "pkg.module:SamplerClass"``.
+    global _entry_points_loaded
+    if _entry_points_loaded:
+        return
+    _entry_points_loaded = True
+    for ep in entry_points(group=ENTRY_POINT_GROUP):
+        if ep.name not in _REGISTRY:
+            cls = ep.load()
+            register(ep.name)(cls)
+
+
+def available() -> list[str]:
+    """Sorted names of all registered samplers (built-ins and entry points)."""
+    _load_entry_points()
+    return sorted(_REGISTRY)
+
+
+def get(name: str) -> type["Sampler"]:
+    """The sampler class registered as ``name``; ValueError listing valid names otherwise."""
+    _load_entry_points()
+    try:
+        return _REGISTRY[name]
+    except KeyError:
+        raise ValueError(f"unknown sampler {name!r}; valid: {', '.join(sorted(_REGISTRY))}") from None
+
+
+def param_defaults(name: str) -> dict[str, Any]:
+    """``{param: default}`` of sampler ``name`` (the config keys ``sampler.<param>``)."""
+    return {f.name: f.default for f in dataclasses.fields(get(name).Params)}
+
+
+def build_params(name: str, params: dict[str, Any]) -> Any:
+    """Validated ``Params`` instance of sampler ``name``; ValueError on unknown/bad values."""
+    cls = get(name)
+    valid = [f.name for f in dataclasses.fields(cls.Params)]
+    unknown = sorted(set(params) - set(valid))
+    if unknown:
+        raise ValueError(
+            f"unknown parameter(s) {', '.join(map(repr, unknown))} for sampler {name!r}; "
+            f"valid: {', '.join(valid) if valid else '(none)'}"
+        )
+    return cls.Params(**params)
+
+
+def _obs_shape(obs_shape: int | Sequence[int]) -> tuple[int, ...]:
+    if isinstance(obs_shape, (int,)) and not isinstance(obs_shape, bool):
+        return (int(obs_shape),)
+    shape = tuple(int(x) for x in obs_shape)
+    if any(x < 1 for x in shape):
+        raise ValueError(f"obs_shape entries must be >= 1, got {tuple(obs_shape)}")
+    return shape
+
+
+def make_group(name: str, num_groups: int, capacity: int, obs_shape: int | Sequence[int],
+               seeds: Sequence[int], **params: Any) -> "GroupedReplay":
+    """``num_groups`` independent buffers of rule ``name`` driven in lockstep.
+
+    Buffer ``s`` draws only from ``np.random.default_rng(seeds[s])``, so it
+    behaves exactly like ``make(name, capacity, obs_shape, seed=seeds[s], **params)``
+    fed the same transitions.
+    """
+    from samplers.group import GroupedReplay
+
+    cls = get(name)
+    p = build_params(name, params)
+    if isinstance(capacity, bool) or not isinstance(capacity, int) or capacity < 1:
+        raise ValueError(f"capacity must be an integer >= 1, got {capacity!r}")
+    if isinstance(num_groups, bool) or not isinstance(num_groups, int) or num_groups < 1:
+        raise ValueError(f"num_groups must be an integer >= 1, got {num_groups!r}")
+    seeds = [int(s) for s in seeds]
+    if len(seeds) != num_groups:
+        raise ValueError(f"seeds must have num_groups={num_groups} entries, got {len(seeds)}")
+    return GroupedReplay(cls, num_groups, capacity, _obs_shape(obs_shape), seeds, p)
+
+
+def make(name: str, capacity: int, obs_shape: int | Sequence[int], seed: int = 0,
+         **params: Any) -> "ReplayBuffer":
+    """A replay buffer of ``capacity`` transitions sampled by rule ``name``.
+
+    ``params`` are the rule's parameters (see ``param_defaults(name)``).
+    Unknown names or parameters, and bad values, raise ValueError.
+    """
+    from samplers.buffer import ReplayBuffer
+
+    return ReplayBuffer(make_group(name, 1, capacity, obs_shape, [seed], **params))

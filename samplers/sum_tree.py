@@ -1,0 +1,189 @@
+"""A float64 sum tree with a companion min tree, as numba kernels on plain arrays.
+
+Shape of the tree: fan-out 8, all leaves on one level. Eight float64 children
+are exactly one 64-byte cache line, so a root-to-leaf walk or an update costs
+one line per level: 7 levels for a million leaves instead of 20 in a binary
+tree. Level ``l`` (``0 <= l <= depth``) holds ``8**l`` nodes starting at
+``offsets[l]`` (level 0, the root, is padded to 8 entries so every level
+starts on a line); the children of node ``k`` of level ``l`` are the eight
+entries ``offsets[l+1] + 8k .. + 7``. Leaf ``i`` is slot ``i`` of the storage.
+
+Invariants (for each group ``s``):
+
+* ``sums[s, node]`` is the float64 sum of its children, recomputed from the
+  children (never adjusted by deltas), so round-off cannot drift over time and
+  the tree is a deterministic function of the leaves.
+* ``mins[s, node]`` is the minimum over its children; a leaf with priority 0
+  (empty or unsampleable) holds ``+inf`` there, so the root is the smallest
+  priority that can actually be drawn.
+
+Several groups (lockstep seeds) share one array ``[S, size]``; kernels take
+group indices. All randomness is drawn by the caller and passed in.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from samplers._aligned import aligned_full
+
+FANOUT = 8
+_LOG_FANOUT = 3
+
+
+def tree_layout(capacity: int) -> tuple[int, np.ndarray]:
+    """``(depth, offsets)`` for a tree with at least ``capacity`` leaves.
+
+    ``offsets`` int64 [depth + 2]: start of each level, plus the total size.
+    """
+    if capacity < 1:
+        raise ValueError(f"capacity must be >= 1, got {capacity}")
+    depth = 1
+    while FANOUT**depth < capacity:
+        depth += 1
+    offsets = np.zeros(depth + 2, dtype=np.int64)
+    for level in range(depth + 1):
+        offsets[level + 1] = offsets[level] + max(FANOUT, FANOUT**level)
+    return depth, offsets
+
+
+@njit(cache=True, inline="always")
+def set_leaf(sums, mins, offsets, depth, s, leaf, value):
+    """Set one leaf (no propagation). ``value`` must be finite and >= 0."""
+    pos = offsets[depth] + leaf
+    sums[s, pos] = value
+    mins[s, pos] = value if value > 0.0 else np.inf
+
+
+@njit(cache=True)
+def propagate(sums, mins, offsets, depth, groups, leaves, n):
+    """Recompute every ancestor of ``leaves[:n]`` from its children.
+
+    ``groups``/``leaves`` int64 [>= n]; a negative leaf is skipped. Works one
+    level at a time for all leaves together, so shared ancestors and duplicate
+    leaves are simply recomputed (idempotent) and the independent loads of the
+    different leaves overlap in the memory system. O(n * depth * 8).
+    """
+    for level in range(depth - 1, -1, -1):
+        shift = _LOG_FANOUT * (depth - level)
+        child_off = offsets[level + 1]
+        parent_off = offsets[level]
+        for k in range(n):
+            leaf = leaves[k]
+            if leaf < 0:
+                continue
+            s = groups[k]
+            node = leaf >> shift
+            c0 = child_off + (node << _LOG_FANOUT)
+            total = 0.0
+            low = np.inf
+            for c in range(FANOUT):
+                total += sums[s, c0 + c]
+                v = mins[s, c0 + c]
+                if v < low:
+                    low = v
+            sums[s, parent_off + node] = total
+            mins[s, parent_off + node] = low
+
+
+@njit(cache=True)
+def set_leaves(sums, mins, offsets, depth, groups, leaves, values):
+    """Set leaves ``leaves`` of groups ``groups`` to ``values`` and propagate.
+
+    int64 [N], int64 [N], float64 [N]; later entries win on duplicates.
+    O(N * depth * 8).
+    """
+    n = leaves.shape[0]
+    for k in range(n):
+        set_leaf(sums, mins, offsets, depth, groups[k], leaves[k], values[k])
+    propagate(sums, mins, offsets, depth, groups, leaves, n)
+
+
+@njit(cache=True)
+def walk(sums, offsets, depth, targets, nodes):
+    """Find, for each prefix-sum target, the leaf whose cumulative range holds it.
+
+    ``targets`` float64 [S, B] in ``[0, total_s)`` (consumed: left holding the
+    offset inside the chosen leaf); ``nodes`` int64 [S, B] output leaf indices.
+    All ``S * B`` walks advance one level at a time so their cache misses
+    overlap. O(S B depth 8).
+
+    Round-off guard: a child is entered only if its sum is > 0. When the
+    target is not below the running prefix of the children (float round-off
+    can put it a hair past the last positive child), the walk enters the last
+    positive child instead, so it can never end on a zero-priority leaf as
+    long as the root is positive.
+    """
+    num_groups, b = targets.shape
+    for s in range(num_groups):
+        for k in range(b):
+            nodes[s, k] = 0
+    for level in range(depth):
+        off = offsets[level + 1]
+        for s in range(num_groups):
+            for k in range(b):
+                t = targets[s, k]
+                c0 = off + (nodes[s, k] << _LOG_FANOUT)
+                chosen = -1
+                last = 0
+                for c in range(FANOUT):
+                    v = sums[s, c0 + c]
+                    if v > 0.0:
+                        if t < v:
+                            chosen = c
+                            break
+                        last = c
+                        t -= v
+                if chosen < 0:
+                    chosen = last
+                    t = sums[s, c0 + last]
+                nodes[s, k] = (nodes[s, k] << _LOG_FANOUT) + chosen
+                targets[s, k] = t
+
+
+class SumTree:
+    """``S`` sum trees (+ min trees) over ``capacity`` leaves each; float64.
+
+    A thin holder for the arrays; the kernels above do the work.
+    Memory: ``2 * S * 8 * (8/7) * 8**depth`` bytes (16-33 MB for a million).
+    """
+
+    def __init__(self, num_groups: int, capacity: int) -> None:
+        self.depth, self.offsets = tree_layout(capacity)
+        self.capacity = int(capacity)
+        self.num_groups = int(num_groups)
+        size = int(self.offsets[-1])
+        self.sums = aligned_full((num_groups, size), 0.0, np.float64)
+        self.mins = aligned_full((num_groups, size), np.inf, np.float64)
+
+    def total(self) -> np.ndarray:
+        """float64 [S]: sum of all leaves of each group."""
+        return self.sums[:, 0].copy()
+
+    def min(self) -> np.ndarray:
+        """float64 [S]: smallest positive leaf of each group (inf if none)."""
+        return self.mins[:, 0].copy()
+
+    def leaves(self, s: int) -> np.ndarray:
+        """float64 [capacity]: the leaf values of group ``s`` (a view)."""
+        start = int(self.offsets[self.depth])
+        return self.sums[s, start : start + self.capacity]
+
+    def set(self, groups: np.ndarray, leaves: np.ndarray, values: np.ndarray) -> None:
+        """Set and propagate; values must be finite and >= 0 (checked)."""
+        values = np.ascontiguousarray(values, dtype=np.float64)
+        if not np.all(np.isfinite(values)) or np.any(values < 0):
+            raise ValueError("sum tree values must be finite and >= 0")
+        leaves = np.ascontiguousarray(leaves, dtype=np.int64)
+        if np.any(leaves < 0) or np.any(leaves >= self.capacity):
+            raise ValueError(f"leaf index out of range [0, {self.capacity})")
+        set_leaves(self.sums, self.mins, self.offsets, self.depth,
+                   np.ascontiguousarray(groups, dtype=np.int64), leaves, values)
+
+    def find(self, targets: np.ndarray) -> np.ndarray:
+        """Leaf indices int64 [S, B] for prefix-sum targets float64 [S, B]."""
+        t = np.array(targets, dtype=np.float64, order="C", copy=True)
+        nodes = np.empty(t.shape, dtype=np.int64)
+        walk(self.sums, self.offsets, self.depth, t, nodes)
+        return nodes
