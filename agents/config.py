@@ -1,0 +1,336 @@
+"""One configuration namespace: every tunable is one dotted key (``agent.lr``, ``elastic.rule``...).
+
+The same keys are used by ``perdpp train --set key=value``, TOML experiment files, the
+tuning search space, the results store's config hash and the leaderboards.
+
+- ``KEYS``: every key with its default, type and meaning (``perdpp config --list``).
+- ``build(agent, sampler, overrides)``: an ``ExperimentConfig`` from a registry name and
+  overrides (values may be strings from the CLI; they are parsed by the key's type).
+- ``ExperimentConfig.flat()``: ``{key: value}`` for every key, JSON-able.
+- ``config_hash(cfg)``: a stable sha256 of the flat dict (no seed is part of a config).
+
+``pded`` is a named combination, ``elastic`` + ``per_dpp``: its config is the elastic
+config with the per_dpp sampler, so the two spellings have the same hash.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+# ---------------------------------------------------------------------------
+# Field helper: the documentation and validity rule live next to the default.
+
+
+def _f(default: Any, doc: str, *, choices: tuple[str, ...] | None = None, lo: float | None = None,
+       hi: float | None = None, lo_open: bool = False) -> Any:
+    return field(default=default, metadata={"doc": doc, "choices": choices, "lo": lo, "hi": hi, "lo_open": lo_open})
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    """The learner: Q-network, DQN update, exploration."""
+
+    name: str = _f("dqn", "learner: dqn | nstep | elastic (pded = elastic + per_dpp)",
+                   choices=("dqn", "nstep", "elastic"))
+    hidden: tuple[int, ...] = _f((64, 64), "hidden layer sizes of the MLP Q-network, comma-separated")
+    lr: float = _f(1e-3, "Adam learning rate", lo=0.0, lo_open=True)
+    adam_eps: float = _f(1e-8, "Adam epsilon", lo=0.0, lo_open=True)
+    gamma: float = _f(0.95, "discount factor per env step", lo=0.0, hi=1.0, lo_open=True)
+    batch_size: int = _f(32, "transitions per seed per gradient update", lo=1)
+    learning_starts: int = _f(1000, "env steps per seed before the first update", lo=0)
+    train_freq: int = _f(1, "env steps between gradient updates (1 = one update per env step)", lo=1)
+    target_period: int = _f(500, "gradient updates between hard copies of the online net into the target net", lo=1)
+    eps_start: float = _f(1.0, "epsilon-greedy: initial exploration probability", lo=0.0, hi=1.0)
+    eps_end: float = _f(0.05, "epsilon-greedy: final exploration probability", lo=0.0, hi=1.0)
+    eps_decay_steps: int = _f(20000, "env steps over which epsilon decays linearly from eps_start to eps_end", lo=1)
+    loss: str = _f("huber", "TD loss: huber (smooth L1, delta 1) | mse; weighted by the sampler's IS weights",
+                   choices=("huber", "mse"))
+    double: bool = _f(False, "Double-DQN target (online net picks a', target net values it)")
+    n_step: int = _f(3, "nstep only: fixed number of rewards per transition (Eq. 3.1)", lo=1)
+    reward_scale: float = _f(0.01, "rewards are multiplied by this before storage (paper rewards are +-100..500); "
+                             "reported returns stay in paper units", lo=0.0, lo_open=True)
+    max_grad_norm: float = _f(10.0, "clip each seed's gradient to this global L2 norm (0 = no clipping)", lo=0.0)
+
+
+@dataclass(frozen=True)
+class ElasticConfig:
+    """The elastic step (Table 3.1 / section 2.4): memory bank, HDBSCAN, segment rule."""
+
+    rule: str = _f("table", "table: Table 3.1 as written (same label -> store, different -> extend); "
+                   "section: section 2.4 / Elastic Step DQN (same label -> extend, different -> store)",
+                   choices=("table", "section"))
+    bank_size: int = _f(256, "memory bank: most recent visited-state feature vectors clustered by HDBSCAN", lo=8)
+    min_cluster_size: int = _f(5, "HDBSCAN min_cluster_size", lo=2)
+    min_samples: int = _f(0, "HDBSCAN min_samples (0 = min_cluster_size, scikit-learn's default)", lo=0)
+    refit_every: int = _f(10, "refit HDBSCAN every k env steps; in between, a state takes the label of its "
+                          "nearest neighbour in the last fitted bank", lo=1)
+    noise: str = _f("different", "how HDBSCAN's noise label -1 compares: different (noise never matches) | "
+                    "same (noise matches noise) | own-cluster (each noise point is its own cluster)",
+                    choices=("different", "same", "own-cluster"))
+    max_d: int = _f(16, "cap on a segment's length in env steps (the buffer's steps = d+1); a full segment is stored",
+                    lo=1)
+    features: str = _f("q", "what is clustered: q (Q-value vectors, the paper) | hidden (penultimate layer)",
+                       choices=("q", "hidden"))
+
+
+@dataclass(frozen=True)
+class SamplerConfig:
+    """The replay sampler (samplers package); parameters a sampler does not use are ignored by it."""
+
+    name: str = _f("uniform", "replay sampler: uniform | per | dpp | per_dpp")
+    capacity: int = _f(50000, "replay capacity per seed (transitions or segments)", lo=1)
+    alpha: float = _f(0.6, "PER priority exponent", lo=0.0)
+    beta0: float = _f(0.4, "PER initial IS-weight exponent, annealed linearly to 1", lo=0.0, hi=1.0)
+    beta_steps: int = _f(50000, "PER: sample calls over which beta anneals to 1", lo=1)
+    eps: float = _f(1e-6, "PER: priority = (|td| + eps) ** alpha", lo=0.0, lo_open=True)
+    weight_norm: str = _f("buffer", "PER IS weights normalised by the buffer's max weight (buffer) or the batch's",
+                          choices=("buffer", "batch"))
+    candidate_multiple: int = _f(4, "dpp / per_dpp: candidates K = multiple * batch_size", lo=1)
+    refresh: str = _f("candidates", "per_dpp priority refresh: candidates (Table 3.1: fresh TD errors of all K "
+                      "candidates before the DPP stage) | chosen (only the B chosen, after learning)",
+                      choices=("candidates", "chosen"))
+    kernel: str = _f("diversity", "DPP kernel: diversity (q = 1, the paper) | quality (q = sampling probability)",
+                     choices=("diversity", "quality"))
+    bandwidth: float = _f(0.0, "DPP Gaussian kernel bandwidth (0 = median pairwise distance of the candidates)",
+                          lo=0.0)
+
+
+@dataclass(frozen=True)
+class EnvConfig:
+    """The maze."""
+
+    map: str = _f("map1", "map1..map3, <family>@<seed> (e.g. sparse16@3), or a map file path")
+    max_episode_steps: int = _f(100, "episode truncation (a truncated episode is a failure)", lo=1)
+    random_start: bool = _f(False, "start training episodes from random free cells instead of the map's start")
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """The paper's protocol: epochs of E env steps per seed."""
+
+    epochs: int = _f(100, "number of epochs", lo=1)
+    epoch_steps: int = _f(500, "env steps per seed per epoch (must be >= env.max_episode_steps)", lo=1)
+    final_window: int = _f(10, "final convergence success = mean success rate of the last N epochs (all if fewer)", lo=1)
+
+
+SECTIONS: dict[str, type] = {
+    "agent": AgentConfig,
+    "elastic": ElasticConfig,
+    "sampler": SamplerConfig,
+    "env": EnvConfig,
+    "train": TrainConfig,
+}
+
+
+@dataclass(frozen=True)
+class ExperimentConfig:
+    """One cell of an experiment: everything except the seed."""
+
+    agent: AgentConfig = field(default_factory=AgentConfig)
+    elastic: ElasticConfig = field(default_factory=ElasticConfig)
+    sampler: SamplerConfig = field(default_factory=SamplerConfig)
+    env: EnvConfig = field(default_factory=EnvConfig)
+    train: TrainConfig = field(default_factory=TrainConfig)
+
+    @property
+    def label(self) -> str:
+        """The name results are shown under: ``pded`` for elastic + per_dpp, else the learner's name."""
+        if self.agent.name == "elastic" and self.sampler.name == "per_dpp":
+            return "pded"
+        return self.agent.name
+
+    def flat(self) -> dict[str, object]:
+        """``{dotted key: value}`` for every key, JSON-able (tuples become lists)."""
+        out: dict[str, object] = {}
+        for section in SECTIONS:
+            obj = getattr(self, section)
+            for f in dataclasses.fields(obj):
+                v = getattr(obj, f.name)
+                out[f"{section}.{f.name}"] = list(v) if isinstance(v, tuple) else v
+        return out
+
+    def get(self, key: str) -> object:
+        """The value of one dotted key."""
+        section, _, name = key.partition(".")
+        if section not in SECTIONS or name not in _FIELDS[section]:
+            raise ValueError(_unknown(key))
+        return getattr(getattr(self, section), name)
+
+    def replace(self, overrides: Mapping[str, object]) -> ExperimentConfig:
+        """A copy with some keys changed (parsed and validated like ``build``'s overrides)."""
+        return _apply(self, overrides)
+
+
+@dataclass(frozen=True)
+class KeySpec:
+    """One configuration key as ``perdpp config --list`` shows it."""
+
+    key: str
+    default: object
+    type: str
+    doc: str
+    choices: tuple[str, ...] | None
+
+
+_FIELDS: dict[str, dict[str, dataclasses.Field]] = {
+    s: {f.name: f for f in dataclasses.fields(cls)} for s, cls in SECTIONS.items()
+}
+
+
+def _type_name(f: dataclasses.Field) -> str:
+    t = f.type if isinstance(f.type, str) else getattr(f.type, "__name__", str(f.type))
+    return {"tuple[int, ...]": "int list"}.get(t, t)
+
+
+KEYS: tuple[KeySpec, ...] = tuple(
+    KeySpec(f"{s}.{f.name}", list(f.default) if isinstance(f.default, tuple) else f.default, _type_name(f),
+            f.metadata["doc"], f.metadata["choices"])
+    for s in SECTIONS for f in _FIELDS[s].values()
+)
+KEY_NAMES: tuple[str, ...] = tuple(k.key for k in KEYS)
+
+
+def _unknown(key: str) -> str:
+    import difflib
+
+    close = difflib.get_close_matches(key, KEY_NAMES, n=3)
+    hint = f" (did you mean {', '.join(close)}?)" if close else " (perdpp config --list shows every key)"
+    return f"unknown config key {key!r}{hint}"
+
+
+_TRUE = {"1", "true", "yes", "on"}
+_FALSE = {"0", "false", "no", "off"}
+
+
+def _parse(key: str, f: dataclasses.Field, raw: object) -> object:
+    """Parse one value (a string from the CLI or a typed value from code/TOML) and validate it."""
+    t = _type_name(f)
+    md = f.metadata
+    try:
+        if t == "bool":
+            if isinstance(raw, bool):
+                val: object = raw
+            elif isinstance(raw, str) and raw.strip().lower() in _TRUE | _FALSE:
+                val = raw.strip().lower() in _TRUE
+            else:
+                raise ValueError
+        elif t == "int":
+            if isinstance(raw, bool):
+                raise ValueError
+            if isinstance(raw, int):
+                val = raw
+            elif isinstance(raw, float) and raw.is_integer():
+                val = int(raw)
+            elif isinstance(raw, str):
+                val = int(raw.strip().replace("_", ""))
+            else:
+                raise ValueError
+        elif t == "float":
+            if isinstance(raw, bool):
+                raise ValueError
+            val = float(raw.strip()) if isinstance(raw, str) else float(raw)  # type: ignore[arg-type]
+            if val != val or val in (float("inf"), float("-inf")):
+                raise ValueError
+        elif t == "str":
+            if not isinstance(raw, str) or not raw.strip():
+                raise ValueError
+            val = raw.strip()
+        elif t == "int list":
+            items = raw.split(",") if isinstance(raw, str) else list(raw)  # type: ignore[arg-type]
+            val = tuple(int(x) if not isinstance(x, str) else int(x.strip()) for x in items)
+            if not val or any(v < 1 for v in val):
+                raise ValueError
+        else:  # pragma: no cover - a field type we forgot to handle is our bug
+            raise TypeError(f"config key {key}: unhandled type {t}")
+    except (ValueError, TypeError, AttributeError):
+        raise ValueError(f"config key {key}: bad value {raw!r} (expected {_expect(t, md)})") from None
+    choices = md["choices"]
+    if choices and val not in choices:
+        raise ValueError(f"config key {key}: bad value {raw!r} (valid: {', '.join(choices)})")
+    lo, hi = md["lo"], md["hi"]
+    if lo is not None and (val < lo or (md["lo_open"] and val == lo)):  # type: ignore[operator]
+        raise ValueError(f"config key {key}: bad value {raw!r} (expected {_expect(t, md)})")
+    if hi is not None and val > hi:  # type: ignore[operator]
+        raise ValueError(f"config key {key}: bad value {raw!r} (expected {_expect(t, md)})")
+    return val
+
+
+def _expect(t: str, md: Mapping[str, Any]) -> str:
+    if md["choices"]:
+        return "one of " + ", ".join(md["choices"])
+    rng = ""
+    lo, hi = md["lo"], md["hi"]
+    if lo is not None and hi is not None:
+        rng = f" in {'(' if md['lo_open'] else '['}{lo}, {hi}]"
+    elif lo is not None:
+        rng = f" {'>' if md['lo_open'] else '>='} {lo}"
+    return {"bool": "true or false", "int list": "comma-separated positive ints, e.g. 64,64"}.get(t, f"{t}{rng}")
+
+
+def _apply(cfg: ExperimentConfig, overrides: Mapping[str, object]) -> ExperimentConfig:
+    changes: dict[str, dict[str, object]] = {}
+    for key, raw in overrides.items():
+        section, _, name = str(key).partition(".")
+        if section not in SECTIONS or name not in _FIELDS[section]:
+            raise ValueError(_unknown(str(key)))
+        changes.setdefault(section, {})[name] = _parse(str(key), _FIELDS[section][name], raw)
+    new = dataclasses.replace(cfg, **{s: dataclasses.replace(getattr(cfg, s), **kv) for s, kv in changes.items()})
+    validate(new)
+    return new
+
+
+def validate(cfg: ExperimentConfig) -> None:
+    """Cross-key checks; raises ``ValueError`` naming the keys."""
+    from samplers import available as sampler_names
+
+    names = sampler_names()
+    if cfg.sampler.name not in names:
+        raise ValueError(f"config key sampler.name: unknown sampler {cfg.sampler.name!r} (valid: {', '.join(names)})")
+    if cfg.train.epoch_steps < cfg.env.max_episode_steps:
+        raise ValueError(f"config key train.epoch_steps: {cfg.train.epoch_steps} is below env.max_episode_steps "
+                         f"{cfg.env.max_episode_steps} (every epoch must be able to end an episode)")
+    if cfg.agent.eps_end > cfg.agent.eps_start:
+        raise ValueError("config key agent.eps_end: must not exceed agent.eps_start")
+    if cfg.elastic.min_samples > cfg.elastic.bank_size or cfg.elastic.min_cluster_size > cfg.elastic.bank_size:
+        raise ValueError("config key elastic.min_cluster_size: must not exceed elastic.bank_size")
+
+
+def build(agent: str, sampler: str | None = None, overrides: Mapping[str, object] | None = None) -> ExperimentConfig:
+    """The configuration of a registered agent with optional sampler and key overrides.
+
+    ``agent`` is a registry name (``agents.available()``); ``sampler`` defaults to the
+    agent's documented default sampler (``agents.default_sampler``). ``overrides`` maps
+    dotted keys to values (strings are parsed by type). Unknown agent, key or a bad value
+    raises ``ValueError`` naming it and what is valid.
+    """
+    from agents.registry import spec
+
+    sp = spec(agent)
+    overrides = dict(overrides or {})
+    for key, given, what in (("agent.name", sp.learner, "agent"), ("sampler.name", sampler, "sampler")):
+        if key in overrides and given is not None and str(overrides[key]).strip() != given:
+            if key == "agent.name":
+                raise ValueError(f"config key agent.name: {overrides[key]!r} contradicts agent {agent!r}")
+            raise ValueError(f"config key sampler.name: {overrides[key]!r} contradicts sampler {sampler!r}")
+    base = dict(sp.overrides)
+    base["agent.name"] = sp.learner
+    base["sampler.name"] = sampler if sampler is not None else overrides.get("sampler.name", sp.default_sampler)
+    base.update({k: v for k, v in overrides.items() if k not in ("agent.name", "sampler.name")})
+    return _apply(ExperimentConfig(), base)
+
+
+def from_flat(flat: Mapping[str, object]) -> ExperimentConfig:
+    """Rebuild a config from ``flat()`` output (e.g. a saved run); unknown keys raise."""
+    return _apply(ExperimentConfig(), dict(flat))
+
+
+def config_hash(cfg: ExperimentConfig) -> str:
+    """Stable sha256 (hex) of the flat config: sorted keys, canonical JSON; seeds are not part of it."""
+    flat = {k: v for k, v in cfg.flat().items() if k != "seed"}
+    blob = json.dumps(flat, sort_keys=True, separators=(",", ":"), allow_nan=False)
+    return hashlib.sha256(blob.encode()).hexdigest()

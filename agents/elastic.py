@@ -1,0 +1,192 @@
+"""The elastic step: segments of variable length closed by HDBSCAN cluster labels.
+
+Two parts, both vectorised over the S seeds of a lockstep group:
+
+``Segmenter`` (pure, no clustering): holds each seed's open segment
+``(s_t, a_t, R_t, k)`` with ``k`` env steps so far (the paper's d+1 once the latest
+reward is in). Each env step adds ``gamma**(k) * r`` to R and then decides, given
+whether the labels of the segment's first state s_t and the current state s_{t+d+1}
+are the same cluster:
+
+- rule ``table`` (Table 3.1 as written): same -> store ``(s_t, a_t, R_t, s_{t+d+1}, k)``
+  and open a new segment at s_{t+d+1}; different -> keep accumulating;
+- rule ``section`` (section 2.4, the original Elastic Step DQN): similar states are
+  aggregated into one update, so same -> keep accumulating; different -> store.
+
+A segment is also stored when it reaches ``max_d`` steps (bootstrapped), and at episode
+end: terminated -> ``terminated=True`` (no bootstrap), truncated -> bootstrapped.
+
+``ClusterBank``: per seed, a ring of the most recent visited-state feature vectors
+(Q-vectors as computed when the state was visited, Table 3.1 step 3, or hidden
+features). HDBSCAN is refitted on the bank every ``refit_every`` env steps (it cannot
+be batched over seeds); between refits a vector takes the label of its nearest
+neighbour among the points of the last fit, for all seeds in one batched torch op.
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+from sklearn.cluster import HDBSCAN
+
+RULES = ("table", "section")
+NOISE_RULES = ("different", "same", "own-cluster")
+
+
+@dataclass(frozen=True)
+class Segments:
+    """Segments closed at one env step, rows for the seeds in ``groups`` (ready for ``group.add``)."""
+
+    groups: np.ndarray  # int64 [N] seed slot in the lockstep group
+    obs: np.ndarray  # float32 [N, obs_dim] segment start s_t
+    actions: np.ndarray  # int64 [N] a_t
+    rewards: np.ndarray  # float32 [N] R_t = sum_i gamma**i r_{t+i}
+    next_obs: np.ndarray  # float32 [N, obs_dim] s_{t+k}
+    terminated: np.ndarray  # bool [N] episode terminated inside the segment (no bootstrap)
+    steps: np.ndarray  # int32 [N] k = number of rewards in R_t (the paper's d+1)
+
+
+class Segmenter:
+    """Open elastic segments of S seeds; see the module docstring for the rules."""
+
+    def __init__(self, num_seeds: int, obs_dim: int, feat_dim: int, gamma: float, rule: str = "table",
+                 max_d: int = 16) -> None:
+        if rule not in RULES:
+            raise ValueError(f"elastic.rule: unknown rule {rule!r} (valid: {', '.join(RULES)})")
+        if max_d < 1:
+            raise ValueError("elastic.max_d must be >= 1")
+        self.gamma, self.rule, self.max_d = float(gamma), rule, int(max_d)
+        self.k = np.zeros(num_seeds, np.int32)  # 0 = no open segment
+        self.ret = np.zeros(num_seeds, np.float64)
+        self.start_obs = np.zeros((num_seeds, obs_dim), np.float32)
+        self.start_act = np.zeros(num_seeds, np.int64)
+        self.start_feat = np.zeros((num_seeds, feat_dim), np.float32)
+
+    def open(self, obs: np.ndarray, actions: np.ndarray, feats: np.ndarray) -> None:
+        """Start a segment at ``obs`` (state s_t, its action, its feature vector) for seeds with none open."""
+        idle = self.k == 0
+        if idle.all():
+            self.start_obs[:] = obs
+            self.start_act[:] = actions
+            self.start_feat[:] = feats
+        elif idle.any():
+            self.start_obs[idle] = obs[idle]
+            self.start_act[idle] = actions[idle]
+            self.start_feat[idle] = feats[idle]
+
+    def advance(self, rewards: np.ndarray, next_obs: np.ndarray, terminated: np.ndarray, truncated: np.ndarray,
+                same: np.ndarray) -> Segments | None:
+        """Add this step's rewards ``[S]`` and close segments by the rule.
+
+        ``same[s]``: labels of the segment's first state and of ``next_obs[s]`` (the
+        current state s_{t+d+1}) are the same cluster; ignored where the episode ended.
+        ``next_obs`` must be the true final observation where an episode ended.
+        Returns the closed segments (None if none closed).
+        """
+        self.ret += np.power(self.gamma, self.k) * rewards
+        self.k += 1
+        ended = terminated | truncated
+        close = same if self.rule == "table" else ~same
+        close = close | ended | (self.k >= self.max_d)
+        if not close.any():
+            return None
+        idx = np.flatnonzero(close)
+        out = Segments(
+            groups=idx.astype(np.int64),
+            obs=self.start_obs[idx].copy(),
+            actions=self.start_act[idx].copy(),
+            rewards=self.ret[idx].astype(np.float32),
+            next_obs=np.ascontiguousarray(next_obs[idx], dtype=np.float32),
+            terminated=terminated[idx].astype(bool),
+            steps=self.k[idx].astype(np.int32),
+        )
+        self.k[idx] = 0
+        self.ret[idx] = 0.0
+        return out
+
+
+def same_cluster(la: np.ndarray | torch.Tensor, lb: np.ndarray | torch.Tensor, noise: str,
+                 na: np.ndarray | torch.Tensor | None = None,
+                 nb: np.ndarray | torch.Tensor | None = None) -> np.ndarray:
+    """Whether label pairs ``la[s], lb[s]`` count as the same cluster under the noise rule.
+
+    ``na``/``nb`` are the indices of the bank points the labels came from (needed by
+    ``own-cluster``, where a noise point is a cluster of its own: two noise labels match
+    only if they come from the same bank point; -1 = no point).
+    """
+    la, lb = np.asarray(la), np.asarray(lb)
+    eq = la == lb
+    noise_a, noise_b = la < 0, lb < 0
+    if noise == "same":
+        return eq
+    if noise == "different":
+        return eq & ~noise_a
+    if noise == "own-cluster":
+        if na is None or nb is None:
+            raise ValueError("own-cluster noise rule needs the bank indices of the labels")
+        na, nb = np.asarray(na), np.asarray(nb)
+        return np.where(noise_a | noise_b, noise_a & noise_b & (na == nb) & (na >= 0), eq)
+    raise ValueError(f"elastic.noise: unknown rule {noise!r} (valid: {', '.join(NOISE_RULES)})")
+
+
+class ClusterBank:
+    """Per-seed memory banks of feature vectors, HDBSCAN refits and nearest-neighbour labels."""
+
+    def __init__(self, num_seeds: int, feat_dim: int, bank_size: int = 256, min_cluster_size: int = 5,
+                 min_samples: int = 0, refit_every: int = 10) -> None:
+        self.S, self.D, self.size = num_seeds, feat_dim, int(bank_size)
+        self.min_cluster_size = int(min_cluster_size)
+        self.min_samples = int(min_samples) or None
+        self.refit_every = int(refit_every)
+        self.bank = torch.zeros(num_seeds, self.size, feat_dim)
+        self.count = 0
+        self.pos = 0
+        self.steps = 0
+        # The last fit: its points and labels (empty before the first fit -> everything is noise).
+        self.fit_points = torch.zeros(num_seeds, 0, feat_dim)
+        self.fit_labels = torch.zeros(num_seeds, 0, dtype=torch.int64)
+        self.fits = 0
+        self.noise_share = 1.0  # share of noise labels in the last fit, averaged over seeds
+
+    def push(self, feats: torch.Tensor) -> None:
+        """Store this step's feature vector ``[S, D]`` of each seed; refit every ``refit_every`` pushes."""
+        self.bank[:, self.pos] = feats
+        self.pos = (self.pos + 1) % self.size
+        self.count = min(self.count + 1, self.size)
+        self.steps += 1
+        if self.steps % self.refit_every == 0 and self.count > self.min_cluster_size:
+            self.refit()
+
+    def refit(self) -> None:
+        """Fit HDBSCAN on each seed's bank (one fit per seed; sklearn is single-seed)."""
+        pts = self.bank[:, : self.count].clone()
+        labels = np.empty((self.S, self.count), np.int64)
+        data = pts.numpy().astype(np.float64)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # duplicate points are expected (revisited states)
+            for s in range(self.S):
+                model = HDBSCAN(min_cluster_size=self.min_cluster_size, min_samples=self.min_samples,
+                                copy=False)
+                labels[s] = model.fit_predict(data[s])
+        self.fit_points = pts
+        self.fit_labels = torch.from_numpy(labels)
+        self.noise_share = float((labels < 0).mean())
+        self.fits += 1
+
+    def labels(self, queries: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+        """Cluster labels ``[S, Q]`` of ``queries [S, Q, D]`` and the bank index each came from.
+
+        Label of the nearest point of the last fit (exact for points that were in it);
+        (-1, -1) before the first fit.
+        """
+        s, q = queries.shape[0], queries.shape[1]
+        if self.fit_points.shape[1] == 0:
+            neg = np.full((s, q), -1, np.int64)
+            return neg, neg.copy()
+        d2 = (queries.unsqueeze(2) - self.fit_points.unsqueeze(1)).square_().sum(dim=3)
+        nearest = d2.argmin(dim=2)
+        lab = self.fit_labels.gather(1, nearest)
+        return lab.numpy(), nearest.numpy()

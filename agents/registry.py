@@ -1,0 +1,114 @@
+"""The agent registry: a dict of ``AgentSpec`` filled by ``register`` and the ``perdpp.agents`` entry points.
+
+An agent is a learner (``dqn``, ``nstep``, ``elastic``: the training code in
+``agents.train``) plus a default sampler and optional key overrides. ``pded`` is such a
+named combination: the ``elastic`` learner with the ``per_dpp`` sampler, so ``pded`` and
+``elastic`` + ``per_dpp`` build the same config (same hash). Every agent runs with every
+sampler. Third-party packages add combinations through the entry-point group
+``perdpp.agents``; each entry point loads an ``AgentSpec``.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from importlib.metadata import entry_points
+from typing import TYPE_CHECKING, Callable
+
+if TYPE_CHECKING:
+    from agents.config import ExperimentConfig
+    from agents.result import RunResult
+
+LEARNERS = ("dqn", "nstep", "elastic")
+
+
+@dataclass(frozen=True)
+class AgentSpec:
+    """A registered agent: a built-in learner, its default sampler, and fixed key overrides."""
+
+    name: str
+    learner: str
+    default_sampler: str
+    description: str
+    overrides: Mapping[str, object] = field(default_factory=dict)
+
+
+_REGISTRY: dict[str, AgentSpec] = {}
+_ENTRY_POINTS_LOADED = False
+
+
+def register(spec: AgentSpec) -> AgentSpec:
+    """Add an agent; re-registering a name with a different spec is an error."""
+    if spec.learner not in LEARNERS:
+        raise ValueError(f"agent {spec.name!r}: unknown learner {spec.learner!r} (valid: {', '.join(LEARNERS)})")
+    old = _REGISTRY.get(spec.name)
+    if old is not None and old != spec:
+        raise ValueError(f"agent {spec.name!r} is already registered")
+    _REGISTRY[spec.name] = spec
+    return spec
+
+
+register(AgentSpec("dqn", "dqn", "uniform", "DQN (one-step target), the paper's baseline"))
+register(AgentSpec("nstep", "nstep", "uniform", "DQN with a fixed n-step return (agent.n_step), Eq. 3.1"))
+register(AgentSpec("elastic", "elastic", "uniform", "Elastic Step DQN: HDBSCAN-segmented multi-step returns"))
+register(AgentSpec("pded", "elastic", "per_dpp", "PER-DPP-Elastic DQN = elastic + the per_dpp sampler"))
+
+
+def _load_entry_points() -> None:
+    global _ENTRY_POINTS_LOADED
+    if _ENTRY_POINTS_LOADED:
+        return
+    _ENTRY_POINTS_LOADED = True
+    for ep in entry_points(group="perdpp.agents"):
+        obj = ep.load()
+        spec = obj() if callable(obj) and not isinstance(obj, AgentSpec) else obj
+        if not isinstance(spec, AgentSpec):
+            raise TypeError(f"entry point perdpp.agents:{ep.name} did not give an agents.AgentSpec")
+        register(spec)
+
+
+def available() -> list[str]:
+    """Registered agent names, sorted."""
+    _load_entry_points()
+    return sorted(_REGISTRY)
+
+
+def spec(name: str) -> AgentSpec:
+    """The spec of a registered agent; ``ValueError`` listing valid names otherwise."""
+    _load_entry_points()
+    try:
+        return _REGISTRY[name]
+    except (KeyError, TypeError):
+        raise ValueError(f"unknown agent {name!r} (valid: {', '.join(available())})") from None
+
+
+def default_sampler(name: str) -> str:
+    """The documented default sampler of an agent (``dqn``/``nstep``/``elastic``: uniform; ``pded``: per_dpp)."""
+    return spec(name).default_sampler
+
+
+@dataclass(frozen=True)
+class Agent:
+    """A configured agent, ready to train a lockstep group of seeds."""
+
+    name: str
+    config: ExperimentConfig
+
+    def train(self, seeds: Sequence[int], progress: Callable[[int, int], None] | None = None) -> list[RunResult]:
+        """Train ``seeds`` in lockstep; see ``agents.train``."""
+        from agents.train import train
+
+        return train(self.config, seeds, progress=progress)
+
+
+def make(name: str, sampler: str | None = None, overrides: Mapping[str, object] | None = None,
+         **keys: object) -> Agent:
+    """A configured ``Agent``: ``make("pded", overrides={"agent.lr": 3e-4})``.
+
+    Keyword arguments are keys with ``__`` for the dot (``agent__lr=3e-4``) for convenience.
+    """
+    from agents.config import build
+
+    merged = dict(overrides or {})
+    merged.update({k.replace("__", "."): v for k, v in keys.items()})
+    return Agent(name, build(name, sampler, merged))

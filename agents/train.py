@@ -1,0 +1,322 @@
+"""The training loop for one lockstep group of seeds (the paper's protocol).
+
+S seeds of one configuration train together: one ``envs.MazeVectorEnv`` with S envs
+(env s belongs to seed s), one batched network computation (``agents.learner``), one
+grouped sampler with a buffer and generator per seed. Every random stream of seed s
+(network init, exploration draws, sampler, env) is derived from s alone
+(``agents.seeds``), so a group is S separate runs computed together.
+
+Protocol: ``train.epochs`` epochs of ``train.epoch_steps`` env steps per seed. An
+episode belongs to the epoch in which it ends; a truncated episode is a failure. Per
+epoch (``RunResult.curve``): ``success_rate`` (completed episodes that reached the goal,
+exploration included), ``mean_return`` (paper reward units), ``episodes``, ``mean_steps``
+(mean length of the transitions stored this epoch: 1 for dqn, n for nstep, the elastic
+segment length d+1), ``stored``, ``epsilon`` (at the epoch's end), ``loss`` (mean),
+``wall_s``, ``clustering_s``, and the end-of-epoch greedy rollout from the start
+(``greedy_success``, ``greedy_length``, ``greedy_turns``).
+"""
+
+from __future__ import annotations
+
+import inspect
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import torch
+from gymnasium.vector import AutoresetMode
+
+import envs
+import samplers
+from agents.collect import Elastic, NStep, OneStep
+from agents.config import ExperimentConfig, config_hash
+from agents.learner import Learner
+from agents.metrics import convergence_epoch, final_success
+from agents.result import RunResult
+from agents.seeds import STREAM_ENV, STREAM_EXPLORE, STREAM_SAMPLER, stream_rng, stream_seed
+
+N_ACTIONS = 8
+_DRAW_BLOCK = 1024  # exploration draws are made per seed in blocks of this many steps
+
+@dataclass
+class Networks:
+    """The trained online networks of a group: stacked parameters ``[S, ...]`` per layer."""
+
+    seeds: list[int]
+    hidden: list[int]
+    params: list[torch.Tensor]
+
+    def of_seed(self, seed: int) -> list[torch.Tensor]:
+        """The parameters of one seed, still with a leading axis of 1 (``qnet.forward`` works on them)."""
+        i = self.seeds.index(seed)
+        return [p[i : i + 1].clone() for p in self.params]
+
+
+@dataclass
+class TrainedGroup:
+    results: list[RunResult]
+    networks: Networks
+
+
+class Exploration:
+    """Linear epsilon decay and per-seed epsilon-greedy draws, made ahead in blocks."""
+
+    def __init__(self, seeds: Sequence[int], eps_start: float, eps_end: float, decay_steps: int) -> None:
+        self.rngs = [stream_rng(s, STREAM_EXPLORE) for s in seeds]
+        self.eps_start, self.eps_end, self.decay = eps_start, eps_end, decay_steps
+        self.coins = np.empty((len(seeds), _DRAW_BLOCK))
+        self.random_actions = np.empty((len(seeds), _DRAW_BLOCK), np.int64)
+
+    def epsilon(self, step: int) -> float:
+        frac = min(1.0, step / self.decay)
+        return self.eps_start + frac * (self.eps_end - self.eps_start)
+
+    def choose(self, step: int, greedy: np.ndarray) -> np.ndarray:
+        """Actions ``[S]``: each seed's random action with probability epsilon, else its greedy one."""
+        j = step % _DRAW_BLOCK
+        if j == 0:
+            for s, rng in enumerate(self.rngs):
+                self.coins[s] = rng.random(_DRAW_BLOCK)
+                self.random_actions[s] = rng.integers(0, N_ACTIONS, _DRAW_BLOCK)
+        explore = self.coins[:, j] < self.epsilon(step)
+        return np.where(explore, self.random_actions[:, j], greedy)
+
+
+def make_buffer(cfg: ExperimentConfig, seeds: Sequence[int], obs_dim: int) -> Any:
+    """The grouped sampler of a lockstep group: one buffer and generator per seed.
+
+    Only the ``sampler.*`` keys the rule declares (``samplers.param_defaults``) are passed.
+    """
+    sc = cfg.sampler
+    accepted = samplers.param_defaults(sc.name)
+    params: dict[str, object] = {k: getattr(sc, k) for k in accepted if hasattr(sc, k) and k not in ("name", "capacity")}
+    if "bandwidth" in params and not params["bandwidth"]:
+        params["bandwidth"] = accepted["bandwidth"]  # 0 in the config = the rule's median heuristic
+    return samplers.make_group(sc.name, len(seeds), sc.capacity, (obs_dim,),
+                               seeds=[stream_seed(s, STREAM_SAMPLER) for s in seeds], **params)
+
+
+def make_collector(cfg: ExperimentConfig, num_seeds: int, obs_dim: int) -> OneStep | NStep | Elastic:
+    a = cfg.agent
+    if a.name == "dqn":
+        return OneStep(num_seeds)
+    if a.name == "nstep":
+        return NStep(num_seeds, a.n_step, a.gamma)
+    feat_dim = N_ACTIONS if cfg.elastic.features == "q" else a.hidden[-1]
+    return Elastic(num_seeds, obs_dim, feat_dim, a.gamma, cfg.elastic)
+
+
+def greedy_rollouts(learner: Learner, env: envs.MazeVectorEnv) -> list[dict[str, Any]]:
+    """One greedy episode per seed from the map's start: success, moves, turns, path, actions."""
+    s = env.num_envs
+    obs, info = env.reset()
+    paths = [[[int(r), int(c)]] for r, c in info["position"]]
+    acts: list[list[int]] = [[] for _ in range(s)]
+    done = np.zeros(s, bool)
+    success = np.zeros(s, bool)
+    for _ in range(env.max_episode_steps):
+        q, _ = learner.q_values(torch.from_numpy(obs).unsqueeze(1))
+        a = q[:, 0].argmax(dim=1).numpy()
+        obs, _, term, trunc, info = env.step(a)
+        for i in np.flatnonzero(~done):
+            paths[i].append([int(info["position"][i, 0]), int(info["position"][i, 1])])
+            acts[i].append(int(a[i]))
+        success |= ~done & info["success"]
+        done |= term | trunc
+        if done.all():
+            break
+    return [{"success": bool(success[i]), "length": len(acts[i]), "turns": envs.count_turns(acts[i]),
+             "path": paths[i]} for i in range(s)]
+
+
+def train(cfg: ExperimentConfig, seeds: Sequence[int], progress: Callable[[int, int], None] | None = None,
+          *, threads: int | None = 1) -> list[RunResult]:
+    """Train ``seeds`` of ``cfg`` in one lockstep group; one ``RunResult`` per seed, in order.
+
+    ``progress(done, total)`` is called with env steps per seed, about 100 times per run.
+    ``threads``: torch intra-op threads for the run (None leaves torch's setting).
+    """
+    return train_group(cfg, seeds, progress, threads=threads).results
+
+
+def train_group(cfg: ExperimentConfig, seeds: Sequence[int], progress: Callable[[int, int], None] | None = None,
+                *, threads: int | None = 1) -> TrainedGroup:
+    """``train`` that also returns the trained networks (for ``agents.save_run``)."""
+    seeds = [int(s) for s in seeds]
+    if not seeds or len(set(seeds)) != len(seeds):
+        raise ValueError(f"seeds must be a non-empty list of distinct ints, got {seeds!r}")
+    if threads is not None:
+        torch.set_num_threads(threads)
+    a, tc = cfg.agent, cfg.train
+    num = len(seeds)
+    maze = envs.load_map(cfg.env.map)
+    oracle = envs.solve(maze)
+    env = envs.MazeVectorEnv(num, map=maze, max_episode_steps=cfg.env.max_episode_steps,
+                             random_start=cfg.env.random_start, autoreset_mode=AutoresetMode.SAME_STEP)
+    eval_env = envs.MazeVectorEnv(num, map=maze, max_episode_steps=cfg.env.max_episode_steps,
+                                  autoreset_mode=AutoresetMode.DISABLED)
+    obs_dim = int(env.single_observation_space.shape[0])
+    learner = Learner(a, seeds, obs_dim, N_ACTIONS)
+    buffer = make_buffer(cfg, seeds, obs_dim)
+    collector = make_collector(cfg, num, obs_dim)
+    explore = Exploration(seeds, a.eps_start, a.eps_end, a.eps_decay_steps)
+    hidden_features = cfg.elastic.features == "hidden"
+    max_len = max(cfg.elastic.max_d if a.name == "elastic" else 1, a.n_step if a.name == "nstep" else 1)
+
+    timing = {"env_s": 0.0, "learner_s": 0.0, "sampler_s": 0.0, "clustering_s": 0.0, "other_s": 0.0}
+    td_time = [0.0]
+
+    def td_fn(candidates: Any) -> np.ndarray:
+        # The sampler asks for fresh TD errors of its K candidates (per_dpp, Table 3.1 step 8).
+        t = time.perf_counter()
+        out = learner.td_errors(candidates)
+        td_time[0] += time.perf_counter() - t
+        return out
+
+    sample_takes_td = "td_fn" in inspect.signature(buffer.sample).parameters
+
+    # Per-seed accumulators of the running epoch.
+    ep_return = np.zeros(num)
+    ep_count = np.zeros(num, np.int64)
+    ep_success = np.zeros(num, np.int64)
+    ep_return_sum = np.zeros(num)
+    epoch_hist = np.zeros((num, max_len), np.int64)
+    total_hist = np.zeros((num, max_len), np.int64)
+    loss_sum, loss_n = torch.zeros(num), 0
+    curves: list[list[dict[str, Any]]] = [[] for _ in seeds]
+    best: list[dict[str, Any] | None] = [None] * num
+    last_greedy: list[dict[str, Any]] = []
+
+    total_steps = tc.epochs * tc.epoch_steps
+    report_every = max(1, total_steps // 100)
+    t_start = epoch_start = time.perf_counter()
+    clustering_mark = 0.0
+
+    obs, _ = env.reset(seed=[stream_seed(s, STREAM_ENV) % (2**32) for s in seeds])
+    t = time.perf_counter()
+    q, h = learner.q_values(torch.from_numpy(obs).unsqueeze(1))
+    timing["learner_s"] += time.perf_counter() - t
+
+    for step in range(total_steps):
+        # -- act: epsilon-greedy on the online Q-values computed for this state ---------
+        t0 = time.perf_counter()
+        actions = explore.choose(step, q[:, 0].argmax(dim=1).numpy())
+        next_obs, reward, terminated, truncated, info = env.step(actions)
+        done = terminated | truncated
+        real_next = next_obs
+        if done.any():  # SAME_STEP autoreset: next_obs holds the new episode's start
+            real_next = next_obs.copy()
+            real_next[done] = info["final_obs"][done]
+        t1 = time.perf_counter()
+
+        # -- Q of the state reached: acts at the next step, labels s_{t+d+1} (elastic) ---
+        next_q, next_h = learner.q_values(torch.from_numpy(next_obs).unsqueeze(1))
+        t2 = time.perf_counter()
+
+        # -- store: one-step transitions, n-step windows or elastic segments -------------
+        feat, next_feat = (h[:, 0], next_h[:, 0]) if hidden_features else (q[:, 0], next_q[:, 0])
+        rows = collector.step(obs, actions, reward * a.reward_scale, real_next, terminated, truncated, feat,
+                              next_feat)
+        t3 = time.perf_counter()
+        if rows is not None:
+            buffer.add(rows.groups, rows.obs, rows.actions, rows.rewards, rows.next_obs, rows.terminated,
+                       rows.steps)
+            np.add.at(epoch_hist, (rows.groups, rows.steps - 1), 1)
+        t4 = time.perf_counter()
+
+        # -- learn: one update per train_freq env steps, TD errors back to the sampler ---
+        learn_s = sampler_s = 0.0
+        if step >= a.learning_starts and step % a.train_freq == 0 and int(np.min(buffer.sizes())) >= a.batch_size:
+            td_time[0] = 0.0
+            ta = time.perf_counter()
+            batch = buffer.sample(a.batch_size, td_fn=td_fn) if sample_takes_td else buffer.sample(a.batch_size)
+            tb = time.perf_counter()
+            td = learner.update(batch)
+            tc_ = time.perf_counter()
+            buffer.update_priorities(batch, td)
+            td_ = time.perf_counter()
+            loss_sum += learner.last_loss
+            loss_n += 1
+            learn_s = (tc_ - tb) + td_time[0]
+            sampler_s = (tb - ta) - td_time[0] + (td_ - tc_)
+
+        # -- record episodes (an episode belongs to the epoch in which it ends) ----------
+        ep_return += reward
+        if done.any():
+            succ = info["final_info"]["success"] & done
+            ep_count += done
+            ep_success += succ
+            ep_return_sum += np.where(done, ep_return, 0.0)
+            ep_return[done] = 0.0
+        obs, q, h = next_obs, next_q, next_h
+        timing["env_s"] += t1 - t0
+        timing["learner_s"] += (t2 - t1) + learn_s
+        timing["sampler_s"] += (t4 - t3) + sampler_s
+
+        if (step + 1) % tc.epoch_steps == 0:
+            greedy = greedy_rollouts(learner, eval_env)
+            now = time.perf_counter()
+            clustering_now = collector.clustering_s
+            for i in range(num):
+                hist_i = epoch_hist[i]
+                stored = int(hist_i.sum())
+                curves[i].append({
+                    "epoch": len(curves[i]) + 1,
+                    "env_steps": step + 1,
+                    "episodes": int(ep_count[i]),
+                    "success_rate": float(ep_success[i] / ep_count[i]) if ep_count[i] else 0.0,
+                    "mean_return": float(ep_return_sum[i] / ep_count[i]) if ep_count[i] else 0.0,
+                    "mean_steps": float((hist_i * np.arange(1, max_len + 1)).sum() / stored) if stored else 0.0,
+                    "stored": stored,
+                    "epsilon": explore.epsilon(step),
+                    "loss": float(loss_sum[i] / loss_n) if loss_n else 0.0,
+                    "wall_s": now - epoch_start,
+                    "clustering_s": clustering_now - clustering_mark,
+                    "greedy_success": greedy[i]["success"],
+                    "greedy_length": greedy[i]["length"] if greedy[i]["success"] else None,
+                    "greedy_turns": greedy[i]["turns"] if greedy[i]["success"] else None,
+                })
+                g = greedy[i]
+                if g["success"]:
+                    b = best[i]
+                    if b is None or (g["length"], g["turns"]) < (b["length"], b["turns"]):
+                        best[i] = {**g, "epoch": len(curves[i])}
+            last_greedy = greedy
+            total_hist += epoch_hist
+            epoch_hist[:] = 0
+            ep_count[:] = 0
+            ep_success[:] = 0
+            ep_return_sum[:] = 0.0
+            loss_sum.zero_()
+            loss_n = 0
+            clustering_mark = clustering_now
+            epoch_start = time.perf_counter()
+        if progress is not None and ((step + 1) % report_every == 0 or step + 1 == total_steps):
+            progress(step + 1, total_steps)
+
+    wall = time.perf_counter() - t_start
+    timing["clustering_s"] = collector.clustering_s
+    # Everything else: segmenter bookkeeping, episode records, greedy rollouts.
+    timing["other_s"] = max(0.0, wall - sum(v for k, v in timing.items() if k != "other_s"))
+    flat = cfg.flat()
+    chash = config_hash(cfg)
+    results = []
+    for i, seed in enumerate(seeds):
+        rates = [e["success_rate"] for e in curves[i]]
+        fin = final_success(rates, tc.final_window)
+        g, b = last_greedy[i], best[i]
+        results.append(RunResult(
+            agent=cfg.label, sampler=cfg.sampler.name, map=cfg.env.map, map_digest=maze.digest(), seed=seed,
+            config=flat, config_hash=chash, final_success=fin, convergence_epoch=convergence_epoch(rates, fin),
+            greedy_success=g["success"], path_length=g["length"] if g["success"] else None,
+            turns=g["turns"] if g["success"] else None,
+            best_path_length=b["length"] if b else None, best_turns=b["turns"] if b else None,
+            best_epoch=b["epoch"] if b else None,
+            optimal_length=int(oracle.length), optimal_turns=int(oracle.turns),
+            env_steps=total_steps, updates=learner.updates, wall_s=wall, steps_per_s=total_steps / wall,
+            final_path=g["path"], best_path=b["path"] if b else None,
+            timing=dict(timing), d_hist=[int(x) for x in total_hist[i]], curve=curves[i], group_seeds=list(seeds),
+        ))
+    return TrainedGroup(results, Networks(list(seeds), list(a.hidden), [p.clone() for p in learner.params]))
