@@ -1,0 +1,176 @@
+"""Running a study: create or resume it, recover lost trials, start the workers, sum up.
+
+``run_tune(spec)`` is what ``perdpp tune`` calls. Running the same command again
+resumes: the study is loaded (its objective must match, see ``TuneSpec.signature``),
+trials lost to dead workers are retried, and the workers run until the study holds
+``spec.trials`` finished trials. ``best_params`` reads a study's best parameters for
+``perdpp bench --params best:NAME``.
+"""
+
+from __future__ import annotations
+
+import os
+import pickle
+import subprocess
+import sys
+from dataclasses import dataclass, field
+
+import optuna
+from optuna.trial import TrialState
+
+from bench.tune.objective import Objective
+from bench.tune.recovery import Recovery, recover
+from bench.tune.spec import TuneSpec, signature_mismatch
+from bench.tune.storage import DEFAULT_STORAGE, kind, open_storage
+from bench.tune.trainer import Trainer, load_trainer
+from bench.tune.worker import finished, make_pruner, make_sampler, run_worker
+
+ATTR = "perdpp"  # study user attribute holding the objective's signature
+
+
+@dataclass
+class TuneResult:
+    """The state of a study after a ``run_tune``."""
+
+    study: str
+    complete: int
+    pruned: int
+    failed: int
+    running: int
+    best_value: float | None
+    best_params: dict[str, object]
+    recovery: Recovery
+    worker_exits: list[int] = field(default_factory=list)
+
+    @property
+    def finished(self) -> int:
+        """Complete plus pruned: what ``--trials`` counts."""
+        return self.complete + self.pruned
+
+
+def check_config(spec: TuneSpec, trainer: Trainer) -> None:
+    """Fail early (``ValueError``, one line) on a configuration no trial could train.
+
+    Every map is checked with each parameter at the middle of its range; a value that is
+    only invalid at some point of a range (say, a sampler rejecting alpha = 0) still
+    surfaces, as a failed trial, when it is drawn.
+    """
+    objective = Objective(trainer=trainer, agent=spec.agent, maps=spec.maps, seeds=spec.seeds,
+                          space=spec.space, epochs=spec.epochs, fixed=spec.fixed_dict)
+    for map_name in spec.maps:
+        trainer.check(spec.agent, objective.overrides(spec.space.midpoint(), map_name))
+
+
+def open_study(spec: TuneSpec) -> optuna.Study:
+    """Create the study, or load it and check it tunes the same objective."""
+    storage = open_storage(spec.storage, spec.workers)
+    study = optuna.create_study(storage=storage, study_name=spec.study, direction="maximize",
+                                load_if_exists=True, sampler=make_sampler(spec, 0), pruner=make_pruner(spec))
+    current = spec.signature()
+    stored = study.user_attrs.get(ATTR)
+    if stored is None:
+        study.set_user_attr(ATTR, current)
+    else:
+        diff = signature_mismatch(stored, current)
+        if diff is not None:
+            raise ValueError(f"study {spec.study!r} tunes another objective: {diff}; "
+                             f"rerun with the study's options or pick another --study")
+    return study
+
+
+def _spawn(spec: TuneSpec) -> list[int]:
+    """Start ``spec.workers`` worker processes (``bench.tune.child``) and wait; returns their exit codes.
+
+    Fresh interpreters rather than fork: forking after torch or a storage connection is
+    open is unsafe, and multiprocessing's spawn would re-run the CLI's ``__main__``.
+    """
+    threads = max(1, (os.cpu_count() or 1) // spec.workers)
+    env = dict(os.environ)
+    # One BLAS/OpenMP pool per worker, sized so the workers share the cores.
+    env.setdefault("OMP_NUM_THREADS", str(threads))
+    env.setdefault("MKL_NUM_THREADS", str(threads))
+    procs = []
+    for i in range(spec.workers):
+        proc = subprocess.Popen([sys.executable, "-m", "bench.tune.child"], stdin=subprocess.PIPE, env=env)
+        assert proc.stdin is not None
+        proc.stdin.write(pickle.dumps((spec, i, os.getpid())))
+        proc.stdin.close()
+        procs.append(proc)
+    try:
+        return [p.wait() for p in procs]
+    except KeyboardInterrupt:
+        # The terminal's SIGINT reached the workers too; Optuna marks their trials FAIL
+        # and a rerun retries them. Wait so that no worker outlives the command.
+        for p in procs:
+            p.wait()
+        raise
+
+
+def run_tune(spec: TuneSpec, trainer: Trainer | None = None) -> TuneResult:
+    """Create or resume the study and run it to ``spec.trials`` finished trials.
+
+    ``trainer`` (in-process runs only, ``spec.workers == 1``) overrides ``spec.trainer``;
+    spawned workers always import ``spec.trainer``. ``ValueError`` on a bad configuration,
+    storage or a study that tunes another objective.
+    """
+    if spec.trials < 1:
+        raise ValueError(f"--trials: must be at least 1, got {spec.trials}")
+    if spec.workers < 1:
+        raise ValueError(f"--workers: must be at least 1, got {spec.workers}")
+    trainer = trainer if trainer is not None else load_trainer(spec.trainer)
+    check_config(spec, trainer)
+    optuna.logging.set_verbosity(optuna.logging.WARNING)
+    study = open_study(spec)
+    recovery = recover(study, spec.storage)
+    exits: list[int] = []
+    if finished(study) < spec.trials:
+        if spec.workers == 1:
+            run_worker(spec, 0, trainer)
+        else:
+            exits = _spawn(spec)
+    return summarise(study, recovery, exits)
+
+
+def summarise(study: optuna.Study, recovery: Recovery, exits: list[int]) -> TuneResult:
+    """Counts by state and the best trial."""
+    trials = study.get_trials(deepcopy=False)
+
+    def count(state: TrialState) -> int:
+        return sum(t.state == state for t in trials)
+
+    complete = [t for t in trials if t.state == TrialState.COMPLETE]
+    best = max(complete, key=lambda t: t.value) if complete else None  # type: ignore[arg-type, return-value]
+    return TuneResult(study=study.study_name, complete=len(complete), pruned=count(TrialState.PRUNED),
+                      failed=count(TrialState.FAIL), running=count(TrialState.RUNNING),
+                      best_value=None if best is None else best.value,
+                      best_params={} if best is None else dict(best.params), recovery=recovery,
+                      worker_exits=exits)
+
+
+def best_params(study_name: str, storage: str | None = None) -> dict[str, object]:
+    """The best complete trial's parameters as ``{dotted config key: value}``.
+
+    ``storage`` is the journal path or RDB URL the study was tuned in (default
+    ``results/tune.log``). Only searched keys are returned; lay them over a config as
+    ``--set`` overrides. ``ValueError`` (one line) if the study does not exist or has no
+    complete trial.
+    """
+    study = load_existing(study_name, storage)
+    complete = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+    if not complete:
+        raise ValueError(f"study {study_name!r} has no complete trial yet")
+    best = max(complete, key=lambda t: t.value)  # type: ignore[arg-type, return-value]
+    return dict(best.params)
+
+
+def load_existing(study_name: str, storage: str | None = None) -> optuna.Study:
+    """Load a study that must already exist (``ValueError`` listing the storage's studies otherwise)."""
+    target = storage or DEFAULT_STORAGE
+    if kind(target) == "journal" and not os.path.exists(target):
+        raise ValueError(f"no tuning storage at {target} (run perdpp tune first, or pass --storage)")
+    st = open_storage(target)
+    names = [s.study_name for s in optuna.get_all_study_summaries(st, include_best_trial=False)]
+    if study_name not in names:
+        listed = ", ".join(sorted(names)) or "none"
+        raise ValueError(f"no study {study_name!r} in {target} (studies there: {listed})")
+    return optuna.load_study(study_name=study_name, storage=st)
