@@ -1,0 +1,117 @@
+"""``perdpp bench``: run a benchmark grid into the results store (resumable).
+
+The grid comes from flags (``--agents/--samplers`` crossed, or ``--runs``
+pairs, with ``--maps`` and ``--seeds``), a TOML experiment file
+(``--config``), or a shipped preset (``--preset``); flags given with a file or
+preset override its fields and ``--set`` adds config overrides. Every cell's
+configuration is validated before the store is touched.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from bench.errors import UserError
+from bench.executors import EXECUTORS
+from bench.grid import Experiment, GridError, GridSpec, expand, load_file, load_preset, merge_flags, preset_names
+from bench.store import DEFAULT_LEASE_S, DEFAULT_STORE, StoreError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "bench",
+        help="run a benchmark grid (agents x samplers x maps x seeds) into the results store",
+        description=__doc__.splitlines()[0],
+    )
+    src = p.add_argument_group("what to run")
+    src.add_argument("--preset", metavar="NAME", help=f"a shipped preset: {', '.join(preset_names())}")
+    src.add_argument("--config", metavar="FILE", help="a TOML experiment file (fields as in bench/presets/*.toml)")
+    src.add_argument("--agents", metavar="A,B", help="agents to cross with --samplers (e.g. dqn,elastic,pded)")
+    src.add_argument("--samplers", metavar="S,T", help="samplers to cross with --agents (default: each agent's own)")
+    src.add_argument("--runs", metavar="A:S,B", help="explicit agent[:sampler] pairs, e.g. dqn:uniform,elastic:uniform,pded")
+    src.add_argument("--maps", metavar="M,N", help="maps: map1..map3, <family>@<seed>, <family>@a-b, or files")
+    src.add_argument("--seeds", metavar="SEEDS", help="seeds, e.g. 0-9 or 0,3,5 (default 0, or the preset's)")
+    src.add_argument("--set", dest="sets", metavar="KEY=VALUE", action="append", default=[],
+                     help="config override for every cell (repeatable; perdpp config --list shows the keys)")
+    src.add_argument("--experiment", metavar="NAME", help="experiment name in the store (default: the preset's or "
+                     "file's name, 'adhoc' for flags)")
+    src.add_argument("--group-size", type=int, metavar="N", help="at most N seeds per lockstep group (default: all)")
+    run = p.add_argument_group("how to run")
+    run.add_argument("--store", default=DEFAULT_STORE, metavar="FILE", help=f"results store (default {DEFAULT_STORE})")
+    run.add_argument("--executor", default="local", choices=EXECUTORS, help="local worker processes or a Ray cluster")
+    run.add_argument("--workers", type=int, default=1, metavar="N", help="local worker processes (default 1)")
+    run.add_argument("--address", metavar="ADDR", help="Ray cluster address (default: start a local Ray)")
+    run.add_argument("--fresh", action="store_true", help="ignore earlier results of these cells and rerun them")
+    run.add_argument("--dry-run", action="store_true", help="print one line per cell and run nothing")
+    run.add_argument("--lease-s", type=float, default=DEFAULT_LEASE_S, metavar="S",
+                     help=f"claim lease in seconds, renewed by the worker (default {DEFAULT_LEASE_S:g})")
+    run.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=handle)
+
+
+def spec_from_args(args: argparse.Namespace) -> GridSpec:
+    """The grid spec the arguments describe (preset/file first, flags on top)."""
+    if args.preset and args.config:
+        raise UserError("give --preset or --config, not both")
+    try:
+        if args.preset:
+            base = load_preset(args.preset)
+        elif args.config:
+            base = load_file(args.config)
+        else:
+            base = GridSpec()
+        spec = merge_flags(base, name=args.experiment, runs=args.runs, agents=args.agents, samplers=args.samplers,
+                           maps=args.maps, seeds=args.seeds, sets=args.sets)
+    except GridError as exc:
+        raise UserError(str(exc)) from None
+    if args.runs and (args.agents or args.samplers):
+        raise UserError("give either --runs or --agents/--samplers, not both")
+    if args.group_size is not None:
+        if args.group_size < 0:
+            raise UserError("--group-size must be >= 0")
+        spec.group_size = args.group_size
+    return spec
+
+
+def experiment_from_args(args: argparse.Namespace) -> Experiment:
+    """Expand and validate the grid; every mistake is a one-line ``UserError``."""
+    try:
+        return expand(spec_from_args(args))
+    except GridError as exc:
+        raise UserError(str(exc)) from None
+
+
+def handle(args: argparse.Namespace) -> int:
+    if args.workers < 1:
+        raise UserError("--workers must be >= 1")
+    if args.lease_s <= 0:
+        raise UserError("--lease-s must be > 0")
+    if args.address and args.executor != "ray":
+        raise UserError("--address needs --executor ray")
+    exp = experiment_from_args(args)
+    if args.dry_run:
+        for c in exp.cells:
+            print(c.line())
+        groups = exp.groups()
+        print(f"{len(exp.cells)} cells in {len(groups)} lockstep groups (experiment {exp.name}); nothing run",
+              file=sys.stderr)
+        return 0
+    if args.executor == "ray":
+        try:
+            import ray  # noqa: F401
+        except ImportError:
+            raise UserError("--executor ray needs Ray: pip install 'perdpp-bench[ray]'") from None
+    from bench.executors.experiment import run_experiment
+
+    try:
+        out = run_experiment(exp, args.store, executor=args.executor, workers=args.workers, fresh=args.fresh,
+                             address=args.address, lease_s=args.lease_s, progress=not args.quiet)
+    except StoreError as exc:
+        raise UserError(str(exc)) from None
+    skipped = out.done_before
+    print(f"perdpp bench: {out.experiment}: {out.done_after}/{out.total} cells done "
+          f"({out.committed} run now, {skipped} already done) in {args.store}", file=sys.stderr)
+    for f in out.failures:
+        print(f"perdpp bench: failed: {f}", file=sys.stderr)
+    return 0 if out.ok else 1

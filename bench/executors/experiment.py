@@ -1,0 +1,96 @@
+"""Running an expanded experiment against a store: register, resume, execute.
+
+This is what ``perdpp bench`` does once the grid is valid: record the
+experiment and its cells, optionally supersede earlier results (``--fresh``),
+turn the groups that still have unfinished cells into tasks, and hand them to
+an executor. Finished cells are skipped, so rerunning a command resumes it.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Any
+
+from bench import executors
+from bench.executors.provenance import collect
+from bench.executors.runner import DEFAULT_RUNNER, GroupTask, Runner
+from bench.grid import Experiment
+from bench.progress import ProgressBar
+from bench.store import DEFAULT_LEASE_S, CellRecord, Provenance, Store
+
+
+@dataclass
+class BenchOutcome:
+    """What a bench run did, for the command's summary line and for tests."""
+
+    experiment: str
+    total: int
+    done_before: int
+    done_after: int
+    committed: int
+    failures: list[str] = field(default_factory=list)
+
+    @property
+    def ok(self) -> bool:
+        return not self.failures and self.done_after == self.total
+
+
+def register(store: Store, exp: Experiment) -> None:
+    """Record ``exp`` and its cells in the store (existing cells keep their state)."""
+    records = [CellRecord(c.key, c.config_hash, c.seed, c.agent, c.sampler, c.map, c.config, c.label, c.variant)
+               for c in exp.cells]
+    spec = exp.spec
+    store.register_experiment(spec.name, records, source=spec.source, description=spec.description,
+                              protocol=spec.protocol, spec=spec.to_dict())
+
+
+def tasks_for(exp: Experiment, states: dict[str, str]) -> list[GroupTask]:
+    """One task per group that still has unfinished cells (only those cells)."""
+    tasks = []
+    for g in exp.groups():
+        todo = [c for c in g.cells if states.get(c.key) != "done"]
+        if not todo:
+            continue
+        first = g.first
+        tasks.append(GroupTask(g.config_hash, first.config, first.agent, first.sampler,
+                               [c.seed for c in todo], [c.key for c in todo], list(first.eval_maps)))
+    return tasks
+
+
+def run_experiment(
+    exp: Experiment,
+    store_path: str,
+    *,
+    executor: str = "local",
+    workers: int = 1,
+    runner: Runner | str = DEFAULT_RUNNER,
+    fresh: bool = False,
+    address: str | None = None,
+    lease_s: float = DEFAULT_LEASE_S,
+    progress: bool = False,
+    provenance: Provenance | None = None,
+    ray_init: dict[str, Any] | None = None,
+) -> BenchOutcome:
+    """Run every unfinished cell of ``exp`` into the store at ``store_path``."""
+    keys = [c.key for c in exp.cells]
+    store = Store(store_path)
+    try:
+        register(store, exp)
+        if fresh:
+            store.reset_cells(keys)
+        states = store.cell_states(keys)
+    finally:
+        store.close()
+    done_before = sum(1 for s in states.values() if s == "done")
+    tasks = tasks_for(exp, states)
+    report = executors.WorkerReport()
+    if tasks:
+        bar = ProgressBar(len(keys), done_before, enabled=progress)
+        report = executors.run(executor, store_path, tasks, provenance=provenance or collect(), runner=runner,
+                               workers=workers, address=address, lease_s=lease_s, bar=bar, ray_init=ray_init)
+    store = Store(store_path)
+    try:
+        done_after = sum(1 for s in store.cell_states(keys).values() if s == "done")
+    finally:
+        store.close()
+    return BenchOutcome(exp.name, len(keys), done_before, done_after, done_after - done_before, report.failures)

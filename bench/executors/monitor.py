@@ -1,0 +1,49 @@
+"""Polls the store for a run's progress, for the progress bar of any executor."""
+
+from __future__ import annotations
+
+import threading
+from collections.abc import Sequence
+
+from bench.progress import ProgressBar
+from bench.store import Store
+
+
+def counts(store: Store, keys: Sequence[str]) -> tuple[int, int]:
+    """(done, running) among ``keys``."""
+    states = store.cell_states(keys)
+    done = sum(1 for s in states.values() if s == "done")
+    running = sum(1 for s in states.values() if s == "running")
+    return done, running
+
+
+class Monitor:
+    """A thread that redraws ``bar`` from the store every ``period`` seconds."""
+
+    def __init__(self, store_path: str, keys: Sequence[str], bar: ProgressBar, period: float = 1.0) -> None:
+        self._path, self._keys, self._bar, self._period = store_path, list(keys), bar, period
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="perdpp-progress", daemon=True)
+
+    def __enter__(self) -> Monitor:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+        self._draw()
+        self._bar.close()
+
+    def _draw(self) -> None:
+        store = Store(self._path)
+        try:
+            self._bar.update(*counts(store, self._keys))
+        finally:
+            store.close()
+
+    def _run(self) -> None:
+        while True:
+            self._draw()
+            if self._stop.wait(self._period):
+                return

@@ -1,0 +1,192 @@
+"""The worker loop: claim a group's free cells, train them in lockstep, commit each.
+
+Every local worker (in the bench process or a child process) runs
+:func:`work` over the same list of groups; atomic claims in the store decide
+who runs what, so workers of two bench processes share a store safely. While a
+group trains, a heartbeat thread renews its leases; if the worker dies the
+leases lapse and any other worker takes the cells over.
+
+A worker process is started as ``python -m bench.executors.worker TASKFILE``
+with a JSON task file (see :func:`main`).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import sys
+import threading
+import time
+import traceback
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from bench.executors.runner import GroupTask, Runner, resolve
+from bench.store import DEFAULT_LEASE_S, Provenance, Store, new_owner
+
+#: Test hook: after committing this many cells, SIGKILL the whole process group,
+#: as ``kill -9`` of the bench would. Makes the resume test deterministic.
+DIE_AFTER_ENV = "PERDPP_TEST_DIE_AFTER_CELLS"
+
+
+@dataclass
+class WorkerReport:
+    """What one worker did."""
+
+    committed: int = 0
+    skipped: int = 0
+    failures: list[str] = field(default_factory=list)
+
+
+class Heartbeat:
+    """Renews a set of leases every ``lease_s / 3`` seconds on its own connection."""
+
+    def __init__(self, store_path: str, owner: str, keys: Sequence[str], lease_s: float) -> None:
+        self._path, self._owner, self._lease = store_path, owner, lease_s
+        self._keys = list(keys)
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, name="perdpp-heartbeat", daemon=True)
+
+    def __enter__(self) -> Heartbeat:
+        self._thread.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self._stop.set()
+        self._thread.join()
+
+    def _run(self) -> None:
+        store = Store(self._path)
+        try:
+            while not self._stop.wait(self._lease / 3.0):
+                store.renew(self._owner, self._keys, self._lease)
+        finally:
+            store.close()
+
+
+def _die_after() -> int:
+    raw = os.environ.get(DIE_AFTER_ENV, "")
+    return int(raw) if raw.strip().isdigit() else 0
+
+
+def _die() -> None:
+    """Simulate ``kill -9`` of the bench: no cleanup, no lease release."""
+    sys.stderr.flush()
+    try:
+        os.killpg(os.getpgrp(), signal.SIGKILL)
+    finally:
+        os.kill(os.getpid(), signal.SIGKILL)
+
+
+def work(
+    store_path: str,
+    owner: str,
+    tasks: Sequence[GroupTask],
+    runner: Runner | str,
+    provenance: Provenance,
+    *,
+    lease_s: float = DEFAULT_LEASE_S,
+    poll_s: float = 1.0,
+    on_commit: Callable[[str], None] | None = None,
+) -> WorkerReport:
+    """Run every task's cells that nobody else has done, until all are done.
+
+    Cells held by another live worker are waited for (and taken over if that
+    worker's lease lapses), so when this returns without failures every cell
+    of ``tasks`` is in the store. A runner exception releases the group's
+    claims, is recorded, and the group is not retried by this worker.
+    """
+    run = resolve(runner)
+    report = WorkerReport()
+    die_after = _die_after()
+    store = Store(store_path)
+    given_up: set[str] = set()
+    try:
+        while True:
+            states = store.cell_states(k for t in tasks for k in t.cell_keys)
+            open_tasks = [t for t in tasks if t.config_hash + repr(t.seeds) not in given_up
+                          and any(states.get(k) != "done" for k in t.cell_keys)]
+            if not open_tasks:
+                return report
+            progressed = False
+            for task in open_tasks:
+                got = set(store.claim(owner, task.cell_keys, lease_s))
+                if not got:
+                    continue
+                progressed = True
+                sub = GroupTask(
+                    task.config_hash, task.config, task.agent, task.sampler,
+                    [s for s, k in zip(task.seeds, task.cell_keys) if k in got],
+                    [k for k in task.cell_keys if k in got], task.eval_maps,
+                )
+                try:
+                    with Heartbeat(store_path, owner, sub.cell_keys, lease_s):
+                        results = run(sub)
+                    if len(results) != len(sub.seeds):
+                        raise RuntimeError(f"runner returned {len(results)} results for {len(sub.seeds)} seeds")
+                except Exception:
+                    err = traceback.format_exc()
+                    store.release(owner, sub.cell_keys, error=err[-4000:])
+                    given_up.add(task.config_hash + repr(task.seeds))
+                    report.failures.append(f"{sub.agent}+{sub.sampler} {sub.config.get('env.map')} "
+                                           f"seeds {sub.seeds}: {err.strip().splitlines()[-1]}")
+                    print(err, file=sys.stderr)
+                    continue
+                for key, result in zip(sub.cell_keys, results):
+                    if store.commit_result(owner, key, result, provenance, group_seeds=sub.seeds):
+                        report.committed += 1
+                        if on_commit is not None:
+                            on_commit(key)
+                        if die_after and report.committed >= die_after:
+                            _die()
+                    else:
+                        report.skipped += 1
+            if not progressed:
+                # Everything left is held by live workers elsewhere: wait for them.
+                time.sleep(poll_s)
+    finally:
+        store.close()
+
+
+def _limit_threads(threads: int) -> None:
+    """Pin torch's intra-op threads so N workers do not oversubscribe the cores."""
+    if threads <= 0:
+        return
+    try:
+        import torch
+    except ImportError:
+        return
+    torch.set_num_threads(threads)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of a worker process: ``python -m bench.executors.worker TASKFILE``.
+
+    The task file is JSON with ``store``, ``owner``, ``runner``, ``lease_s``,
+    ``threads``, ``provenance`` and ``tasks`` (a list of GroupTask dicts).
+    Exit code 0 when every cell was done, 1 when some group failed.
+    """
+    args = list(sys.argv[1:] if argv is None else argv)
+    if len(args) != 1:
+        print("usage: python -m bench.executors.worker TASKFILE", file=sys.stderr)
+        return 2
+    spec: dict[str, Any] = json.loads(Path(args[0]).read_text())
+    _limit_threads(int(spec.get("threads", 0)))
+    report = work(
+        spec["store"],
+        spec.get("owner") or new_owner(),
+        [GroupTask.from_dict(t) for t in spec["tasks"]],
+        spec["runner"],
+        Provenance(**spec["provenance"]),
+        lease_s=float(spec["lease_s"]),
+    )
+    for f in report.failures:
+        print(f"perdpp worker: failed: {f}", file=sys.stderr)
+    return 1 if report.failures else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

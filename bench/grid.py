@@ -1,0 +1,416 @@
+"""Benchmark grids: from flags, a TOML experiment file or a preset to a list of cells.
+
+A *cell* is one seed of one configuration; its key is ``<config hash>:<seed>``
+(the hash excludes the seed, so all seeds of a configuration share it). Cells
+with the same hash form a *group* that a worker trains in lockstep
+(``agents.train(cfg, seeds)``) and commits seed by seed.
+
+An experiment spec (TOML file, preset, or flags) has these fields::
+
+    name = "paper"                      # experiment name in the store
+    description = "one paragraph"
+    protocol = "what the run measures"  # shown in the leaderboard header
+    runs = ["dqn:uniform", "pded"]      # explicit agent[:sampler] pairs, or:
+    agents = ["dqn", "elastic"]         #   agents x samplers (default: each
+    samplers = ["uniform", "per"]       #   agent's default sampler)
+    maps = ["map1", "sparse16@0-4"]     # <family>@a-b expands to members a..b
+    seeds = "0-9"                       # as agents.seeds.parse_seeds reads it
+    eval_maps = ["sparse16@10000-10004"]  # held-out maps for greedy evaluation
+    group_size = 0                      # max seeds per lockstep group (0: all)
+    [set]                               # config overrides for every cell
+    "train.epochs" = 100
+    [sweep]                             # crossed with everything else
+    "elastic.rule" = ["table", "section"]
+
+Nested TOML tables under ``set``/``sweep`` flatten to dotted keys, so
+``[set.train] epochs = 5`` equals ``"train.epochs" = 5``.
+"""
+
+from __future__ import annotations
+
+import itertools
+import re
+import tomllib
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import asdict, dataclass, field, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+SPEC_FIELDS = (
+    "name", "description", "protocol", "runs", "agents", "samplers", "maps", "seeds",
+    "eval_maps", "group_size", "set", "sweep",
+)
+_MAP_RANGE = re.compile(r"^(?P<family>[A-Za-z][\w-]*)@(?P<lo>\d+)-(?P<hi>\d+)$")
+
+
+class GridError(ValueError):
+    """A mistake in a grid spec (unknown name, bad value, bad TOML); one line."""
+
+
+@dataclass
+class GridSpec:
+    """What to cross; every field may come from TOML, a preset or a flag."""
+
+    name: str = "adhoc"
+    description: str = ""
+    protocol: str = ""
+    runs: list[str] = field(default_factory=list)
+    agents: list[str] = field(default_factory=list)
+    samplers: list[str] = field(default_factory=list)
+    maps: list[str] = field(default_factory=lambda: ["map1"])
+    seeds: str = "0"
+    eval_maps: list[str] = field(default_factory=list)
+    group_size: int = 0
+    set: dict[str, Any] = field(default_factory=dict)
+    sweep: dict[str, list[Any]] = field(default_factory=dict)
+    source: str = "flags"
+
+    def to_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One seed of one configuration."""
+
+    experiment: str
+    agent: str
+    sampler: str
+    map: str
+    seed: int
+    variant: str
+    label: str
+    config: dict[str, Any]
+    config_hash: str
+    eval_maps: tuple[str, ...] = ()
+
+    @property
+    def key(self) -> str:
+        """The store's cell key: config hash and seed."""
+        return f"{self.config_hash}:{self.seed}"
+
+    def line(self) -> str:
+        """One line for ``--dry-run``."""
+        var = f" [{self.variant}]" if self.variant else ""
+        return (f"{self.experiment}  {self.label:<18} {self.map:<14} seed={self.seed:<4} "
+                f"{self.config_hash[:12]}{var}")
+
+
+@dataclass(frozen=True)
+class Group:
+    """The cells of one configuration, trained together in lockstep."""
+
+    config_hash: str
+    cells: tuple[Cell, ...]
+
+    @property
+    def seeds(self) -> list[int]:
+        return [c.seed for c in self.cells]
+
+    @property
+    def first(self) -> Cell:
+        return self.cells[0]
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """An expanded, validated grid."""
+
+    spec: GridSpec
+    cells: tuple[Cell, ...]
+
+    @property
+    def name(self) -> str:
+        return self.spec.name
+
+    def groups(self) -> list[Group]:
+        """Cells grouped by config hash, in grid order, split to ``group_size``."""
+        by_hash: dict[str, list[Cell]] = {}
+        for c in self.cells:
+            by_hash.setdefault(c.config_hash, []).append(c)
+        size = self.spec.group_size
+        out = []
+        for h, cells in by_hash.items():
+            step = size if size > 0 else len(cells)
+            for i in range(0, len(cells), step):
+                out.append(Group(h, tuple(cells[i : i + step])))
+        return out
+
+
+# -- reading specs -------------------------------------------------------------
+
+
+def preset_names() -> list[str]:
+    """The shipped presets (``bench/presets/*.toml``)."""
+    return sorted(p.name[: -len(".toml")] for p in _preset_dir().iterdir() if p.name.endswith(".toml"))
+
+
+def _preset_dir() -> Any:
+    """The presets folder (package data of ``bench``, so it ships in wheels)."""
+    return resources.files("bench") / "presets"
+
+
+def load_preset(name: str) -> GridSpec:
+    """The spec of a shipped preset; unknown names list the valid ones."""
+    names = preset_names()
+    if name not in names:
+        raise GridError(f"unknown preset {name!r} (valid: {', '.join(names)})")
+    res = _preset_dir() / f"{name}.toml"
+    return parse_toml(res.read_text(encoding="utf-8"), f"preset {name}", default_name=name)
+
+
+def load_file(path: str | Path) -> GridSpec:
+    """The spec in a TOML experiment file; errors name the file (and line)."""
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise GridError(f"{p}: cannot read experiment file ({exc.strerror})") from None
+    return parse_toml(text, str(p), default_name=p.stem)
+
+
+def parse_toml(text: str, origin: str, *, default_name: str = "adhoc") -> GridSpec:
+    """Parse an experiment spec from TOML text; ``origin`` names it in errors."""
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        # The decoder's message ends with "(at line L, column C)".
+        raise GridError(f"{origin}: invalid TOML: {exc}") from None
+    return spec_from_mapping(data, origin, default_name=default_name)
+
+
+def spec_from_mapping(data: Mapping[str, Any], origin: str, *, default_name: str = "adhoc") -> GridSpec:
+    """Build a spec from a decoded mapping, checking every field's type."""
+    unknown = sorted(set(data) - set(SPEC_FIELDS))
+    if unknown:
+        raise GridError(f"{origin}: unknown field {unknown[0]!r} (valid: {', '.join(SPEC_FIELDS)})")
+    spec = GridSpec(name=default_name, source=origin)
+    for key in ("name", "description", "protocol"):
+        if key in data:
+            setattr(spec, key, _want_str(data[key], origin, key))
+    for key in ("runs", "agents", "samplers", "maps", "eval_maps"):
+        if key in data:
+            setattr(spec, key, _want_str_list(data[key], origin, key))
+    if "seeds" in data:
+        seeds = data["seeds"]
+        if isinstance(seeds, list) and all(isinstance(s, int) and not isinstance(s, bool) for s in seeds):
+            seeds = ",".join(str(s) for s in seeds)
+        spec.seeds = _want_str(seeds, origin, "seeds")
+    if "group_size" in data:
+        gs = data["group_size"]
+        if not isinstance(gs, int) or isinstance(gs, bool) or gs < 0:
+            raise GridError(f"{origin}: group_size must be an integer >= 0, got {gs!r}")
+        spec.group_size = gs
+    if "set" in data:
+        spec.set = _flatten(_want_table(data["set"], origin, "set"))
+    if "sweep" in data:
+        sweep = _flatten(_want_table(data["sweep"], origin, "sweep"))
+        for k, v in sweep.items():
+            if not isinstance(v, list) or not v:
+                raise GridError(f"{origin}: sweep.{k} must be a non-empty list of values")
+        spec.sweep = sweep
+    return spec
+
+
+def _want_str(v: Any, origin: str, key: str) -> str:
+    if not isinstance(v, str):
+        raise GridError(f"{origin}: {key} must be a string, got {v!r}")
+    return v
+
+
+def _want_str_list(v: Any, origin: str, key: str) -> list[str]:
+    if isinstance(v, str):
+        v = split_list(v)
+    if not isinstance(v, list) or not all(isinstance(x, str) and x.strip() for x in v):
+        raise GridError(f"{origin}: {key} must be a list of names, got {v!r}")
+    return [x.strip() for x in v]
+
+
+def _want_table(v: Any, origin: str, key: str) -> dict[str, Any]:
+    if not isinstance(v, dict):
+        raise GridError(f"{origin}: {key} must be a table of dotted keys")
+    return v
+
+
+def _flatten(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for k, v in table.items():
+        key = f"{prefix}{k}"
+        if isinstance(v, dict):
+            out.update(_flatten(v, key + "."))
+        else:
+            out[key] = v
+    return out
+
+
+def split_list(text: str) -> list[str]:
+    """A comma-separated command-line list, blanks dropped."""
+    return [p.strip() for p in text.split(",") if p.strip()]
+
+
+def parse_set(items: Iterable[str]) -> dict[str, str]:
+    """``--set key=value`` items into a dict (values stay strings: the config parses them)."""
+    out: dict[str, str] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise GridError(f"--set {item!r}: expected key=value, e.g. --set train.epochs=5")
+        out[key.strip()] = value.strip()
+    return out
+
+
+# -- expansion -----------------------------------------------------------------
+
+
+def expand_maps(specs: Sequence[str]) -> list[str]:
+    """Map specs with ``<family>@a-b`` ranges expanded to members; order kept."""
+    out: list[str] = []
+    for s in specs:
+        m = _MAP_RANGE.match(s)
+        if m:
+            lo, hi = int(m["lo"]), int(m["hi"])
+            if hi < lo:
+                raise GridError(f"map {s!r}: range end is below its start")
+            out.extend(f"{m['family']}@{i}" for i in range(lo, hi + 1))
+        else:
+            out.append(s)
+    return list(dict.fromkeys(out))
+
+
+def _check_maps(maps: Sequence[str], what: str) -> dict[str, str]:
+    """Load every map once (catches unknown names early); returns name -> digest."""
+    import envs
+
+    digests: dict[str, str] = {}
+    for m in maps:
+        try:
+            digests[m] = envs.load_map(m).digest()
+        except (ValueError, OSError) as exc:
+            msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            raise GridError(f"{what} {m!r}: {msg}") from None
+    return digests
+
+
+def _pairs(spec: GridSpec) -> list[tuple[str, str | None]]:
+    """(agent, sampler or None for the default) in grid order."""
+    import agents
+
+    valid_agents = agents.available()
+    from samplers import available as sampler_names
+
+    valid_samplers = sampler_names()
+    if spec.runs and (spec.agents or spec.samplers):
+        raise GridError("give either runs (agent:sampler pairs) or agents/samplers, not both")
+    pairs: list[tuple[str, str | None]] = []
+    if spec.runs:
+        for r in spec.runs:
+            agent, _, sampler = r.partition(":")
+            pairs.append((agent.strip(), sampler.strip() or None))
+    else:
+        agent_list = spec.agents or ["dqn"]
+        sampler_list: list[str | None] = list(spec.samplers) or [None]
+        pairs = [(a, s) for a in agent_list for s in sampler_list]
+    for a, s in pairs:
+        if a not in valid_agents:
+            raise GridError(f"unknown agent {a!r} (valid: {', '.join(valid_agents)})")
+        if s is not None and s not in valid_samplers:
+            raise GridError(f"unknown sampler {s!r} (valid: {', '.join(valid_samplers)})")
+    return pairs
+
+
+def _variants(sweep: Mapping[str, list[Any]]) -> list[tuple[str, dict[str, Any]]]:
+    """The cross product of sweep values as (name, overrides)."""
+    if not sweep:
+        return [("", {})]
+    keys = list(sweep)
+    out = []
+    for values in itertools.product(*(sweep[k] for k in keys)):
+        ov = dict(zip(keys, values))
+        out.append((",".join(f"{k}={_fmt(v)}" for k, v in ov.items()), ov))
+    return out
+
+
+def _fmt(v: Any) -> str:
+    if isinstance(v, bool):
+        return str(v).lower()
+    return str(v)
+
+
+def expand(spec: GridSpec) -> Experiment:
+    """Validate a spec and cross it into cells; raises :class:`GridError`.
+
+    Every cell's configuration is built (and so validated by the agents'
+    config) here, before anything touches a store. A configuration reached
+    twice (``pded`` and ``elastic:per_dpp``, or a sweep value equal to the
+    default) becomes one cell, listed under its first label.
+    """
+    from agents import config as agent_config
+    from agents.seeds import parse_seeds
+
+    if not spec.name or not re.match(r"^[\w.@+-]+$", spec.name):
+        raise GridError(f"experiment name {spec.name!r}: use letters, digits and . _ - + @")
+    try:
+        seeds = parse_seeds(spec.seeds)
+    except ValueError as exc:
+        raise GridError(str(exc)) from None
+    pairs = _pairs(spec)
+    maps = expand_maps(spec.maps)
+    if not maps:
+        raise GridError("no maps given")
+    _check_maps(maps, "map")
+    eval_maps = tuple(expand_maps(spec.eval_maps))
+    _check_maps(eval_maps, "eval map")
+    variants = _variants(spec.sweep)
+    cells: list[Cell] = []
+    seen: set[str] = set()
+    for (agent, sampler), mp, (vname, vset) in itertools.product(pairs, maps, variants):
+        overrides = {**spec.set, **vset, "env.map": mp}
+        try:
+            cfg = agent_config.build(agent, sampler, overrides)
+        except ValueError as exc:
+            raise GridError(str(exc).splitlines()[0]) from None
+        h = agent_config.config_hash(cfg)
+        flat = cfg.flat()
+        label = cfg.label if cfg.label == "pded" else f"{cfg.label}+{flat['sampler.name']}"
+        for seed in seeds:
+            cell = Cell(spec.name, agent, str(flat["sampler.name"]), mp, seed, vname, label, flat, h, eval_maps)
+            if cell.key in seen:
+                continue
+            seen.add(cell.key)
+            cells.append(cell)
+    return Experiment(spec, tuple(cells))
+
+
+def merge_flags(
+    base: GridSpec,
+    *,
+    name: str | None = None,
+    runs: str | None = None,
+    agents: str | None = None,
+    samplers: str | None = None,
+    maps: str | None = None,
+    seeds: str | None = None,
+    sets: Sequence[str] = (),
+) -> GridSpec:
+    """Command-line flags on top of a preset/file spec (flags win; --set adds)."""
+    spec = replace(base, set=dict(base.set), sweep=dict(base.sweep))
+    if name is not None:
+        spec.name = name
+    if runs is not None:
+        spec.runs, spec.agents, spec.samplers = split_list(runs), [], []
+    if agents is not None or samplers is not None:
+        if agents is None and spec.runs:
+            # --samplers on a spec of pairs: cross those pairs' agents instead.
+            spec.agents = list(dict.fromkeys(r.partition(":")[0].strip() for r in spec.runs))
+        spec.runs = []
+        if agents is not None:
+            spec.agents = split_list(agents)
+        if samplers is not None:
+            spec.samplers = split_list(samplers)
+    if maps is not None:
+        spec.maps = split_list(maps)
+    if seeds is not None:
+        spec.seeds = seeds
+    spec.set.update(parse_set(sets))
+    return spec

@@ -1,0 +1,72 @@
+"""A progress line on stderr: cells done, running and left, with an ETA.
+
+On a terminal the line is redrawn in place; otherwise (CI logs, pipes) a line
+is printed whenever the done count changes, so logs stay short.
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from typing import TextIO
+
+
+def _fmt_s(seconds: float) -> str:
+    seconds = int(max(0.0, seconds))
+    h, rem = divmod(seconds, 3600)
+    m, s = divmod(rem, 60)
+    return f"{h}h{m:02d}m" if h else f"{m}m{s:02d}s"
+
+
+class ProgressBar:
+    """Cells done / running / left for one bench run.
+
+    The ETA extrapolates the rate at which cells finished *in this run* (cells
+    already done when it started are excluded, so a resume does not look
+    instant), spread over the ``running`` cells that finish in parallel.
+    """
+
+    def __init__(self, total: int, done: int = 0, *, stream: TextIO | None = None, enabled: bool = True,
+                 width: int = 24) -> None:
+        self.total, self.width = total, width
+        self.stream = stream if stream is not None else sys.stderr
+        self.enabled = enabled
+        self._start = time.monotonic()
+        self._done0 = done
+        self._last: tuple[int, int] | None = None
+        self._tty = bool(getattr(self.stream, "isatty", lambda: False)())
+
+    def line(self, done: int, running: int, now: float | None = None) -> str:
+        """The text of the progress line (also used by tests)."""
+        now = time.monotonic() if now is None else now
+        left = max(0, self.total - done - running)
+        frac = done / self.total if self.total else 1.0
+        filled = int(round(frac * self.width))
+        bar = "#" * filled + "-" * (self.width - filled)
+        finished_here = done - self._done0
+        elapsed = now - self._start
+        if finished_here > 0 and done < self.total:
+            eta = f"ETA {_fmt_s(elapsed / finished_here * (self.total - done))}"
+        elif done >= self.total:
+            eta = f"took {_fmt_s(elapsed)}"
+        else:
+            eta = "ETA --"
+        return f"[{bar}] {done}/{self.total} done, {running} running, {left} left, {eta}"
+
+    def update(self, done: int, running: int) -> None:
+        """Show the current counts (no-op when disabled or unchanged)."""
+        if not self.enabled:
+            return
+        key = (done, running)
+        if self._tty:
+            self.stream.write("\r" + self.line(done, running) + "\033[K")
+            self.stream.flush()
+        elif key != self._last and (self._last is None or done != self._last[0]):
+            self.stream.write(self.line(done, running) + "\n")
+            self.stream.flush()
+        self._last = key
+
+    def close(self) -> None:
+        if self.enabled and self._tty:
+            self.stream.write("\n")
+            self.stream.flush()
