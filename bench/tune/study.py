@@ -26,6 +26,7 @@ from bench.tune.trainer import Trainer, load_trainer
 from bench.tune.worker import finished, make_pruner, make_sampler, run_worker
 
 ATTR = "perdpp"  # study user attribute holding the objective's signature
+RUN_ATTR = "perdpp_run"  # the latest run's pruner, sampler seed, workers and trial target
 
 
 @dataclass
@@ -106,29 +107,56 @@ def _spawn(spec: TuneSpec) -> list[int]:
         raise
 
 
-def run_tune(spec: TuneSpec, trainer: Trainer | None = None) -> TuneResult:
-    """Create or resume the study and run it to ``spec.trials`` finished trials.
+@dataclass
+class Prepared:
+    """A study opened and checked, with lost trials already re-queued."""
 
-    ``trainer`` (in-process runs only, ``spec.workers == 1``) overrides ``spec.trainer``;
-    spawned workers always import ``spec.trainer``. ``ValueError`` on a bad configuration,
-    storage or a study that tunes another objective.
+    study: optuna.Study
+    recovery: Recovery
+    trainer: Trainer
+
+
+def prepare(spec: TuneSpec, trainer: Trainer | None = None) -> Prepared:
+    """Everything that can fail because of the user, before any trial runs.
+
+    ``ValueError`` (one line) on bad counts, a configuration no trial could train, a
+    storage that cannot be opened, or a study that tunes another objective. Then the
+    study is created or loaded and ``bench.tune.recovery.recover`` retries lost trials.
     """
     if spec.trials < 1:
         raise ValueError(f"--trials: must be at least 1, got {spec.trials}")
     if spec.workers < 1:
         raise ValueError(f"--workers: must be at least 1, got {spec.workers}")
+    if spec.epochs < 1:
+        raise ValueError(f"--epochs: must be at least 1, got {spec.epochs}")
     trainer = trainer if trainer is not None else load_trainer(spec.trainer)
     check_config(spec, trainer)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = open_study(spec)
-    recovery = recover(study, spec.storage)
+    study.set_user_attr(RUN_ATTR, {"pruner": spec.pruner, "sampler_seed": spec.sampler_seed,
+                                   "workers": spec.workers, "trials": spec.trials})
+    return Prepared(study, recover(study, spec.storage), trainer)
+
+
+def execute(spec: TuneSpec, prepared: Prepared) -> TuneResult:
+    """Run workers until the study holds ``spec.trials`` finished trials (one in-process worker
+    when ``spec.workers == 1``, else that many processes)."""
     exits: list[int] = []
-    if finished(study) < spec.trials:
+    if finished(prepared.study) < spec.trials:
         if spec.workers == 1:
-            run_worker(spec, 0, trainer)
+            run_worker(spec, 0, prepared.trainer)
         else:
             exits = _spawn(spec)
-    return summarise(study, recovery, exits)
+    return summarise(prepared.study, prepared.recovery, exits)
+
+
+def run_tune(spec: TuneSpec, trainer: Trainer | None = None) -> TuneResult:
+    """Create or resume the study and run it to ``spec.trials`` finished trials.
+
+    ``trainer`` (in-process runs only, ``spec.workers == 1``) overrides ``spec.trainer``;
+    spawned workers always import ``spec.trainer``.
+    """
+    return execute(spec, prepare(spec, trainer))
 
 
 def summarise(study: optuna.Study, recovery: Recovery, exits: list[int]) -> TuneResult:

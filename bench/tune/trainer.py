@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import importlib
 import inspect
+import os
+import sys
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Protocol, runtime_checkable
@@ -76,9 +78,11 @@ class AgentsTrainer:
         return {k.key: k.type for k in KEYS}
 
     def check(self, agent: str, overrides: Mapping[str, object]) -> None:
+        import envs
         from agents.config import build
 
-        build(agent, None, dict(overrides))
+        cfg = build(agent, None, dict(overrides))
+        envs.load_map(cfg.env.map)  # the config only knows it is a string; training would fail late
 
     def epochs(self, agent: str, overrides: Mapping[str, object]) -> int:
         from agents.config import build
@@ -119,7 +123,15 @@ def load_trainer(ref: str) -> Trainer:
     try:
         module = importlib.import_module(module_name)
     except ImportError as exc:
-        raise ValueError(f"--trainer: cannot import {module_name!r} ({exc})") from None
+        # The console script's sys.path lacks the current folder (``python -m`` has it):
+        # look there too, so a trainer beside the experiment is found either way.
+        if os.getcwd() in sys.path:
+            raise ValueError(f"--trainer: cannot import {module_name!r} ({exc})") from None
+        sys.path.append(os.getcwd())
+        try:
+            module = importlib.import_module(module_name)
+        except ImportError as exc2:
+            raise ValueError(f"--trainer: cannot import {module_name!r} ({exc2})") from None
     obj = getattr(module, attr, None)
     if obj is None:
         raise ValueError(f"--trainer: {module_name!r} has no attribute {attr!r}")
