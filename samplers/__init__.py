@@ -21,6 +21,10 @@ from samplers.registry import ENTRY_POINT_GROUP, available, get, make, make_grou
 # Built-in rules register themselves on import.
 from samplers import uniform as _uniform  # noqa: E402,F401
 from samplers import per as _per  # noqa: E402,F401
+from samplers import dpp as _dpp  # noqa: E402,F401
+from samplers import per_dpp as _per_dpp  # noqa: E402,F401
+from samplers.features import transition_features
+from samplers.greedy_map import greedy_map, greedy_map_stats, median_bandwidth
 
 __all__ = [
     "Batch",
@@ -30,6 +34,10 @@ __all__ = [
     "ReplayBuffer",
     "Sampler",
     "available",
+    "greedy_map",
+    "greedy_map_stats",
+    "median_bandwidth",
+    "transition_features",
     "get",
     "make",
     "make_group",

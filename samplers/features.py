@@ -1,0 +1,126 @@
+"""Transition features for the DPP kernel.
+
+A transition ``(s, a, r, s')`` becomes the column ``[s, s', r, onehot(a)]``
+(length ``2 D + 1 + A``, ``A`` = number of distinct actions among the
+candidates). Every feature is then standardised with the candidate batch's
+own mean and standard deviation, so that one kernel bandwidth (the median
+heuristic) fits every environment without tuning and no raw scale (rewards
+of +-500 next to grid offsets of a few cells) swamps the others. A feature
+that is constant over the batch (std = 0) carries no diversity information
+and is set to 0 rather than divided by zero. The one-hot columns are
+standardised like the rest, so two transitions that differ only in a rare
+action end up further apart than two that differ in a common one: rarity
+counts as diversity. Output is transposed, ``[F, K]``, the layout
+:func:`samplers.greedy_map.greedy_map_t` reads.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from samplers.storage import ACTION
+
+
+@njit(cache=True)
+def _action_codes(actions):
+    """Map actions int64 [K] to dense codes ``0..A-1``; returns ``(codes, A)``."""
+    k = actions.shape[0]
+    lo = actions[0]
+    hi = actions[0]
+    for j in range(k):
+        lo = min(lo, actions[j])
+        hi = max(hi, actions[j])
+    codes = np.empty(k, dtype=np.int64)
+    if hi - lo < k:
+        for j in range(k):
+            codes[j] = actions[j] - lo
+        return codes, hi - lo + 1
+    values = np.unique(actions)
+    for j in range(k):
+        codes[j] = np.searchsorted(values, actions[j])
+    return codes, values.shape[0]
+
+
+@njit(cache=True)
+def standardise_rows(xt):
+    """In place: each row of ``xt`` [F, K] to zero mean, unit std (std 0 -> row of zeros). O(F K)."""
+    f, k = xt.shape
+    for r in range(f):
+        mean = 0.0
+        for j in range(k):
+            mean += xt[r, j]
+        mean /= k
+        var = 0.0
+        for j in range(k):
+            dv = xt[r, j] - mean
+            var += dv * dv
+        std = np.sqrt(var / k)
+        # Relative guard: a row constant up to float32 storage noise is constant.
+        if std <= 1e-12 * max(1.0, abs(mean)):
+            for j in range(k):
+                xt[r, j] = 0.0
+        else:
+            inv = 1.0 / std
+            for j in range(k):
+                xt[r, j] = (xt[r, j] - mean) * inv
+
+
+@njit(cache=True)
+def _fill_onehot(xt, base, codes):
+    for j in range(codes.shape[0]):
+        xt[base + codes[j], j] = 1.0
+
+
+@njit(cache=True)
+def storage_features_t(rec, meta, d, s, indices):
+    """Standardised features ``[2D + 1 + A, K]`` float64 of slots ``indices`` [K] of group ``s``.
+
+    Reads the ring storage directly (no intermediate Batch). O(K (D + A)).
+    """
+    k = indices.shape[0]
+    actions = np.empty(k, dtype=np.int64)
+    for j in range(k):
+        actions[j] = meta[s, indices[j], ACTION]
+    codes, n_act = _action_codes(actions)
+    xt = np.zeros((2 * d + 1 + n_act, k), dtype=np.float64)
+    for j in range(k):
+        slot = indices[j]
+        for c in range(2 * d + 1):
+            xt[c, j] = rec[s, slot, c]
+    _fill_onehot(xt, 2 * d + 1, codes)
+    standardise_rows(xt)
+    return xt
+
+
+@njit(cache=True)
+def _arrays_features_t(obs, actions, rewards, next_obs):
+    k, d = obs.shape
+    codes, n_act = _action_codes(actions)
+    xt = np.zeros((2 * d + 1 + n_act, k), dtype=np.float64)
+    for j in range(k):
+        for c in range(d):
+            xt[c, j] = obs[j, c]
+            xt[d + c, j] = next_obs[j, c]
+        xt[2 * d, j] = rewards[j]
+    _fill_onehot(xt, 2 * d + 1, codes)
+    standardise_rows(xt)
+    return xt
+
+
+def transition_features(obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray,
+                        next_obs: np.ndarray) -> np.ndarray:
+    """Standardised DPP features float64 [K, 2D + 1 + A] of K transitions.
+
+    ``obs``/``next_obs`` [K, *obs_shape] (flattened), ``actions`` int [K],
+    ``rewards`` [K]. Columns: obs, next_obs, reward, one-hot action; see the
+    module docstring for the standardisation.
+    """
+    k = np.shape(actions)[0]
+    o = np.ascontiguousarray(obs, dtype=np.float64).reshape(k, -1)
+    n = np.ascontiguousarray(next_obs, dtype=np.float64).reshape(k, -1)
+    if k < 1:
+        raise ValueError("need at least one transition")
+    xt = _arrays_features_t(o, np.ascontiguousarray(actions, dtype=np.int64),
+                            np.ascontiguousarray(rewards, dtype=np.float64), n)
+    return np.ascontiguousarray(xt.T)

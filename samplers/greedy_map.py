@@ -1,0 +1,309 @@
+"""Fast greedy MAP inference for a DPP (Chen, Zhang, Zhou, NeurIPS 2018, Algorithm 1).
+
+Kernel over candidates ``x_1..x_K`` (rows of ``features``)::
+
+    L_ij = q_i q_j exp(-||x_i - x_j||^2 / (2 h^2))
+
+Greedy MAP adds, one at a time, the item ``j`` maximising
+``log det L_{Y+j} - log det L_Y = log d_j^2``. With the incremental Cholesky
+factor ``c_j`` (row ``j`` of the factor restricted to the selected items):
+after selecting ``i``,
+
+    e_j = (L_ij - <c_i, c_j>) / d_i,     c_j <- [c_j, e_j],     d_j^2 <- d_j^2 - e_j^2
+
+starting from ``d_j^2 = L_jj = q_j^2``. (The seed paper's eqs. 2.6-2.16 state
+this with sign and index slips; Chen et al. is normative.)
+
+This implementation never forms the ``K x K`` kernel: each step computes the
+one row ``L_i,:`` it needs from the features. Time O(m K D + m^2 K), memory
+O(m K) (the factor ``[m, K]``, row ``t`` = the ``t``-th coordinate of every
+``c_j``, so the inner loops run over contiguous ``K``), float64 throughout, no
+allocation inside the selection loop.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from samplers.fast_exp import exp_nonpositive
+
+_EXACT_PAIRS_MAX_K = 128
+_SAMPLED_PAIRS = 8192
+
+
+@njit(cache=True, fastmath={"nnan", "nsz"})
+def _max_value(v):
+    # nnan/nsz let LLVM vectorise the max reduction; inputs are never NaN.
+    best = -np.inf
+    for j in range(v.shape[0]):
+        x = v[j]
+        best = x if x > best else best
+    return best
+
+
+@njit(cache=True)
+def _first_equal(v, value):
+    for j in range(v.shape[0]):
+        if v[j] == value:
+            return j
+    return 0
+
+
+@njit(cache=True)
+def _argmax_first(v):
+    """Index of the largest entry, the lowest on ties (as ``np.argmax``); no NaN allowed."""
+    return _first_equal(v, _max_value(v))
+
+
+@njit(cache=True, fastmath={"nnan", "nsz"})
+def _finish_step(row, inv_di, ci, d2):
+    """``ci = row / d_i``; ``d2 -= ci**2``; returns ``max(d2)`` (one fused, vectorised pass)."""
+    best = -np.inf
+    for j in range(row.shape[0]):
+        e = row[j] * inv_di
+        ci[j] = e
+        x = d2[j] - e * e
+        d2[j] = x
+        best = x if x > best else best
+    return best
+
+
+@njit(cache=True)
+def _sq_dist_row(xt, best, xi, scale, out):
+    """``out[j] = scale * ||x_j - x_best||^2`` for all j; ``xt`` [D, K].
+
+    Four feature rows per pass so ``out`` is loaded and stored D/4 times, not D.
+    """
+    d, k = xt.shape
+    for c in range(d):
+        xi[c] = xt[c, best]
+    for j in range(k):
+        out[j] = 0.0
+    c = 0
+    while c + 4 <= d:
+        x0 = xi[c]
+        x1 = xi[c + 1]
+        x2 = xi[c + 2]
+        x3 = xi[c + 3]
+        f0 = xt[c]
+        f1 = xt[c + 1]
+        f2 = xt[c + 2]
+        f3 = xt[c + 3]
+        for j in range(k):
+            u0 = f0[j] - x0
+            u1 = f1[j] - x1
+            u2 = f2[j] - x2
+            u3 = f3[j] - x3
+            out[j] += (u0 * u0 + u1 * u1) + (u2 * u2 + u3 * u3)
+        c += 4
+    while c < d:
+        x0 = xi[c]
+        f0 = xt[c]
+        for j in range(k):
+            u0 = f0[j] - x0
+            out[j] += u0 * u0
+        c += 1
+    for j in range(k):
+        out[j] *= scale
+
+
+@njit(cache=True)
+def greedy_map_t(xt, quality, m, bandwidth, eps, out):
+    """Greedy MAP on transposed features; returns the number of slots filled by quality.
+
+    Args:
+        xt: float64 [D, K] features, one column per candidate (contiguous rows).
+        quality: float64 [K], ``q >= 0``.
+        m: number of items to select, ``1 <= m <= K``.
+        bandwidth: ``h > 0``.
+        eps: stop the DPP stage when the best gain ``d^2 < eps``.
+        out: int64 [m], receives the selected indices in selection order.
+
+    Once the best gain falls below ``eps`` (duplicates or a degenerate set) the
+    remaining slots are filled by the highest-quality unselected candidates
+    (lowest index on ties); the returned count says how many. The result is
+    always ``m`` distinct indices. Time O(m K D + m^2 K), memory O(m K).
+    Selected items are marked by ``d^2 = -inf``, which the update keeps.
+    """
+    d, k = xt.shape
+    cis = np.empty((m, k), dtype=np.float64)
+    d2 = np.empty(k, dtype=np.float64)
+    arg = np.empty(k, dtype=np.float64)
+    row = np.empty(k, dtype=np.float64)
+    scratch = np.empty(k, dtype=np.float64)
+    xi = np.empty(d, dtype=np.float64)
+    selected = np.zeros(k, dtype=np.bool_)
+    uniform_q = True
+    for j in range(k):
+        d2[j] = quality[j] * quality[j]
+        if quality[j] != 1.0:
+            uniform_q = False
+    neg_inv_two_h2 = -1.0 / (2.0 * bandwidth * bandwidth)
+    best = _argmax_first(d2)
+    filled = 0
+    for i in range(m):
+        if not d2[best] >= eps:
+            filled = m - i
+            for f in range(i, m):
+                pick = -1
+                pick_q = -np.inf
+                for j in range(k):
+                    if not selected[j] and quality[j] > pick_q:
+                        pick_q = quality[j]
+                        pick = j
+                out[f] = pick
+                selected[pick] = True
+            break
+        out[i] = best
+        selected[best] = True
+        if i == m - 1:
+            break
+        inv_di = 1.0 / np.sqrt(d2[best])
+        # Kernel row of the chosen item, from the features; separate in/out
+        # arrays so the exp loop vectorises.
+        _sq_dist_row(xt, best, xi, neg_inv_two_h2, arg)
+        exp_nonpositive(arg, row, scratch)
+        if not uniform_q:
+            qi = quality[best]
+            for j in range(k):
+                row[j] *= qi * quality[j]
+        # Subtract <c_i, c_j>, four factor rows per pass to cut loads/stores of row.
+        t = 0
+        while t + 4 <= i:
+            a0 = cis[t, best]
+            a1 = cis[t + 1, best]
+            a2 = cis[t + 2, best]
+            a3 = cis[t + 3, best]
+            r0 = cis[t]
+            r1 = cis[t + 1]
+            r2 = cis[t + 2]
+            r3 = cis[t + 3]
+            for j in range(k):
+                row[j] -= (a0 * r0[j] + a1 * r1[j]) + (a2 * r2[j] + a3 * r3[j])
+            t += 4
+        while t < i:
+            a0 = cis[t, best]
+            r0 = cis[t]
+            for j in range(k):
+                row[j] -= a0 * r0[j]
+            t += 1
+        d2[best] = -np.inf  # selected: stays -inf through the update
+        best = _first_equal(d2, _finish_step(row, inv_di, cis[i], d2))
+    return filled
+
+
+@njit(cache=True)
+def median_pairwise_distance_t(xt):
+    """Median Euclidean distance between distinct-position candidates, zeros excluded.
+
+    ``xt`` float64 [D, K]. Exact over all pairs when ``K <= 128``; above that
+    the median of 8192 pairs chosen by a fixed xorshift sequence (deterministic,
+    independent of any generator; relative error ~1-2%), because the exact
+    median would cost O(K^2 D), more than the greedy MAP itself. Returns 1.0
+    when every distance is 0 (all candidates identical: any bandwidth gives the
+    same all-ones kernel).
+    """
+    d, k = xt.shape
+    if k < 2:
+        return 1.0
+    exact = k <= _EXACT_PAIRS_MAX_K
+    npairs = k * (k - 1) // 2 if exact else _SAMPLED_PAIRS
+    dist = np.empty(npairs, dtype=np.float64)
+    count = 0
+    state = np.uint64(0x9E3779B97F4A7C15)
+    a = 0
+    b = 1
+    for p in range(npairs):
+        if exact:
+            if b == k:
+                a += 1
+                b = a + 1
+            i = a
+            j = b
+            b += 1
+        else:
+            state ^= state << np.uint64(13)
+            state ^= state >> np.uint64(7)
+            state ^= state << np.uint64(17)
+            i = np.int64(state % np.uint64(k))
+            state ^= state << np.uint64(13)
+            state ^= state >> np.uint64(7)
+            state ^= state << np.uint64(17)
+            j = np.int64(state % np.uint64(k - 1))
+            if j >= i:
+                j += 1
+        acc = 0.0
+        for c in range(d):
+            diff = xt[c, i] - xt[c, j]
+            acc += diff * diff
+        if acc > 0.0:
+            dist[count] = np.sqrt(acc)
+            count += 1
+    if count == 0:
+        return 1.0
+    return np.median(dist[:count])
+
+
+def _prepare(features: np.ndarray, m: int, bandwidth: float | None, quality: np.ndarray | None,
+             eps: float) -> tuple[np.ndarray, np.ndarray, float]:
+    x = np.asarray(features, dtype=np.float64)
+    if x.ndim != 2 or x.shape[0] < 1:
+        raise ValueError(f"features must be a non-empty [K, D] array, got shape {x.shape}")
+    if not np.all(np.isfinite(x)):
+        raise ValueError("features contain NaN or inf")
+    k = x.shape[0]
+    if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or not 1 <= m <= k:
+        raise ValueError(f"m must be an integer in [1, K={k}], got {m!r}")
+    if quality is None:
+        q = np.ones(k, dtype=np.float64)
+    else:
+        q = np.ascontiguousarray(quality, dtype=np.float64)
+        if q.shape != (k,) or not np.all(np.isfinite(q)) or np.any(q < 0):
+            raise ValueError(f"quality must be finite, >= 0 and of shape ({k},)")
+    if not (np.isfinite(eps) and eps >= 0):
+        raise ValueError(f"eps must be finite and >= 0, got {eps!r}")
+    xt = np.ascontiguousarray(x.T)
+    if bandwidth is None:
+        h = float(median_pairwise_distance_t(xt))
+    else:
+        h = float(bandwidth)
+        if not (np.isfinite(h) and h > 0):
+            raise ValueError(f"bandwidth must be finite and > 0, got {bandwidth!r}")
+    return xt, q, h
+
+
+def median_bandwidth(features: np.ndarray) -> float:
+    """The default bandwidth: median pairwise distance of the rows of ``features`` [K, D] (zeros excluded)."""
+    x = np.asarray(features, dtype=np.float64)
+    return float(median_pairwise_distance_t(np.ascontiguousarray(x.T)))
+
+
+def greedy_map_stats(features: np.ndarray, m: int, bandwidth: float | None = None,
+                     quality: np.ndarray | None = None, eps: float = 1e-10) -> tuple[np.ndarray, int]:
+    """Like :func:`greedy_map`, also returning how many of the ``m`` were filled by quality."""
+    xt, q, h = _prepare(features, m, bandwidth, quality, eps)
+    out = np.empty(int(m), dtype=np.int64)
+    filled = greedy_map_t(xt, q, int(m), h, float(eps), out)
+    return out, int(filled)
+
+
+def greedy_map(features: np.ndarray, m: int, bandwidth: float | None = None,
+               quality: np.ndarray | None = None, eps: float = 1e-10) -> np.ndarray:
+    """Select ``m`` diverse rows of ``features`` [K, D] by greedy DPP MAP (Chen et al. 2018).
+
+    Args:
+        features: [K, D] float, one candidate per row.
+        m: number to select, ``1 <= m <= K``.
+        bandwidth: Gaussian kernel width ``h``; None = median pairwise
+            distance among the candidates, zero distances excluded.
+        quality: [K] ``q >= 0``; None means ``q = 1`` (pure diversity).
+        eps: threshold on the gain ``d^2`` below which the rest is filled by
+            highest quality (lowest index on ties); see :func:`greedy_map_stats`
+            for the count.
+
+    Returns:
+        int64 [m], distinct indices into ``features`` in selection order (ties
+        in gain go to the lowest index). O(m^2 K + m K D) time, O(m K) memory.
+    """
+    return greedy_map_stats(features, m, bandwidth, quality, eps)[0]
