@@ -1,8 +1,10 @@
 """The maze's transition, reward and observation: one kernel for every env.
 
 Both :class:`envs.MazeEnv` (with a batch of one) and :class:`envs.MazeVectorEnv`
-call :func:`step_batch` and :func:`observe_batch`, so the single and the vector
-env cannot disagree on a transition.
+call :func:`step_batch`, so the single and the vector env cannot disagree on a
+transition. Observations depend only on the cell, so :func:`observation_table`
+computes them once per map and the kernel copies a row: a step costs a few
+nanoseconds per env.
 
 Rule, applied to each env of the batch independently (paper, eq. 3.2):
 
@@ -67,59 +69,84 @@ class Rewards:
 _R_OBSTACLE, _R_STATIONARY, _R_FARTHER, _R_CLOSER, _R_GOAL = range(5)
 
 
-@numba.njit(cache=True, nogil=True)
-def _observe_one(grid, goal_r, goal_c, row, col, obs, i):  # pragma: no cover - numba
-    height, width = grid.shape
-    obs[i, 0] = (goal_c - col) / (width - 1)
-    obs[i, 1] = (goal_r - row) / (height - 1)
-    for a in range(8):
-        r = row + _MOVES[a, 0]
-        c = col + _MOVES[a, 1]
-        blocked = r < 0 or r >= height or c < 0 or c >= width or grid[r, c]
-        obs[i, 2 + a] = 1.0 if blocked else 0.0
+def observation_table(grid: np.ndarray, goal: tuple[int, int]) -> np.ndarray:
+    """The observation of every cell: float32 [H * W, 10], row ``r * W + c``.
 
-
-@numba.njit(cache=True, nogil=True)
-def observe_batch(grid, goal, positions, obs):  # pragma: no cover - numba
-    """Write the observation of each position into ``obs``.
-
-    Args:
-        grid: bool [H, W], True = obstacle.
-        goal: int64 [2] (row, col).
-        positions: int64 [N, 2] (row, col).
-        obs: float32 [N, 10], written: dx, dy, then 8 obstacle-or-outside bits.
+    Columns: ``dx = (goal_col - col) / (W - 1)``, ``dy = (goal_row - row) / (H - 1)``,
+    then 8 bits in action order, 1.0 where that neighbour is an obstacle or
+    outside the grid. Rows of obstacle cells are filled too and never used.
+    Read-only. O(H * W).
     """
-    for i in range(positions.shape[0]):
-        _observe_one(grid, goal[0], goal[1], positions[i, 0], positions[i, 1], obs, i)
+    grid = np.asarray(grid, dtype=bool)
+    height, width = grid.shape
+    # A border of obstacles makes "outside the grid" and "obstacle" one lookup.
+    padded = np.ones((height + 2, width + 2), dtype=bool)
+    padded[1:-1, 1:-1] = grid
+    rows, cols = np.divmod(np.arange(height * width, dtype=np.int64), width)
+    table = np.empty((height * width, OBS_SIZE), dtype=np.float32)
+    table[:, 0] = (goal[1] - cols) / (width - 1)
+    table[:, 1] = (goal[0] - rows) / (height - 1)
+    for a, (dr, dc) in enumerate(MOVES):
+        table[:, 2 + a] = padded[rows + 1 + dr, cols + 1 + dc]
+    table.setflags(write=False)
+    return table
+
+
+def observe(table: np.ndarray, width: int, positions: np.ndarray) -> np.ndarray:
+    """Observations of ``positions`` (int64 [N, 2]) from a table: float32 [N, 10], a new array."""
+    return table[positions[:, 0] * width + positions[:, 1]]
+
+
+@numba.njit(cache=True, nogil=True)
+def actions_valid(actions):  # pragma: no cover - numba
+    """True if every entry of ``actions`` (int64 [N]) is in 0..7."""
+    for i in range(actions.shape[0]):
+        if actions[i] < 0 or actions[i] > 7:
+            return False
+    return True
 
 
 @numba.njit(cache=True, nogil=True)
 def step_batch(
-    grid, goal, rewards, max_steps, actions, skip, positions, steps,
-    obs, reward, terminated, truncated, success, collision,
+    grid, table, goal, rewards, max_steps, actions, skip, positions, steps,
+    obs, reward, terminated, truncated, success, collision, ended,
 ):  # pragma: no cover - numba
     """Advance N envs by one action each (the rule in the module docstring).
 
     O(N). In place: ``positions`` int64 [N, 2] and ``steps`` int64 [N] are
     updated; ``obs`` float32 [N, 10], ``reward`` float64 [N] and the bool [N]
-    flags ``terminated``, ``truncated``, ``success``, ``collision`` are written.
-    ``grid`` bool [H, W]; ``goal`` int64 [2]; ``rewards`` float64 [5] from
-    :meth:`Rewards.as_array`; ``actions`` int64 [N] in 0..7 (not checked here).
+    flags ``terminated``, ``truncated``, ``success``, ``collision`` and
+    ``ended`` (terminated or truncated) are written.
+    ``grid`` bool [H, W]; ``table`` float32 [H * W, 10] from
+    :func:`observation_table`; ``goal`` int64 [2]; ``rewards`` float64 [5]
+    from :meth:`Rewards.as_array`; ``actions`` int64 [N].
     ``skip`` bool [N]: envs that do not move this call (just autoreset in
     Gymnasium's next-step mode): reward 0, all flags False, steps unchanged,
-    obs of their current position.
+    obs of their current position. ``skip`` may be the same array as ``ended``
+    (each entry is read before it is written).
+
+    Returns the number of envs that ended, or -1, with nothing written, if an
+    action is outside 0..7.
     """
+    n = actions.shape[0]
+    for i in range(n):
+        if actions[i] < 0 or actions[i] > 7:
+            return -1
     height, width = grid.shape
     goal_r = goal[0]
     goal_c = goal[1]
-    for i in range(actions.shape[0]):
+    n_ended = 0
+    for i in range(n):
         if skip[i]:
             reward[i] = 0.0
             terminated[i] = False
             truncated[i] = False
             success[i] = False
             collision[i] = False
-            _observe_one(grid, goal_r, goal_c, positions[i, 0], positions[i, 1], obs, i)
+            ended[i] = False
+            k = positions[i, 0] * width + positions[i, 1]
+            for j in range(10):
+                obs[i, j] = table[k, j]
             continue
         row = positions[i, 0]
         col = positions[i, 1]
@@ -148,8 +175,16 @@ def step_batch(
             col = c
         positions[i, 0] = row
         positions[i, 1] = col
-        terminated[i] = hit or reached
-        truncated[i] = (not (hit or reached)) and steps[i] >= max_steps
+        done = hit or reached
+        trunc = (not done) and steps[i] >= max_steps
+        terminated[i] = done
+        truncated[i] = trunc
         success[i] = reached
         collision[i] = hit
-        _observe_one(grid, goal_r, goal_c, row, col, obs, i)
+        ended[i] = done or trunc
+        if done or trunc:
+            n_ended += 1
+        k = row * width + col
+        for j in range(10):
+            obs[i, j] = table[k, j]
+    return n_ended

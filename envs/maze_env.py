@@ -10,7 +10,7 @@ from gymnasium import spaces
 
 from envs import render
 from envs.catalog import load_map
-from envs.dynamics import OBS_SIZE, Rewards, observe_batch, step_batch
+from envs.dynamics import OBS_SIZE, Rewards, observation_table, step_batch
 from envs.maze_map import MazeMap
 from envs.starts import check_start, draw_start, valid_starts
 
@@ -126,6 +126,7 @@ class MazeEnv(gym.Env[np.ndarray, np.int64]):
 
         self._grid = np.ascontiguousarray(self.maze.grid)
         self._goal = np.array(self.maze.goal, dtype=np.int64)
+        self._table = observation_table(self._grid, self.maze.goal)
         self._reward_table = rewards.as_array()
         self._starts = valid_starts(self.maze)
         # Batch-of-one buffers for the shared kernel (envs.dynamics).
@@ -135,7 +136,7 @@ class MazeEnv(gym.Env[np.ndarray, np.int64]):
         self._skip = np.zeros(1, dtype=bool)
         self._obs = np.zeros((1, OBS_SIZE), dtype=np.float32)
         self._reward = np.zeros(1, dtype=np.float64)
-        self._flags = np.zeros((4, 1), dtype=bool)  # terminated, truncated, success, collision
+        self._flags = np.zeros((5, 1), dtype=bool)  # terminated, truncated, success, collision, ended
 
     @property
     def position(self) -> tuple[int, int]:
@@ -164,7 +165,7 @@ class MazeEnv(gym.Env[np.ndarray, np.int64]):
         self._pos[0] = start
         self._steps[0] = 0
         self._flags[:] = False
-        observe_batch(self._grid, self._goal, self._pos, self._obs)
+        self._obs[0] = self._table[start[0] * self.maze.width + start[1]]
         return self._obs[0].copy(), self._info()
 
     def step(self, action: int | np.integer) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -173,11 +174,11 @@ class MazeEnv(gym.Env[np.ndarray, np.int64]):
         if not 0 <= a < 8:
             raise ValueError(f"action must be in 0..7, got {action!r}")
         self._action[0] = a
-        terminated, truncated, success, collision = self._flags
+        terminated, truncated, success, collision, ended = self._flags
         step_batch(
-            self._grid, self._goal, self._reward_table, self.max_episode_steps,
+            self._grid, self._table, self._goal, self._reward_table, self.max_episode_steps,
             self._action, self._skip, self._pos, self._steps,
-            self._obs, self._reward, terminated, truncated, success, collision,
+            self._obs, self._reward, terminated, truncated, success, collision, ended,
         )
         return (
             self._obs[0].copy(),

@@ -14,7 +14,7 @@ from gymnasium.vector.utils import batch_space
 
 from envs import render
 from envs.catalog import load_map
-from envs.dynamics import OBS_SIZE, Rewards, observe_batch, step_batch
+from envs.dynamics import OBS_SIZE, Rewards, actions_valid, observation_table, observe, step_batch
 from envs.maze_env import RENDER_MODES, check_max_episode_steps, observation_space
 from envs.maze_map import MazeMap
 from envs.starts import draw_start, valid_starts
@@ -88,6 +88,8 @@ class MazeVectorEnv(VectorEnv):
         n = self.num_envs
         self._grid = np.ascontiguousarray(self.maze.grid)
         self._goal = np.array(self.maze.goal, dtype=np.int64)
+        self._table = observation_table(self._grid, self.maze.goal)
+        self._width = self.maze.width
         self._reward_table = rewards.as_array()
         self._starts = valid_starts(self.maze)
         self._start = np.array(self.maze.start, dtype=np.int64)
@@ -96,6 +98,11 @@ class MazeVectorEnv(VectorEnv):
         self._steps = np.zeros(n, dtype=np.int64)
         self._obs = np.zeros((n, OBS_SIZE), dtype=np.float32)
         self._autoreset = np.zeros(n, dtype=bool)  # NEXT_STEP: reset on the next step
+        self._pending = 0  # how many of _autoreset are set
+        self._ended = np.zeros(n, dtype=bool)  # SAME_STEP / DISABLED: ended this step
+        self._shape = (n,)
+        self._next_step = self.autoreset_mode == AutoresetMode.NEXT_STEP
+        self._same_step = self.autoreset_mode == AutoresetMode.SAME_STEP
         self._no_skip = np.zeros(n, dtype=bool)
         self._all = np.ones(n, dtype=bool)
         self._all.setflags(write=False)
@@ -160,7 +167,8 @@ class MazeVectorEnv(VectorEnv):
         idx = np.flatnonzero(mask)
         self._restart(idx)
         self._autoreset[idx] = False
-        observe_batch(self._grid, self._goal, self._pos, self._obs)
+        self._pending = int(self._autoreset.sum())
+        self._obs[:] = observe(self._table, self._width, self._pos)
         return self._obs.copy(), self._reset_info(mask.copy() if mask is not self._all else mask)
 
     def step(
@@ -168,45 +176,47 @@ class MazeVectorEnv(VectorEnv):
     ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
         """Step every env with ``actions`` int [N] in 0..7 (autoreset per the mode)."""
         acts = np.asarray(actions)
-        if acts.shape != (self.num_envs,):
-            raise ValueError(f"actions must have shape ({self.num_envs},), got {acts.shape}")
         if acts.dtype != np.int64:
             if not np.issubdtype(acts.dtype, np.integer):
                 raise ValueError(f"actions must be integers, got dtype {acts.dtype}")
             acts = acts.astype(np.int64)
-        if acts.min() < 0 or acts.max() > 7:
-            raise ValueError("actions must be in 0..7")
+        if acts.shape != self._shape:
+            raise ValueError(f"actions must have shape ({self.num_envs},), got {acts.shape}")
         if self._rngs is None:
             raise gym.error.ResetNeeded("call reset() before step()")
+        if not actions_valid(acts):  # before any autoreset draws a start cell
+            raise ValueError("actions must be in 0..7")
 
         n = self.num_envs
-        skip = self._no_skip
-        if self.autoreset_mode == AutoresetMode.NEXT_STEP and self._autoreset.any():
-            skip = self._autoreset.copy()
-            self._restart(np.flatnonzero(skip))
+        if self._next_step:
+            # The flags of the envs that ended last step are this step's skip
+            # mask; the kernel rewrites them in place as this step's ended mask.
+            skip = ended = self._autoreset
+            if self._pending:
+                self._restart(np.flatnonzero(skip))
+        else:
+            skip, ended = self._no_skip, self._ended
         reward = np.empty(n, dtype=np.float64)
         terminated = np.empty(n, dtype=bool)
         truncated = np.empty(n, dtype=bool)
         success = np.empty(n, dtype=bool)
         collision = np.empty(n, dtype=bool)
-        step_batch(
-            self._grid, self._goal, self._reward_table, self.max_episode_steps,
+        n_ended = step_batch(
+            self._grid, self._table, self._goal, self._reward_table, self.max_episode_steps,
             acts, skip, self._pos, self._steps,
-            self._obs, reward, terminated, truncated, success, collision,
+            self._obs, reward, terminated, truncated, success, collision, ended,
         )
+        assert n_ended >= 0  # actions were checked above
+        self._pending = n_ended
         info: dict[str, Any] = {
             "success": success, "_success": self._all,
             "collision": collision, "_collision": self._all,
             "position": self._pos.copy(), "_position": self._all,
             "steps": self._steps.copy(), "_steps": self._all,
         }
-        done = terminated | truncated
-        if self.autoreset_mode == AutoresetMode.NEXT_STEP:
-            self._autoreset = done
-        elif self.autoreset_mode == AutoresetMode.SAME_STEP and done.any():
-            idx = np.flatnonzero(done)
-            final_obs = self._obs.copy()
-            info["final_obs"] = final_obs
+        if self._same_step and n_ended:
+            done = ended.copy()
+            info["final_obs"] = self._obs.copy()
             info["_final_obs"] = done
             info["final_info"] = {
                 "success": success.copy(), "_success": done,
@@ -215,8 +225,8 @@ class MazeVectorEnv(VectorEnv):
                 "steps": info["steps"], "_steps": done,
             }
             info["_final_info"] = done
-            self._restart(idx)
-            observe_batch(self._grid, self._goal, self._pos, self._obs)
+            self._restart(np.flatnonzero(done))
+            self._obs[:] = observe(self._table, self._width, self._pos)
             # Reset envs report their reset info at the top level, as SyncVectorEnv does.
             info["success"] = success & ~done
             info["collision"] = collision & ~done
