@@ -113,6 +113,10 @@ class MazeMap:
     def __hash__(self) -> int:
         return hash((self.name, self.digest()))
 
+    def __reduce__(self) -> tuple:
+        # Rebuild through __init__ so an unpickled grid is read-only again.
+        return (MazeMap, (self.name, self.grid, self.start, self.goal, self.source))
+
 
 def _fail(source: str, line: int | None, col: int | None, what: str) -> ValueError:
     where = source

@@ -139,3 +139,33 @@ def test_envs_does_not_import_heavy_or_sibling_packages() -> None:
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
     assert out.stdout.strip() == "[]"
+
+
+def test_pickle_roundtrip_steps_alike() -> None:
+    import pickle
+
+    env = MazeEnv("map2", random_start=True)
+    env.reset(seed=3)
+    clone = pickle.loads(pickle.dumps(env))
+    rng = np.random.default_rng(0)
+    for _ in range(50):
+        a = int(rng.integers(8))
+        x, y = env.step(a), clone.step(a)
+        np.testing.assert_array_equal(x[0], y[0])
+        assert x[1:4] == y[1:4]
+        if x[2] or x[3]:
+            np.testing.assert_array_equal(env.reset()[0], clone.reset()[0])
+
+
+def test_draw_png_several_paths(tmp_path) -> None:
+    import io
+
+    maze = envs.load_map("map1")
+    sol = envs.solve(maze)
+    buf = io.BytesIO()
+    envs.render.draw_png(maze, buf, paths={"oracle": sol.path, "other": sol.path[:5]}, title="two paths")
+    assert buf.getvalue()[:4] == b"\x89PNG"
+    envs.render.draw_png(maze, tmp_path / "plain.png")
+    assert (tmp_path / "plain.png").stat().st_size > 1000
+    text = envs.render.render_text(maze, position=(1, 1), path=sol.path)
+    assert text.count("*") == sol.length - 1 and "A" in text and "G" in text

@@ -135,3 +135,12 @@ def test_mazemap_validates() -> None:
         envs.MazeMap("x", grid, (0, 0), (4, 3))
     with pytest.raises(ValueError, match="same cell"):
         envs.MazeMap("x", grid, (0, 0), (0, 0))
+
+
+def test_pickled_map_stays_read_only() -> None:
+    import pickle
+
+    m = envs.load_map("map3")
+    clone = pickle.loads(pickle.dumps(m))
+    assert clone == m and clone.source == m.source
+    assert not clone.grid.flags.writeable
