@@ -200,9 +200,14 @@ class ExperimentStatus:
         return self.total - self.done - self.running
 
 
-def new_owner() -> str:
-    """A claim owner id: host, pid and a random tag (pids get reused)."""
-    return f"{socket.gethostname()}:{os.getpid()}:{uuid.uuid4().hex[:8]}"
+def new_session() -> str:
+    """A random tag naming one bench run; every owner id of that run ends with it."""
+    return uuid.uuid4().hex[:12]
+
+
+def new_owner(session: str | None = None) -> str:
+    """A claim owner id ``host:pid:session`` (the pid lets a dead owner be spotted)."""
+    return f"{socket.gethostname()}:{os.getpid()}:{session or new_session()}"
 
 
 def _owner_is_dead_here(owner: str | None) -> bool:
@@ -499,17 +504,32 @@ class Store:
         return [dict(r) for r in self._con.execute("SELECT * FROM experiments ORDER BY created_at, name")]
 
     def status(self) -> list[ExperimentStatus]:
-        """Done / running (live lease) / total cells per experiment."""
+        """Done / running / total cells per experiment.
+
+        Running counts claims with a live lease whose owner is not a dead
+        process on this host, so a killed bench's cells show as left.
+        """
         now = time.time()
         rows = self._con.execute(
-            "SELECT e.name AS name, COUNT(ec.cell_key) AS total, "
-            "COALESCE(SUM(c.state = 'done'), 0) AS done, "
-            "COALESCE(SUM(c.state = 'running' AND c.lease_expires >= ?), 0) AS running "
+            "SELECT e.name AS name, c.state AS state, c.owner AS owner, c.lease_expires AS lease "
             "FROM experiments e LEFT JOIN experiment_cells ec ON ec.experiment = e.name "
-            "LEFT JOIN cells c ON c.cell_key = ec.cell_key GROUP BY e.name ORDER BY e.created_at, e.name",
-            (now,),
+            "LEFT JOIN cells c ON c.cell_key = ec.cell_key ORDER BY e.created_at, e.name"
         )
-        return [ExperimentStatus(r["name"], int(r["done"]), int(r["running"]), int(r["total"])) for r in rows]
+        counts: dict[str, list[int]] = {}
+        dead: dict[str, bool] = {}
+        for r in rows:
+            c = counts.setdefault(r["name"], [0, 0, 0])
+            if r["state"] is None:
+                continue
+            c[2] += 1
+            if r["state"] == "done":
+                c[0] += 1
+            elif r["state"] == "running" and r["lease"] is not None and r["lease"] >= now:
+                owner = r["owner"]
+                if owner not in dead:
+                    dead[owner] = _owner_is_dead_here(owner)
+                c[1] += 0 if dead[owner] else 1
+        return [ExperimentStatus(name, d, run, tot) for name, (d, run, tot) in counts.items()]
 
     def runs(self, experiment: str | None = None) -> list[dict[str, Any]]:
         """Live (not superseded) runs, with the experiment's label and variant.
@@ -548,6 +568,11 @@ class Store:
             q += " AND cell_key = ?"
             args.append(cell_key)
         return int(self._con.execute(q, args).fetchone()[0])
+
+    def count_session_runs(self, session: str) -> int:
+        """Live runs committed by owners of one bench session (see :func:`new_owner`)."""
+        q = "SELECT COUNT(*) FROM runs WHERE superseded = 0 AND worker LIKE ?"
+        return int(self._con.execute(q, (f"%:{session}",)).fetchone()[0])
 
     def table_names(self) -> list[str]:
         """The store's tables, in schema order (for export)."""

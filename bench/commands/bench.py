@@ -109,9 +109,10 @@ def handle(args: argparse.Namespace) -> int:
                              address=args.address, lease_s=args.lease_s, progress=not args.quiet)
     except StoreError as exc:
         raise UserError(str(exc)) from None
-    skipped = out.done_before
+    elsewhere = out.done_after - out.done_before - out.committed
+    by_others = f", {elsewhere} by another bench" if elsewhere else ""
     print(f"perdpp bench: {out.experiment}: {out.done_after}/{out.total} cells done "
-          f"({out.committed} run now, {skipped} already done) in {args.store}", file=sys.stderr)
+          f"({out.committed} run now, {out.done_before} already done{by_others}) in {args.store}", file=sys.stderr)
     for f in out.failures:
         print(f"perdpp bench: failed: {f}", file=sys.stderr)
     return 0 if out.ok else 1

@@ -35,18 +35,19 @@ def run(
     lease_s: float = DEFAULT_LEASE_S,
     bar: ProgressBar | None = None,
     ray_init: dict[str, Any] | None = None,
+    session: str | None = None,
 ) -> WorkerReport:
     """Run ``tasks`` with the named executor; unknown names list the valid ones."""
     if executor == "local":
         from bench.executors.local import run_local
 
         return run_local(store_path, tasks, runner=runner, provenance=provenance, workers=workers,
-                         lease_s=lease_s, bar=bar)
+                         lease_s=lease_s, bar=bar, session=session)
     if executor == "ray":
         from bench.executors.ray_driver import run_ray
 
         return run_ray(store_path, tasks, runner=runner, provenance=provenance, address=address,
-                       lease_s=lease_s, bar=bar, init_kwargs=ray_init)
+                       lease_s=lease_s, bar=bar, init_kwargs=ray_init, session=session)
     raise ValueError(f"unknown executor {executor!r} (valid: {', '.join(EXECUTORS)})")
 
 

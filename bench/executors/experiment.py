@@ -16,7 +16,7 @@ from bench.executors.provenance import collect
 from bench.executors.runner import DEFAULT_RUNNER, GroupTask, Runner
 from bench.grid import Experiment
 from bench.progress import ProgressBar
-from bench.store import DEFAULT_LEASE_S, CellRecord, Provenance, Store
+from bench.store import DEFAULT_LEASE_S, CellRecord, Provenance, Store, new_session
 
 
 @dataclass
@@ -84,13 +84,16 @@ def run_experiment(
     done_before = sum(1 for s in states.values() if s == "done")
     tasks = tasks_for(exp, states)
     report = executors.WorkerReport()
+    session = new_session()
     if tasks:
         bar = ProgressBar(len(keys), done_before, enabled=progress)
         report = executors.run(executor, store_path, tasks, provenance=provenance or collect(), runner=runner,
-                               workers=workers, address=address, lease_s=lease_s, bar=bar, ray_init=ray_init)
+                               workers=workers, address=address, lease_s=lease_s, bar=bar, ray_init=ray_init,
+                               session=session)
     store = Store(store_path)
     try:
         done_after = sum(1 for s in store.cell_states(keys).values() if s == "done")
+        committed = store.count_session_runs(session)
     finally:
         store.close()
-    return BenchOutcome(exp.name, len(keys), done_before, done_after, done_after - done_before, report.failures)
+    return BenchOutcome(exp.name, len(keys), done_before, done_after, committed, report.failures)

@@ -2,7 +2,7 @@
 
 With one worker the loop runs inside the bench process (no start-up cost, and
 a runner may be any callable). With more, each worker is a child process
-(``python -m bench.executors.worker``) that claims and commits on its own, so
+(``python -m bench.executors.child``) that claims and commits on its own, so
 the bench process only draws progress; torch threads are split between them.
 """
 
@@ -21,7 +21,7 @@ from bench.executors.monitor import Monitor
 from bench.executors.runner import GroupTask, Runner, runner_path
 from bench.executors.worker import WorkerReport, work
 from bench.progress import ProgressBar
-from bench.store import DEFAULT_LEASE_S, Provenance, Store, new_owner
+from bench.store import DEFAULT_LEASE_S, Provenance, Store, new_owner, new_session
 
 
 def _cpus() -> int:
@@ -37,14 +37,20 @@ def run_local(
     workers: int = 1,
     lease_s: float = DEFAULT_LEASE_S,
     bar: ProgressBar | None = None,
+    session: str | None = None,
 ) -> WorkerReport:
-    """Run every task's unfinished cells with ``workers`` workers; returns a merged report."""
+    """Run every task's unfinished cells with ``workers`` workers; returns a merged report.
+
+    Every worker's owner id ends with ``session``, so the cells this run
+    committed can be counted in the store afterwards.
+    """
     keys = [k for t in tasks for k in t.cell_keys]
     bar = bar or ProgressBar(len(keys), enabled=False)
+    session = session or new_session()
     if workers <= 1:
         with Monitor(store_path, keys, bar):
-            return work(store_path, new_owner(), tasks, runner, provenance, lease_s=lease_s)
-    return _run_children(store_path, tasks, runner_path(runner), provenance, workers, lease_s, bar, keys)
+            return work(store_path, new_owner(session), tasks, runner, provenance, lease_s=lease_s)
+    return _run_children(store_path, tasks, runner_path(runner), provenance, workers, lease_s, bar, keys, session)
 
 
 def _run_children(
@@ -56,6 +62,7 @@ def _run_children(
     lease_s: float,
     bar: ProgressBar,
     keys: list[str],
+    session: str,
 ) -> WorkerReport:
     threads = max(1, _cpus() // workers)
     env = dict(os.environ, OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
@@ -68,7 +75,7 @@ def _run_children(
             order = list(tasks[shift:]) + list(tasks[:shift])
             spec = {
                 "store": str(store_path),
-                "owner": "",
+                "session": session,
                 "runner": runner,
                 "lease_s": lease_s,
                 "threads": threads,
@@ -77,7 +84,7 @@ def _run_children(
             }
             path = Path(tmp) / f"worker{i}.json"
             path.write_text(json.dumps(spec))
-            procs.append(subprocess.Popen([sys.executable, "-m", "bench.executors.worker", str(path)], env=env))
+            procs.append(subprocess.Popen([sys.executable, "-m", "bench.executors.child", str(path)], env=env))
         try:
             with Monitor(store_path, keys, bar):
                 codes = [p.wait() for p in procs]
@@ -95,8 +102,7 @@ def _run_children(
             report.failures.append(f"worker {i} exited with code {code} (its error is printed above)")
     store = Store(store_path)
     try:
-        states = store.cell_states(keys)
+        report.committed = store.count_session_runs(session)
     finally:
         store.close()
-    report.committed = sum(1 for s in states.values() if s == "done")
     return report

@@ -65,6 +65,7 @@ def run_ray(
     lease_s: float = DEFAULT_LEASE_S,
     bar: ProgressBar | None = None,
     init_kwargs: dict[str, Any] | None = None,
+    session: str | None = None,
 ) -> WorkerReport:
     """Run every task's unfinished cells on a Ray cluster (``address=None``: start a local one)."""
     import ray
@@ -74,7 +75,7 @@ def run_ray(
     remote = ray.remote(num_cpus=1, max_retries=0)(_remote_run)
     slots = max(1, int(ray.cluster_resources().get("CPU", 1)))
     name = runner_path(runner)
-    owner = new_owner()
+    owner = new_owner(session)
     keys = [k for t in tasks for k in t.cell_keys]
     bar = bar or ProgressBar(len(keys), enabled=False)
     report = WorkerReport()

@@ -6,13 +6,11 @@ who runs what, so workers of two bench processes share a store safely. While a
 group trains, a heartbeat thread renews its leases; if the worker dies the
 leases lapse and any other worker takes the cells over.
 
-A worker process is started as ``python -m bench.executors.worker TASKFILE``
-with a JSON task file (see :func:`main`).
+A worker process runs it via ``python -m bench.executors.child TASKFILE``.
 """
 
 from __future__ import annotations
 
-import json
 import os
 import signal
 import sys
@@ -21,11 +19,9 @@ import time
 import traceback
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
-from typing import Any
 
 from bench.executors.runner import GroupTask, Runner, resolve
-from bench.store import DEFAULT_LEASE_S, Provenance, Store, new_owner
+from bench.store import DEFAULT_LEASE_S, Provenance, Store
 
 #: Test hook: after committing this many cells, SIGKILL the whole process group,
 #: as ``kill -9`` of the bench would. Makes the resume test deterministic.
@@ -149,44 +145,3 @@ def work(
                 time.sleep(poll_s)
     finally:
         store.close()
-
-
-def _limit_threads(threads: int) -> None:
-    """Pin torch's intra-op threads so N workers do not oversubscribe the cores."""
-    if threads <= 0:
-        return
-    try:
-        import torch
-    except ImportError:
-        return
-    torch.set_num_threads(threads)
-
-
-def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of a worker process: ``python -m bench.executors.worker TASKFILE``.
-
-    The task file is JSON with ``store``, ``owner``, ``runner``, ``lease_s``,
-    ``threads``, ``provenance`` and ``tasks`` (a list of GroupTask dicts).
-    Exit code 0 when every cell was done, 1 when some group failed.
-    """
-    args = list(sys.argv[1:] if argv is None else argv)
-    if len(args) != 1:
-        print("usage: python -m bench.executors.worker TASKFILE", file=sys.stderr)
-        return 2
-    spec: dict[str, Any] = json.loads(Path(args[0]).read_text())
-    _limit_threads(int(spec.get("threads", 0)))
-    report = work(
-        spec["store"],
-        spec.get("owner") or new_owner(),
-        [GroupTask.from_dict(t) for t in spec["tasks"]],
-        spec["runner"],
-        Provenance(**spec["provenance"]),
-        lease_s=float(spec["lease_s"]),
-    )
-    for f in report.failures:
-        print(f"perdpp worker: failed: {f}", file=sys.stderr)
-    return 1 if report.failures else 0
-
-
-if __name__ == "__main__":
-    sys.exit(main())

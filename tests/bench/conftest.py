@@ -38,6 +38,29 @@ def perdpp(*args: str, env: dict[str, str] | None = None, timeout: float = 300) 
 
 
 @pytest.fixture
+def tiny() -> list[str]:
+    """``--set`` flags for a tiny training budget."""
+    return list(TINY)
+
+
+@pytest.fixture
+def digest():
+    """:func:`file_digest` as a fixture."""
+    return file_digest
+
+
+@pytest.fixture
+def sub_cli():
+    """The CLI in a subprocess: :func:`perdpp`."""
+    return perdpp
+
+
+@pytest.fixture
+def repo() -> Path:
+    return REPO
+
+
+@pytest.fixture
 def cli():
     """In-process CLI: returns (exit code, stdout, stderr)."""
     from bench.cli import main

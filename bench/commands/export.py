@@ -1,0 +1,83 @@
+"""``perdpp export``: the results store as CSV files, for pandas and spreadsheets.
+
+Writes every store table as ``<table>.csv`` and two joined, analysis-ready
+tables: ``results.csv`` (one row per experiment cell with a finished run: its
+labels, config hash, commit and final metrics) and ``curves.csv`` (one row per
+epoch of those runs).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+from pathlib import Path
+from typing import Any
+
+from bench.errors import UserError
+from bench.store import DEFAULT_STORE, EPOCH_COLUMNS, FINAL_COLUMNS, Store, StoreError
+
+RESULT_ID_COLUMNS = ("experiment", "label", "variant", "agent", "sampler", "map", "map_digest", "seed",
+                     "config_hash", "git_commit", "git_dirty", "code_version", "run_id")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("export", help="write the results store's tables as CSV", description=__doc__.splitlines()[0])
+    p.add_argument("--store", default=DEFAULT_STORE, metavar="FILE", help=f"results store (default {DEFAULT_STORE})")
+    p.add_argument("--csv", required=True, metavar="DIR", help="folder for the CSV files (created)")
+    p.set_defaults(func=handle)
+
+
+def _cell(v: Any) -> Any:
+    """CSV-friendly value: JSON for containers, empty for NULL."""
+    if v is None:
+        return ""
+    if isinstance(v, (dict, list)):
+        return json.dumps(v, sort_keys=True)
+    return v
+
+
+def export_csv(store: Store, out: Path) -> list[Path]:
+    """Write every table plus ``results.csv`` and ``curves.csv``; returns the files."""
+    out.mkdir(parents=True, exist_ok=True)
+    written = []
+    for table in store.table_names():
+        cols, rows = store.iter_table(table)
+        path = out / f"{table}.csv"
+        with open(path, "w", newline="", encoding="utf-8") as fh:
+            w = csv.writer(fh)
+            w.writerow(cols)
+            for r in rows:
+                w.writerow([_cell(v) for v in r])
+        written.append(path)
+    res_path, cur_path = out / "results.csv", out / "curves.csv"
+    curve_cols = ("epoch", *EPOCH_COLUMNS)
+    with open(res_path, "w", newline="", encoding="utf-8") as rf, open(cur_path, "w", newline="",
+                                                                       encoding="utf-8") as cf:
+        rw, cw = csv.writer(rf), csv.writer(cf)
+        rw.writerow([*RESULT_ID_COLUMNS, *FINAL_COLUMNS, "heldout_success"])
+        cw.writerow([*RESULT_ID_COLUMNS, *curve_cols])
+        for exp in store.experiments():
+            for run in store.runs(exp["name"]):
+                ids = [exp["name"] if c == "experiment" else _cell(run.get(c)) for c in RESULT_ID_COLUMNS]
+                res = run["result"]
+                rw.writerow([*ids, *[_cell(res.get(c)) for c in FINAL_COLUMNS], _cell(res.get("heldout_success"))])
+                for ep in res.get("curve") or []:
+                    cw.writerow([*ids, *[_cell(ep.get(c)) for c in curve_cols]])
+    written += [res_path, cur_path]
+    return written
+
+
+def handle(args: argparse.Namespace) -> int:
+    try:
+        store = Store(args.store, create=False)
+    except StoreError as exc:
+        raise UserError(str(exc)) from None
+    try:
+        files = export_csv(store, Path(args.csv))
+    except OSError as exc:
+        raise UserError(f"{args.csv}: cannot write ({exc.strerror})") from None
+    finally:
+        store.close()
+    print(f"perdpp export: wrote {len(files)} CSV files to {args.csv}")
+    return 0
