@@ -1,0 +1,153 @@
+"""dpp and per_dpp: diversity, distinctness, weights, refresh order, fills."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import samplers
+from samplers.features import transition_features
+
+
+def clustered_buffer(name, n=600, seed=0, **params):
+    """Most transitions in one tight cluster, a few spread out: PER batches repeat the cluster."""
+    rng = np.random.default_rng(seed)
+    buf = samplers.make(name, 1000, (4,), seed=seed, **params)
+    centre = rng.normal(size=(n, 4)) * 0.05
+    spread = rng.random(n) < 0.1
+    obs = np.where(spread[:, None], rng.normal(size=(n, 4)) * 3, centre)
+    buf.add(obs, np.zeros(n, int), np.zeros(n), obs, np.zeros(n, bool))
+    return buf
+
+
+def batch_log_det(batch, h):
+    f = np.concatenate([batch.obs.reshape(len(batch), -1), batch.next_obs.reshape(len(batch), -1)], axis=1)
+    diff = f[:, None] - f[None]
+    L = np.exp(-(diff**2).sum(-1) / (2 * h * h)) + 1e-9 * np.eye(len(batch))
+    return np.linalg.slogdet(L)[1]
+
+
+def test_per_dpp_batches_are_more_diverse_than_per():
+    per = clustered_buffer("per")
+    pdpp = clustered_buffer("per_dpp", refresh="chosen")
+    h = 1.0
+    ld_per = np.mean([batch_log_det(per.sample(16), h) for _ in range(40)])
+    ld_dpp = np.mean([batch_log_det(pdpp.sample(16), h) for _ in range(40)])
+    assert ld_dpp > ld_per + 1.0
+
+
+def test_dpp_more_diverse_than_uniform():
+    uni = clustered_buffer("uniform")
+    dpp = clustered_buffer("dpp")
+    ld_uni = np.mean([batch_log_det(uni.sample(16), 1.0) for _ in range(30)])
+    ld_dpp = np.mean([batch_log_det(dpp.sample(16), 1.0) for _ in range(30)])
+    assert ld_dpp > ld_uni + 1.0
+
+
+def test_per_dpp_distinct_indices_and_per_weights(td_fn):
+    rng = np.random.default_rng(1)
+    buf = samplers.make("per_dpp", 200, (3,), seed=5, alpha=0.6, beta0=0.4)
+    buf.add(rng.normal(size=(150, 3)), rng.integers(0, 4, 150), rng.normal(size=150),
+            rng.normal(size=(150, 3)), np.zeros(150, bool))
+    buf.update_priorities(np.arange(150), rng.exponential(size=150))
+    tree = buf.sampler.tree
+    before = tree.leaves(0)[:150].copy()
+    p_min = before.min()
+    b = buf.sample(24, td_fn=td_fn)
+    assert len(set(b.indices.tolist())) == 24
+    # Weights use the priorities the candidates were drawn with (Table 3.1 step 7).
+    np.testing.assert_allclose(b.weights, (before[b.indices] / p_min) ** -0.4, rtol=1e-6)
+    # ... and every chosen transition had its priority refreshed from td_fn (step 8).
+    fresh = (np.abs(b.rewards).astype(np.float64) + 0.01 + 1e-6) ** 0.6
+    np.testing.assert_allclose(tree.leaves(0)[b.indices], fresh, rtol=1e-6)
+
+
+def test_refresh_candidates_calls_td_fn_on_all_k_before_selection():
+    rng = np.random.default_rng(2)
+    buf = samplers.make("per_dpp", 100, (2,), seed=0, candidate_multiple=3)
+    buf.add(rng.normal(size=(80, 2)), np.zeros(80, int), np.zeros(80), rng.normal(size=(80, 2)), np.zeros(80, bool))
+    seen = []
+
+    def td_fn(cand):
+        seen.append(cand)
+        return np.full(len(cand), 7.0)
+
+    b = buf.sample(10, td_fn=td_fn)
+    assert len(seen) == 1 and len(seen[0]) == 30 and seen[0].obs.shape == (30, 2)
+    leaves = buf.sampler.tree.leaves(0)
+    np.testing.assert_allclose(leaves[np.unique(seen[0].indices)], (7.0 + 1e-6) ** 0.6)
+    assert set(b.indices.tolist()) <= set(seen[0].indices.tolist())
+    assert buf.stats()["refreshed"] == 30
+    with pytest.raises(ValueError, match="td_fn"):
+        buf.sample(10)
+    with pytest.raises(ValueError, match="shape"):
+        buf.sample(10, td_fn=lambda c: np.ones(3))
+    with pytest.raises(ValueError, match="td_errors"):
+        buf.sample(10, td_fn=lambda c: np.full(len(c), np.nan))
+
+
+def test_refresh_chosen_never_calls_td_fn():
+    buf = clustered_buffer("per_dpp", n=100, refresh="chosen")
+
+    def boom(cand):
+        raise AssertionError("td_fn must not be called with refresh='chosen'")
+
+    b = buf.sample(8, td_fn=boom)
+    assert len(set(b.indices.tolist())) == 8
+
+
+def test_shortfall_filled_by_priority_and_counted():
+    buf = samplers.make("per_dpp", 50, (2,), seed=0, refresh="chosen", alpha=1.0, eps=0.0)
+    rng = np.random.default_rng(0)
+    buf.add(rng.normal(size=(20, 2)), np.zeros(20, int), np.zeros(20), rng.normal(size=(20, 2)), np.zeros(20, bool))
+    td = np.zeros(20)
+    td[3] = 1e6  # PER draws slot 3 almost always
+    td[[0, 9, 12]] = [1e-3, 3e-3, 2e-3]  # next by priority
+    buf.update_priorities(np.arange(20), td)
+    b = buf.sample(4)
+    assert b.indices[0] == 3 and b.indices.tolist()[1:] == [9, 12, 0]
+    assert buf.stats()["shortfall_filled"] == 3 and buf.stats()["dpp_filled"] == 3
+
+
+def test_all_duplicate_transitions_still_distinct():
+    for name in ("dpp", "per_dpp"):
+        buf = samplers.make(name, 64, (2,), seed=1, refresh="chosen") if name == "per_dpp" else samplers.make(name, 64, (2,), seed=1)
+        buf.add(np.ones((64, 2)), np.zeros(64, int), np.zeros(64), np.ones((64, 2)), np.zeros(64, bool))
+        b = buf.sample(16)
+        assert len(set(b.indices.tolist())) == 16
+        assert buf.stats()["dpp_filled"] == 15
+
+
+def test_quality_kernel_prefers_high_priority():
+    rng = np.random.default_rng(4)
+    hi = lo = 0
+    for kernel in ("diversity", "quality"):
+        buf = samplers.make("per_dpp", 500, (2,), seed=3, refresh="chosen", kernel=kernel, alpha=1.0)
+        buf.add(rng.normal(size=(400, 2)), np.zeros(400, int), np.zeros(400), rng.normal(size=(400, 2)), np.zeros(400, bool))
+        buf.update_priorities(np.arange(400), rng.exponential(size=400))
+        leaves = buf.sampler.tree.leaves(0)
+        mean_p = np.mean([leaves[buf.sample(16).indices].mean() for _ in range(30)])
+        if kernel == "diversity":
+            lo = mean_p
+        else:
+            hi = mean_p
+    assert hi > lo
+
+
+def test_too_few_transitions_for_distinct_batch():
+    for name in ("dpp", "per_dpp"):
+        buf = samplers.make(name, 10, (2,), seed=0)
+        buf.add(np.zeros((3, 2)), np.zeros(3, int), np.zeros(3), np.zeros((3, 2)), np.zeros(3, bool))
+        with pytest.raises(ValueError, match="distinct"):
+            buf.sample(4, td_fn=lambda c: np.ones(len(c)))
+
+
+def test_features_from_storage_match_array_features():
+    from samplers.features import storage_features_t
+
+    buf = clustered_buffer("uniform", n=50)
+    idx = np.arange(50, dtype=np.int64)
+    b = buf.storage.gather(idx[None]).group(0)
+    want = transition_features(b.obs, b.actions, b.rewards, b.next_obs)
+    got = storage_features_t(buf.storage.rec, buf.storage.meta, buf.storage.obs_dim, 0, idx).T
+    np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
