@@ -40,7 +40,7 @@ class AgentConfig:
     hidden: tuple[int, ...] = _f((64, 64), "hidden layer sizes of the MLP Q-network, comma-separated")
     lr: float = _f(1e-3, "Adam learning rate", lo=0.0, lo_open=True)
     adam_eps: float = _f(1e-8, "Adam epsilon", lo=0.0, lo_open=True)
-    gamma: float = _f(0.95, "discount factor per env step", lo=0.0, hi=1.0, lo_open=True)
+    gamma: float = _f(0.9, "discount factor per env step (the paper reward pays +100 per closer step, so with gamma >~ 0.95 a closer-closer-closer-farther loop outvalues the goal)", lo=0.0, hi=1.0, lo_open=True)
     batch_size: int = _f(32, "transitions per seed per gradient update", lo=1)
     learning_starts: int = _f(1000, "env steps per seed before the first update", lo=0)
     train_freq: int = _f(1, "env steps between gradient updates (1 = one update per env step)", lo=1)
@@ -98,6 +98,8 @@ class SamplerConfig:
                      choices=("diversity", "quality"))
     bandwidth: float = _f(0.0, "DPP Gaussian kernel bandwidth (0 = median pairwise distance of the candidates)",
                           lo=0.0)
+    map_eps: float = _f(1e-10, "DPP greedy MAP: gain d^2 below which it stops and fills the rest by priority",
+                        lo=0.0)
 
 
 @dataclass(frozen=True)

@@ -24,20 +24,24 @@ from agents import qnet
 from agents.config import AgentConfig
 
 
-def td_targets(q_next_target: Tensor, rewards: Tensor, steps: Tensor, terminated: Tensor, gamma: float,
-               q_next_online: Tensor | None = None) -> Tensor:
+def td_targets(q_next_target: Tensor, rewards: Tensor, steps: Tensor, terminated: Tensor,
+               gamma: float | Tensor, q_next_online: Tensor | None = None) -> Tensor:
     """Bootstrapped targets ``[S, B]``.
 
     q_next_target: ``[S, B, A]`` target-net Q(s'); q_next_online: ``[S, B, A]`` online-net
     Q(s') for Double DQN (None: plain max). rewards ``[S, B]`` (already summed and
     discounted over ``steps``), steps ``[S, B]`` int, terminated ``[S, B]`` bool.
+    ``gamma``: the discount, or a float32 table ``gamma ** k`` indexed by ``steps``.
     """
     if q_next_online is None:
         boot = q_next_target.amax(dim=2)
     else:
         boot = q_next_target.gather(2, q_next_online.argmax(dim=2, keepdim=True)).squeeze(2)
-    discount = torch.pow(gamma, steps.to(torch.float32))
-    return rewards + discount * boot * (~terminated).to(torch.float32)
+    if isinstance(gamma, Tensor):
+        discount = gamma[steps.to(torch.int64)]
+    else:
+        discount = torch.pow(gamma, steps.to(torch.float32))
+    return torch.where(terminated, rewards, torch.addcmul(rewards, discount, boot))
 
 
 def loss_and_grad(q_sa: Tensor, target: Tensor, weights: Tensor, kind: str) -> tuple[Tensor, Tensor]:
@@ -45,16 +49,15 @@ def loss_and_grad(q_sa: Tensor, target: Tensor, weights: Tensor, kind: str) -> t
     delta = q_sa - target
     b = q_sa.shape[1]
     if kind == "huber":
-        absd = delta.abs()
-        per = torch.where(absd < 1.0, 0.5 * delta * delta, absd - 0.5)
+        per = torch.nn.functional.huber_loss(q_sa, target, reduction="none", delta=1.0)
         grad = delta.clamp(-1.0, 1.0)
     elif kind == "mse":
-        per = delta * delta
-        grad = 2.0 * delta
+        per = delta.square()
+        grad = delta.mul(2.0)
     else:
         raise ValueError(f"agent.loss: unknown loss {kind!r} (valid: huber, mse)")
-    loss = (weights * per).sum(dim=1) / b
-    return loss, grad.mul_(weights).div_(b)
+    loss = (weights * per).sum(dim=1).div_(b)
+    return loss, grad.mul_(weights.div(b))
 
 
 def _t(a: np.ndarray) -> Tensor:
@@ -69,14 +72,20 @@ class Learner:
         self.cfg = cfg
         self.seeds = list(seeds)
         self.n_actions = n_actions
-        self.params = qnet.init_params(self.seeds, obs_dim, cfg.hidden, n_actions)
-        self.target = [p.clone() for p in self.params]
-        self.opt = qnet.StackedAdam(self.params, cfg.lr, eps=cfg.adam_eps)
+        self.shapes = qnet.param_shapes(obs_dim, cfg.hidden, n_actions)
+        # Flat [S, n] buffers with per-layer views: one op per Adam stage, target copy, grad norm.
+        self.flat = qnet.init_flat(self.seeds, obs_dim, cfg.hidden, n_actions)
+        self.target_flat = self.flat.clone()
+        self.params = qnet.views(self.flat, self.shapes)
+        self.target = qnet.views(self.target_flat, self.shapes)
+        self.opt = qnet.FlatAdam(self.flat, cfg.lr, eps=cfg.adam_eps)
+        # gamma ** k by lookup (k = stored steps), cheaper than a pow per update.
+        self._gamma_pow = torch.pow(torch.tensor(cfg.gamma, dtype=torch.float64), torch.arange(1025)).float()
         self.updates = 0
         self.last_loss: Tensor = torch.zeros(len(self.seeds))
 
     # -- acting ---------------------------------------------------------------
-    @torch.inference_mode()
+    @torch.no_grad()
     def q_values(self, obs: Tensor) -> tuple[Tensor, Tensor]:
         """Online Q ``[S, N, A]`` and penultimate features ``[S, N, H]`` of ``obs [S, N, obs_dim]``."""
         q, acts = qnet.forward(self.params, obs)
@@ -86,9 +95,9 @@ class Learner:
     def _targets(self, next_obs: Tensor, rewards: Tensor, steps: Tensor, terminated: Tensor) -> Tensor:
         q_next_t, _ = qnet.forward(self.target, next_obs)
         q_next_o = qnet.forward(self.params, next_obs)[0] if self.cfg.double else None
-        return td_targets(q_next_t, rewards, steps, terminated, self.cfg.gamma, q_next_o)
+        return td_targets(q_next_t, rewards, steps, terminated, self._gamma_pow, q_next_o)
 
-    @torch.inference_mode()
+    @torch.no_grad()
     def td_errors(self, batch: Any) -> np.ndarray:
         """``|Q(s, a) - y|`` ``[S, K]`` float32 for a sampler's candidate batch (no update)."""
         obs, actions = _t(batch.obs), _t(batch.actions)
@@ -111,23 +120,21 @@ class Learner:
         loss, g_sa = loss_and_grad(q_sa, y, weights, self.cfg.loss)
         grad_q = torch.zeros_like(q).scatter_(2, idx, g_sa.unsqueeze(2))
         grads = qnet.backward(self.params, acts, grad_q)
+        # One [S, n] gradient row per seed, laid out like the flat parameters.
+        grad = torch.cat([g.view(g.shape[0], -1) for g in grads], dim=1)
         if self.cfg.max_grad_norm > 0:
-            _clip_per_seed(grads, self.cfg.max_grad_norm)
-        self.opt.step(grads)
+            # Per-seed global-norm clipping (as clip_grad_norm_ on each seed's own net).
+            norm = torch.linalg.vector_norm(grad, dim=1, keepdim=True)
+            grad.mul_((self.cfg.max_grad_norm / (norm + 1e-6)).clamp_(max=1.0))
+        self.opt.step(grad)
         self.updates += 1
         if self.updates % self.cfg.target_period == 0:
-            torch._foreach_copy_(self.target, self.params)
+            self.target_flat.copy_(self.flat)
         self.last_loss = loss
         return (q_sa - y).abs_().numpy()
 
     # -- persistence ----------------------------------------------------------
     def state_dict(self) -> dict[str, object]:
         return {"params": [p.clone() for p in self.params], "target": [p.clone() for p in self.target],
-                "seeds": list(self.seeds), "hidden": list(self.cfg.hidden), "updates": self.updates}
-
-
-def _clip_per_seed(grads: list[Tensor], max_norm: float) -> None:
-    """Scale each seed's gradients so their joint L2 norm is at most ``max_norm`` (as clip_grad_norm_)."""
-    sq = torch.stack([g.square().sum(dim=(1, 2)) for g in grads]).sum(dim=0)
-    scale = (max_norm / (sq.sqrt_() + 1e-6)).clamp_(max=1.0).view(-1, 1, 1)
-    torch._foreach_mul_(grads, [scale] * len(grads))
+                "seeds": list(self.seeds), "hidden": list(self.cfg.hidden), "updates": self.updates,
+                "adam_t": self.opt.t}

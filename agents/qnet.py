@@ -21,25 +21,47 @@ from torch import Tensor
 from agents.seeds import STREAM_INIT, stream_seed
 
 
-def init_params(seeds: Sequence[int], in_dim: int, hidden: Sequence[int], out_dim: int) -> list[Tensor]:
-    """Parameters ``[W1, b1, W2, b2, ..., W_L, b_L]`` stacked over seeds.
+def param_shapes(in_dim: int, hidden: Sequence[int], out_dim: int) -> list[tuple[int, int]]:
+    """Per-seed shapes of ``[W1, b1, ..., W_L, b_L]``: ``W_l`` is ``(in, out)``, ``b_l`` is ``(1, out)``."""
+    sizes = [in_dim, *hidden, out_dim]
+    shapes: list[tuple[int, int]] = []
+    for fan_in, fan_out in zip(sizes[:-1], sizes[1:]):
+        shapes += [(fan_in, fan_out), (1, fan_out)]
+    return shapes
+
+
+def views(flat: Tensor, shapes: Sequence[tuple[int, int]]) -> list[Tensor]:
+    """Layer views ``[S, rows, cols]`` into a flat ``[S, n]`` buffer (no copy).
+
+    All of a seed's parameters live in row ``flat[s]``, so per-seed reductions
+    (gradient norms) and the elementwise Adam step are single ops on the flat buffer.
+    """
+    out: list[Tensor] = []
+    off = 0
+    for r, c in shapes:
+        out.append(flat[:, off : off + r * c].view(flat.shape[0], r, c))
+        off += r * c
+    return out
+
+
+def init_flat(seeds: Sequence[int], in_dim: int, hidden: Sequence[int], out_dim: int) -> Tensor:
+    """Initial parameters of every seed, flat ``[S, n]`` (layout of ``param_shapes``).
 
     Each seed draws from its own ``torch.Generator`` (derived from the seed alone), with
     PyTorch's ``nn.Linear`` default: ``U(-1/sqrt(fan_in), 1/sqrt(fan_in))`` for weights and
     biases. So seed s gets the same initial network in any group.
     """
-    sizes = [in_dim, *hidden, out_dim]
-    per_seed: list[list[Tensor]] = []
+    shapes = param_shapes(in_dim, hidden, out_dim)
+    rows = []
     for s in seeds:
         g = torch.Generator().manual_seed(stream_seed(s, STREAM_INIT))
-        layers: list[Tensor] = []
-        for fan_in, fan_out in zip(sizes[:-1], sizes[1:]):
+        parts = []
+        for i, (r, c) in enumerate(shapes):
+            fan_in = shapes[i - (i % 2)][0]  # a bias takes its weight's fan-in
             bound = 1.0 / math.sqrt(fan_in)
-            w = (torch.rand(fan_in, fan_out, generator=g, dtype=torch.float32) * 2.0 - 1.0) * bound
-            b = (torch.rand(1, fan_out, generator=g, dtype=torch.float32) * 2.0 - 1.0) * bound
-            layers += [w, b]
-        per_seed.append(layers)
-    return [torch.stack([p[i] for p in per_seed]).contiguous() for i in range(len(per_seed[0]))]
+            parts.append(((torch.rand(r * c, generator=g, dtype=torch.float32) * 2.0 - 1.0) * bound))
+        rows.append(torch.cat(parts))
+    return torch.stack(rows).contiguous()
 
 
 def forward(params: Sequence[Tensor], x: Tensor) -> tuple[Tensor, list[Tensor]]:
@@ -69,38 +91,55 @@ def backward(params: Sequence[Tensor], acts: Sequence[Tensor], grad_out: Tensor)
         grads[2 * i] = torch.bmm(h.transpose(1, 2), g)
         grads[2 * i + 1] = g.sum(dim=1, keepdim=True)
         if i > 0:
-            # ReLU mask from the stored post-activation (h > 0 <=> z > 0).
-            g = torch.bmm(g, params[2 * i].transpose(1, 2)).mul_(h > 0)
+            # ReLU backward from the stored post-activation (h > 0 <=> z > 0), one fused op.
+            g = torch.ops.aten.threshold_backward(torch.bmm(g, params[2 * i].transpose(1, 2)), h, 0)
     return grads
 
 
-class StackedAdam:
-    """Adam over stacked parameters, elementwise, so slice s is seed s's own Adam.
+class FlatAdam:
+    """Adam on a flat ``[S, n]`` parameter buffer: elementwise, so row s is seed s's own Adam.
 
-    A handful of ``torch._foreach_*`` calls per step for all layers and seeds. Bias
-    correction as in Kingma & Ba (and ``torch.optim.Adam``): ``p -= lr * m_hat / (sqrt(v_hat) + eps)``.
+    Uses PyTorch's fused CPU Adam kernel (``aten::_fused_adam_``, what
+    ``torch.optim.Adam(fused=True)`` calls: one pass over the buffer) when available,
+    else seven tensor ops. Both compute Kingma & Ba's update with bias correction, as
+    ``torch.optim.Adam``: ``p -= lr * m_hat / (sqrt(v_hat) + eps)``.
     """
 
-    def __init__(self, params: Sequence[Tensor], lr: float, betas: tuple[float, float] = (0.9, 0.999),
-                 eps: float = 1e-8) -> None:
-        self.params = list(params)
+    def __init__(self, flat: Tensor, lr: float, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8,
+                 fused: bool | None = None) -> None:
+        self.flat = flat
         self.lr, self.b1, self.b2, self.eps = float(lr), betas[0], betas[1], float(eps)
-        self.m = [torch.zeros_like(p) for p in self.params]
-        self.v = [torch.zeros_like(p) for p in self.params]
+        self.m = torch.zeros_like(flat)
+        self.v = torch.zeros_like(flat)
         self.t = 0
+        self._step_t = torch.zeros((), dtype=torch.float32)
+        self.fused = _HAS_FUSED if fused is None else (fused and _HAS_FUSED)
 
-    def step(self, grads: Sequence[Tensor]) -> None:
-        """Apply one update with ``grads`` (same shapes as params)."""
+    def step(self, grad: Tensor) -> None:
+        """Apply one update with ``grad`` (shape of the flat buffer)."""
         self.t += 1
-        torch._foreach_lerp_(self.m, list(grads), 1.0 - self.b1)
-        torch._foreach_mul_(self.v, self.b2)
-        torch._foreach_addcmul_(self.v, list(grads), list(grads), 1.0 - self.b2)
+        if self.fused:
+            self._step_t.fill_(self.t)
+            torch._fused_adam_([self.flat], [grad], [self.m], [self.v], [], [self._step_t], lr=self.lr,
+                               beta1=self.b1, beta2=self.b2, weight_decay=0.0, eps=self.eps, amsgrad=False,
+                               maximize=False)
+            return
+        self.m.lerp_(grad, 1.0 - self.b1)
+        self.v.mul_(self.b2).addcmul_(grad, grad, value=1.0 - self.b2)
         bc1 = 1.0 - self.b1 ** self.t
         bc2 = 1.0 - self.b2 ** self.t
-        denom = torch._foreach_sqrt(self.v)
-        torch._foreach_div_(denom, math.sqrt(bc2))
-        torch._foreach_add_(denom, self.eps)
-        torch._foreach_addcdiv_(self.params, self.m, denom, -self.lr / bc1)
+        denom = self.v.sqrt().div_(math.sqrt(bc2)).add_(self.eps)
+        self.flat.addcdiv_(self.m, denom, value=-self.lr / bc1)
 
-    def state_dict(self) -> dict[str, object]:
-        return {"m": [t.clone() for t in self.m], "v": [t.clone() for t in self.v], "t": self.t}
+
+def _probe_fused() -> bool:
+    try:
+        p, g = torch.zeros(2), torch.ones(2)
+        torch._fused_adam_([p], [g], [torch.zeros(2)], [torch.zeros(2)], [], [torch.ones(())], lr=0.1, beta1=0.9,
+                           beta2=0.999, weight_decay=0.0, eps=1e-8, amsgrad=False, maximize=False)
+        return bool(torch.all(p < 0))
+    except (AttributeError, RuntimeError, TypeError):
+        return False
+
+
+_HAS_FUSED = _probe_fused()

@@ -1,0 +1,154 @@
+"""``perdpp train``: train one configuration for a list of seeds (lockstep groups) and report per seed.
+
+Example::
+
+    perdpp train --agent pded --map map1 --seeds 0-9 --epochs 100 --set agent.lr=5e-4 --json
+
+``--json`` prints one JSON object per seed (``agents.RunResult.to_dict``), one per line.
+Progress (a bar with ETA) goes to stderr unless ``--quiet``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+
+import torch
+
+import agents
+from agents.config import ExperimentConfig
+from bench.errors import UserError
+
+
+def parse_sets(items: Sequence[str]) -> dict[str, str]:
+    """``["agent.lr=1e-3", ...]`` -> ``{"agent.lr": "1e-3"}``; a malformed item is a UserError."""
+    out: dict[str, str] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise UserError(f"--set expects KEY=VALUE, got {item!r}")
+        out[key.strip()] = value
+    return out
+
+
+def build_config(agent: str, sampler: str | None, sets: Sequence[str], *, map_spec: str | None = None,
+                 epochs: int | None = None) -> ExperimentConfig:
+    """The config from CLI options (``--map``/``--epochs`` are shorthands for their keys)."""
+    overrides: dict[str, object] = parse_sets(sets)
+    if map_spec is not None:
+        overrides["env.map"] = map_spec
+    if epochs is not None:
+        overrides["train.epochs"] = epochs
+    try:
+        cfg = agents.build(agent, sampler, overrides)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    try:
+        import envs
+
+        envs.load_map(cfg.env.map)
+    except ValueError as exc:
+        raise UserError(f"--map: {str(exc).splitlines()[0]}") from None
+    return cfg
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("train", help="train one agent configuration for some seeds and report per seed",
+                       description=__doc__.splitlines()[0])
+    p.add_argument("--agent", required=True, help=f"agent: {', '.join(agents.available())}")
+    p.add_argument("--sampler", help="replay sampler (default: the agent's own, e.g. pded -> per_dpp)")
+    p.add_argument("--map", help="map1..map3, <family>@<seed> (e.g. sparse16@3) or a map file (key env.map)")
+    p.add_argument("--seeds", default="0", help="seeds: 0-9, 0,3,5 or a mix (default: 0)")
+    p.add_argument("--epochs", type=int, help="number of epochs (key train.epochs)")
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                   help="set a config key (repeatable); perdpp config --list shows them")
+    p.add_argument("--group-size", type=int, default=0,
+                   help="seeds per lockstep group (default: all seeds in one group)")
+    p.add_argument("--json", action="store_true", help="print one JSON object per seed, one per line")
+    p.add_argument("--save", metavar="DIR", help="write the trained networks, config and results to DIR")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_run)
+
+
+class _Bar:
+    """A tqdm bar over env steps of all groups, on stderr."""
+
+    def __init__(self, total: int, enabled: bool) -> None:
+        self.bar = None
+        if enabled:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, unit="step", unit_scale=True, file=sys.stderr, dynamic_ncols=True,
+                            desc="train", leave=False)
+        self.offset = 0
+        self.last = 0
+
+    def __call__(self, done: int, total: int) -> None:
+        if self.bar is not None:
+            self.bar.update(self.offset + done - self.last)
+            self.last = self.offset + done
+
+    def next_group(self, steps: int) -> None:
+        self.offset += steps
+
+    def close(self) -> None:
+        if self.bar is not None:
+            self.bar.close()
+
+
+def _run(args: argparse.Namespace) -> int:
+    try:
+        seeds = agents.parse_seeds(args.seeds)
+    except ValueError as exc:
+        raise UserError(f"--seeds: {exc}") from None
+    if args.group_size < 0:
+        raise UserError("--group-size must be >= 0")
+    if args.epochs is not None and args.epochs < 1:
+        raise UserError("--epochs must be >= 1")
+    cfg = build_config(args.agent, args.sampler, args.sets, map_spec=args.map, epochs=args.epochs)
+    size = args.group_size or len(seeds)
+    groups = [seeds[i : i + size] for i in range(0, len(seeds), size)]
+    steps = cfg.train.epochs * cfg.train.epoch_steps
+    bar = _Bar(steps * len(groups), enabled=not args.quiet)
+    results: list[agents.RunResult] = []
+    nets = []
+    try:
+        for g in groups:
+            trained = agents.train_group(cfg, g, progress=bar)
+            bar.next_group(steps)
+            results += trained.results
+            nets.append(trained.networks)
+    finally:
+        bar.close()
+    if args.save:
+        merged = agents.Networks([s for n in nets for s in n.seeds], list(cfg.agent.hidden),
+                                 [torch.cat([n.params[i] for n in nets]) for i in range(len(nets[0].params))])
+        try:
+            agents.save_run(args.save, cfg, results, merged)
+        except OSError as exc:
+            raise UserError(f"--save: cannot write {args.save}: {exc.strerror or exc}") from None
+    if args.json:
+        for r in results:
+            print(json.dumps(r.to_dict()))
+    else:
+        _print_table(cfg, results)
+    return 0
+
+
+def _fmt(v: object) -> str:
+    return "-" if v is None else str(v)
+
+
+def _print_table(cfg: ExperimentConfig, results: Sequence[agents.RunResult]) -> None:
+    r0 = results[0]
+    print(f"{cfg.label} + {cfg.sampler.name} on {cfg.env.map} (oracle: {r0.optimal_length} moves, "
+          f"{r0.optimal_turns} turns), {cfg.train.epochs} epochs x {cfg.train.epoch_steps} steps, "
+          f"config {agents.config_hash(cfg)[:12]}")
+    print(f"{'seed':>5} {'final':>6} {'conv':>5} {'greedy':>6} {'len':>4} {'turns':>5} {'best':>4} "
+          f"{'bturn':>5} {'steps/s':>8}")
+    for r in results:
+        print(f"{r.seed:>5} {r.final_success:>6.3f} {r.convergence_epoch:>5} {str(r.greedy_success):>6} "
+              f"{_fmt(r.path_length):>4} {_fmt(r.turns):>5} {_fmt(r.best_path_length):>4} {_fmt(r.best_turns):>5} "
+              f"{r.steps_per_s:>8.0f}")

@@ -1,0 +1,80 @@
+from __future__ import annotations
+
+import json
+
+import pytest
+
+import agents
+from agents.config import KEYS, build, config_hash, from_flat
+
+
+def test_keys_documented_and_unique() -> None:
+    names = [k.key for k in KEYS]
+    assert len(names) == len(set(names))
+    for required in ("agent.lr", "agent.gamma", "agent.target_period", "agent.batch_size", "agent.hidden",
+                     "agent.eps_start", "agent.eps_end", "agent.eps_decay_steps", "agent.learning_starts",
+                     "agent.train_freq", "agent.loss", "agent.double", "agent.n_step", "elastic.rule",
+                     "elastic.bank_size", "elastic.min_cluster_size", "elastic.refit_every", "elastic.noise",
+                     "elastic.max_d", "elastic.features", "sampler.name", "sampler.capacity", "sampler.alpha",
+                     "sampler.beta0", "sampler.candidate_multiple", "env.map", "env.max_episode_steps",
+                     "train.epochs", "train.epoch_steps"):
+        assert required in names
+    assert all(k.doc and k.type for k in KEYS)
+
+
+def test_flat_is_json_and_complete() -> None:
+    cfg = build("dqn")
+    flat = cfg.flat()
+    assert set(flat) == {k.key for k in KEYS}
+    json.dumps(flat)
+    assert from_flat(flat) == cfg
+
+
+def test_string_values_parsed_by_type() -> None:
+    cfg = build("nstep", overrides={"agent.lr": "3e-4", "agent.n_step": "5", "agent.double": "true",
+                                    "agent.hidden": "128,32", "elastic.rule": "section"})
+    assert cfg.agent.lr == 3e-4 and cfg.agent.n_step == 5 and cfg.agent.double is True
+    assert cfg.agent.hidden == (128, 32) and cfg.elastic.rule == "section"
+
+
+def test_pded_is_elastic_with_per_dpp() -> None:
+    a, b = build("pded"), build("elastic", "per_dpp")
+    assert a == b and config_hash(a) == config_hash(b)
+    assert a.label == "pded" and a.agent.name == "elastic"
+    assert config_hash(build("elastic")) != config_hash(a)
+    assert agents.default_sampler("pded") == "per_dpp"
+    assert agents.default_sampler("dqn") == "uniform"
+
+
+def test_hash_stable_and_sensitive() -> None:
+    assert config_hash(build("dqn")) == config_hash(build("dqn", overrides={"agent.lr": 1e-3}))
+    assert config_hash(build("dqn")) != config_hash(build("dqn", overrides={"agent.lr": 2e-3}))
+    assert len(config_hash(build("dqn"))) == 64
+
+
+@pytest.mark.parametrize("key,value,match", [
+    ("agent.lrr", 1, "unknown config key 'agent.lrr'.*agent.lr"),
+    ("nope", 1, "unknown config key 'nope'"),
+    ("agent.lr", "fast", "agent.lr: bad value 'fast'"),
+    ("agent.lr", -1, "agent.lr: bad value"),
+    ("agent.batch_size", "3.5", "agent.batch_size: bad value"),
+    ("agent.double", "maybe", "agent.double: bad value.*true or false"),
+    ("elastic.rule", "sideways", "elastic.rule: bad value 'sideways' \\(valid: table, section\\)"),
+    ("agent.hidden", "64,-1", "agent.hidden: bad value"),
+    ("sampler.name", "magic", "sampler.name: unknown sampler 'magic'"),
+    ("train.epoch_steps", 50, "train.epoch_steps: 50 is below env.max_episode_steps"),
+])
+def test_bad_keys_and_values(key: str, value: object, match: str) -> None:
+    with pytest.raises(ValueError, match=match):
+        build("dqn", overrides={key: value})
+
+
+def test_unknown_agent_lists_valid() -> None:
+    with pytest.raises(ValueError, match="unknown agent 'dqnn'.*dqn, elastic, nstep, pded"):
+        build("dqnn")
+    assert agents.available() == ["dqn", "elastic", "nstep", "pded"]
+
+
+def test_make_returns_configured_agent() -> None:
+    agent = agents.make("pded", overrides={"agent.lr": "0.002"}, train__epochs=3)
+    assert agent.config.label == "pded" and agent.config.agent.lr == 0.002 and agent.config.train.epochs == 3

@@ -1,0 +1,124 @@
+"""The elastic segmenter on scripted label sequences, the noise rules, and the cluster bank."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from agents.elastic import ClusterBank, Segmenter, same_cluster
+
+G = 0.9
+
+
+def run(rule: str, same_seq: list[bool], *, max_d: int = 16, term_at: int | None = None,
+        trunc_at: int | None = None) -> list[tuple[int, int, float, int, bool]]:
+    """Drive one seed through len(same_seq) steps with obs = step index and reward = step + 1.
+
+    Returns stored segments as (start obs, action, R, next obs, terminated); the next obs
+    of step t is t + 1.
+    """
+    seg = Segmenter(1, obs_dim=1, feat_dim=1, gamma=G, rule=rule, max_d=max_d)
+    out = []
+    for t, same in enumerate(same_seq):
+        seg.open(np.array([[t]], np.float32), np.array([t % 8]), np.zeros((1, 1), np.float32))
+        rows = seg.advance(np.array([t + 1.0]), np.array([[t + 1]], np.float32), np.array([t == term_at]),
+                           np.array([t == trunc_at]), np.array([same]))
+        if rows is not None:
+            out.append((int(rows.obs[0, 0]), int(rows.actions[0]), float(rows.rewards[0]),
+                        int(rows.next_obs[0, 0]), bool(rows.terminated[0]), int(rows.steps[0])))
+    return out
+
+
+def disc(rewards: list[float]) -> float:
+    return float(sum(G**i * r for i, r in enumerate(rewards)))
+
+
+def test_table_rule_same_stores_different_extends() -> None:
+    # steps 0,1 different (extend), step 2 same -> store s0..s3 with 3 rewards; step 3 same -> 1-step.
+    out = run("table", [False, False, True, True])
+    assert [(o, n, k) for o, _, _, n, _, k in out] == [(0, 3, 3), (3, 4, 1)]
+    assert out[0][2] == pytest.approx(disc([1, 2, 3]))
+    assert out[1][2] == pytest.approx(4.0)
+    assert out[0][1] == 0 and out[1][1] == 3  # the segment start's action
+
+
+def test_section_rule_same_extends_different_stores() -> None:
+    out = run("section", [True, True, False, False])
+    assert [(o, n, k) for o, _, _, n, _, k in out] == [(0, 3, 3), (3, 4, 1)]
+    assert out[0][2] == pytest.approx(disc([1, 2, 3]))
+
+
+def test_cap_stores_full_segment_bootstrapped() -> None:
+    out = run("table", [False] * 7, max_d=3)
+    assert [(o, n, k, term) for o, _, _, n, term, k in out] == [(0, 3, 3, False), (3, 6, 3, False)]
+
+
+def test_terminal_flush_does_not_bootstrap() -> None:
+    out = run("table", [False] * 5, term_at=3)
+    assert out == [(0, 0, pytest.approx(disc([1, 2, 3, 4])), 4, True, 4)]
+
+
+def test_truncated_flush_bootstraps() -> None:
+    out = run("table", [False] * 5, trunc_at=2)
+    assert out == [(0, 0, pytest.approx(disc([1, 2, 3])), 3, False, 3)]
+    # A flush happens whatever the label says (same would also close; different would not).
+    assert run("section", [True] * 5, trunc_at=1)[0][3:] == (2, False, 2)
+
+
+def test_segments_per_seed_are_independent() -> None:
+    seg = Segmenter(2, obs_dim=1, feat_dim=1, gamma=G, rule="table", max_d=16)
+    closed = []
+    for t, same in enumerate([[False, True], [True, True]]):
+        seg.open(np.full((2, 1), t, np.float32), np.zeros(2, np.int64), np.zeros((2, 1), np.float32))
+        rows = seg.advance(np.ones(2), np.full((2, 1), t + 1, np.float32), np.zeros(2, bool), np.zeros(2, bool),
+                           np.array(same))
+        closed.append(list(zip(rows.groups.tolist(), rows.steps.tolist())))
+    assert closed == [[(1, 1)], [(0, 2), (1, 1)]]
+
+
+def test_noise_rules() -> None:
+    la = np.array([3, -1, -1, -1, 2])
+    lb = np.array([3, -1, -1, 4, 3])
+    na = np.array([10, 5, 5, 7, 1])
+    nb = np.array([11, 5, 6, 2, 0])
+    assert same_cluster(la, lb, "same").tolist() == [True, True, True, False, False]
+    assert same_cluster(la, lb, "different").tolist() == [True, False, False, False, False]
+    assert same_cluster(la, lb, "own-cluster", na, nb).tolist() == [True, True, False, False, False]
+    with pytest.raises(ValueError, match="noise"):
+        same_cluster(la, lb, "sometimes")
+
+
+def test_noise_rule_decides_early_step_length() -> None:
+    # On an all-noise start (no fit yet) the table rule extends under "different" and stores under "same".
+    labels = np.full(6, -1)
+    diff = same_cluster(labels, labels, "different")
+    assert run("table", diff.tolist(), max_d=4)[0][5] == 4
+    assert {k for *_, k in run("table", same_cluster(labels, labels, "same").tolist())} == {1}
+
+
+def test_cluster_bank_labels_two_blobs() -> None:
+    rng = np.random.default_rng(0)
+    bank = ClusterBank(2, 2, bank_size=64, min_cluster_size=5, refit_every=64)
+    a, b = np.array([0.0, 0.0]), np.array([10.0, 10.0])
+    # Before any fit every label is noise.
+    assert (bank.labels(torch.zeros(2, 1, 2))[0] == -1).all()
+    for t in range(64):
+        centre = a if t % 2 == 0 else b
+        pts = np.stack([centre + rng.normal(scale=0.1, size=2), centre + rng.normal(scale=0.1, size=2)])
+        bank.push(torch.tensor(pts, dtype=torch.float32))
+    assert bank.fits == 1
+    q = torch.tensor([[[0.1, 0.0], [0.0, 0.2], [9.9, 10.0]]] * 2)
+    labels, nearest = bank.labels(q)
+    for s in range(2):
+        assert labels[s, 0] == labels[s, 1] != labels[s, 2]
+        assert labels[s, 0] >= 0 and labels[s, 2] >= 0
+    assert nearest.shape == (2, 3)
+
+
+def test_cluster_bank_refit_schedule_and_ring() -> None:
+    bank = ClusterBank(1, 3, bank_size=16, min_cluster_size=3, refit_every=5)
+    for t in range(23):
+        bank.push(torch.full((1, 3), float(t % 4)))
+    assert bank.fits == 4 and bank.count == 16
+    assert bank.fit_points.shape == (1, 16, 3)
