@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 
 from bench.errors import UserError
-from bench.tune.report import write_report
 from bench.tune.storage import DEFAULT_STORAGE
 
 
@@ -24,6 +23,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 def _run(args: argparse.Namespace) -> int:
     if args.top < 1:
         raise UserError(f"--top: must be at least 1, got {args.top}")
+    from bench.tune.report import write_report  # matplotlib: only when a report is written
+
     try:
         path = write_report(args.study, args.storage, args.out, top=args.top)
     except ValueError as exc:

@@ -1,0 +1,39 @@
+"""One small study on the real agents package (PDED), end to end through the CLI."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import optuna
+from optuna.trial import TrialState
+from tune_helpers import run_cli, summary
+
+from bench.tune.storage import open_storage
+
+TINY = ["--set", "train.epoch_steps=100", "--set", "agent.learning_starts=50", "--set", "train.final_window=2",
+        "--set", "sampler.capacity=2000"]
+
+
+def test_pded_study_end_to_end(storage: Path) -> None:
+    proc = run_cli(["tune", "--agent", "pded", "--maps", "map1,map3", "--seeds", "0-1", "--trials", "2",
+                    "--epochs", "2", "--storage", str(storage), "--study", "real", "--quiet", "--json", *TINY])
+    assert proc.returncode == 0, proc.stderr
+    assert summary(proc)["finished"] == 2
+    trials = optuna.load_study(study_name="real", storage=open_storage(str(storage))).get_trials()
+    for t in trials:
+        assert t.state == TrialState.COMPLETE
+        assert 0.0 <= t.value <= 1.0
+        assert set(t.user_attrs["auc_by_map"]) == {"map1", "map3"}
+        assert 0.0 <= t.user_attrs["final_success"] <= 1.0
+        assert sorted(t.intermediate_values) == [0, 1, 2, 3]  # 2 maps x 2 epochs
+        assert 1 <= t.params["sampler.candidate_multiple"] <= 16
+
+
+def test_space_values_reach_the_agents_config(storage: Path, tmp_path: Path) -> None:
+    # agents rejects a negative PER alpha: the searched key must be checked by the real config.
+    space = tmp_path / "neg.toml"
+    space.write_text("[sampler.alpha]\nlow = -1.0\nhigh = -0.5\n")
+    proc = run_cli(["tune", "--agent", "pded", "--maps", "map1", "--seeds", "0", "--trials", "1", "--epochs", "2",
+                    "--storage", str(storage), "--space", str(space), *TINY])
+    assert proc.returncode == 2
+    assert "sampler.alpha" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
