@@ -36,9 +36,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import optuna
 
+from bench.tune.owner import worker_identity
 from bench.tune.space import Space
 from bench.tune.trainer import Trainer
-from bench.tune.owner import worker_identity
 
 
 def auc(success: np.ndarray) -> np.ndarray:
@@ -68,7 +68,6 @@ class Objective:
     epochs: int
     fixed: Mapping[str, object] = field(default_factory=dict)
     die_after: int | None = None
-    on_params: Callable[[optuna.Trial, Mapping[str, object]], None] | None = None
     _started: int = 0
 
     def overrides(self, params: Mapping[str, object], map_name: str) -> dict[str, object]:
@@ -85,8 +84,6 @@ class Objective:
         trial.set_user_attr("worker", worker_identity())
         self._started += 1
         params = self.space.suggest(trial)
-        if self.on_params is not None:
-            self.on_params(trial, params)
         run = _RunningArea(trial, len(self.maps), self.epochs, self._maybe_die)
         aucs: dict[str, float] = {}
         finals: dict[str, float] = {}
@@ -117,6 +114,7 @@ class _RunningArea:
 
     def __init__(self, trial: optuna.Trial, n_maps: int, epochs: int, after_report: Callable[[], None]) -> None:
         self.trial = trial
+        self.n_maps = n_maps
         self.denominator = float(n_maps * epochs)
         self.epochs = epochs
         self.after_report = after_report
@@ -130,7 +128,8 @@ class _RunningArea:
     def on_epoch(self, epoch: int, rates: np.ndarray) -> None:
         """The trainer's per-epoch hook: report, then prune (raises ``optuna.TrialPruned``)."""
         self._report(epoch, rates)
-        if self.trial.should_prune():
+        final_step = self.map == self.n_maps - 1 and epoch == self.epochs - 1
+        if not final_step and self.trial.should_prune():
             raise optuna.TrialPruned(f"pruned at map {self.map} epoch {epoch}")
 
     def finish_map(self, success: np.ndarray, last: bool) -> None:

@@ -13,6 +13,7 @@ import os
 import socket
 import sys
 import zlib
+from collections.abc import Callable
 import numpy as np
 import optuna
 from optuna.trial import FrozenTrial, TrialState
@@ -79,7 +80,9 @@ def _die_after() -> int | None:
     return int(raw) if raw not in (None, "") else None
 
 
-def _printer(spec: TuneSpec, index: int):
+def _printer(spec: TuneSpec, index: int) -> Callable[[optuna.Study, FrozenTrial], None]:
+    """A callback printing one line per finished trial on stderr (unless ``--quiet``)."""
+
     def report(study: optuna.Study, trial: FrozenTrial) -> None:
         if spec.quiet:
             return
