@@ -1,0 +1,50 @@
+"""``perdpp leaderboard``: markdown pages with figures from a results store.
+
+Writes under ``results/leaderboards/`` by default (git-ignored); the committed
+``leaderboards/`` folder is only written when asked for explicitly with
+``--out leaderboards/``, so a quick local run never overwrites it.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from bench import stats
+from bench.errors import UserError
+from bench.leaderboard import DEFAULT_OUT, write_leaderboards
+from bench.store import DEFAULT_STORE, Store, StoreError
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("leaderboard", help="write markdown leaderboards with figures from a results store",
+                       description=__doc__.splitlines()[0])
+    p.add_argument("--store", default=DEFAULT_STORE, metavar="FILE", help=f"results store (default {DEFAULT_STORE})")
+    p.add_argument("--out", default=DEFAULT_OUT, metavar="DIR",
+                   help=f"output folder (default {DEFAULT_OUT}; the committed pages: --out leaderboards/)")
+    p.add_argument("--experiment", action="append", default=[], metavar="NAME",
+                   help="only this experiment (repeatable; default: every experiment in the store)")
+    p.add_argument("--reps", type=int, default=stats.DEFAULT_REPS, metavar="N",
+                   help=f"bootstrap replicates per interval (default {stats.DEFAULT_REPS})")
+    p.set_defaults(func=handle)
+
+
+def handle(args: argparse.Namespace) -> int:
+    if args.reps < 100:
+        raise UserError("--reps must be >= 100")
+    try:
+        store = Store(args.store, create=False)
+    except StoreError as exc:
+        raise UserError(str(exc)) from None
+    try:
+        files = write_leaderboards(store, args.out, experiments=args.experiment or None, reps=args.reps,
+                                   store_label=args.store)
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    finally:
+        store.close()
+    pages = [f for f in files if f.name != "index.md"]
+    print(f"perdpp leaderboard: wrote {len(pages)} page(s) and index.md to {args.out}", file=sys.stderr)
+    for f in pages:
+        print(f)
+    return 0

@@ -1,0 +1,36 @@
+"""The Ray executor on a local one-CPU Ray instance (skipped only without the ray extra)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+ray = pytest.importorskip("ray")
+
+from bench.executors.experiment import run_experiment  # noqa: E402
+from bench.grid import GridSpec, expand, merge_flags  # noqa: E402
+from bench.store import Store  # noqa: E402
+
+TINY_SET = ["train.epochs=2", "train.epoch_steps=100", "train.final_window=1", "agent.learning_starts=50",
+            "env.max_episode_steps=50"]
+
+
+def test_ray_runs_a_tiny_grid_and_the_driver_writes(tmp_path: Path) -> None:
+    store = tmp_path / "ray.db"
+    spec = merge_flags(GridSpec(name="raytiny"), runs="dqn:uniform", maps="map1,map2", seeds="0-1", sets=TINY_SET)
+    exp = expand(spec)
+    ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
+    try:
+        out = run_experiment(exp, str(store), executor="ray")
+        assert out.ok and out.committed == 4
+        again = run_experiment(exp, str(store), executor="ray")  # resume: nothing left
+        assert again.committed == 0 and again.done_before == 4
+    finally:
+        ray.shutdown()
+    with Store(store) as st:
+        runs = st.runs("raytiny")
+    assert sorted((r["map"], r["seed"]) for r in runs) == [("map1", 0), ("map1", 1), ("map2", 0), ("map2", 1)]
+    # The machine and versions are the Ray worker's, reported back to the driver.
+    assert all(r["machine"]["host"] and "ray" in r["packages"] for r in runs)
+    assert all(r["result"]["curve"] and r["result"]["env_steps"] > 0 for r in runs)
