@@ -52,14 +52,20 @@ class TuneResult:
 def check_config(spec: TuneSpec, trainer: Trainer) -> None:
     """Fail early (``ValueError``, one line) on a configuration no trial could train.
 
-    Every map is checked with each parameter at the middle of its range; a value that is
-    only invalid at some point of a range (say, a sampler rejecting alpha = 0) still
-    surfaces, as a failed trial, when it is drawn.
+    Every map is checked with each parameter at the middle of its range, and each
+    parameter's range ends (or every choice) are checked with the others at their
+    middles, so a range reaching outside what the configuration accepts (say, beta0 up
+    to 2) is refused here rather than as failed trials later.
     """
     objective = Objective(trainer=trainer, agent=spec.agent, maps=spec.maps, seeds=spec.seeds,
                           space=spec.space, epochs=spec.epochs, fixed=spec.fixed_dict)
+    mid = spec.space.midpoint()
     for map_name in spec.maps:
-        trainer.check(spec.agent, objective.overrides(spec.space.midpoint(), map_name))
+        trainer.check(spec.agent, objective.overrides(mid, map_name))
+    for p in spec.space.params:
+        ends = p.choices if p.kind == "categorical" else (p.low, p.high)
+        for value in ends:
+            trainer.check(spec.agent, objective.overrides({**mid, p.key: value}, spec.maps[0]))
 
 
 def open_study(spec: TuneSpec) -> optuna.Study:

@@ -5,6 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import optuna
+import pytest
 from optuna.trial import TrialState
 from tune_helpers import run_cli, summary
 
@@ -29,11 +30,15 @@ def test_pded_study_end_to_end(storage: Path) -> None:
         assert 1 <= t.params["sampler.candidate_multiple"] <= 16
 
 
-def test_space_values_reach_the_agents_config(storage: Path, tmp_path: Path) -> None:
-    # agents rejects a negative PER alpha: the searched key must be checked by the real config.
-    space = tmp_path / "neg.toml"
-    space.write_text("[sampler.alpha]\nlow = -1.0\nhigh = -0.5\n")
+@pytest.mark.parametrize("text, key", [
+    ("[sampler.alpha]\nlow = -1.0\nhigh = -0.5\n", "sampler.alpha"),  # agents rejects alpha < 0
+    ("[sampler.beta0]\nlow = 0.5\nhigh = 1.5\n", "sampler.beta0"),  # valid middle, invalid upper end
+])
+def test_space_values_reach_the_agents_config(text: str, key: str, storage: Path, tmp_path: Path) -> None:
+    # The searched keys are checked by the real config before any trial runs.
+    space = tmp_path / "bad.toml"
+    space.write_text(text)
     proc = run_cli(["tune", "--agent", "pded", "--maps", "map1", "--seeds", "0", "--trials", "1", "--epochs", "2",
                     "--storage", str(storage), "--space", str(space), *TINY])
     assert proc.returncode == 2
-    assert "sampler.alpha" in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+    assert key in proc.stderr and len(proc.stderr.strip().splitlines()) == 1

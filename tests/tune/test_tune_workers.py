@@ -30,6 +30,8 @@ def test_two_workers_finish_the_requested_trials(storage: Path) -> None:
     assert sorted(t.number for t in trials) == list(range(len(trials)))
     pids = {t.user_attrs["worker"]["pid"] for t in trials}
     assert len(pids) == 2  # both workers did trials
+    # Each worker has its own TPE seed: their random startup trials do not repeat each other.
+    assert len({tuple(sorted(t.params.items())) for t in trials}) == len(trials)
     assert summary(proc)["finished"] == len(done)
     # The same command again has nothing left to do.
     again = run_cli(tune_cmd(storage, "w2", "--workers", "2", "--trials", "10", "--maps", "map1,map2",
@@ -111,3 +113,13 @@ def test_resume_with_another_objective_is_refused(storage: Path) -> None:
     other = run_cli(tune_cmd(storage, "sig", "--trials", "2", "--maps", "map1", "--epochs", "3", "--seeds", "0-1"))
     assert other.returncode == 2
     assert "--seeds" in other.stderr and len(other.stderr.strip().splitlines()) == 1
+
+
+def test_seeded_tpe_is_reproducible(storage: Path) -> None:
+    base = ["--trials", "12", "--maps", "map1", "--epochs", "4", "--seeds", "0", "--sampler-seed", "7"]
+    for name in ("a", "b"):
+        assert run_cli(tune_cmd(storage, name, *base)).returncode == 0
+    assert run_cli(tune_cmd(storage, "c", *base[:-1], "8")).returncode == 0
+    a, b, c = ([t.params for t in _trials(storage, n)] for n in ("a", "b", "c"))
+    assert a == b  # TPE past its random startup trials too (12 trials, 4 startup)
+    assert a != c
