@@ -58,7 +58,8 @@ def _from_single(maze: MazeMap, k: int | None, placement_seed: int) -> MultiMap:
         raise ValueError(f"placement_seed must be a non-negative integer, got {placement_seed!r}")
     placed = place_agents(maze, DEFAULT_AGENTS if k is None else k, np.random.default_rng(int(placement_seed)))
     return MultiMap(name=f"{placed.name}@{int(placement_seed)}", grid=placed.grid, starts=placed.starts,
-                    goals=placed.goals, labels=placed.labels, source=placed.source)
+                    goals=placed.goals, labels=placed.labels, source=placed.source,
+                    placement_seed=int(placement_seed))
 
 
 def _take(maze: MultiMap, k: int | None) -> MultiMap:

@@ -50,6 +50,8 @@ class MultiMap:
         labels: one capital letter per agent (the start letter in a letters map,
             ``A``, ``B``, ... otherwise), used by the renderers.
         source: where the map came from, or None.
+        placement_seed: the seed the starts and goals were drawn with on a
+            single-agent map, or None (a letters map, or a placement drawn by an env).
 
     All 2k cells are free and distinct; every goal is reachable from its start.
     """
@@ -60,6 +62,7 @@ class MultiMap:
     goals: np.ndarray
     labels: tuple[str, ...]
     source: str | None = field(default=None, compare=False)
+    placement_seed: int | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
         grid = np.array(self.grid, dtype=bool, copy=True)
@@ -120,7 +123,8 @@ class MultiMap:
             raise ValueError(f"k must be in 1..{self.num_agents} for map {self.name!r}, got {k}")
         if k == self.num_agents:
             return self
-        return MultiMap(self.name, self.grid, self.starts[:k], self.goals[:k], self.labels[:k], self.source)
+        return MultiMap(self.name, self.grid, self.starts[:k], self.goals[:k], self.labels[:k], self.source,
+                        self.placement_seed)
 
     def to_text(self) -> str:
         """The map in the letters format (no comments), newline-terminated."""

@@ -1,0 +1,21 @@
+"""Parameter-shared multi-agent training on the PettingZoo maze (``envs.multi``).
+
+One Q-network per seed for all k agents (identity one-hot in the observation), every
+agent's transitions into that seed's one buffer, any sampler and any step mechanism
+(``dqn``, ``nstep``, ``elastic``, ``pded``), seeds in lockstep::
+
+    import agents, agents.multi
+    cfg = agents.config.build("dqn", overrides={"env.map": "multi_cross", "train.epochs": 40})
+    results = agents.multi.train_multi(cfg, seeds=[0, 1, 2])      # list of JSON-able dicts
+    print(results[0]["final_joint_success"], results[0]["sum_path_length"], results[0]["sum_optimal_length"])
+
+``k=`` picks the number of agents (default: every agent of a letters map, 3 on a
+single-agent map such as ``map1``, placed by ``placement_seed=``).
+"""
+
+from __future__ import annotations
+
+from agents.multi.result import MultiRunResult
+from agents.multi.train import MultiTrainedGroup, make_multi_collector, train_multi, train_multi_group
+
+__all__ = ["MultiRunResult", "MultiTrainedGroup", "make_multi_collector", "train_multi", "train_multi_group"]
