@@ -1,0 +1,105 @@
+"""The worker loop with injected runners: lease takeover, failures, held-out evaluation, progress."""
+
+from __future__ import annotations
+
+import io
+import time
+from pathlib import Path
+from typing import Any
+
+from bench.executors.experiment import run_experiment
+from bench.executors.runner import GroupTask
+from bench.grid import GridSpec, expand, merge_flags
+from bench.leaderboard import write_leaderboards
+from bench.progress import ProgressBar
+from bench.store import Store
+
+CALLS: list[list[int]] = []
+
+
+def fake_runner(task: GroupTask) -> list[dict[str, Any]]:
+    """Deterministic stand-in for agents.train: a score that depends on the seed only."""
+    CALLS.append(list(task.seeds))
+    return [{"seed": s, "map_digest": "x", "final_success": s / 10, "convergence_epoch": s + 1,
+             "curve": [{"epoch": 1, "success_rate": s / 10}]} for s in task.seeds]
+
+
+def broken_runner(task: GroupTask) -> list[dict[str, Any]]:
+    raise RuntimeError("learner diverged")
+
+
+def _exp(seeds: str = "0-3") -> Any:
+    return expand(merge_flags(GridSpec(name="inj"), runs="dqn", maps="map1", seeds=seeds))
+
+
+def test_lockstep_group_runs_once_and_commits_each_seed(tmp_path: Path) -> None:
+    CALLS.clear()
+    out = run_experiment(_exp(), str(tmp_path / "s.db"), runner=fake_runner)
+    assert out.ok and out.committed == 4
+    assert CALLS == [[0, 1, 2, 3]]  # one lockstep group, four cells
+    with Store(tmp_path / "s.db") as st:
+        runs = st.runs("inj")
+    assert [r["group_seeds"] for r in runs] == ["0,1,2,3"] * 4
+    assert [r["result"]["final_success"] for r in runs] == [0.0, 0.1, 0.2, 0.3]
+
+
+def test_expired_foreign_claim_is_waited_for_then_taken_over(tmp_path: Path) -> None:
+    exp = _exp("0-1")
+    path = tmp_path / "s.db"
+    from bench.executors.experiment import register
+
+    with Store(path) as st:
+        register(st, exp)
+        # A worker on another machine holds seed 1 and then goes silent.
+        assert st.claim("elsewhere:4242:dead", [exp.cells[1].key], lease_s=1.5)
+    CALLS.clear()
+    t0 = time.monotonic()
+    out = run_experiment(exp, str(path), runner=fake_runner)
+    assert out.ok and out.committed == 2
+    assert time.monotonic() - t0 >= 1.0  # it waited for the lease, not stole a live claim
+    assert CALLS == [[0], [1]]
+
+
+def test_runner_failure_releases_claims_and_reports(tmp_path: Path, capsys) -> None:
+    path = tmp_path / "s.db"
+    out = run_experiment(_exp("0-1"), str(path), runner=broken_runner)
+    assert not out.ok and out.committed == 0
+    assert "learner diverged" in out.failures[0]
+    with Store(path) as st:
+        assert set(st.cell_states(c.key for c in _exp("0-1").cells).values()) == {"pending"}
+        [status] = st.status()
+    assert (status.done, status.running) == (0, 0)
+    out = run_experiment(_exp("0-1"), str(path), runner=fake_runner)  # fixed code resumes
+    assert out.ok and out.committed == 2
+
+
+def test_heldout_evaluation_is_recorded_and_reported(tmp_path: Path) -> None:
+    spec = merge_flags(GridSpec(name="gen"), runs="dqn", maps="sparse16@0", seeds="0-1",
+                       sets=["train.epochs=2", "train.epoch_steps=100", "train.final_window=1",
+                             "agent.learning_starts=50", "env.max_episode_steps=50"])
+    spec.eval_maps = ["sparse16@10000-10001"]
+    out = run_experiment(expand(spec), str(tmp_path / "g.db"))
+    assert out.ok
+    with Store(tmp_path / "g.db") as st:
+        runs = st.runs("gen")
+        write_leaderboards(st, tmp_path / "lb", reps=200)
+    for r in runs:
+        held = r["result"]["heldout"]
+        assert [h["map"] for h in held] == ["sparse16@10000", "sparse16@10001"]
+        assert 0.0 <= r["result"]["heldout_success"] <= 1.0
+    page = (tmp_path / "lb" / "gen.md").read_text()
+    assert "## Held-out generalisation (reported apart)" in page and "sparse16@10001" in page
+
+
+def test_progress_line_counts_and_eta() -> None:
+    buf = io.StringIO()
+    bar = ProgressBar(10, done=2, stream=buf)
+    start = bar._start
+    assert bar.line(2, 2, now=start + 5) == "[#####-------------------] 2/10 done, 2 running, 6 left, ETA --"
+    # 3 cells finished in this run in 30 s, 5 not done yet -> 50 s.
+    assert bar.line(5, 2, now=start + 30).endswith("5/10 done, 2 running, 3 left, ETA 0m50s")
+    assert bar.line(10, 0, now=start + 61).endswith("took 1m01s")
+    bar.update(3, 1)
+    bar.update(3, 2)  # same done count: no new line off a terminal
+    bar.update(4, 1)
+    assert len(buf.getvalue().splitlines()) == 2
