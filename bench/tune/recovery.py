@@ -3,8 +3,11 @@
 Run by every ``perdpp tune`` before its workers start (and so on resume):
 
 1. Journal storage only: a RUNNING trial whose recorded worker (``bench.tune.owner``)
-   ran on this host and is gone is marked FAIL. RDB storages leave this to Optuna's
-   heartbeat, which also covers workers on other machines.
+   ran on this host and is gone is marked FAIL. So is a RUNNING trial with no worker
+   recorded that started more than ``ORPHAN_AFTER_S`` ago: its worker died between
+   Optuna creating the trial and the objective's first line (our objective records the
+   worker at once, so a live one never stays without it). RDB storages leave all this
+   to Optuna's heartbeat, which also covers workers on other machines.
 2. Every FAIL trial that has not been retried yet, and whose retry chain is shorter
    than ``MAX_RETRY``, is enqueued again with the same parameters (user attribute
    ``retry_of`` = the failed trial's number). This catches trials failed in step 1,
@@ -18,6 +21,7 @@ file beside the journal, so two of them cannot enqueue the same retry twice.
 from __future__ import annotations
 
 import contextlib
+import datetime
 import fcntl
 from collections.abc import Iterator
 from dataclasses import dataclass, field
@@ -28,6 +32,8 @@ from optuna.trial import FrozenTrial, TrialState
 
 from bench.tune.owner import worker_gone
 from bench.tune.storage import MAX_RETRY, kind
+
+ORPHAN_AFTER_S = 600.0
 
 
 @dataclass
@@ -73,6 +79,17 @@ def chain_length(t: FrozenTrial, by_number: dict[int, FrozenTrial]) -> int:
     return n
 
 
+def _lost(t: FrozenTrial) -> bool:
+    """Whether a RUNNING trial's worker is gone (see the module docstring, step 1)."""
+    owner = t.user_attrs.get("worker")
+    if isinstance(owner, dict):
+        return worker_gone(owner)
+    if t.datetime_start is None:
+        return False
+    age = (datetime.datetime.now() - t.datetime_start).total_seconds()
+    return age > ORPHAN_AFTER_S
+
+
 def recover(study: optuna.Study, target: str) -> Recovery:
     """Fail trials of dead workers (journal) and re-enqueue failed trials; see the module docstring."""
     report = Recovery()
@@ -80,8 +97,7 @@ def recover(study: optuna.Study, target: str) -> Recovery:
         trials = study.get_trials(deepcopy=False)
         if kind(target) == "journal":
             for t in trials:
-                owner = t.user_attrs.get("worker")
-                if t.state == TrialState.RUNNING and isinstance(owner, dict) and worker_gone(owner):
+                if t.state == TrialState.RUNNING and _lost(t):
                     study.tell(t.number, state=TrialState.FAIL, skip_if_finished=True)
                     report.failed.append(t.number)
             if report.failed:

@@ -77,3 +77,15 @@ def test_retries_stop_after_max_retry(tmp_path: Path) -> None:
             study.tell(retry, state=TrialState.FAIL)  # the same parameters keep failing
     fails = study.get_trials(states=(TrialState.FAIL,))
     assert len(fails) == 1 + MAX_RETRY
+
+
+def test_running_trial_without_owner_is_failed_only_when_old(tmp_path: Path, monkeypatch) -> None:
+    import bench.tune.recovery as recovery
+
+    path = tmp_path / "t.log"
+    study = _study(path)
+    orphan = study.ask({"sampler.alpha": optuna.distributions.FloatDistribution(0.0, 1.0)})
+    assert recover(study, str(path)).failed == []  # just started: its worker may be about to record itself
+    monkeypatch.setattr(recovery, "ORPHAN_AFTER_S", 0.0)
+    report = recover(study, str(path))
+    assert report.failed == [orphan.number] and report.retried == [orphan.number]
