@@ -50,7 +50,10 @@ class Batch:
 
     def group(self, s: int) -> "Batch":
         """The batch of group ``s`` of a grouped batch (views, no copy)."""
-        return Batch(*(getattr(self, f.name)[s] for f in fields(Batch)))
+        # Spelled out: this runs on every single-buffer sample, and the
+        # generic fields() loop cost more than the rest of this wrapper.
+        return Batch(self.indices[s], self.weights[s], self.obs[s], self.actions[s], self.rewards[s],
+                     self.next_obs[s], self.terminated[s], self.steps[s], self.generations[s])
 
     def take(self, positions: np.ndarray) -> "Batch":
         """Rows ``positions`` (along the batch axis of an ungrouped batch), copied."""

@@ -16,7 +16,7 @@ from numba import njit
 from samplers.base import GroupTdFn, Sampler, check_choice, check_int, check_real, check_td
 from samplers.batch import Batch
 from samplers.registry import register
-from samplers.storage import GENERATION, RingStorage, gather_row
+from samplers.storage import GENERATION, RingStorage, gather_row, touch_rows
 from samplers.sum_tree import SumTree, propagate, set_leaf, set_leaves, walk
 
 _NORM_BUFFER, _NORM_BATCH = 0, 1
@@ -60,62 +60,46 @@ def _on_add_kernel(sums, mins, offsets, depth, groups, slots, max_prio):
 
 
 @njit(cache=True)
-def is_weights(sums, mins, offsets, depth, nodes, beta, norm, out_w):
-    """IS weights of leaves ``nodes`` int64 [S, B] into ``out_w`` float32 [S, B].
-
-    ``w_j / max w = (N P(j)) ** -beta / (N P_min) ** -beta = (p_j / p_min) ** -beta``:
-    ``N`` and the total cancel, which avoids the tiny ``P_min`` that breaks
-    implementations computing ``(N P) ** -beta`` directly. ``p_min`` is the
-    min-tree root (``norm == 0``) or the batch minimum (``norm == 1``). O(S B).
-    """
-    num_groups, b = nodes.shape
-    leaf_off = offsets[depth]
-    for s in range(num_groups):
-        if norm == 0:
-            p_min = mins[s, 0]
-        else:
-            p_min = np.inf
-            for k in range(b):
-                p = sums[s, leaf_off + nodes[s, k]]
-                if p < p_min:
-                    p_min = p
-        for k in range(b):
-            p = sums[s, leaf_off + nodes[s, k]]
-            out_w[s, k] = (p / p_min) ** (-beta)
-
-
-@njit(cache=True)
-def _sample_kernel(sums, mins, offsets, depth, u, beta, norm, rec, meta, d,
-                   out_idx, out_w, out_obs, out_act, out_rew, out_nobs, out_term, out_steps, out_gen):
+def _sample_kernel(sums, offsets, depth, u, rec, meta, d,
+                   out_idx, out_p, out_obs, out_act, out_rew, out_nobs, out_term, out_steps, out_gen):
     """Stratified PER draw with the data gather fused in.
 
     ``u`` float64 [S, B] uniforms in [0, 1); draw ``k`` of group ``s`` targets
     ``(k + u[s, k]) * total_s / B`` (B equal strata of the total). Outputs are
-    [S, B] (obs ``[S, B, D]``). Returns the first group whose total priority is
-    not positive, or -1. O(S B (8 depth + D)), no allocation but the targets.
+    [S, B] (obs ``[S, B, D]``); ``out_p`` float64 receives the drawn leaves'
+    priorities (the caller turns them into IS weights with one SIMD numpy
+    pow, ~4x faster than B scalar pows here). Returns the first group whose total priority is
+    not positive, or -1, and the touch-pass sum (returned so the compiler
+    cannot drop those loads). O(S B (8 depth + D)), no allocation but the targets.
     """
     num_groups, b = u.shape
     targets = np.empty((num_groups, b), dtype=np.float64)
     for s in range(num_groups):
         total = sums[s, 0]
         if not total > 0.0:
-            return s
+            return s, 0.0
         seg = total / b
         for k in range(b):
             targets[s, k] = (k + u[s, k]) * seg
-    walk(sums, offsets, depth, targets, out_idx)
-    is_weights(sums, mins, offsets, depth, out_idx, beta, norm, out_w)
+    touch = walk(sums, offsets, depth, targets, out_idx)
+    leaf_off = offsets[depth]
+    for s in range(num_groups):
+        for k in range(b):
+            out_p[s, k] = sums[s, leaf_off + out_idx[s, k]]
+    touch += touch_rows(rec, meta, out_idx)
     for s in range(num_groups):
         for k in range(b):
             gather_row(rec, meta, d, s, out_idx[s, k], out_obs, out_act, out_rew, out_nobs,
                        out_term, out_steps, out_gen, s, k)
-    return -1
+    return -1, touch
 
 
 @njit(cache=True)
 def _update_kernel(sums, mins, offsets, depth, meta, size, check_gen, indices, generations, td,
-                   eps, alpha, max_prio):
-    """Set priorities ``(td + eps) ** alpha`` of ``indices`` [S, B] and propagate.
+                   prio, max_prio):
+    """Set priorities ``prio = (td + eps) ** alpha`` (computed by the caller,
+    where numpy's SIMD pow is ~4x faster than a scalar pow here) of ``indices``
+    [S, B] and propagate.
 
     Validates everything first (returns ``(1, flat_pos)`` for a NaN/inf/negative
     td, ``(2, flat_pos)`` for an index outside ``[0, size_s)``) so a rejected call
@@ -144,7 +128,7 @@ def _update_kernel(sums, mins, offsets, depth, meta, size, check_gen, indices, g
             if check_gen and meta[s, i, GENERATION] != generations[s, k]:
                 leaves[pos] = -1
                 continue
-            p = (td[s, k] + eps) ** alpha
+            p = prio[s, k]
             set_leaf(sums, mins, offsets, depth, s, i, p)
             if p > max_prio[s]:
                 max_prio[s] = p
@@ -192,9 +176,12 @@ class PERSampler(Sampler):
         t = self.tree
         check_gen = generations is not None
         gens = generations if check_gen else indices
+        # abs() only keeps numpy quiet on bad input: the kernel rejects any
+        # negative/NaN/inf td (checking td itself) before it writes anything.
+        prio = np.power(np.abs(td_errors) + self.params.eps, self.params.alpha)
         code, info = _update_kernel(t.sums, t.mins, t.offsets, t.depth, self.storage.meta,
                                     self.storage.size, check_gen, indices, gens, td_errors,
-                                    self.params.eps, self.params.alpha, self.max_prio)
+                                    prio, self.max_prio)
         if code == 1:
             check_td(td_errors)  # builds the message
         if code == 2:
@@ -219,22 +206,38 @@ class PERSampler(Sampler):
         self.samples += 1
         return self.beta
 
-    def _draw(self, count: int, beta: float) -> Batch:
-        """``count`` stratified PER draws per group, gathered, with IS weights."""
+    def is_weights(self, prio: np.ndarray, beta: float) -> np.ndarray:
+        """IS weights float32 [S, B] of transitions with priorities ``prio`` [S, B].
+
+        ``w_j / max w = (N P(j)) ** -beta / (N P_min) ** -beta = (p_j / p_min) ** -beta``:
+        ``N`` and the total cancel, which avoids the tiny ``P_min`` that breaks
+        implementations computing ``(N P) ** -beta`` directly. ``p_min`` is the
+        min-tree root (weight_norm="buffer") or the batch minimum ("batch").
+        """
+        if self._norm == _NORM_BUFFER:
+            p_min = self.tree.mins[:, :1]
+        else:
+            p_min = prio.min(axis=1, keepdims=True)
+        return np.power(prio / p_min, -beta).astype(np.float32)
+
+    def _draw(self, count: int, beta: float) -> tuple[Batch, np.ndarray]:
+        """``count`` stratified PER draws per group, gathered, with IS weights; and their priorities."""
         st = self.storage
         t = self.tree
         u = self._uniforms(count)
         out = st.empty_batch(st.num_groups, count)
-        bad = _sample_kernel(t.sums, t.mins, t.offsets, t.depth, u, beta, self._norm, st.rec, st.meta,
-                             st.obs_dim, out.indices, out.weights, out.obs, out.actions, out.rewards,
-                             out.next_obs, out.terminated, out.steps, out.generations)
+        prio = np.empty((st.num_groups, count), dtype=np.float64)
+        bad, _ = _sample_kernel(t.sums, t.offsets, t.depth, u, st.rec, st.meta, st.obs_dim,
+                                out.indices, prio, out.obs, out.actions, out.rewards,
+                                out.next_obs, out.terminated, out.steps, out.generations)
         if bad >= 0:
             raise ValueError(f"group {bad} has zero total priority (eps = 0 and all |td| = 0?)")
-        return st.shape_obs(out)
+        out.weights = self.is_weights(prio, beta)
+        return st.shape_obs(out), prio
 
     def sample(self, batch_size: int, td_fn: GroupTdFn | None = None) -> Batch:
         self._check_can_sample(batch_size, distinct=False)
-        return self._draw(batch_size, self._next_beta())
+        return self._draw(batch_size, self._next_beta())[0]
 
     def stats(self) -> dict:
         return {
@@ -245,4 +248,4 @@ class PERSampler(Sampler):
         }
 
 
-__all__ = ["PERParams", "PERSampler", "is_weights", "set_leaves"]
+__all__ = ["PERParams", "PERSampler", "set_leaves"]

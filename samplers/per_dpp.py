@@ -98,8 +98,7 @@ class PERDPPSampler(PERSampler):
         st = self.storage
         num_groups = st.num_groups
         beta = self._next_beta()
-        cand = self._draw(p.candidate_multiple * batch_size, beta)
-        drawn_prio = self.priorities(cand.indices)
+        cand, drawn_prio = self._draw(p.candidate_multiple * batch_size, beta)
         drawn_min = self.tree.min()
         if p.refresh == "candidates":
             td = np.asarray(td_fn(cand), dtype=np.float64)

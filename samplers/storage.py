@@ -111,12 +111,38 @@ def gather_row(rec, meta, d, s, slot, out_obs, out_act, out_rew, out_nobs, out_t
 
 
 @njit(cache=True)
-def _gather_kernel(rec, meta, d, indices, out_obs, out_act, out_rew, out_nobs, out_term, out_steps, out_gen):
-    """Gather rows ``indices`` int64 [S, B] (slots of each group). O(S B D)."""
+def touch_rows(rec, meta, indices):
+    """Load one value from every cache line of the rows ``indices`` [S, B]; returns their sum.
+
+    Nothing depends on these loads, so the out-of-order core issues the misses
+    of many rows at once; the copy that follows then hits cache. Without it a
+    random gather of 256 rows was ~3x slower (each row's copy is long enough
+    that only two or three rows' misses fit in the reorder window).
+    """
     num_groups, b = indices.shape
+    w = rec.shape[2]
+    touch = 0.0
+    for s in range(num_groups):
+        for k in range(b):
+            i = indices[s, k]
+            for c in range(0, w, 16):
+                touch += rec[s, i, c]
+            touch += meta[s, i, 0]
+    return touch
+
+
+@njit(cache=True)
+def _gather_kernel(rec, meta, d, indices, out_obs, out_act, out_rew, out_nobs, out_term, out_steps, out_gen):
+    """Gather rows ``indices`` int64 [S, B] (slots of each group). O(S B D).
+
+    Returns the touch-pass sum (so the compiler keeps those loads).
+    """
+    num_groups, b = indices.shape
+    touch = touch_rows(rec, meta, indices)
     for s in range(num_groups):
         for k in range(b):
             gather_row(rec, meta, d, s, indices[s, k], out_obs, out_act, out_rew, out_nobs, out_term, out_steps, out_gen, s, k)
+    return touch
 
 
 class RingStorage:
@@ -175,11 +201,11 @@ class RingStorage:
         return slots
 
     def empty_batch(self, num_groups: int, batch_size: int) -> Batch:
-        """Fresh, uninitialised output arrays of a grouped batch ``[num_groups, batch_size]``."""
+        """Fresh, uninitialised output arrays of a grouped batch ``[num_groups, batch_size]`` (weights too)."""
         shape = (num_groups, batch_size)
         return Batch(
             indices=np.empty(shape, np.int64),
-            weights=np.ones(shape, np.float32),
+            weights=np.empty(shape, np.float32),
             obs=np.empty(shape + (self.obs_dim,), np.float32),
             actions=np.empty(shape, np.int64),
             rewards=np.empty(shape, np.float32),
@@ -202,6 +228,7 @@ class RingStorage:
         indices = np.ascontiguousarray(indices, dtype=np.int64)
         out = self.empty_batch(indices.shape[0], indices.shape[1])
         out.indices[...] = indices
+        out.weights[...] = 1.0
         _gather_kernel(self.rec, self.meta, self.obs_dim, indices, out.obs, out.actions, out.rewards,
                        out.next_obs, out.terminated, out.steps, out.generations)
         return self.shape_obs(out)

@@ -10,8 +10,9 @@ entries ``offsets[l+1] + 8k .. + 7``. Leaf ``i`` is slot ``i`` of the storage.
 
 Invariants (for each group ``s``):
 
-* ``sums[s, node]`` is the float64 sum of its children, recomputed from the
-  children (never adjusted by deltas), so round-off cannot drift over time and
+* ``sums[s, node]`` is the float64 sum of its children in the fixed pairwise
+  order ``((0+1)+(2+3))+((4+5)+(6+7))``, recomputed from the children (never
+  adjusted by deltas), so round-off cannot drift over time and
   the tree is a deterministic function of the leaves.
 * ``mins[s, node]`` is the minimum over its children; a leaf with priority 0
   (empty or unsampleable) holds ``+inf`` there, so the root is the smallest
@@ -57,34 +58,51 @@ def set_leaf(sums, mins, offsets, depth, s, leaf, value):
 
 
 @njit(cache=True)
+def _recompute(sums, mins, s, parent_pos, c0):
+    """Parent = pairwise sum / min of its eight children.
+
+    Pairwise order ``((0+1)+(2+3))+((4+5)+(6+7))`` has a dependency chain of 3
+    adds instead of 7, which made propagation ~2x faster; taking the group's
+    1-D row first lets numba index without the 2-D stride arithmetic.
+    """
+    r = sums[s]
+    m = mins[s]
+    r[parent_pos] = ((r[c0] + r[c0 + 1]) + (r[c0 + 2] + r[c0 + 3])) + (
+        (r[c0 + 4] + r[c0 + 5]) + (r[c0 + 6] + r[c0 + 7]))
+    m[parent_pos] = min(min(min(m[c0], m[c0 + 1]), min(m[c0 + 2], m[c0 + 3])),
+                        min(min(m[c0 + 4], m[c0 + 5]), min(m[c0 + 6], m[c0 + 7])))
+
+
+@njit(cache=True)
 def propagate(sums, mins, offsets, depth, groups, leaves, n):
     """Recompute every ancestor of ``leaves[:n]`` from its children.
 
     ``groups``/``leaves`` int64 [>= n]; a negative leaf is skipped. Works one
     level at a time for all leaves together, so shared ancestors and duplicate
     leaves are simply recomputed (idempotent) and the independent loads of the
-    different leaves overlap in the memory system. O(n * depth * 8).
+    different leaves overlap in the memory system. A level with fewer nodes
+    per group than half the updates per group is recomputed whole instead
+    (a dense, vectorisable pass beats n scattered recomputes of the same few
+    nodes). O(n * depth * 8).
     """
+    num_groups = sums.shape[0]
+    per_group = n // num_groups
     for level in range(depth - 1, -1, -1):
         shift = _LOG_FANOUT * (depth - level)
         child_off = offsets[level + 1]
         parent_off = offsets[level]
+        width = FANOUT**level
+        if 2 * width <= per_group:
+            for s in range(num_groups):
+                for node in range(width):
+                    _recompute(sums, mins, s, parent_off + node, child_off + (node << _LOG_FANOUT))
+            continue
         for k in range(n):
             leaf = leaves[k]
             if leaf < 0:
                 continue
-            s = groups[k]
             node = leaf >> shift
-            c0 = child_off + (node << _LOG_FANOUT)
-            total = 0.0
-            low = np.inf
-            for c in range(FANOUT):
-                total += sums[s, c0 + c]
-                v = mins[s, c0 + c]
-                if v < low:
-                    low = v
-            sums[s, parent_off + node] = total
-            mins[s, parent_off + node] = low
+            _recompute(sums, mins, groups[k], parent_off + node, child_off + (node << _LOG_FANOUT))
 
 
 @njit(cache=True)
@@ -106,40 +124,62 @@ def walk(sums, offsets, depth, targets, nodes):
 
     ``targets`` float64 [S, B] in ``[0, total_s)`` (consumed: left holding the
     offset inside the chosen leaf); ``nodes`` int64 [S, B] output leaf indices.
-    All ``S * B`` walks advance one level at a time so their cache misses
-    overlap. O(S B depth 8).
+    Returns a dummy sum of the touched values (keeps the touch pass alive).
+    O(S B depth 8).
 
-    Round-off guard: a child is entered only if its sum is > 0. When the
-    target is not below the running prefix of the children (float round-off
-    can put it a hair past the last positive child), the walk enters the last
-    positive child instead, so it can never end on a zero-priority leaf as
-    long as the root is positive.
+    Speed: all ``S * B`` walks advance one level at a time. Each level first
+    loads the children line of every walk with nothing depending on it (a
+    "touch" pass), so the cache misses of different walks overlap instead of
+    each waiting behind a mispredicted, load-dependent branch; the child is
+    then chosen without data-dependent branches, from lines now in cache.
+
+    Round-off guard: the chosen child is the first whose running prefix
+    exceeds the target, which is always a child with a positive sum. When the
+    target is not below the prefix of all children (round-off can put it a
+    hair past the end), the walk enters the last positive child instead, so it
+    never ends on a zero-priority leaf as long as the root is positive.
     """
     num_groups, b = targets.shape
+    touch = 0.0
     for s in range(num_groups):
+        nd = nodes[s]
         for k in range(b):
-            nodes[s, k] = 0
+            nd[k] = 0
     for level in range(depth):
         off = offsets[level + 1]
         for s in range(num_groups):
+            # 1-D views of the group's rows: numba then skips the 2-D stride
+            # arithmetic on every access (~20% faster walks).
+            r = sums[s]
+            nd = nodes[s]
+            tg = targets[s]
+            if level >= 2:  # the top two levels (73 nodes) stay in L1 anyway
+                for k in range(b):
+                    touch += r[off + (nd[k] << _LOG_FANOUT)]
             for k in range(b):
-                t = targets[s, k]
-                c0 = off + (nodes[s, k] << _LOG_FANOUT)
-                chosen = -1
-                last = 0
+                t = tg[k]
+                c0 = off + (nd[k] << _LOG_FANOUT)
+                # Branch-free: count the children whose running prefix is <= t.
+                # The first child whose prefix exceeds t has a positive sum.
+                cum = 0.0
+                below = 0.0
+                count = 0
                 for c in range(FANOUT):
-                    v = sums[s, c0 + c]
-                    if v > 0.0:
-                        if t < v:
-                            chosen = c
-                            break
-                        last = c
-                        t -= v
-                if chosen < 0:
-                    chosen = last
-                    t = sums[s, c0 + last]
-                nodes[s, k] = (nodes[s, k] << _LOG_FANOUT) + chosen
-                targets[s, k] = t
+                    cum += r[c0 + c]
+                    le = cum <= t
+                    count += le
+                    below = cum if le else below
+                if count == FANOUT or r[c0 + count] <= 0.0:
+                    # Target at or past the end (round-off): last positive child.
+                    count = FANOUT - 1
+                    while count > 0 and not r[c0 + count] > 0.0:
+                        count -= 1
+                    t = r[c0 + count]
+                else:
+                    t -= below
+                nd[k] = (nd[k] << _LOG_FANOUT) + count
+                tg[k] = t
+    return touch
 
 
 class SumTree:

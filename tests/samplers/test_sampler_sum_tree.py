@@ -15,10 +15,9 @@ def check_invariants(tree: SumTree) -> None:
     for level in range(tree.depth):
         parents = tree.sums[:, tree.offsets[level]: tree.offsets[level] + FANOUT**level]
         children = tree.sums[:, tree.offsets[level + 1]: tree.offsets[level + 1] + FANOUT ** (level + 1)]
-        kids = children.reshape(tree.num_groups, -1, FANOUT)
-        total = np.zeros(parents.shape)
-        for c in range(FANOUT):  # same order as the kernel, so equality is exact
-            total = total + kids[:, :, c]
+        c = children.reshape(tree.num_groups, -1, FANOUT)
+        # Same pairwise order as the kernel, so equality is exact.
+        total = ((c[..., 0] + c[..., 1]) + (c[..., 2] + c[..., 3])) + ((c[..., 4] + c[..., 5]) + (c[..., 6] + c[..., 7]))
         np.testing.assert_array_equal(parents, total)
         pmins = tree.mins[:, tree.offsets[level]: tree.offsets[level] + FANOUT**level]
         cmins = tree.mins[:, tree.offsets[level + 1]: tree.offsets[level + 1] + FANOUT ** (level + 1)]
