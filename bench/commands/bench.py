@@ -22,7 +22,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
         "bench",
         help="run a benchmark grid (agents x samplers x maps x seeds) into the results store",
-        description=__doc__.splitlines()[0],
+        description=__doc__.splitlines()[0].replace("``", ""),
     )
     src = p.add_argument_group("what to run")
     src.add_argument("--preset", metavar="NAME", help=f"a shipped preset: {', '.join(preset_names())}")

@@ -11,7 +11,7 @@ from bench.store import DEFAULT_STORE, Store, StoreError
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("status", help="cells done / running / left per experiment in a results store",
-                       description=__doc__.splitlines()[0])
+                       description=__doc__.splitlines()[0].replace("``", ""))
     p.add_argument("--store", default=DEFAULT_STORE, metavar="FILE", help=f"results store (default {DEFAULT_STORE})")
     p.add_argument("--json", action="store_true",
                    help='print {"experiments": [{"name", "done", "running", "total"}, ...]}')

@@ -103,3 +103,22 @@ def test_progress_line_counts_and_eta() -> None:
     bar.update(3, 2)  # same done count: no new line off a terminal
     bar.update(4, 1)
     assert len(buf.getvalue().splitlines()) == 2
+
+
+def test_seed_result_does_not_depend_on_its_lockstep_group(tmp_path: Path) -> None:
+    """Why a cell is one seed: resuming a subset of a group must give the same numbers."""
+    sets = ["train.epochs=2", "train.epoch_steps=100", "train.final_window=1", "agent.learning_starts=50",
+            "env.max_episode_steps=50"]
+    results = {}
+    for size in (0, 1):
+        spec = merge_flags(GridSpec(name=f"g{size}"), runs="dqn", maps="map1", seeds="0-2", sets=sets)
+        spec.group_size = size
+        run_experiment(expand(spec), str(tmp_path / f"g{size}.db"))
+        with Store(tmp_path / f"g{size}.db") as st:
+            results[size] = {r["seed"]: r["result"] for r in st.runs(f"g{size}")}
+    for seed in range(3):
+        together, alone = results[0][seed], results[1][seed]
+        assert together["group_seeds"] == [0, 1, 2] and alone["group_seeds"] == [seed]
+        assert [e["success_rate"] for e in together["curve"]] == [e["success_rate"] for e in alone["curve"]]
+        assert [e["loss"] for e in together["curve"]] == [e["loss"] for e in alone["curve"]]
+        assert together["final_path"] == alone["final_path"]
