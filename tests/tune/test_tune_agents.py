@@ -42,3 +42,40 @@ def test_space_values_reach_the_agents_config(text: str, key: str, storage: Path
                     "--storage", str(storage), "--space", str(space), *TINY])
     assert proc.returncode == 2
     assert key in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
+
+
+class _Result:
+    def __init__(self, curve: list[float]) -> None:
+        self.curve = curve
+
+    def to_dict(self) -> dict:
+        return {"final_success": self.curve[-1], "curve": [{"epoch": i + 1, "success_rate": r}
+                                                           for i, r in enumerate(self.curve)]}
+
+
+def test_agents_trainer_uses_an_on_epoch_hook_when_train_has_one(monkeypatch: pytest.MonkeyPatch) -> None:
+    import sys
+
+    import numpy as np
+
+    import agents  # noqa: F401 - loads the module agents.train (the package attribute is the function)
+    from bench.tune.trainer import AgentsTrainer
+
+    agents_train = sys.modules["agents.train"]
+
+    seen: list[tuple[int, list[float]]] = []
+
+    def fake_train(cfg, seeds, progress=None, *, threads=1, on_epoch=None):  # noqa: ANN001, ANN202
+        curves = [[0.1, 0.2], [0.3, 0.4]]
+        for e in range(2):
+            on_epoch(e, np.array([c[e] for c in curves]))
+        return [_Result(c) for c in curves]
+
+    trainer = AgentsTrainer()
+    monkeypatch.setattr(agents_train, "train", fake_train)
+    assert trainer.per_epoch()
+    out = trainer.train("pded", {"env.map": "map1", "train.epochs": 2, "train.final_window": 1}, [0, 1],
+                        lambda e, r: seen.append((e, r.tolist())))
+    assert seen == [(0, [0.1, 0.3]), (1, [0.2, 0.4])]
+    assert out.success.tolist() == [[0.1, 0.2], [0.3, 0.4]]
+    assert out.final_success.tolist() == [0.2, 0.4]
