@@ -72,8 +72,9 @@ class ElasticConfig:
     noise: str = _f("different", "how HDBSCAN's noise label -1 compares: different (noise never matches) | "
                     "same (noise matches noise) | own-cluster (each noise point is its own cluster)",
                     choices=("different", "same", "own-cluster"))
-    max_d: int = _f(16, "cap on a segment's length in env steps (the buffer's steps = d+1); a full segment is stored",
-                    lo=1)
+    max_d: int = _f(4, "cap on a segment's length in env steps (the buffer's steps = d+1); a full segment is stored. "
+                    "Early on ~all labels are noise, so with noise=different segments run to the cap; caps of 8-16 "
+                    "learned the test maze unreliably", lo=1)
     features: str = _f("q", "what is clustered: q (Q-value vectors, the paper) | hidden (penultimate layer)",
                        choices=("q", "hidden"))
 
