@@ -1,0 +1,129 @@
+"""Parameter-shared multi-agent training: agents learn, metrics, determinism, stream collectors."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+import agents
+import envs
+from agents.config import ElasticConfig
+from agents.multi import train_multi
+from agents.multi.collect import MultiElastic, MultiNStep, MultiOneStep
+from envs.multi import load_multi_map
+
+# A small budget on multi_pair (6x6, two agents whose straight paths meet): 4000 joint env steps.
+QUICK = {"env.map": "multi_pair", "train.epochs": 8, "train.epoch_steps": 500, "env.max_episode_steps": 30,
+         "agent.learning_starts": 200, "agent.eps_decay_steps": 3000, "agent.target_period": 100}
+
+
+def _cfg(agent: str, **extra: object) -> agents.ExperimentConfig:
+    return agents.config.build(agent, overrides={**QUICK, **extra})
+
+
+def _learned(r: dict) -> None:
+    assert r["greedy_joint_success"], r["curve"][-1]
+    assert r["greedy_agent_success"] == [True, True]
+    assert r["greedy_conflicts"] == 0
+    assert r["sum_path_length"] >= r["sum_optimal_length"] == 9
+    assert r["curve"][-1]["joint_success_rate"] > 0.8
+
+
+def test_two_agents_learn_to_reach_their_goals_without_colliding() -> None:
+    results = train_multi(_cfg("dqn"), seeds=[0, 1])
+    for r in results:
+        _learned(r)
+        assert r["k"] == 2 and r["map"] == "multi_pair" and r["placement_seed"] is None
+        assert r["optimal_lengths"] == [5, 4]
+        assert len(r["final_paths"]) == 2 and r["final_paths"][0][0] == [2, 0]
+        assert r["agent_steps"] <= 2 * r["env_steps"]
+    json.dumps(results)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("agent", ["nstep", "elastic", "pded"])
+def test_every_step_mechanism_learns(agent: str) -> None:
+    results = train_multi(_cfg(agent, **{"train.epochs": 10}), seeds=[0])
+    _learned(results[0])
+    if agent != "nstep":
+        assert sum(results[0]["d_hist"][1:]) > 0  # elastic segments longer than one step were stored
+
+
+@pytest.mark.parametrize("agent,sampler", [("dqn", "per"), ("elastic", "uniform"), ("nstep", "per_dpp")])
+def test_any_sampler_and_mechanism_runs(agent: str, sampler: str) -> None:
+    cfg = agents.config.build(agent, sampler, {**QUICK, "train.epochs": 2, "train.epoch_steps": 100,
+                                                "agent.learning_starts": 50, "elastic.bank_size": 32})
+    r = train_multi(cfg, seeds=[3], k=2)[0]
+    assert r["sampler"] == sampler and len(r["curve"]) == 2 and r["updates"] > 0
+    assert sum(r["d_hist"]) == sum(e["stored"] for e in r["curve"]) > 0
+
+
+def test_same_seed_same_run_and_group_independence() -> None:
+    cfg = _cfg("dqn", **{"train.epochs": 2, "train.epoch_steps": 150, "agent.learning_starts": 100})
+    alone = train_multi(cfg, seeds=[5])[0]
+    again = train_multi(cfg, seeds=[5])[0]
+    grouped = train_multi(cfg, seeds=[4, 5])[1]
+    strip = ("wall_s",)
+    curve = [{k: v for k, v in e.items() if k not in strip} for e in alone["curve"]]
+    assert curve == [{k: v for k, v in e.items() if k not in strip} for e in again["curve"]]
+    # Before any update the group cannot matter; afterwards batched float sums may round apart.
+    first = {k: v for k, v in curve[0].items() if k not in ("loss",)}
+    assert first == {k: v for k, v in grouped["curve"][0].items() if k not in strip + ("loss",)}
+
+
+def test_placed_agents_on_a_single_agent_map() -> None:
+    cfg = agents.config.build("dqn", overrides={**QUICK, "env.map": "map2", "train.epochs": 1,
+                                                "train.epoch_steps": 100, "env.max_episode_steps": 50})
+    r = train_multi(cfg, seeds=[0], k=4, placement_seed=3)[0]
+    maze = load_multi_map("map2", 4, 3)
+    assert r["k"] == 4 and r["placement_seed"] == 3 and r["map"] == "map2+k4@3"
+    assert r["optimal_lengths"] == [envs.solve(maze.agent_maze(i)).length for i in range(4)]
+
+
+def test_bad_agent_count_and_seeds() -> None:
+    with pytest.raises(ValueError, match="3 agents do not fit"):
+        train_multi(_cfg("dqn"), seeds=[0], k=3)
+    with pytest.raises(ValueError, match="at least 1"):
+        train_multi(_cfg("dqn"), seeds=[0], k=0)
+    with pytest.raises(ValueError, match="distinct"):
+        train_multi(_cfg("dqn"), seeds=[1, 1])
+
+
+def _step_args(m: int, active: np.ndarray, term: np.ndarray | None = None) -> tuple:
+    obs = np.arange(m * 3, dtype=np.float32).reshape(m, 3)
+    feat = torch.zeros(m, 8)
+    return (active, obs, np.arange(m) % 8, np.ones(m), obs + 1, np.zeros(m, bool) if term is None else term,
+            np.zeros(m, bool), feat, feat)
+
+
+def test_one_step_collector_drops_agents_that_are_done() -> None:
+    rows = MultiOneStep(4).step(*_step_args(4, np.array([True, False, True, False])))
+    assert rows.groups.tolist() == [0, 2] and rows.steps.tolist() == [1, 1]
+    assert MultiOneStep(2).step(*_step_args(2, np.array([False, False]))) is None
+
+
+def test_nstep_collector_flushes_at_an_agent_end_and_forgets_idle_streams() -> None:
+    col = MultiNStep(2, n=3, gamma=0.5)
+    both = np.array([True, True])
+    assert col.step(*_step_args(2, both)) is None
+    rows = col.step(*_step_args(2, both, term=np.array([True, False])))  # agent 0 is done after 2 steps
+    assert rows.groups.tolist() == [0, 0] and rows.steps.tolist() == [2, 1]
+    assert rows.rewards.tolist() == [1.5, 1.0] and rows.terminated.all()
+    rows = col.step(*_step_args(2, np.array([False, True])))  # stream 0 sits out: no rows, no state
+    assert rows.groups.tolist() == [1] and rows.steps.tolist() == [3]
+    assert len(col.inner.windows[0]) == 0
+
+
+def test_elastic_collector_shares_a_bank_per_seed_and_masks_idle_streams() -> None:
+    cfg = ElasticConfig(bank_size=16, min_cluster_size=2, refit_every=2, max_d=4)
+    col = MultiElastic(num_seeds=2, k=2, obs_dim=3, feat_dim=8, gamma=0.9, cfg=cfg)
+    active = np.array([True, False, True, True])
+    for _ in range(3):
+        rows = col.step(*_step_args(4, active))
+        if rows is not None:
+            assert 1 not in rows.groups.tolist()
+    assert col.banks[0].count == 3 and col.banks[1].count == 6  # seed 0 has one agent on the grid, seed 1 two
+    assert col.segmenter.k[1] == 0 and col.segmenter.ret[1] == 0.0
