@@ -9,13 +9,27 @@ agent's transitions into that seed's one buffer, any sampler and any step mechan
     results = agents.multi.train_multi(cfg, seeds=[0, 1, 2])      # list of JSON-able dicts
     print(results[0]["final_joint_success"], results[0]["sum_path_length"], results[0]["sum_optimal_length"])
 
-``k=`` picks the number of agents (default: every agent of a letters map, 3 on a
+``train_multi_flat(flat_config, seeds, config_hash=...)`` does the same from a flat config
+(for a benchmark runner). ``k=`` picks the number of agents (default: every agent of a letters map, 3 on a
 single-agent map such as ``map1``, placed by ``placement_seed=``).
 """
 
 from __future__ import annotations
 
 from agents.multi.result import MultiRunResult
-from agents.multi.train import MultiTrainedGroup, make_multi_collector, train_multi, train_multi_group
+from agents.multi.train import (
+    MultiTrainedGroup,
+    make_multi_collector,
+    train_multi,
+    train_multi_flat,
+    train_multi_group,
+)
 
-__all__ = ["MultiRunResult", "MultiTrainedGroup", "make_multi_collector", "train_multi", "train_multi_group"]
+__all__ = [
+    "MultiRunResult",
+    "MultiTrainedGroup",
+    "make_multi_collector",
+    "train_multi",
+    "train_multi_flat",
+    "train_multi_group",
+]

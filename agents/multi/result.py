@@ -18,6 +18,10 @@ class MultiRunResult:
     failed. "Joint" success means every agent reached its goal in that episode.
     ``sum_optimal_length`` (the sum of each agent's own shortest path, others ignored)
     is a lower bound on ``sum_path_length`` for any joint plan.
+
+    Per-epoch ``curve`` entries also carry ``success_rate`` (= ``joint_success_rate``),
+    ``greedy_success``, ``greedy_length`` and ``greedy_turns`` (joint, summed over agents)
+    under the single-agent names.
     """
 
     agent: str
@@ -51,6 +55,16 @@ class MultiRunResult:
     timing: dict[str, float]
     d_hist: list[int]  # stored transitions by length: d_hist[i] counts steps == i + 1
     curve: list[dict[str, Any]]  # one dict per epoch (see agents.multi.train)
+    # Columns shared with agents.RunResult, with their joint meaning, so the results store
+    # and the leaderboards take a multi-agent cell as they take a single-agent one.
+    final_success: float = 0.0  # = final_joint_success
+    greedy_success: bool = False  # = greedy_joint_success
+    path_length: int | None = None  # = sum_path_length
+    turns: int | None = None  # sum of the agents' turns in that rollout (joint success only)
+    best_path_length: int | None = None  # = best_sum_path_length
+    best_turns: int | None = None  # sum of turns of that best rollout
+    optimal_length: int = 0  # = sum_optimal_length
+    optimal_turns: int = 0  # sum of the oracle's turns per agent
     group_seeds: list[int] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import inspect
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -38,6 +38,7 @@ import numpy as np
 import torch
 
 import envs
+from agents import config as agent_config
 from agents.config import ExperimentConfig, config_hash
 from agents.learner import Learner
 from agents.metrics import convergence_epoch, final_success
@@ -88,6 +89,20 @@ def train_multi(cfg: ExperimentConfig, seeds: Sequence[int], k: int | None = Non
                                                    threads=threads).results]
 
 
+def train_multi_flat(config: Mapping[str, object], seeds: Sequence[int], *, config_hash: str | None = None,
+                     k: int | None = None, placement_seed: int = 0) -> list[dict[str, Any]]:
+    """``train_multi`` from a flat config (``ExperimentConfig.flat()``, as a results store keeps it).
+
+    ``config_hash``, when given, must match the rebuilt config's (a mismatch means this
+    process runs different config code from the one that planned the cell): RuntimeError.
+    """
+    cfg = agent_config.from_flat(config)
+    got = agent_config.config_hash(cfg)
+    if config_hash is not None and got != config_hash:
+        raise RuntimeError(f"config hash mismatch: planned {config_hash[:12]}, rebuilt {got[:12]}")
+    return train_multi(cfg, seeds, k, placement_seed=placement_seed)
+
+
 def train_multi_group(cfg: ExperimentConfig, seeds: Sequence[int], k: int | None = None,
                       progress: Callable[[int, int], None] | None = None, *, placement_seed: int = 0,
                       threads: int | None = 1) -> MultiTrainedGroup:
@@ -113,7 +128,8 @@ def train_multi_group(cfg: ExperimentConfig, seeds: Sequence[int], k: int | None
     names = train_envs[0].possible_agents
     slot_of = {name: i for i, name in enumerate(names)}
     obs_dim = obs_size(n)
-    optima = [int(envs.solve(maze.agent_maze(i)).length) for i in range(n)]
+    oracle = [envs.solve(maze.agent_maze(i)) for i in range(n)]
+    optima = [int(sol.length) for sol in oracle]
 
     learner = Learner(a, seeds, obs_dim, N_ACTIONS)
     buffer = make_buffer(cfg, seeds, obs_dim)
@@ -254,11 +270,13 @@ def train_multi_group(cfg: ExperimentConfig, seeds: Sequence[int], k: int | None
                 stored = int(epoch_hist[i].sum())
                 e = int(episodes[i])
                 sum_len = int(sum(g["length"])) if g["joint_success"] else None
+                sum_turns = int(sum(g["turns"])) if g["joint_success"] else None
                 curves[i].append({
                     "epoch": len(curves[i]) + 1,
                     "env_steps": step + 1,
                     "episodes": e,
                     "joint_success_rate": float(joint_wins[i] / e) if e else 0.0,
+                    "success_rate": float(joint_wins[i] / e) if e else 0.0,
                     "agent_success_rate": float(agent_wins[i] / (e * n)) if e else 0.0,
                     "mean_return": float(return_sum[i] / e) if e else 0.0,
                     "conflicts_per_episode": float(conflict_sum[i] / e) if e else 0.0,
@@ -273,11 +291,14 @@ def train_multi_group(cfg: ExperimentConfig, seeds: Sequence[int], k: int | None
                     "greedy_agent_success": list(g["success"]),
                     "greedy_sum_length": sum_len,
                     "greedy_conflicts": g["conflicts"],
+                    "greedy_success": g["joint_success"],
+                    "greedy_length": sum_len,
+                    "greedy_turns": sum_turns,
                 })
-                if sum_len is not None:
+                if sum_len is not None and sum_turns is not None:
                     b = best[i]
-                    if b is None or sum_len < b["sum_length"]:
-                        best[i] = {"sum_length": sum_len, "epoch": len(curves[i])}
+                    if b is None or (sum_len, sum_turns) < (b["sum_length"], b["sum_turns"]):
+                        best[i] = {"sum_length": sum_len, "sum_turns": sum_turns, "epoch": len(curves[i])}
             last_greedy = greedy
             total_hist += epoch_hist
             epoch_hist[:] = 0
@@ -316,6 +337,12 @@ def train_multi_group(cfg: ExperimentConfig, seeds: Sequence[int], k: int | None
             best_sum_path_length=b["sum_length"] if b else None, best_epoch=b["epoch"] if b else None,
             env_steps=total_steps, agent_steps=int(agent_steps[i]), updates=learner.updates, wall_s=wall,
             steps_per_s=total_steps / wall, final_paths=g["path"], timing=dict(timing),
-            d_hist=[int(x) for x in total_hist[i]], curve=curves[i], group_seeds=list(seeds),
+            d_hist=[int(x) for x in total_hist[i]], curve=curves[i],
+            final_success=fin, greedy_success=g["joint_success"],
+            path_length=int(sum(g["length"])) if g["joint_success"] else None,
+            turns=int(sum(g["turns"])) if g["joint_success"] else None,
+            best_path_length=b["sum_length"] if b else None, best_turns=b["sum_turns"] if b else None,
+            optimal_length=int(sum(optima)), optimal_turns=int(sum(sol.turns for sol in oracle)),
+            group_seeds=list(seeds),
         ))
     return MultiTrainedGroup(results, Networks(list(seeds), list(a.hidden), [p.clone() for p in learner.params]))

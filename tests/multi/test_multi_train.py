@@ -11,6 +11,7 @@ import torch
 import agents
 import envs
 from agents.config import ElasticConfig
+import agents.multi
 from agents.multi import train_multi
 from agents.multi.collect import MultiElastic, MultiNStep, MultiOneStep
 from envs.multi import load_multi_map
@@ -127,3 +128,13 @@ def test_elastic_collector_shares_a_bank_per_seed_and_masks_idle_streams() -> No
             assert 1 not in rows.groups.tolist()
     assert col.banks[0].count == 3 and col.banks[1].count == 6  # seed 0 has one agent on the grid, seed 1 two
     assert col.segmenter.k[1] == 0 and col.segmenter.ret[1] == 0.0
+
+
+def test_flat_config_entry_point_and_store_columns() -> None:
+    cfg = _cfg("dqn", **{"train.epochs": 1, "train.epoch_steps": 100})
+    r = agents.multi.train_multi_flat(cfg.flat(), [0], config_hash=agents.config_hash(cfg))[0]
+    assert r["final_success"] == r["final_joint_success"] and r["greedy_success"] == r["greedy_joint_success"]
+    assert r["optimal_length"] == r["sum_optimal_length"] == 9 and r["path_length"] == r["sum_path_length"]
+    assert r["curve"][0]["success_rate"] == r["curve"][0]["joint_success_rate"]
+    with pytest.raises(RuntimeError, match="config hash mismatch"):
+        agents.multi.train_multi_flat(cfg.flat(), [0], config_hash="0" * 64)
