@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pettingzoo
 import pytest
@@ -18,7 +20,9 @@ IDS = sorted(i for i in pettingzoo.parallel_registry if i.startswith("perdpp/"))
 def test_registry_holds_every_id() -> None:
     assert set(IDS) == set(envs.multi.env_ids())
     assert "perdpp/MultiMaze-v0" in IDS
-    envs.multi.register_envs()  # idempotent: no "Overriding" warning (filterwarnings would not see one)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # pettingzoo warns when an id is overridden
+        envs.multi.register_envs()
     with pytest.raises(ValueError, match="unknown multi-agent env id 'nope'.*perdpp/MultiMaze-v0"):
         envs.multi.make("nope")
 

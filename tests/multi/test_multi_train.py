@@ -67,12 +67,17 @@ def test_same_seed_same_run_and_group_independence() -> None:
     alone = train_multi(cfg, seeds=[5])[0]
     again = train_multi(cfg, seeds=[5])[0]
     grouped = train_multi(cfg, seeds=[4, 5])[1]
-    strip = ("wall_s",)
-    curve = [{k: v for k, v in e.items() if k not in strip} for e in alone["curve"]]
-    assert curve == [{k: v for k, v in e.items() if k not in strip} for e in again["curve"]]
-    # Before any update the group cannot matter; afterwards batched float sums may round apart.
-    first = {k: v for k, v in curve[0].items() if k not in ("loss",)}
-    assert first == {k: v for k, v in grouped["curve"][0].items() if k not in strip + ("loss",)}
+    timing = ("wall_s", "clustering_s")
+
+    def curve(r: dict) -> list[dict]:
+        return [{k: v for k, v in e.items() if k not in timing} for e in r["curve"]]
+
+    assert curve(alone) == curve(again)
+    # Seed 5 in a group of two: same episodes and greedy rollouts; the loss only up to the
+    # float rounding a batched matrix product may add (bit-identical on the machines tried).
+    for x, y in zip(curve(alone), curve(grouped)):
+        assert x.pop("loss") == pytest.approx(y.pop("loss"), rel=1e-5)
+        assert x == y
 
 
 def test_placed_agents_on_a_single_agent_map() -> None:
