@@ -89,6 +89,7 @@ class Sampler(abc.ABC):
         self.rngs = rngs
         self.params = params
         self.samples = 0
+        self._ready_for = 0
 
     def on_add(self, groups: np.ndarray, slots: np.ndarray) -> None:
         """Called after ``storage.add`` wrote transitions to ``slots`` of ``groups`` (int64 [N])."""
@@ -125,6 +126,8 @@ class Sampler(abc.ABC):
     def _check_can_sample(self, batch_size: int, distinct: bool) -> None:
         if isinstance(batch_size, bool) or not isinstance(batch_size, (int, np.integer)) or batch_size < 1:
             raise ValueError(f"batch_size must be a positive integer, got {batch_size!r}")
+        if self._ready_for >= batch_size:  # sizes never shrink: once big enough, always
+            return
         smallest = int(self.storage.size.min())
         if smallest == 0:
             empty = int(np.argmin(self.storage.size))
@@ -133,6 +136,9 @@ class Sampler(abc.ABC):
             raise ValueError(
                 f"{self.name} draws {batch_size} distinct transitions but a buffer holds only {smallest}"
             )
+        # A buffer holding n transitions can serve any batch <= n (with
+        # replacement any batch once non-empty).
+        self._ready_for = smallest if distinct else (1 << 62)
 
     def _uniforms(self, count: int) -> np.ndarray:
         """float64 [S, count] in [0, 1), row s drawn from group s's generator alone."""

@@ -60,15 +60,18 @@ def _on_add_kernel(sums, mins, offsets, depth, groups, slots, max_prio):
 
 
 @njit(cache=True)
-def _sample_kernel(sums, offsets, depth, u, rec, meta, d,
-                   out_idx, out_p, out_obs, out_act, out_rew, out_nobs, out_term, out_steps, out_gen):
+def _sample_kernel(sums, mins, offsets, depth, u, beta, norm, rec, meta, d, out_idx, out_p, out_w,
+                   out_obs, out_act, out_rew, out_nobs, out_term, out_steps, out_gen):
     """Stratified PER draw with the data gather fused in.
 
     ``u`` float64 [S, B] uniforms in [0, 1); draw ``k`` of group ``s`` targets
     ``(k + u[s, k]) * total_s / B`` (B equal strata of the total). Outputs are
     [S, B] (obs ``[S, B, D]``); ``out_p`` float64 receives the drawn leaves'
-    priorities (the caller turns them into IS weights with one SIMD numpy
-    pow, ~4x faster than B scalar pows here). Returns the first group whose total priority is
+    priorities, ``out_w`` float32 their IS weights
+    ``(p_j / p_min) ** -beta`` (see :meth:`PERSampler.is_weights`; ``p_min`` is
+    the min-tree root for ``norm == 0``, the batch minimum for ``norm == 1``).
+    The power is taken in float32 (the weights' own precision), about twice
+    as fast as a float64 pow. Returns the first group whose total priority is
     not positive, or -1, and the touch-pass sum (returned so the compiler
     cannot drop those loads). O(S B (8 depth + D)), no allocation but the targets.
     """
@@ -83,9 +86,17 @@ def _sample_kernel(sums, offsets, depth, u, rec, meta, d,
             targets[s, k] = (k + u[s, k]) * seg
     touch = walk(sums, offsets, depth, targets, out_idx)
     leaf_off = offsets[depth]
+    neg_beta = np.float32(-beta)
     for s in range(num_groups):
+        p_min = mins[s, 0] if norm == 0 else np.inf
         for k in range(b):
-            out_p[s, k] = sums[s, leaf_off + out_idx[s, k]]
+            p = sums[s, leaf_off + out_idx[s, k]]
+            out_p[s, k] = p
+            if norm == 1 and p < p_min:
+                p_min = p
+        inv = 1.0 / p_min
+        for k in range(b):
+            out_w[s, k] = np.float32(out_p[s, k] * inv) ** neg_beta
     touch += touch_rows(rec, meta, out_idx)
     for s in range(num_groups):
         for k in range(b):
@@ -209,6 +220,8 @@ class PERSampler(Sampler):
     def is_weights(self, prio: np.ndarray, beta: float) -> np.ndarray:
         """IS weights float32 [S, B] of transitions with priorities ``prio`` [S, B].
 
+        (The sampling kernel computes the same inline; this is the reference.)
+
         ``w_j / max w = (N P(j)) ** -beta / (N P_min) ** -beta = (p_j / p_min) ** -beta``:
         ``N`` and the total cancel, which avoids the tiny ``P_min`` that breaks
         implementations computing ``(N P) ** -beta`` directly. ``p_min`` is the
@@ -227,12 +240,11 @@ class PERSampler(Sampler):
         u = self._uniforms(count)
         out = st.empty_batch(st.num_groups, count)
         prio = np.empty((st.num_groups, count), dtype=np.float64)
-        bad, _ = _sample_kernel(t.sums, t.offsets, t.depth, u, st.rec, st.meta, st.obs_dim,
-                                out.indices, prio, out.obs, out.actions, out.rewards,
-                                out.next_obs, out.terminated, out.steps, out.generations)
+        bad, _ = _sample_kernel(t.sums, t.mins, t.offsets, t.depth, u, beta, self._norm, st.rec, st.meta,
+                                st.obs_dim, out.indices, prio, out.weights, out.obs, out.actions,
+                                out.rewards, out.next_obs, out.terminated, out.steps, out.generations)
         if bad >= 0:
             raise ValueError(f"group {bad} has zero total priority (eps = 0 and all |td| = 0?)")
-        out.weights = self.is_weights(prio, beta)
         return st.shape_obs(out), prio
 
     def sample(self, batch_size: int, td_fn: GroupTdFn | None = None) -> Batch:
