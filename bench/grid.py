@@ -361,6 +361,8 @@ def expand(spec: GridSpec) -> Experiment:
     _check_maps(maps, "map")
     eval_maps = tuple(expand_maps(spec.eval_maps))
     _check_maps(eval_maps, "eval map")
+    if "env.map" in spec.set or "env.map" in spec.sweep:
+        raise GridError("config key env.map: give maps with --maps (or maps = [...] in the file), not --set")
     variants = _variants(spec.sweep)
     cells: list[Cell] = []
     seen: set[str] = set()

@@ -22,7 +22,8 @@ RESULT_ID_COLUMNS = ("experiment", "label", "variant", "agent", "sampler", "map"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("export", help="write the results store's tables as CSV", description=__doc__.splitlines()[0].replace("``", ""))
+    p = sub.add_parser("export", help="write the results store's tables as CSV",
+                       description=__doc__.splitlines()[0].replace("``", ""))
     p.add_argument("--store", default=DEFAULT_STORE, metavar="FILE", help=f"results store (default {DEFAULT_STORE})")
     p.add_argument("--csv", required=True, metavar="DIR", help="folder for the CSV files (created)")
     p.set_defaults(func=handle)

@@ -44,8 +44,26 @@ def register(store: Store, exp: Experiment) -> None:
                               protocol=spec.protocol, spec=spec.to_dict())
 
 
+#: Rough per-env-step cost relative to one-step DQN, measured on 2 cores with
+#: 10 lockstep seeds (HDBSCAN dominates elastic; the DPP stage adds to per_dpp).
+_AGENT_COST = {"elastic": 4.0}
+_SAMPLER_COST = {"per_dpp": 2.2, "dpp": 2.0, "per": 1.2}
+
+
+def estimated_cost(task: GroupTask) -> float:
+    """Relative cost of a task, for longest-first scheduling (units: DQN seed-steps)."""
+    c = task.config
+    steps = float(c.get("train.epochs", 1)) * float(c.get("train.epoch_steps", 1)) * len(task.seeds)
+    return steps * _AGENT_COST.get(str(c.get("agent.name")), 1.0) * _SAMPLER_COST.get(str(c.get("sampler.name")), 1.0)
+
+
 def tasks_for(exp: Experiment, states: dict[str, str]) -> list[GroupTask]:
-    """One task per group that still has unfinished cells (only those cells)."""
+    """One task per group that still has unfinished cells (only those cells).
+
+    Longest first: workers take tasks in this order, so the expensive groups
+    (PDED, Elastic) start at once and the cheap ones fill in at the end, which
+    shortens the whole run (LPT scheduling).
+    """
     tasks = []
     for g in exp.groups():
         todo = [c for c in g.cells if states.get(c.key) != "done"]
@@ -54,7 +72,7 @@ def tasks_for(exp: Experiment, states: dict[str, str]) -> list[GroupTask]:
         first = g.first
         tasks.append(GroupTask(g.config_hash, first.config, first.agent, first.sampler,
                                [c.seed for c in todo], [c.key for c in todo], list(first.eval_maps)))
-    return tasks
+    return sorted(tasks, key=estimated_cost, reverse=True)  # stable: grid order among equals
 
 
 def run_experiment(

@@ -69,10 +69,8 @@ def _run_children(
     procs: list[subprocess.Popen[bytes]] = []
     with tempfile.TemporaryDirectory(prefix="perdpp-workers-") as tmp:
         for i in range(workers):
-            # Each worker starts at a different group so they do not all queue
-            # on the first one's claim.
-            shift = (i * len(tasks)) // workers
-            order = list(tasks[shift:]) + list(tasks[:shift])
+            # Every worker walks the same (longest-first) order; atomic claims
+            # hand each group to the first worker that reaches it.
             spec = {
                 "store": str(store_path),
                 "session": session,
@@ -80,7 +78,7 @@ def _run_children(
                 "lease_s": lease_s,
                 "threads": threads,
                 "provenance": asdict(provenance),
-                "tasks": [t.to_dict() for t in order],
+                "tasks": [t.to_dict() for t in tasks],
             }
             path = Path(tmp) / f"worker{i}.json"
             path.write_text(json.dumps(spec))

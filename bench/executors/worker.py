@@ -123,6 +123,10 @@ def work(
                         results = run(sub)
                     if len(results) != len(sub.seeds):
                         raise RuntimeError(f"runner returned {len(results)} results for {len(sub.seeds)} seeds")
+                except KeyboardInterrupt:
+                    # Ctrl-C: hand the cells back at once instead of leaving them to the lease.
+                    store.release(owner, sub.cell_keys, error="interrupted")
+                    raise
                 except Exception:
                     err = traceback.format_exc()
                     store.release(owner, sub.cell_keys, error=err[-4000:])

@@ -90,6 +90,7 @@ def test_map_ranges_expand() -> None:
         (GridSpec(seeds="5-3"), r"seeds"),
         (GridSpec(set={"train.epochs": 0}), r"train\.epochs"),
         (GridSpec(set={"nonsense.key": 1}), r"nonsense\.key"),
+        (GridSpec(set={"env.map": "map2"}), r"env\.map: give maps with --maps"),
     ],
 )
 def test_bad_specs_raise_one_line(spec: GridSpec, match: str) -> None:
