@@ -14,6 +14,7 @@ import socket
 import sys
 import zlib
 from collections.abc import Callable
+
 import numpy as np
 import optuna
 from optuna.trial import FrozenTrial, TrialState
