@@ -275,8 +275,25 @@ def _median_us(fn: Callable[[], Any], n: int) -> float:
     return float(np.median(_time_calls(fn, n))) / 1e3
 
 
+def _single_thread(fn: Callable[[], float]) -> float:
+    """``fn()`` with BLAS limited to one thread (when threadpoolctl is importable).
+
+    On a small shared machine OpenBLAS threads can make the reference's
+    ``x @ x.T`` several times slower; the reference gets the faster of the two.
+    """
+    try:
+        from threadpoolctl import threadpool_limits
+    except ImportError:
+        return fn()
+    with threadpool_limits(limits=1):
+        return fn()
+
+
 def bench_greedy(cases: tuple[tuple[int, int], ...], calls: int) -> list[dict[str, Any]]:
-    """Rows ``{K, m, reference_us, ours_us, kernel_us, ratio, agree}``; D = 12."""
+    """Rows ``{K, m, reference_us, ours_us, kernel_us, ratio, agree}``; D = 12.
+
+    The reference time is the faster of default BLAS threading and one thread.
+    """
     rows = []
     rng = np.random.default_rng(2018)
     for k, m in cases:
@@ -289,7 +306,8 @@ def bench_greedy(cases: tuple[tuple[int, int], ...], calls: int) -> list[dict[st
         ref_us = ours_us = kern_us = 0.0
         ref_t, ours_t, kern_t = [], [], []
         for _ in range(3):  # interleave to share the machine's load alike
-            ref_t.append(_median_us(lambda: reference_greedy_map(x, m, h), ref_n))
+            ref_t.append(min(_median_us(lambda: reference_greedy_map(x, m, h), ref_n),
+                             _single_thread(lambda: _median_us(lambda: reference_greedy_map(x, m, h), ref_n))))
             ours_t.append(_median_us(lambda: samplers.greedy_map(x, m, bandwidth=h), calls))
             kern_t.append(_median_us(lambda: greedy_map_t(xt, q, m, h, 1e-10, out), calls))
         ref_us, ours_us, kern_us = float(np.median(ref_t)), float(np.median(ours_t)), float(np.median(kern_t))
@@ -479,7 +497,8 @@ def render(info: dict[str, str], per: dict[tuple[int, str, str], float], greedy:
     lines += ["", "## Greedy MAP (DPP)", "",
               f"`samplers.greedy_map(features, m, bandwidth=h)` on K x {GREEDY_D} standard-normal features "
               "vs `reference_greedy_map` (the authors' method in numpy: full kernel by the Gram trick and one "
-              "vectorised exp, then the vectorised incremental Cholesky update). Both get the same explicit "
+              "vectorised exp, then the vectorised incremental Cholesky update; the faster of default and "
+              "single-threaded BLAS). Both get the same explicit "
               "bandwidth (median pairwise distance), so neither pays for the heuristic. `kernel` is the numba "
               "kernel alone (no argument checks); `same picks` counts leading selections identical to the "
               "reference (the reference's Gram-trick kernel differs by round-off, so late near-ties may split).",
