@@ -157,3 +157,20 @@ def test_status_and_export(tmp_path: Path, capsys: pytest.CaptureFixture[str], c
     assert (tmp_path / "csv" / "runs.csv").exists()
     code, _, err = cli("status", "--store", str(tmp_path / "missing.db"), capsys=capsys)
     assert code == 2 and "no such results store" in err
+
+
+def test_store_of_another_schema_version_is_refused_untouched(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], cli, digest, tiny: list[str]
+) -> None:
+    path = tmp_path / "future.db"
+    Store(path).close()
+    con = sqlite3.connect(path)
+    con.execute("UPDATE meta SET value = '99' WHERE key = 'schema_version'")
+    con.commit()
+    con.close()
+    before = digest(path)
+    for args in (["bench", "--runs", "dqn", *tiny], ["status"], ["leaderboard", "--out", str(tmp_path / "lb")],
+                 ["export", "--csv", str(tmp_path / "csv")]):
+        code, _, err = cli(*args, "--store", str(path), capsys=capsys)
+        assert code == 2 and "schema version 99" in err and "left untouched" in err, (args, err)
+    assert digest(path) == before
