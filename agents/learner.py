@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 import torch
+from numba import njit
 from torch import Tensor
 
 from agents import qnet
@@ -60,29 +61,88 @@ def loss_and_grad(q_sa: Tensor, target: Tensor, weights: Tensor, kind: str) -> t
     return loss, grad.mul_(weights.div(b))
 
 
+@njit(cache=True, nogil=True)
+def _td_loss_kernel(q, q_next, q_next_online, double, actions, rewards, steps, terminated, weights, gamma_pow,
+                    huber, grad_q, td_abs, loss):  # pragma: no cover - numba
+    """Targets, TD errors, IS-weighted loss and dLoss/dQ for S seeds in one pass. O(S B A).
+
+    The fused form of ``td_targets`` + ``loss_and_grad`` (its reference in the tests):
+    q, q_next, q_next_online float32 [S, B, A]; actions int64 [S, B]; rewards float32,
+    steps int32, terminated bool, weights float32 [S, B]; gamma_pow float32 [K] (gamma**k).
+    Writes grad_q float32 [S, B, A] (zero but at the taken action), td_abs [S, B], loss [S].
+    Seed s reads and writes only row s, so its numbers do not depend on the other seeds.
+    """
+    n_seeds, batch, n_act = q.shape
+    inv_b = np.float32(1.0) / np.float32(batch)
+    for s in range(n_seeds):
+        acc = np.float32(0.0)
+        for b in range(batch):
+            if double:
+                best = 0
+                for a in range(1, n_act):
+                    if q_next_online[s, b, a] > q_next_online[s, b, best]:
+                        best = a
+                boot = q_next[s, b, best]
+            else:
+                boot = q_next[s, b, 0]
+                for a in range(1, n_act):
+                    if q_next[s, b, a] > boot:
+                        boot = q_next[s, b, a]
+            y = rewards[s, b]
+            if not terminated[s, b]:
+                y = y + gamma_pow[steps[s, b]] * boot
+            act = actions[s, b]
+            d = q[s, b, act] - y
+            ad = abs(d)
+            td_abs[s, b] = ad
+            w = weights[s, b]
+            if huber:
+                per = np.float32(0.5) * d * d if ad < 1.0 else ad - np.float32(0.5)
+                g = min(max(d, np.float32(-1.0)), np.float32(1.0))
+            else:
+                per = d * d
+                g = np.float32(2.0) * d
+            acc += w * per
+            for a in range(n_act):
+                grad_q[s, b, a] = 0.0
+            grad_q[s, b, act] = w * g * inv_b
+        loss[s] = acc * inv_b
+
+
 def _t(a: np.ndarray) -> Tensor:
     """Zero-copy view of a numpy array (copies only if it is not contiguous)."""
     return torch.from_numpy(np.ascontiguousarray(a))
 
 
 class Learner:
-    """Online and target networks plus Adam state for S seeds; acts and updates in lockstep."""
+    """Online and target networks plus Adam state for S seeds; acts and updates in lockstep.
+
+    Parameters live in one ``[2, S, n]`` buffer: row 0 the online nets, row 1 the target
+    nets. Viewed as ``[2S, ...]`` layers, one batched forward evaluates the online nets on
+    ``obs`` and the target nets on ``next_obs`` together; the TD target, loss and its
+    gradient are one numba pass; the backward pass is hand-written (``agents.qnet``); Adam
+    is PyTorch's fused kernel on the flat online row.
+    """
 
     def __init__(self, cfg: AgentConfig, seeds: Sequence[int], obs_dim: int, n_actions: int) -> None:
         self.cfg = cfg
         self.seeds = list(seeds)
         self.n_actions = n_actions
+        n = len(self.seeds)
         self.shapes = qnet.param_shapes(obs_dim, cfg.hidden, n_actions)
-        # Flat [S, n] buffers with per-layer views: one op per Adam stage, target copy, grad norm.
-        self.flat = qnet.init_flat(self.seeds, obs_dim, cfg.hidden, n_actions)
-        self.target_flat = self.flat.clone()
+        online = qnet.init_flat(self.seeds, obs_dim, cfg.hidden, n_actions)
+        self.both = torch.stack([online, online.clone()]).contiguous()  # [2, S, n]
+        self.flat, self.target_flat = self.both[0], self.both[1]
         self.params = qnet.views(self.flat, self.shapes)
         self.target = qnet.views(self.target_flat, self.shapes)
+        self.joint = qnet.views(self.both.view(2 * n, -1), self.shapes)  # [2S, ...]: online then target
         self.opt = qnet.FlatAdam(self.flat, cfg.lr, eps=cfg.adam_eps)
-        # gamma ** k by lookup (k = stored steps), cheaper than a pow per update.
+        # gamma ** k by lookup (k = stored steps).
         self._gamma_pow = torch.pow(torch.tensor(cfg.gamma, dtype=torch.float64), torch.arange(1025)).float()
+        self._gamma_np = self._gamma_pow.numpy()
+        self._huber = cfg.loss == "huber"
         self.updates = 0
-        self.last_loss: Tensor = torch.zeros(len(self.seeds))
+        self.last_loss: Tensor = torch.zeros(n)
 
     # -- acting ---------------------------------------------------------------
     @torch.no_grad()
@@ -92,18 +152,31 @@ class Learner:
         return q, acts[-1]
 
     # -- learning -------------------------------------------------------------
-    def _targets(self, next_obs: Tensor, rewards: Tensor, steps: Tensor, terminated: Tensor) -> Tensor:
-        q_next_t, _ = qnet.forward(self.target, next_obs)
-        q_next_o = qnet.forward(self.params, next_obs)[0] if self.cfg.double else None
-        return td_targets(q_next_t, rewards, steps, terminated, self._gamma_pow, q_next_o)
+    def _forward_pair(self, obs: Tensor, next_obs: Tensor) -> tuple[Tensor, Tensor, list[Tensor], np.ndarray]:
+        """Online Q(obs), target Q(next_obs), online activations, online Q(next_obs) (Double DQN only)."""
+        n = obs.shape[0]
+        q_all, acts_all = qnet.forward(self.joint, torch.cat([obs, next_obs]))
+        q_next_online = (qnet.forward(self.params, next_obs)[0].numpy() if self.cfg.double
+                         else np.empty((1, 1, 1), np.float32))
+        return q_all[:n], q_all[n:], [a[:n] for a in acts_all], q_next_online
+
+    def _fused_loss(self, q: Tensor, q_next: Tensor, q_next_online: np.ndarray, batch: Any
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        grad_q = np.empty(q.shape, np.float32)
+        td_abs = np.empty(q.shape[:2], np.float32)
+        loss = np.empty(q.shape[0], np.float32)
+        _td_loss_kernel(q.numpy(), q_next.numpy(), q_next_online, self.cfg.double,
+                        np.ascontiguousarray(batch.actions, np.int64), np.ascontiguousarray(batch.rewards, np.float32),
+                        np.ascontiguousarray(batch.steps, np.int32), np.ascontiguousarray(batch.terminated, np.bool_),
+                        np.ascontiguousarray(batch.weights, np.float32), self._gamma_np, self._huber, grad_q, td_abs,
+                        loss)
+        return grad_q, td_abs, loss
 
     @torch.no_grad()
     def td_errors(self, batch: Any) -> np.ndarray:
         """``|Q(s, a) - y|`` ``[S, K]`` float32 for a sampler's candidate batch (no update)."""
-        obs, actions = _t(batch.obs), _t(batch.actions)
-        y = self._targets(_t(batch.next_obs), _t(batch.rewards), _t(batch.steps), _t(batch.terminated))
-        q = qnet.forward(self.params, obs)[0].gather(2, actions.unsqueeze(2)).squeeze(2)
-        return (q - y).abs_().numpy()
+        q, q_next, _, q_next_online = self._forward_pair(_t(batch.obs), _t(batch.next_obs))
+        return self._fused_loss(q, q_next, q_next_online, batch)[1]
 
     @torch.no_grad()
     def update(self, batch: Any) -> np.ndarray:
@@ -111,15 +184,9 @@ class Learner:
 
         Copies the online net into the target net every ``target_period`` updates.
         """
-        obs, actions = _t(batch.obs), _t(batch.actions)
-        weights = _t(batch.weights)
-        y = self._targets(_t(batch.next_obs), _t(batch.rewards), _t(batch.steps), _t(batch.terminated))
-        q, acts = qnet.forward(self.params, obs)
-        idx = actions.unsqueeze(2)
-        q_sa = q.gather(2, idx).squeeze(2)
-        loss, g_sa = loss_and_grad(q_sa, y, weights, self.cfg.loss)
-        grad_q = torch.zeros_like(q).scatter_(2, idx, g_sa.unsqueeze(2))
-        grads = qnet.backward(self.params, acts, grad_q)
+        q, q_next, acts, q_next_online = self._forward_pair(_t(batch.obs), _t(batch.next_obs))
+        grad_q, td_abs, loss = self._fused_loss(q, q_next, q_next_online, batch)
+        grads = qnet.backward(self.params, acts, torch.from_numpy(grad_q))
         # One [S, n] gradient row per seed, laid out like the flat parameters.
         grad = torch.cat([g.view(g.shape[0], -1) for g in grads], dim=1)
         if self.cfg.max_grad_norm > 0:
@@ -130,8 +197,8 @@ class Learner:
         self.updates += 1
         if self.updates % self.cfg.target_period == 0:
             self.target_flat.copy_(self.flat)
-        self.last_loss = loss
-        return (q_sa - y).abs_().numpy()
+        self.last_loss = torch.from_numpy(loss)
+        return td_abs
 
     # -- persistence ----------------------------------------------------------
     def state_dict(self) -> dict[str, object]:

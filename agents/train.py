@@ -149,6 +149,9 @@ def train_group(cfg: ExperimentConfig, seeds: Sequence[int], progress: Callable[
         raise ValueError(f"seeds must be a non-empty list of distinct ints, got {seeds!r}")
     if threads is not None:
         torch.set_num_threads(threads)
+    # Adam's second moment decays into float32 denormals where a gradient is 0 (dead ReLUs);
+    # denormal arithmetic is ~20x slower on x86. Flushing them to 0 changes no result that matters.
+    torch.set_flush_denormal(True)
     a, tc = cfg.agent, cfg.train
     num = len(seeds)
     maze = envs.load_map(cfg.env.map)
@@ -194,6 +197,7 @@ def train_group(cfg: ExperimentConfig, seeds: Sequence[int], progress: Callable[
     t_start = epoch_start = time.perf_counter()
     clustering_mark = 0.0
 
+    ready = False
     obs, _ = env.reset(seed=[stream_seed(s, STREAM_ENV) % (2**32) for s in seeds])
     t = time.perf_counter()
     q, h = learner.q_values(torch.from_numpy(obs).unsqueeze(1))
@@ -223,12 +227,16 @@ def train_group(cfg: ExperimentConfig, seeds: Sequence[int], progress: Callable[
         if rows is not None:
             buffer.add(rows.groups, rows.obs, rows.actions, rows.rewards, rows.next_obs, rows.terminated,
                        rows.steps)
-            np.add.at(epoch_hist, (rows.groups, rows.steps - 1), 1)
+            # (group, length) pairs are distinct within one step, so fancy-index += counts correctly.
+            epoch_hist[rows.groups, rows.steps - 1] += 1
         t4 = time.perf_counter()
 
         # -- learn: one update per train_freq env steps, TD errors back to the sampler ---
         learn_s = sampler_s = 0.0
-        if step >= a.learning_starts and step % a.train_freq == 0 and int(np.min(buffer.sizes())) >= a.batch_size:
+        if not ready and step >= a.learning_starts:
+            # Normally true at learning_starts; an elastic buffer may need a few more steps.
+            ready = int(np.min(buffer.sizes())) >= a.batch_size
+        if ready and step % a.train_freq == 0:
             td_time[0] = 0.0
             ta = time.perf_counter()
             batch = buffer.sample(a.batch_size, td_fn=td_fn) if sample_takes_td else buffer.sample(a.batch_size)

@@ -144,3 +144,32 @@ def test_lockstep_update_bit_identical_to_alone() -> None:
         td_g, td_a = group.update(b), alone.update(b1)
         assert np.array_equal(td_g[2], td_a[0])
     assert torch.equal(group.flat[2], alone.flat[0])
+
+
+@pytest.mark.parametrize("double", [False, True])
+@pytest.mark.parametrize("kind", ["huber", "mse"])
+def test_fused_kernel_matches_torch_reference(double: bool, kind: str) -> None:
+    """The numba TD/loss pass equals td_targets + loss_and_grad (the readable torch reference)."""
+    from agents.learner import _td_loss_kernel
+
+    rng = np.random.default_rng(1)
+    S, B, A = 3, 16, 8
+    q = rng.normal(size=(S, B, A)).astype(np.float32) * 3
+    qn = rng.normal(size=(S, B, A)).astype(np.float32) * 3
+    qo = rng.normal(size=(S, B, A)).astype(np.float32)
+    b = _batch(S, B, seed=2)
+    gpow = (0.9 ** np.arange(10)).astype(np.float32)
+    grad_q = np.empty_like(q)
+    td = np.empty((S, B), np.float32)
+    loss = np.empty(S, np.float32)
+    _td_loss_kernel(q, qn, qo, double, b.actions, b.rewards, b.steps, b.terminated, b.weights, gpow,
+                    kind == "huber", grad_q, td, loss)
+    y = td_targets(torch.from_numpy(qn), torch.from_numpy(b.rewards), torch.from_numpy(b.steps),
+                   torch.from_numpy(b.terminated), 0.9, torch.from_numpy(qo) if double else None)
+    q_sa = torch.from_numpy(q).gather(2, torch.from_numpy(b.actions).unsqueeze(2)).squeeze(2)
+    ref_loss, ref_g = loss_and_grad(q_sa, y, torch.from_numpy(b.weights), kind)
+    np.testing.assert_allclose(td, (q_sa - y).abs().numpy(), rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(loss, ref_loss.numpy(), rtol=1e-5, atol=1e-6)
+    g_sa = np.take_along_axis(grad_q, b.actions[..., None], axis=2)[..., 0]
+    np.testing.assert_allclose(g_sa, ref_g.numpy(), rtol=1e-5, atol=1e-7)
+    assert np.count_nonzero(grad_q) <= S * B

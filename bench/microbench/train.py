@@ -1,0 +1,172 @@
+"""``perdpp microbench train``: training throughput against Stable-Baselines3's DQN, side by side.
+
+Settings shared by every row (the issue's): Map 1, ``max_episode_steps`` 100, one torch
+thread, one gradient update per env step, batch 32, the default MLP (64, 64), Adam
+lr 1e-3, gamma 0.9, buffer 50k, target copy every 500 updates, Huber loss, gradient
+clip 10, learning after 100 steps (so almost every step trains). Our rows run the
+whole ``agents.train`` (env, acting, sampler, updates, per-epoch greedy rollouts,
+metrics); SB3's row runs ``DQN.learn`` on ``envs.MazeEnv`` (its DummyVecEnv and Monitor
+included). Throughput = env steps per wall second, aggregated over the seeds of a
+lockstep group. Rows are measured in one process, interleaved, repeated; the page
+reports medians and ratios to SB3's median.
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import os
+import platform
+import statistics
+import subprocess
+import time
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import torch
+
+import agents
+
+COMMON = {"env.map": "map1", "env.max_episode_steps": 100, "agent.batch_size": 32, "agent.train_freq": 1,
+          "agent.hidden": "64,64", "agent.learning_starts": 100, "agent.lr": 1e-3, "agent.gamma": 0.9,
+          "agent.target_period": 500, "sampler.capacity": 50000, "train.epoch_steps": 500}
+
+
+def _ours(agent: str, seeds: int, steps: int) -> dict[str, Any]:
+    overrides = {**COMMON, "train.epochs": max(1, steps // 500)}
+    if agent != "dqn":
+        overrides["agent.learning_starts"] = 200  # elastic buffers need batch_size segments first
+    cfg = agents.build(agent, overrides=overrides)
+    t0 = time.perf_counter()
+    results = agents.train(cfg, list(range(seeds)), threads=1)
+    wall = time.perf_counter() - t0
+    total = sum(r.env_steps for r in results)
+    return {"steps_per_s": total / wall, "wall_s": wall, "timing": results[0].timing, "updates": results[0].updates}
+
+
+def _sb3(steps: int) -> dict[str, Any] | None:
+    try:
+        from stable_baselines3 import DQN
+    except ImportError:
+        return None
+    import envs
+
+    torch.set_num_threads(1)
+    env = envs.MazeEnv(map="map1", max_episode_steps=100)
+    model = DQN("MlpPolicy", env, learning_rate=1e-3, buffer_size=50000, learning_starts=100, batch_size=32,
+                gamma=0.9, train_freq=1, gradient_steps=1, target_update_interval=500, exploration_fraction=0.4,
+                max_grad_norm=10, policy_kwargs={"net_arch": [64, 64]}, device="cpu", verbose=0, seed=0)
+    t0 = time.perf_counter()
+    model.learn(total_timesteps=steps)
+    wall = time.perf_counter() - t0
+    return {"steps_per_s": steps / wall, "wall_s": wall}
+
+
+def _git() -> str:
+    try:
+        root = Path(__file__).resolve().parents[2]
+        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
+                              check=True).stdout.strip()
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
+                               capture_output=True, text=True, check=True).stdout.strip()
+        return f"{head}{' (dirty)' if dirty else ''}"
+    except (OSError, subprocess.CalledProcessError):
+        return "unknown"
+
+
+def _cpu() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown"
+
+
+def _version(pkg: str) -> str:
+    try:
+        return metadata.version(pkg)
+    except metadata.PackageNotFoundError:
+        return "absent"
+
+
+ROWS = (("sb3 dqn", "sb3", 1), ("dqn S=1", "dqn", 1), ("dqn S=10", "dqn", 10), ("pded S=1", "pded", 1),
+        ("pded S=10", "pded", 10))
+
+
+def measure(quick: bool = False, repeats: int | None = None) -> dict[str, list[dict[str, Any]]]:
+    """Interleaved repeats of every row; ``{row: [measurement, ...]}`` (SB3 absent -> no sb3 row)."""
+    steps = 1000 if quick else 4000
+    repeats = repeats if repeats is not None else (1 if quick else 3)
+    # Warm-up: numba kernels (JIT or cache load), torch first calls, sklearn import.
+    _ours("pded", 2, 500)
+    _ours("dqn", 1, 500)
+    out: dict[str, list[dict[str, Any]]] = {name: [] for name, _, _ in ROWS}
+    for _ in range(repeats):
+        for name, agent, seeds in ROWS:
+            m = _sb3(steps) if agent == "sb3" else _ours(agent, seeds, steps)
+            if m is not None:
+                out[name].append(m)
+    return {k: v for k, v in out.items() if v}
+
+
+def page(data: dict[str, list[dict[str, Any]]], quick: bool) -> str:
+    med = {k: statistics.median(m["steps_per_s"] for m in v) for k, v in data.items()}
+    sb3 = med.get("sb3 dqn")
+    targets = {"dqn S=1": 3.0, "dqn S=10": 10.0, "pded S=10": 2.0}
+    load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
+    lines = [
+        "# Training throughput: agents vs Stable-Baselines3 DQN",
+        "",
+        f"- date: {_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}; commit {_git()}",
+        f"- machine: {_cpu()}, {os.cpu_count()} cores, {platform.system()} {platform.release()}; "
+        f"load average at the end {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} (other jobs share the cores: "
+        "compare ratios, not absolute figures)",
+        f"- versions: python {platform.python_version()}, torch {torch.__version__}, numpy {_version('numpy')}, "
+        f"numba {_version('numba')}, scikit-learn {_version('scikit-learn')}, gymnasium {_version('gymnasium')}, "
+        f"stable-baselines3 {_version('stable-baselines3')}",
+        "- settings: Map 1, episodes of <= 100 steps, one torch thread, one update per env step, batch 32, MLP 64-64, "
+        "Adam lr 1e-3, gamma 0.9, target copy every 500 updates, Huber loss, grad clip 10, learning from step 100 "
+        "(200 for pded); pded = elastic (HDBSCAN, bank 256, refit every 10 steps) + per_dpp (K = 4 x 32 candidates, "
+        "fresh TD errors for all K).",
+        f"- {'QUICK run (smoke test, not for reporting)' if quick else 'full run'}: "
+        f"{len(next(iter(data.values())))} interleaved repeat(s) per row; medians.",
+        "- command: `perdpp microbench train --out leaderboards/`",
+        "",
+        "| row | env steps/s (aggregate) | x SB3 | target | met |",
+        "|---|---|---|---|---|",
+    ]
+    for name, _, _ in ROWS:
+        if name not in med:
+            continue
+        ratio = med[name] / sb3 if sb3 else None
+        tgt = targets.get(name)
+        met = "" if tgt is None or ratio is None else ("yes" if ratio >= tgt else "no")
+        lines.append(f"| {name} | {med[name]:,.0f} | {'' if ratio is None else f'{ratio:.2f}'} | "
+                     f"{'' if tgt is None else f'>= {tgt:g}x'} | {met} |")
+    if sb3 is None:
+        lines += ["", "stable-baselines3 is not installed (`pip install stable-baselines3`, the `peers` extra): "
+                  "no ratios."]
+    lines += ["", "## Where the time goes (seconds, median run of each row)", "",
+              "| row | wall | env | learner | sampler | clustering | other |", "|---|---|---|---|---|---|---|"]
+    for name, v in data.items():
+        if "timing" not in v[0]:
+            continue
+        m = sorted(v, key=lambda x: x["steps_per_s"])[len(v) // 2]
+        t = m["timing"]
+        lines.append(f"| {name} | {m['wall_s']:.2f} | {t['env_s']:.2f} | {t['learner_s']:.2f} | {t['sampler_s']:.2f} "
+                     f"| {t['clustering_s']:.2f} | {t['other_s']:.2f} |")
+    lines += ["", "learner = acting forward passes + updates (+ the TD errors per_dpp asks for); sampler = add, "
+              "sample, priority updates; clustering = memory bank, HDBSCAN refits, nearest-neighbour labels; other = "
+              "segmenter, episode records, end-of-epoch greedy rollouts.", ""]
+    return "\n".join(lines)
+
+
+def run(out: Path, quick: bool = False) -> str:
+    """Measure, write the markdown page to ``out`` and return it."""
+    data = measure(quick)
+    text = page(data, quick)
+    Path(out).parent.mkdir(parents=True, exist_ok=True)
+    Path(out).write_text(text)
+    return text
