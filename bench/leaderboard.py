@@ -422,11 +422,15 @@ def _aggregate_section(page: Page, fig_dir: Path, rel: str) -> list[str]:
 def _d_section(page: Page, fig_dir: Path, rel: str) -> list[str]:
     """Distribution of stored transition lengths (d+1) for elastic rows."""
     hists: dict[str, np.ndarray] = {}
+    phases: dict[str, list[tuple[float, float]]] = {}
     for m in page.maps:
         for row in page.rows[m]:
             if row.config("agent.name") != "elastic":
                 continue
             for r in row.runs:
+                phase = _early_late(r["result"].get("curve") or [])
+                if phase is not None:
+                    phases.setdefault(row.name, []).append(phase)
                 h = np.asarray(r["result"].get("d_hist") or [], dtype=float)
                 if h.size == 0:
                     continue
@@ -445,17 +449,30 @@ def _d_section(page: Page, fig_dir: Path, rel: str) -> list[str]:
         lens = np.arange(1, h.size + 1)
         mean = float((share * lens).sum())
         bucket = [share[0:1].sum(), share[1:2].sum(), share[2:4].sum(), share[4:8].sum(), share[8:].sum()]
-        table.append([name, f"{mean:.2f}", *[f"{100 * b:.1f}" for b in bucket], int(total)])
+        ph = np.array(phases.get(name, [(np.nan, np.nan)]))
+        table.append([name, f"{mean:.2f}", f"{np.nanmean(ph[:, 0]):.2f}", f"{np.nanmean(ph[:, 1]):.2f}",
+                      *[f"{100 * b:.1f}" for b in bucket], int(total)])
     lines = ["## Elastic step length", "",
              "Share (%) of stored transitions by length d+1 in env steps, pooled over maps and seeds. "
-             "The paper reports long steps early in training that shrink as the buffer fills: "
-             "see mean_d per epoch in the curves (`perdpp export`).", ""]
-    lines += _table(["agent + sampler", "mean d+1", "1", "2", "3-4", "5-8", "9+", "transitions"], table)
+             "The paper reports long steps early in training that shrink as the buffer fills: the early and "
+             "late columns are the mean d+1 stored in the first and last tenth of the epochs (mean over seeds; "
+             "per-epoch values: `mean_steps` in `perdpp export`'s curves.csv).", ""]
+    lines += _table(["agent + sampler", "mean d+1", "early", "late", "1", "2", "3-4", "5-8", "9+",
+                     "transitions"], table)
     lines.append("")
     file = fig_dir / "d_hist.png"
     figures.d_hist_png(file, shares, title=f"Stored transition lengths, {page.name}")
     lines += [f"![elastic step lengths]({rel}/{file.name})", ""]
     return lines
+
+
+def _early_late(curve: list[dict[str, Any]]) -> tuple[float, float] | None:
+    """Mean stored transition length in the first and last tenth of the epochs."""
+    vals = [float(e["mean_steps"]) for e in curve if e.get("mean_steps")]
+    if not vals:
+        return None
+    k = max(1, len(vals) // 10)
+    return float(np.mean(vals[:k])), float(np.mean(vals[-k:]))
 
 
 def _heldout_section(page: Page) -> list[str]:
