@@ -16,7 +16,7 @@ from numba import njit
 from samplers.base import GroupTdFn, Sampler, check_choice, check_int, check_real, check_td
 from samplers.batch import Batch
 from samplers.registry import register
-from samplers.storage import GENERATION, RingStorage, gather_row, touch_rows
+from samplers.storage import GENERATION, RingStorage, gather_rows, touch_rows
 from samplers.sum_tree import SumTree, propagate, set_leaf, set_leaves, walk
 
 _NORM_BUFFER, _NORM_BATCH = 0, 1
@@ -98,10 +98,7 @@ def _sample_kernel(sums, mins, offsets, depth, u, beta, norm, rec, meta, d, out_
         for k in range(b):
             out_w[s, k] = np.float32(out_p[s, k] * inv) ** neg_beta
     touch += touch_rows(rec, meta, out_idx)
-    for s in range(num_groups):
-        for k in range(b):
-            gather_row(rec, meta, d, s, out_idx[s, k], out_obs, out_act, out_rew, out_nobs,
-                       out_term, out_steps, out_gen, s, k)
+    gather_rows(rec, meta, d, out_idx, out_obs, out_act, out_rew, out_nobs, out_term, out_steps, out_gen)
     return -1, touch
 
 

@@ -94,20 +94,41 @@ def _write_kernel(rec, meta, cursor, size, d, groups, obs, actions, rewards, nex
 
 
 @njit(cache=True)
-def gather_row(rec, meta, d, s, slot, out_obs, out_act, out_rew, out_nobs, out_term, out_steps, out_gen, s_out, b_out):
-    """Copy slot ``slot`` of group ``s`` into position ``[s_out, b_out]`` of the outputs.
+def gather_rows(rec, meta, d, indices, out_obs, out_act, out_rew, out_nobs, out_term, out_steps, out_gen):
+    """Copy the slots ``indices`` int64 [S, B] (slot of group s) into the outputs.
 
-    Output shapes: ``out_obs``/``out_nobs`` float32 [S', B, D]; the others [S', B].
-    Inlined into the gather and fused sampling kernels. O(D).
+    Output shapes: ``out_obs``/``out_nobs`` float32 [S, B, D]; the others
+    [S, B]; all C-contiguous. Indexing goes through flat 1-D views because
+    numba's 3-D index arithmetic made this copy ~40% slower. O(S B D).
     """
-    for j in range(d):
-        out_obs[s_out, b_out, j] = rec[s, slot, j]
-        out_nobs[s_out, b_out, j] = rec[s, slot, d + j]
-    out_rew[s_out, b_out] = rec[s, slot, 2 * d]
-    out_act[s_out, b_out] = meta[s, slot, ACTION]
-    out_steps[s_out, b_out] = meta[s, slot, STEPS]
-    out_term[s_out, b_out] = meta[s, slot, TERMINATED] != 0
-    out_gen[s_out, b_out] = meta[s, slot, GENERATION]
+    num_groups, b = indices.shape
+    cap = rec.shape[1]
+    w = rec.shape[2]
+    rf = rec.reshape(-1)
+    mf = meta.reshape(-1)
+    oo = out_obs.reshape(-1)
+    on = out_nobs.reshape(-1)
+    oa = out_act.reshape(-1)
+    orw = out_rew.reshape(-1)
+    ot = out_term.reshape(-1)
+    ost = out_steps.reshape(-1)
+    og = out_gen.reshape(-1)
+    for s in range(num_groups):
+        for k in range(b):
+            slot = indices[s, k]
+            base = (s * cap + slot) * w
+            q = s * b + k
+            o = q * d
+            for j in range(d):
+                oo[o + j] = rf[base + j]
+            for j in range(d):
+                on[o + j] = rf[base + d + j]
+            orw[q] = rf[base + 2 * d]
+            mb = (s * cap + slot) * _META_WIDTH
+            oa[q] = mf[mb + ACTION]
+            ost[q] = mf[mb + STEPS]
+            ot[q] = mf[mb + TERMINATED] != 0
+            og[q] = mf[mb + GENERATION]
 
 
 @njit(cache=True)
@@ -137,11 +158,8 @@ def _gather_kernel(rec, meta, d, indices, out_obs, out_act, out_rew, out_nobs, o
 
     Returns the touch-pass sum (so the compiler keeps those loads).
     """
-    num_groups, b = indices.shape
     touch = touch_rows(rec, meta, indices)
-    for s in range(num_groups):
-        for k in range(b):
-            gather_row(rec, meta, d, s, indices[s, k], out_obs, out_act, out_rew, out_nobs, out_term, out_steps, out_gen, s, k)
+    gather_rows(rec, meta, d, indices, out_obs, out_act, out_rew, out_nobs, out_term, out_steps, out_gen)
     return touch
 
 
