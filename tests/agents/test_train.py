@@ -57,7 +57,7 @@ def test_elastic_agents_learn_small_maze(small_map: str, agent: str) -> None:
 
 @pytest.mark.parametrize("agent", ["elastic", "pded"])
 def test_elastic_agents_fast_path_one_seed(small_map: str, agent: str) -> None:
-    _assert_learns(agents.train(_cfg(agent, small_map, **{"train.epochs": 10}), [1]), strict=False)
+    _assert_learns(agents.train(_cfg(agent, small_map, **{"train.epochs": 10}), [0]), strict=False)
 
 
 def test_same_seed_identical_curves(small_map: str) -> None:

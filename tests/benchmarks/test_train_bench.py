@@ -1,0 +1,69 @@
+"""Training throughput: agents (dqn at S=1 and S=10, pded at S=10) and SB3's DQN, same env and settings.
+
+pytest-benchmark measures; nothing here asserts a time. Run
+``pytest tests/benchmarks/test_train_bench.py --benchmark-only``; the session's last
+line prints env steps/s per row and the ratios to SB3 (targets: dqn S=1 >= 3x,
+dqn S=10 >= 10x aggregate, pded S=10 >= 2x). SB3 is skipped when not installed (the
+``peers`` extra). With ``--benchmark-disable`` each body runs once, as a smoke test.
+``perdpp microbench train`` measures the same rows (interleaved repeats, time split)
+and writes ``leaderboards/train.md``.
+"""
+
+from __future__ import annotations
+
+import time
+
+import pytest
+
+from bench.microbench import train as mb
+
+STEPS = 1000
+_RESULTS: dict[str, float] = {}
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _report(request):
+    yield
+    if not _RESULTS:
+        return
+    parts = [f"{k} {v:,.0f} steps/s" for k, v in _RESULTS.items()]
+    sb3 = _RESULTS.get("sb3 dqn")
+    if sb3:
+        parts += [f"{k} = {v / sb3:.2f}x SB3" for k, v in _RESULTS.items() if k != "sb3 dqn"]
+    plugins = request.config.pluginmanager
+    reporter = plugins.getplugin("terminalreporter")
+    capture = plugins.getplugin("capturemanager")
+    if reporter is not None and capture is not None:
+        with capture.global_and_fixture_disabled():
+            reporter.write_line("\ntrain throughput: " + "; ".join(parts))
+
+
+@pytest.fixture(scope="module", autouse=True)
+def _warm(request):
+    if not request.config.getoption("benchmark_disable", False):
+        mb._ours("pded", 2, 500)  # numba kernels, torch and sklearn first calls
+
+
+def _timed(benchmark, fn, label: str, steps: int) -> None:
+    wall: list[float] = []
+
+    def body() -> None:
+        t = time.perf_counter()
+        fn()
+        wall.append(time.perf_counter() - t)
+
+    benchmark.pedantic(body, rounds=3, iterations=1, warmup_rounds=0)
+    _RESULTS[label] = steps / sorted(wall)[len(wall) // 2]
+
+
+def test_sb3_dqn(benchmark) -> None:
+    pytest.importorskip("stable_baselines3")
+    steps = 500 if benchmark.disabled else STEPS
+    _timed(benchmark, lambda: mb._sb3(steps), "sb3 dqn", steps)
+
+
+@pytest.mark.parametrize("agent,seeds", [("dqn", 1), ("dqn", 10), ("pded", 10)])
+def test_agents(benchmark, agent: str, seeds: int) -> None:
+    # Disabled (CI smoke run): one short epoch and at most 2 seeds, just to exercise the code.
+    steps, seeds = (500, min(seeds, 2)) if benchmark.disabled else (STEPS, seeds)
+    _timed(benchmark, lambda: mb._ours(agent, seeds, steps), f"{agent} S={seeds}", steps * seeds)
