@@ -48,7 +48,7 @@ from agents.multi.result import MultiRunResult
 from agents.multi.rollout import greedy_episode, stack_obs
 from agents.seeds import STREAM_ENV, stream_seed
 from agents.train import Networks, make_buffer
-from envs.multi import MultiMap, MultiMazeEnv, load_multi_map, obs_size
+from envs.multi import MultiMazeEnv, load_multi_map, obs_size
 
 
 @dataclass
@@ -69,10 +69,6 @@ def make_multi_collector(cfg: ExperimentConfig, num_seeds: int, k: int,
         return MultiNStep(num_seeds * k, a.n_step, a.gamma)
     feat_dim = N_ACTIONS if cfg.elastic.features == "q" else a.hidden[-1]
     return MultiElastic(num_seeds, k, obs_dim, feat_dim, a.gamma, cfg.elastic)
-
-
-def _task(cfg: ExperimentConfig, k: int | None, placement_seed: int) -> MultiMap:
-    return load_multi_map(cfg.env.map, k, placement_seed)
 
 
 def train_multi(cfg: ExperimentConfig, seeds: Sequence[int], k: int | None = None,
@@ -113,7 +109,7 @@ def train_multi_group(cfg: ExperimentConfig, seeds: Sequence[int], k: int | None
     if threads is not None:
         torch.set_num_threads(threads)
     a, tc = cfg.agent, cfg.train
-    maze = _task(cfg, k, placement_seed)
+    maze = load_multi_map(cfg.env.map, k, placement_seed)
     n, num = maze.num_agents, len(seeds)
     streams = num * n
     limit = cfg.env.max_episode_steps

@@ -53,10 +53,13 @@ def test_every_step_mechanism_learns(agent: str) -> None:
         assert sum(results[0]["d_hist"][1:]) > 0  # elastic segments longer than one step were stored
 
 
-@pytest.mark.parametrize("agent,sampler", [("dqn", "per"), ("elastic", "uniform"), ("nstep", "per_dpp")])
-def test_any_sampler_and_mechanism_runs(agent: str, sampler: str) -> None:
+@pytest.mark.parametrize("agent,sampler,extra", [
+    ("dqn", "per", {}), ("dqn", "dpp", {}), ("elastic", "uniform", {}), ("nstep", "per_dpp", {}),
+    ("elastic", "per", {"elastic.features": "hidden", "elastic.rule": "section"}),
+])
+def test_any_sampler_and_mechanism_runs(agent: str, sampler: str, extra: dict) -> None:
     cfg = agents.config.build(agent, sampler, {**QUICK, "train.epochs": 2, "train.epoch_steps": 100,
-                                                "agent.learning_starts": 50, "elastic.bank_size": 32})
+                                                "agent.learning_starts": 50, "elastic.bank_size": 32, **extra})
     r = train_multi(cfg, seeds=[3], k=2)[0]
     assert r["sampler"] == sampler and len(r["curve"]) == 2 and r["updates"] > 0
     assert sum(r["d_hist"]) == sum(e["stored"] for e in r["curve"]) > 0
