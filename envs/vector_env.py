@@ -19,8 +19,6 @@ from envs.maze_env import RENDER_MODES, check_max_episode_steps, observation_spa
 from envs.maze_map import MazeMap
 from envs.starts import draw_start, valid_starts
 
-INFO_KEYS = ("success", "collision", "position", "steps")
-
 
 class MazeVectorEnv(VectorEnv):
     """``num_envs`` copies of :class:`envs.MazeEnv` on one map, stepped together.

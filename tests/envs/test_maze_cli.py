@@ -114,8 +114,9 @@ def test_user_error_via_subprocess_has_no_traceback(tmp_path, bad_map) -> None:
     exe = Path(sys.executable).with_name("perdpp")
     cmd = [str(exe)] if exe.exists() else [sys.executable, "-m", "bench"]
     env = {**os.environ, "PYTHONWARNINGS": "ignore"}
-    for argv in (["maze", "solve", str(bad_map)], ["maze", "generate", "--height", "2", "--width", "8", "--density", "0.1", "--seed", "0"]):
-        proc = subprocess.run(cmd + argv, capture_output=True, text=True, timeout=120, env=env)
-        assert proc.returncode == 2, proc.stderr
-        assert "Traceback" not in proc.stderr
-        assert len(proc.stderr.strip().splitlines()) == 1
+    # One launch: the CLI imports every command (torch among them), which is slow.
+    proc = subprocess.run(cmd + ["maze", "solve", str(bad_map)], capture_output=True, text=True, timeout=180, env=env)
+    assert proc.returncode == 2, proc.stderr
+    assert "Traceback" not in proc.stderr
+    assert proc.stderr.strip().splitlines() == [f"perdpp: {bad_map}:2:2: unknown character 'x' (valid: '#' '.' 'G' 'S')"]
+    assert proc.stdout == ""

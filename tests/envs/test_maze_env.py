@@ -169,3 +169,11 @@ def test_draw_png_several_paths(tmp_path) -> None:
     assert (tmp_path / "plain.png").stat().st_size > 1000
     text = envs.render.render_text(maze, position=(1, 1), path=sol.path)
     assert text.count("*") == sol.length - 1 and "A" in text and "G" in text
+
+
+@pytest.mark.parametrize("render_mode", ["ansi", "rgb_array"])
+def test_check_env_with_render_modes(render_mode: str) -> None:
+    env = gym.make("perdpp/Maze-Map1-v0", render_mode=render_mode)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env.unwrapped, skip_render_check=False)

@@ -13,46 +13,65 @@ import envs
 from envs import ACTIONS, MazeMap, count_turns, parse_map, solve
 
 
+def _bfs(maze: MazeMap, source: tuple[int, int]) -> dict[tuple[int, int], int]:
+    """Moves from ``source`` to every reachable cell: a plain BFS written apart from the oracle's."""
+    dist = {source: 0}
+    frontier = [source]
+    while frontier:
+        nxt = []
+        for r, c in frontier:
+            for dr, dc in ACTIONS.tolist():
+                cell = (r + dr, c + dc)
+                if (0 <= cell[0] < maze.height and 0 <= cell[1] < maze.width
+                        and not maze.grid[cell] and cell not in dist):
+                    dist[cell] = dist[(r, c)] + 1
+                    nxt.append(cell)
+        frontier = nxt
+    return dist
+
+
 def _exhaustive(maze: MazeMap, start: tuple[int, int]) -> tuple[int, int, list[int]] | None:
-    """(length, min turns, lexicographically smallest min-turn actions) by brute force.
+    """(length, min turns, lexicographically smallest min-turn actions) by enumeration.
 
-    Iterative deepening over simple walks (a shortest path never revisits a
-    cell), pruned only by the Chebyshev distance, a bound independent of the
-    oracle's BFS. Returns None if the goal is unreachable within H*W moves.
+    Lists every shortest path (each step one BFS layer nearer the goal from the
+    start and one farther from it), then picks by (turns, actions) with
+    ``min``: no dynamic programming, no tie-breaking logic to get wrong.
+    Returns None if the goal is unreachable.
     """
-    h, w = maze.grid.shape
-    gr, gc = maze.goal
-    moves = ACTIONS.tolist()
-    for depth in range(1, h * w):
-        found: list[list[int]] = []
+    from_start, to_goal = _bfs(maze, start), _bfs(maze, maze.goal)
+    if maze.goal not in from_start:
+        return None
+    length = from_start[maze.goal]
+    found: list[list[int]] = []
 
-        def dfs(r: int, c: int, left: int, seen: set, acts: list[int]) -> None:
-            if (r, c) == (gr, gc):
-                if left == 0:
-                    found.append(list(acts))
-                return
-            if max(abs(gr - r), abs(gc - c)) > left:
-                return
-            for a, (dr, dc) in enumerate(moves):
-                rr, cc = r + dr, c + dc
-                if 0 <= rr < h and 0 <= cc < w and not maze.grid[rr, cc] and (rr, cc) not in seen:
-                    seen.add((rr, cc))
-                    acts.append(a)
-                    dfs(rr, cc, left - 1, seen, acts)
-                    acts.pop()
-                    seen.discard((rr, cc))
+    def dfs(cell: tuple[int, int], acts: list[int]) -> None:
+        if cell == maze.goal:
+            found.append(list(acts))
+            return
+        k = len(acts)
+        for a, (dr, dc) in enumerate(ACTIONS.tolist()):
+            nxt = (cell[0] + dr, cell[1] + dc)
+            if from_start.get(nxt) == k + 1 and to_goal.get(nxt) == length - k - 1:
+                acts.append(a)
+                dfs(nxt, acts)
+                acts.pop()
 
-        dfs(start[0], start[1], depth, {start}, [])
-        if found:
-            best = min(found, key=lambda acts: (count_turns(acts), acts))
-            return depth, count_turns(best), best
-    return None
+    dfs(start, [])
+    assert all(len(acts) == length for acts in found)
+    best = min(found, key=lambda acts: (count_turns(acts), acts))
+    return length, count_turns(best), best
+
+
+def test_exhaustive_reference_on_a_known_case() -> None:
+    # 4 moves right along row 0, or detours; several 4-move paths exist, one is straight.
+    maze = parse_map("S...G\n.....\n.....\n.....\n")
+    assert _exhaustive(maze, maze.start) == (4, 0, [3, 3, 3, 3])
 
 
 @st.composite
 def _mazes(draw) -> MazeMap:
-    h = draw(st.integers(4, 6))
-    w = draw(st.integers(4, 7))
+    h = draw(st.integers(4, 8))
+    w = draw(st.integers(4, 8))
     density = draw(st.sampled_from([0.0, 0.15, 0.3, 0.45]))
     seed = draw(st.integers(0, 2**32 - 1))
     rng = np.random.default_rng(seed)
