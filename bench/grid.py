@@ -288,7 +288,8 @@ def _check_maps(maps: Sequence[str], what: str) -> dict[str, str]:
             digests[m] = envs.load_map(m).digest()
         except (ValueError, OSError) as exc:
             msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-            raise GridError(f"{what} {m!r}: {msg}") from None
+            # envs' messages usually name the map already; do not say it twice.
+            raise GridError(msg if repr(m) in msg else f"{what} {m!r}: {msg}") from None
     return digests
 
 

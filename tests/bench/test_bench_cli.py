@@ -28,7 +28,7 @@ def existing_store(tmp_path: Path) -> Path:
 BAD = [
     (["--agents", "nope"], r"unknown agent 'nope' \(valid: dqn, elastic, nstep, pded"),
     (["--runs", "dqn:nope"], r"unknown sampler 'nope' \(valid: .*uniform"),
-    (["--maps", "map9"], r"map 'map9'"),
+    (["--maps", "map9"], r"unknown map 'map9'.*map1, map2, map3"),
     (["--preset", "nope"], r"unknown preset 'nope' \(valid: .*paper.*quick"),
     (["--set", "sampler.candidate_multiple=0"], r"sampler\.candidate_multiple"),
     (["--set", "sampler.alpha=-0.5"], r"sampler\.alpha"),
