@@ -37,11 +37,19 @@ class _Parser(argparse.ArgumentParser):
         raise UserError(f"{self.prog}: {message}")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="perdpp", description=__doc__.splitlines()[0])
+def build_parser(only: str | None = None) -> argparse.ArgumentParser:
+    """The full parser, or (``only``) one with just that command's module imported.
+
+    Importing a command module may pull in torch or optuna; ``perdpp maze ...``
+    should not pay for that, so :func:`main` imports only the command it runs.
+    """
+    parser = _Parser(
+        prog="perdpp",
+        description="perdpp-bench: PER, DPP and PER-DPP replay samplers and Elastic DQN on grid mazes.",
+    )
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
-    for name in COMMANDS:
+    for name in COMMANDS if only is None else (only,):
         try:
             module = importlib.import_module(f"bench.commands.{name}")
         except ModuleNotFoundError as exc:
@@ -54,7 +62,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     try:
-        parser = build_parser()
+        argv = list(sys.argv[1:] if argv is None else argv)
+        first = argv[0].replace("-", "_") if argv else ""
+        parser = build_parser(first if first in COMMANDS else None)
         args = parser.parse_args(argv)
         return int(args.func(args) or 0)
     except UserError as exc:
