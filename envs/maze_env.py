@@ -30,7 +30,7 @@ def check_max_episode_steps(max_episode_steps: int) -> int:
 
 
 class MazeEnv(gym.Env[np.ndarray, np.int64]):
-    """The 16x16 grid maze of PER-DPP-Elastic DQN (Ma et al., arXiv 2503.07411, 3.3).
+    """The 16x16 grid maze of "PER-DPP Sampling Framework and Its Application in Path Planning" (J. Wang, arXiv 2503.07411, 3.3).
 
     ## Description
     An agent walks a rectangular grid of free cells and obstacles from a start
