@@ -24,7 +24,11 @@ from samplers.storage import ACTION
 
 @njit(cache=True)
 def _action_codes(actions):
-    """Map actions int64 [K] to dense codes ``0..A-1``; returns ``(codes, A)``."""
+    """Map actions int64 [K] to dense codes ``0..A-1``; returns ``(codes, A)``.
+
+    A direct offset when the action range is < K (the usual case, O(K)),
+    else through the sorted distinct values (O(K log K)).
+    """
     k = actions.shape[0]
     lo = actions[0]
     hi = actions[0]
@@ -68,6 +72,7 @@ def standardise_rows(xt):
 
 @njit(cache=True)
 def _fill_onehot(xt, base, codes):
+    """``xt[base + codes[j], j] = 1`` for every candidate j. O(K)."""
     for j in range(codes.shape[0]):
         xt[base + codes[j], j] = 1.0
 
@@ -95,6 +100,7 @@ def storage_features_t(rec, meta, d, s, indices):
 
 @njit(cache=True)
 def _arrays_features_t(obs, actions, rewards, next_obs):
+    """As :func:`storage_features_t`, from arrays: float64 [K, D] x2, int64 [K], float64 [K]."""
     k, d = obs.shape
     codes, n_act = _action_codes(actions)
     xt = np.zeros((2 * d + 1 + n_act, k), dtype=np.float64)

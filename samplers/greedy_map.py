@@ -34,6 +34,7 @@ _SAMPLED_PAIRS = 8192
 
 @njit(cache=True, fastmath={"nnan", "nsz"})
 def _max_value(v):
+    """Largest entry of ``v`` float64 [K] (-inf if empty). O(K), vectorised."""
     # nnan/nsz let LLVM vectorise the max reduction; inputs are never NaN.
     best = -np.inf
     for j in range(v.shape[0]):
@@ -44,6 +45,7 @@ def _max_value(v):
 
 @njit(cache=True)
 def _first_equal(v, value):
+    """Lowest index j with ``v[j] == value`` (0 if none). O(K), exits early."""
     for j in range(v.shape[0]):
         if v[j] == value:
             return j
@@ -58,7 +60,11 @@ def _argmax_first(v):
 
 @njit(cache=True, fastmath={"nnan", "nsz"})
 def _finish_step(row, inv_di, ci, d2):
-    """``ci = row / d_i``; ``d2 -= ci**2``; returns ``max(d2)`` (one fused, vectorised pass)."""
+    """``ci = row / d_i``; ``d2 -= ci**2``; returns ``max(d2)`` (one fused, vectorised pass).
+
+    ``row``, ``ci``, ``d2`` float64 [K]. O(K). ``d2`` entries of selected items
+    are ``-inf`` and stay so.
+    """
     best = -np.inf
     for j in range(row.shape[0]):
         e = row[j] * inv_di
@@ -71,7 +77,9 @@ def _finish_step(row, inv_di, ci, d2):
 
 @njit(cache=True)
 def _sq_dist_row(xt, best, xi, scale, out):
-    """``out[j] = scale * ||x_j - x_best||^2`` for all j; ``xt`` [D, K].
+    """``out[j] = scale * ||x_j - x_best||^2`` for all j; ``xt`` [D, K], ``xi`` [D] scratch, ``out`` [K].
+
+    O(K D), vectorised over K.
 
     Four feature rows per pass so ``out`` is loaded and stored D/4 times, not D.
     """
@@ -168,20 +176,29 @@ def greedy_map_t(xt, quality, m, bandwidth, eps, out):
             qi = quality[best]
             for j in range(k):
                 row[j] *= qi * quality[j]
-        # Subtract <c_i, c_j>, four factor rows per pass to cut loads/stores of row.
+        # Subtract <c_i, c_j>, eight factor rows per pass to cut loads/stores of row.
         t = 0
-        while t + 4 <= i:
+        while t + 8 <= i:
             a0 = cis[t, best]
             a1 = cis[t + 1, best]
             a2 = cis[t + 2, best]
             a3 = cis[t + 3, best]
+            a4 = cis[t + 4, best]
+            a5 = cis[t + 5, best]
+            a6 = cis[t + 6, best]
+            a7 = cis[t + 7, best]
             r0 = cis[t]
             r1 = cis[t + 1]
             r2 = cis[t + 2]
             r3 = cis[t + 3]
+            r4 = cis[t + 4]
+            r5 = cis[t + 5]
+            r6 = cis[t + 6]
+            r7 = cis[t + 7]
             for j in range(k):
-                row[j] -= (a0 * r0[j] + a1 * r1[j]) + (a2 * r2[j] + a3 * r3[j])
-            t += 4
+                row[j] -= ((a0 * r0[j] + a1 * r1[j]) + (a2 * r2[j] + a3 * r3[j])) + (
+                    (a4 * r4[j] + a5 * r5[j]) + (a6 * r6[j] + a7 * r7[j]))
+            t += 8
         while t < i:
             a0 = cis[t, best]
             r0 = cis[t]

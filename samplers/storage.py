@@ -139,6 +139,7 @@ def touch_rows(rec, meta, indices):
     of many rows at once; the copy that follows then hits cache. Without it a
     random gather of 256 rows was ~3x slower (each row's copy is long enough
     that only two or three rows' misses fit in the reorder window).
+    ``indices`` int64 [S, B]; O(S B W / 16) loads, no stores.
     """
     num_groups, b = indices.shape
     w = rec.shape[2]

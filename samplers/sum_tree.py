@@ -51,7 +51,11 @@ def tree_layout(capacity: int) -> tuple[int, np.ndarray]:
 
 @njit(cache=True, inline="always")
 def set_leaf(sums, mins, offsets, depth, s, leaf, value):
-    """Set one leaf (no propagation). ``value`` must be finite and >= 0."""
+    """Set leaf ``leaf`` of group ``s`` (no propagation); ``value`` finite and >= 0.
+
+    The min tree gets ``+inf`` for a zero value: such a leaf is never drawn,
+    so it must not bound the largest IS weight. O(1).
+    """
     pos = offsets[depth] + leaf
     sums[s, pos] = value
     mins[s, pos] = value if value > 0.0 else np.inf
@@ -60,6 +64,9 @@ def set_leaf(sums, mins, offsets, depth, s, leaf, value):
 @njit(cache=True)
 def _recompute(sums, mins, s, parent_pos, c0):
     """Parent = pairwise sum / min of its eight children.
+
+    ``parent_pos``: position of the parent in group ``s``'s row; ``c0``: position
+    of its first child (eight contiguous entries, one cache line). O(8).
 
     Pairwise order ``((0+1)+(2+3))+((4+5)+(6+7))`` has a dependency chain of 3
     adds instead of 7, which made propagation ~2x faster; taking the group's
