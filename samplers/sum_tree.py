@@ -31,6 +31,7 @@ from samplers._aligned import aligned_full
 
 FANOUT = 8
 _LOG_FANOUT = 3
+_TOP = FANOUT * FANOUT  # nodes on level 2
 
 
 def tree_layout(capacity: int) -> tuple[int, np.ndarray]:
@@ -148,11 +149,42 @@ def walk(sums, offsets, depth, targets, nodes):
     """
     num_groups, b = targets.shape
     touch = 0.0
-    for s in range(num_groups):
-        nd = nodes[s]
-        for k in range(b):
-            nd[k] = 0
-    for level in range(depth):
+    first = 0
+    if depth >= 3:
+        # The first two steps all land among the 64 level-2 nodes: search
+        # their running prefix directly (64 independent compares, which
+        # vectorise) instead of two dependent 8-way scans per walk.
+        first = 2
+        off2 = offsets[2]
+        prefix = np.empty(_TOP, dtype=np.float64)
+        for s in range(num_groups):
+            r = sums[s]
+            nd = nodes[s]
+            tg = targets[s]
+            acc = 0.0
+            for j in range(_TOP):
+                acc += r[off2 + j]
+                prefix[j] = acc
+            for k in range(b):
+                t = tg[k]
+                count = 0
+                for j in range(_TOP):
+                    count += prefix[j] <= t
+                if count == _TOP or r[off2 + count] <= 0.0:
+                    count = _TOP - 1
+                    while count > 0 and not r[off2 + count] > 0.0:
+                        count -= 1
+                    t = r[off2 + count]
+                elif count > 0:
+                    t -= prefix[count - 1]
+                nd[k] = count
+                tg[k] = t
+    else:
+        for s in range(num_groups):
+            nd = nodes[s]
+            for k in range(b):
+                nd[k] = 0
+    for level in range(first, depth):
         off = offsets[level + 1]
         for s in range(num_groups):
             # 1-D views of the group's rows: numba then skips the 2-D stride
