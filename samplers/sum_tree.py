@@ -14,9 +14,10 @@ Invariants (for each group ``s``):
   order ``((0+1)+(2+3))+((4+5)+(6+7))``, recomputed from the children (never
   adjusted by deltas), so round-off cannot drift over time and
   the tree is a deterministic function of the leaves.
-* ``mins[s, node]`` is the minimum over its children; a leaf with priority 0
-  (empty or unsampleable) holds ``+inf`` there, so the root is the smallest
-  priority that can actually be drawn.
+* ``mins[s, node]`` (internal nodes only; the leaf level of ``mins`` is
+  unused) is the smallest positive leaf below it, ``+inf`` if none: a leaf
+  with priority 0 (empty or unsampleable) is never drawn, so the root is the
+  smallest priority that can actually be drawn.
 
 Several groups (lockstep seeds) share one array ``[S, size]``; kernels take
 group indices. All randomness is drawn by the caller and passed in.
@@ -52,14 +53,13 @@ def tree_layout(capacity: int) -> tuple[int, np.ndarray]:
 
 @njit(cache=True, inline="always")
 def set_leaf(sums, mins, offsets, depth, s, leaf, value):
-    """Set leaf ``leaf`` of group ``s`` (no propagation); ``value`` finite and >= 0.
+    """Set leaf ``leaf`` of group ``s`` (no propagation); ``value`` finite and >= 0. O(1).
 
-    The min tree gets ``+inf`` for a zero value: such a leaf is never drawn,
-    so it must not bound the largest IS weight. O(1).
+    The min tree has no leaf level of its own: the leaves' parents take their
+    minimum straight from the leaf sums (see :func:`_recompute_bottom`), which
+    saves a cache miss per update on the largest level.
     """
-    pos = offsets[depth] + leaf
-    sums[s, pos] = value
-    mins[s, pos] = value if value > 0.0 else np.inf
+    sums[s, offsets[depth] + leaf] = value
 
 
 @njit(cache=True)
@@ -82,6 +82,22 @@ def _recompute(sums, mins, s, parent_pos, c0):
 
 
 @njit(cache=True)
+def _recompute_bottom(sums, mins, s, parent_pos, c0):
+    """As :func:`_recompute` for a parent of leaves: its min is the smallest
+    positive leaf (a zero leaf is never drawn, so it must not bound the
+    largest IS weight; all zero gives +inf). O(8).
+    """
+    r = sums[s]
+    r[parent_pos] = ((r[c0] + r[c0 + 1]) + (r[c0 + 2] + r[c0 + 3])) + (
+        (r[c0 + 4] + r[c0 + 5]) + (r[c0 + 6] + r[c0 + 7]))
+    low = np.inf
+    for c in range(FANOUT):
+        v = r[c0 + c]
+        low = v if (v > 0.0 and v < low) else low
+    mins[s, parent_pos] = low
+
+
+@njit(cache=True)
 def propagate(sums, mins, offsets, depth, groups, leaves, n):
     """Recompute every ancestor of ``leaves[:n]`` from its children.
 
@@ -100,17 +116,24 @@ def propagate(sums, mins, offsets, depth, groups, leaves, n):
         child_off = offsets[level + 1]
         parent_off = offsets[level]
         width = FANOUT**level
+        bottom = level == depth - 1
         if 2 * width <= per_group:
             for s in range(num_groups):
                 for node in range(width):
-                    _recompute(sums, mins, s, parent_off + node, child_off + (node << _LOG_FANOUT))
+                    if bottom:
+                        _recompute_bottom(sums, mins, s, parent_off + node, child_off + (node << _LOG_FANOUT))
+                    else:
+                        _recompute(sums, mins, s, parent_off + node, child_off + (node << _LOG_FANOUT))
             continue
         for k in range(n):
             leaf = leaves[k]
             if leaf < 0:
                 continue
             node = leaf >> shift
-            _recompute(sums, mins, groups[k], parent_off + node, child_off + (node << _LOG_FANOUT))
+            if bottom:
+                _recompute_bottom(sums, mins, groups[k], parent_off + node, child_off + (node << _LOG_FANOUT))
+            else:
+                _recompute(sums, mins, groups[k], parent_off + node, child_off + (node << _LOG_FANOUT))
 
 
 @njit(cache=True)

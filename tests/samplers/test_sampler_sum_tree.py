@@ -20,7 +20,10 @@ def check_invariants(tree: SumTree) -> None:
         total = ((c[..., 0] + c[..., 1]) + (c[..., 2] + c[..., 3])) + ((c[..., 4] + c[..., 5]) + (c[..., 6] + c[..., 7]))
         np.testing.assert_array_equal(parents, total)
         pmins = tree.mins[:, tree.offsets[level]: tree.offsets[level] + FANOUT**level]
-        cmins = tree.mins[:, tree.offsets[level + 1]: tree.offsets[level + 1] + FANOUT ** (level + 1)]
+        if level == tree.depth - 1:  # parents of leaves: smallest positive leaf
+            cmins = np.where(children > 0, children, np.inf)
+        else:
+            cmins = tree.mins[:, tree.offsets[level + 1]: tree.offsets[level + 1] + FANOUT ** (level + 1)]
         np.testing.assert_array_equal(pmins, cmins.reshape(tree.num_groups, -1, FANOUT).min(axis=2))
 
 
