@@ -250,6 +250,11 @@ def _read_schema_version(path: Path) -> int | None:
     except sqlite3.Error as exc:
         raise StoreError(f"{path}: cannot open as a results store ({exc})") from exc
     try:
+        tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+        if not tables:
+            return None  # a store another process is creating right now: no tables committed yet
+        if "meta" not in tables:
+            raise StoreError(f"{path}: not a perdpp results store (no meta table)")
         row = con.execute("SELECT value FROM meta WHERE key = 'schema_version'").fetchone()
     except sqlite3.DatabaseError as exc:
         raise StoreError(f"{path}: not a perdpp results store ({exc})") from exc
@@ -268,15 +273,16 @@ class Store:
         exists = self.path.exists() and self.path.stat().st_size > 0
         if exists:
             version = _read_schema_version(self.path)
-            if version != SCHEMA_VERSION:
+            if version is None:
+                exists = False  # empty SQLite file: finish creating it below, under the write lock
+            elif version != SCHEMA_VERSION:
                 raise StoreError(
                     f"{self.path}: store has schema version {version}, this perdpp reads version "
                     f"{SCHEMA_VERSION}; use a new --store file (the old one was left untouched)"
                 )
-        elif not create:
+        if not exists and not create:
             raise StoreError(f"{self.path}: no such results store")
-        else:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
         # Autocommit mode: transactions are opened explicitly with BEGIN IMMEDIATE.
         self._con = sqlite3.connect(self.path, timeout=60.0, isolation_level=None, check_same_thread=False)
         self._con.row_factory = sqlite3.Row

@@ -159,3 +159,18 @@ def test_non_store_file_is_refused(tmp_path: Path) -> None:
     assert _digest(path) == before
     with pytest.raises(StoreError, match="no such results store"):
         Store(tmp_path / "missing.db", create=False)
+
+
+def test_many_processes_creating_one_store_at_once(tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    path = tmp_path / "race.db"
+    code = ("import sys; from bench.store import Store; s = Store(sys.argv[1]); "
+            "print(s.status()); s.close()")
+    procs = [subprocess.Popen([sys.executable, "-c", code, str(path)], stdout=subprocess.PIPE,
+                              stderr=subprocess.PIPE, text=True) for _ in range(6)]
+    outs = [p.communicate(timeout=120) for p in procs]
+    assert all(p.returncode == 0 for p in procs), outs
+    with Store(path) as st:
+        assert st.table_names()[:2] == ["meta", "experiments"]
