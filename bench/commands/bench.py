@@ -29,7 +29,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     src.add_argument("--config", metavar="FILE", help="a TOML experiment file (fields as in bench/presets/*.toml)")
     src.add_argument("--agents", metavar="A,B", help="agents to cross with --samplers (e.g. dqn,elastic,pded)")
     src.add_argument("--samplers", metavar="S,T", help="samplers to cross with --agents (default: each agent's own)")
-    src.add_argument("--runs", metavar="A:S,B", help="explicit agent[:sampler] pairs, e.g. dqn:uniform,elastic:uniform,pded")
+    src.add_argument("--runs", metavar="A:S,B",
+                     help="explicit agent[:sampler] pairs, e.g. dqn:uniform,elastic:uniform,pded")
     src.add_argument("--maps", metavar="M,N", help="maps: map1..map3, <family>@<seed>, <family>@a-b, or files")
     src.add_argument("--seeds", metavar="SEEDS", help="seeds, e.g. 0-9 or 0,3,5 (default 0, or the preset's)")
     src.add_argument("--set", dest="sets", metavar="KEY=VALUE", action="append", default=[],
