@@ -9,7 +9,11 @@ Quick use::
     buf.update_priorities(batch, np.abs(td))
 
 Only numpy and numba are imported. Hot loops are numba kernels compiled on
-first use and cached on disk (``cache=True``).
+first use and cached on disk (``cache=True``, ~20 s the first time, ~1 s
+after). numba's cache does not track calls across modules: after editing a
+kernel module (e.g. ``sum_tree.py``), delete ``samplers/__pycache__/*.nbi``
+and ``*.nbc``, or kernels cached from other modules may keep linking the old
+code.
 """
 
 from samplers.base import NoParams, Sampler

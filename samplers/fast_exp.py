@@ -22,7 +22,9 @@ _SHIFTER_BITS = 0x4338000000000000
 _LOW = -700.0
 
 
-@njit(cache=True)
+# "contract" only: lets LLVM fuse a*b+c into one FMA (the Horner steps), with
+# no reassociation or NaN/inf assumptions.
+@njit(cache=True, fastmath={"contract"})
 def exp_nonpositive(x, out, scratch):
     """``out[j] = exp(x[j])`` for ``x[j] <= 0`` (values below -700 give ~1e-304).
 

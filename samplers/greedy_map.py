@@ -75,7 +75,7 @@ def _finish_step(row, inv_di, ci, d2):
     return best
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath={"contract"})
 def _sq_dist_row(xt, best, xi, scale, out):
     """``out[j] = scale * ||x_j - x_best||^2`` for all j; ``xt`` [D, K], ``xi`` [D] scratch, ``out`` [K].
 
@@ -116,7 +116,8 @@ def _sq_dist_row(xt, best, xi, scale, out):
         out[j] *= scale
 
 
-@njit(cache=True)
+# fastmath "contract" = fused multiply-adds only (no reassociation, NaN/inf kept).
+@njit(cache=True, fastmath={"contract"})
 def greedy_map_t(xt, quality, m, bandwidth, eps, out):
     """Greedy MAP on transposed features; returns the number of slots filled by quality.
 
