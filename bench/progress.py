@@ -36,33 +36,37 @@ class ProgressBar:
         self._last: tuple[int, int] | None = None
         self._tty = bool(getattr(self.stream, "isatty", lambda: False)())
 
-    def line(self, done: int, running: int, now: float | None = None) -> str:
-        """The text of the progress line (also used by tests)."""
+    def line(self, done: int, running: int, partial: float = 0.0, now: float | None = None) -> str:
+        """The text of the progress line (also used by tests).
+
+        ``partial`` is the summed progress (0..1 each) of the running cells:
+        a long lockstep group moves the ETA before its cells are committed.
+        """
         now = time.monotonic() if now is None else now
         left = max(0, self.total - done - running)
         frac = done / self.total if self.total else 1.0
         filled = int(round(frac * self.width))
         bar = "#" * filled + "-" * (self.width - filled)
-        finished_here = done - self._done0
+        finished_here = done + partial - self._done0
         elapsed = now - self._start
         if finished_here > 0 and done < self.total:
-            eta = f"ETA {_fmt_s(elapsed / finished_here * (self.total - done))}"
+            eta = f"ETA {_fmt_s(elapsed / finished_here * (self.total - done - partial))}"
         elif done >= self.total:
             eta = f"took {_fmt_s(elapsed)}"
         else:
             eta = "ETA --"
         return f"[{bar}] {done}/{self.total} done, {running} running, {left} left, {eta}"
 
-    def update(self, done: int, running: int) -> None:
+    def update(self, done: int, running: int, partial: float = 0.0) -> None:
         """Show the current counts (no-op when disabled or unchanged)."""
         if not self.enabled:
             return
         key = (done, running)
         if self._tty:
-            self.stream.write("\r" + self.line(done, running) + "\033[K")
+            self.stream.write("\r" + self.line(done, running, partial) + "\033[K")
             self.stream.flush()
         elif key != self._last and (self._last is None or done != self._last[0]):
-            self.stream.write(self.line(done, running) + "\n")
+            self.stream.write(self.line(done, running, partial) + "\n")
             self.stream.flush()
         self._last = key
 

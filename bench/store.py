@@ -63,6 +63,7 @@ CREATE TABLE cells (
     state TEXT NOT NULL CHECK (state IN ('pending', 'running', 'done')),
     owner TEXT,
     lease_expires REAL,
+    progress REAL NOT NULL DEFAULT 0,
     attempts INTEGER NOT NULL DEFAULT 0,
     last_error TEXT,
     updated_at REAL NOT NULL
@@ -369,6 +370,17 @@ class Store:
                 )
         return len(keys)
 
+    def running_progress(self, cell_keys: Iterable[str]) -> float:
+        """Sum of the reported progress (0..1) of the given cells now running."""
+        keys = list(cell_keys)
+        total = 0.0
+        for i in range(0, len(keys), 500):
+            chunk = keys[i : i + 500]
+            q = (f"SELECT COALESCE(SUM(progress), 0) FROM cells WHERE state = 'running' "
+                 f"AND cell_key IN ({','.join('?' * len(chunk))})")
+            total += float(self._con.execute(q, chunk).fetchone()[0])
+        return total
+
     def cell_states(self, cell_keys: Iterable[str]) -> dict[str, str]:
         """State of each given cell (``pending``/``running``/``done``)."""
         keys = list(cell_keys)
@@ -406,23 +418,29 @@ class Store:
                     if not expired and not _owner_is_dead_here(r["owner"]):
                         continue
                 con.execute(
-                    "UPDATE cells SET state = 'running', owner = ?, lease_expires = ?, attempts = attempts + 1, "
-                    "updated_at = ? WHERE cell_key = ?",
+                    "UPDATE cells SET state = 'running', owner = ?, lease_expires = ?, progress = 0, "
+                    "attempts = attempts + 1, updated_at = ? WHERE cell_key = ?",
                     (owner, now + lease_s, now, key),
                 )
                 got.append(key)
         return got
 
-    def renew(self, owner: str, cell_keys: Sequence[str], lease_s: float = DEFAULT_LEASE_S) -> int:
-        """Extend ``owner``'s leases on the cells it still holds; returns how many."""
+    def renew(self, owner: str, cell_keys: Sequence[str], lease_s: float = DEFAULT_LEASE_S,
+              progress: float | None = None) -> int:
+        """Extend ``owner``'s leases on the cells it still holds; returns how many.
+
+        ``progress`` (0..1, the share of the group's training done) is stored
+        with the lease so progress bars elsewhere can estimate time left.
+        """
         if not cell_keys:
             return 0
         now = time.time()
+        frac = None if progress is None else min(1.0, max(0.0, float(progress)))
         with self._write() as con:
             cur = con.execute(
-                f"UPDATE cells SET lease_expires = ? WHERE owner = ? AND state = 'running' "
-                f"AND cell_key IN ({','.join('?' * len(cell_keys))})",
-                [now + lease_s, owner, *cell_keys],
+                f"UPDATE cells SET lease_expires = ?, progress = COALESCE(?, progress) WHERE owner = ? "
+                f"AND state = 'running' AND cell_key IN ({','.join('?' * len(cell_keys))})",
+                [now + lease_s, frac, owner, *cell_keys],
             )
             return cur.rowcount
 

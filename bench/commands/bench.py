@@ -103,8 +103,11 @@ def handle(args: argparse.Namespace) -> int:
             import ray  # noqa: F401
         except ImportError:
             raise UserError("--executor ray needs Ray: pip install 'perdpp-bench[ray]'") from None
+    import time
+
     from bench.executors.experiment import run_experiment
 
+    t0 = time.monotonic()
     try:
         out = run_experiment(exp, args.store, executor=args.executor, workers=args.workers, fresh=args.fresh,
                              address=args.address, lease_s=args.lease_s, progress=not args.quiet)
@@ -113,7 +116,8 @@ def handle(args: argparse.Namespace) -> int:
     elsewhere = out.done_after - out.done_before - out.committed
     by_others = f", {elsewhere} by another bench" if elsewhere else ""
     print(f"perdpp bench: {out.experiment}: {out.done_after}/{out.total} cells done "
-          f"({out.committed} run now, {out.done_before} already done{by_others}) in {args.store}", file=sys.stderr)
+          f"({out.committed} run now, {out.done_before} already done{by_others}) in {args.store}; "
+          f"wall {time.monotonic() - t0:.0f} s", file=sys.stderr)
     for f in out.failures:
         print(f"perdpp bench: failed: {f}", file=sys.stderr)
     return 0 if out.ok else 1

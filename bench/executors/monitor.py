@@ -9,12 +9,12 @@ from bench.progress import ProgressBar
 from bench.store import Store
 
 
-def counts(store: Store, keys: Sequence[str]) -> tuple[int, int]:
-    """(done, running) among ``keys``."""
+def counts(store: Store, keys: Sequence[str]) -> tuple[int, int, float]:
+    """(done, running, summed progress of the running cells) among ``keys``."""
     states = store.cell_states(keys)
     done = sum(1 for s in states.values() if s == "done")
     running = sum(1 for s in states.values() if s == "running")
-    return done, running
+    return done, running, store.running_progress(keys)
 
 
 class Monitor:

@@ -28,7 +28,9 @@ def _remote_run(runner: str, task: dict[str, Any]) -> tuple[list[dict[str, Any]]
     import torch
 
     torch.set_num_threads(1)  # one cluster CPU per task, as requested from Ray
-    results = resolve(runner)(GroupTask.from_dict(task))
+    # Progress stays on the worker: reporting it would need a channel back to
+    # the driver per task, for a finer ETA only.
+    results = resolve(runner)(GroupTask.from_dict(task), lambda fraction: None)
     return results, machine_info(), package_versions()
 
 

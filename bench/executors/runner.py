@@ -1,7 +1,9 @@
 """Running one group of cells: the seam between the benchmark and the agents.
 
 A *runner* takes a :class:`GroupTask` (one configuration and the seeds to
-train in lockstep) and returns one result dict per seed, in seed order. The
+train in lockstep) and a progress callback (the share of the group's training
+done, 0..1; it may never call it) and returns one result dict per seed, in
+seed order. The
 default, :func:`train_group`, builds the configuration and calls
 ``agents.train``; tests and other backends pass their own. Runners are named by
 ``"module:function"`` so a worker process or a Ray task can import them.
@@ -14,7 +16,8 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from typing import Any
 
-Runner = Callable[["GroupTask"], list[dict[str, Any]]]
+Progress = Callable[[float], None]
+Runner = Callable[["GroupTask", Progress], list[dict[str, Any]]]
 DEFAULT_RUNNER = "bench.executors.runner:train_group"
 
 
@@ -60,7 +63,11 @@ def resolve(runner: Runner | str) -> Runner:
     return obj
 
 
-def train_group(task: GroupTask) -> list[dict[str, Any]]:
+def _no_progress(fraction: float) -> None:
+    """A progress callback that ignores its argument."""
+
+
+def train_group(task: GroupTask, progress: Progress = _no_progress) -> list[dict[str, Any]]:
     """Train ``task.seeds`` of one configuration in lockstep with ``agents.train``.
 
     The configuration is rebuilt from its flat keys and its hash checked
@@ -77,9 +84,13 @@ def train_group(task: GroupTask) -> list[dict[str, Any]]:
         raise RuntimeError(f"config hash mismatch: planned {task.config_hash[:12]}, rebuilt {got[:12]} "
                            "(the worker runs different agents code from the driver)")
     seeds = list(task.seeds)
+
+    def steps(done: int, total: int) -> None:
+        progress(done / total if total else 1.0)
+
     if not task.eval_maps:
-        return [r.to_dict() for r in agents.train(cfg, seeds)]
-    trained = agents.train_group(cfg, seeds)
+        return [r.to_dict() for r in agents.train(cfg, seeds, progress=steps)]
+    trained = agents.train_group(cfg, seeds, progress=steps)
     results = [r.to_dict() for r in trained.results]
     _evaluate_heldout(cfg, trained, results, task.eval_maps)
     return results

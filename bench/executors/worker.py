@@ -38,11 +38,16 @@ class WorkerReport:
 
 
 class Heartbeat:
-    """Renews a set of leases every ``lease_s / 3`` seconds on its own connection."""
+    """Renews a set of leases every ``lease_s / 3`` seconds on its own connection.
+
+    :meth:`report` records the group's progress (0..1); the next renewal
+    stores it, so a progress bar in any process sees how far the group is.
+    """
 
     def __init__(self, store_path: str, owner: str, keys: Sequence[str], lease_s: float) -> None:
         self._path, self._owner, self._lease = store_path, owner, lease_s
         self._keys = list(keys)
+        self._fraction: float | None = None
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="perdpp-heartbeat", daemon=True)
 
@@ -54,11 +59,17 @@ class Heartbeat:
         self._stop.set()
         self._thread.join()
 
+    def report(self, fraction: float) -> None:
+        """The runner's progress callback (a float store: safe across threads)."""
+        self._fraction = fraction
+
     def _run(self) -> None:
         store = Store(self._path)
+        # Renew often enough to keep the lease and to show progress every few seconds.
+        period = min(self._lease / 3.0, 5.0)
         try:
-            while not self._stop.wait(self._lease / 3.0):
-                store.renew(self._owner, self._keys, self._lease)
+            while not self._stop.wait(period):
+                store.renew(self._owner, self._keys, self._lease, self._fraction)
         finally:
             store.close()
 
@@ -119,8 +130,8 @@ def work(
                     [k for k in task.cell_keys if k in got], task.eval_maps,
                 )
                 try:
-                    with Heartbeat(store_path, owner, sub.cell_keys, lease_s):
-                        results = run(sub)
+                    with Heartbeat(store_path, owner, sub.cell_keys, lease_s) as beat:
+                        results = run(sub, beat.report)
                     if len(results) != len(sub.seeds):
                         raise RuntimeError(f"runner returned {len(results)} results for {len(sub.seeds)} seeds")
                 except KeyboardInterrupt:

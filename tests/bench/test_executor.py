@@ -17,14 +17,15 @@ from bench.store import Store
 CALLS: list[list[int]] = []
 
 
-def fake_runner(task: GroupTask) -> list[dict[str, Any]]:
+def fake_runner(task: GroupTask, progress: Any) -> list[dict[str, Any]]:
     """Deterministic stand-in for agents.train: a score that depends on the seed only."""
     CALLS.append(list(task.seeds))
+    progress(1.0)
     return [{"seed": s, "map_digest": "x", "final_success": s / 10, "convergence_epoch": s + 1,
              "curve": [{"epoch": 1, "success_rate": s / 10}]} for s in task.seeds]
 
 
-def broken_runner(task: GroupTask) -> list[dict[str, Any]]:
+def broken_runner(task: GroupTask, progress: Any) -> list[dict[str, Any]]:
     raise RuntimeError("learner diverged")
 
 
@@ -99,6 +100,8 @@ def test_progress_line_counts_and_eta() -> None:
     # 3 cells finished in this run in 30 s, 5 not done yet -> 50 s.
     assert bar.line(5, 2, now=start + 30).endswith("5/10 done, 2 running, 3 left, ETA 0m50s")
     assert bar.line(10, 0, now=start + 61).endswith("took 1m01s")
+    # Nothing committed yet, but the running cells are half way: 1 cell-equivalent in 20 s, 7 to go.
+    assert bar.line(2, 2, partial=1.0, now=start + 20).endswith("ETA 2m20s")
     bar.update(3, 1)
     bar.update(3, 2)  # same done count: no new line off a terminal
     bar.update(4, 1)

@@ -74,7 +74,10 @@ def test_renew_keeps_lease_and_release_frees(tmp_path: Path) -> None:
     st.register_experiment("e", cells, source="test")
     keys = [c.cell_key for c in cells]
     st.claim("w1", keys, lease_s=0.2)
-    assert st.renew("w1", keys, lease_s=30.0) == 2
+    assert st.renew("w1", keys, lease_s=30.0, progress=0.25) == 2
+    assert st.running_progress(keys) == 0.5  # two running cells, a quarter each
+    assert st.renew("w1", keys, lease_s=30.0) == 2  # no progress given: kept
+    assert st.running_progress(keys) == 0.5
     time.sleep(0.3)
     assert st.claim("w2", keys) == []  # renewed: still held
     assert st.renew("w2", keys) == 0  # not w2's to renew
