@@ -1,7 +1,8 @@
 """A progress line on stderr: cells done, running and left, with an ETA.
 
 On a terminal the line is redrawn in place; otherwise (CI logs, pipes) a line
-is printed whenever the done count changes, so logs stay short.
+is printed whenever the done count changes and at least once a minute, so logs
+stay short but a long lockstep group still shows its ETA.
 """
 
 from __future__ import annotations
@@ -27,13 +28,14 @@ class ProgressBar:
     """
 
     def __init__(self, total: int, done: int = 0, *, stream: TextIO | None = None, enabled: bool = True,
-                 width: int = 24) -> None:
-        self.total, self.width = total, width
+                 width: int = 24, log_every: float = 60.0) -> None:
+        self.total, self.width, self.log_every = total, width, log_every
         self.stream = stream if stream is not None else sys.stderr
         self.enabled = enabled
         self._start = time.monotonic()
         self._done0 = done
         self._last: tuple[int, int] | None = None
+        self._printed = self._start
         self._tty = bool(getattr(self.stream, "isatty", lambda: False)())
 
     def line(self, done: int, running: int, partial: float = 0.0, now: float | None = None) -> str:
@@ -65,9 +67,10 @@ class ProgressBar:
         if self._tty:
             self.stream.write("\r" + self.line(done, running, partial) + "\033[K")
             self.stream.flush()
-        elif key != self._last and (self._last is None or done != self._last[0]):
+        elif self._last is None or done != self._last[0] or time.monotonic() - self._printed >= self.log_every:
             self.stream.write(self.line(done, running, partial) + "\n")
             self.stream.flush()
+            self._printed = time.monotonic()
         self._last = key
 
     def close(self) -> None:
