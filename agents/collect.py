@@ -25,6 +25,7 @@ class OneStep:
         self.groups = np.arange(num_seeds, dtype=np.int64)
         self.ones = np.ones(num_seeds, np.int32)
         self.clustering_s = 0.0
+        self.noise_share: np.ndarray | None = None
 
     def step(self, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, next_obs: np.ndarray,
              terminated: np.ndarray, truncated: np.ndarray, feat: torch.Tensor, next_feat: torch.Tensor) -> Segments:
@@ -42,6 +43,7 @@ class NStep:
         self.n, self.gamma = int(n), float(gamma)
         self.windows: list[deque] = [deque() for _ in range(num_seeds)]
         self.clustering_s = 0.0
+        self.noise_share: np.ndarray | None = None
 
     def step(self, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, next_obs: np.ndarray,
              terminated: np.ndarray, truncated: np.ndarray, feat: torch.Tensor,
@@ -82,6 +84,11 @@ class Elastic:
         self.bank = ClusterBank(num_seeds, feat_dim, cfg.bank_size, cfg.min_cluster_size, cfg.min_samples,
                                 cfg.refit_every)
         self.clustering_s = 0.0
+
+    @property
+    def noise_share(self) -> np.ndarray:
+        """Per seed: share of HDBSCAN noise labels in the last fit (1.0 before any fit)."""
+        return self.bank.noise_share
 
     def step(self, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, next_obs: np.ndarray,
              terminated: np.ndarray, truncated: np.ndarray, feat: torch.Tensor,

@@ -149,7 +149,7 @@ class ClusterBank:
         self.fit_points = torch.zeros(num_seeds, 0, feat_dim)
         self.fit_labels = torch.zeros(num_seeds, 0, dtype=torch.int64)
         self.fits = 0
-        self.noise_share = 1.0  # share of noise labels in the last fit, averaged over seeds
+        self.noise_share = np.ones(num_seeds)  # per seed: share of noise labels in the last fit
 
     def push(self, feats: torch.Tensor) -> None:
         """Store this step's feature vector ``[S, D]`` of each seed; refit every ``refit_every`` pushes."""
@@ -173,7 +173,7 @@ class ClusterBank:
                 labels[s] = model.fit_predict(data[s])
         self.fit_points = pts
         self.fit_labels = torch.from_numpy(labels)
-        self.noise_share = float((labels < 0).mean())
+        self.noise_share = (labels < 0).mean(axis=1)
         self.fits += 1
 
     def labels(self, queries: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:

@@ -142,7 +142,7 @@ class Learner:
         self._gamma_np = self._gamma_pow.numpy()
         self._huber = cfg.loss == "huber"
         self.updates = 0
-        self.last_loss: Tensor = torch.zeros(n)
+        self.last_loss: np.ndarray = np.zeros(n, np.float32)  # per-seed loss of the last update
 
     # -- acting ---------------------------------------------------------------
     @torch.no_grad()
@@ -197,7 +197,7 @@ class Learner:
         self.updates += 1
         if self.updates % self.cfg.target_period == 0:
             self.target_flat.copy_(self.flat)
-        self.last_loss = torch.from_numpy(loss)
+        self.last_loss = loss
         return td_abs
 
     # -- persistence ----------------------------------------------------------

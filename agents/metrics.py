@@ -27,8 +27,61 @@ def convergence_epoch(success_rates: Sequence[float], final: float) -> int:
     return len(success_rates)
 
 
-def length_histogram(steps: np.ndarray, groups: np.ndarray, num_groups: int, max_len: int) -> np.ndarray:
-    """Counts ``[num_groups, max_len]`` of stored-transition lengths: column i counts ``steps == i + 1``."""
-    hist = np.zeros((num_groups, max_len), np.int64)
-    np.add.at(hist, (groups, np.minimum(steps, max_len) - 1), 1)
-    return hist
+class EpochLog:
+    """Per-seed accumulators of the running epoch, turned into one curve row per seed at its end.
+
+    An episode belongs to the epoch in which it ends; success rate = successful / completed
+    episodes (exploration included); returns in paper reward units.
+    """
+
+    def __init__(self, num_seeds: int, max_len: int) -> None:
+        self.max_len = max_len
+        self.ep_return = np.zeros(num_seeds)  # running return of each seed's current episode
+        self.count = np.zeros(num_seeds, np.int64)
+        self.success = np.zeros(num_seeds, np.int64)
+        self.return_sum = np.zeros(num_seeds)
+        self.hist = np.zeros((num_seeds, max_len), np.int64)  # stored transitions by length, this epoch
+        self.total_hist = np.zeros((num_seeds, max_len), np.int64)
+        self.loss_sum = np.zeros(num_seeds)
+        self.loss_n = 0
+
+    def step(self, reward: np.ndarray, done: np.ndarray, success: np.ndarray | None) -> None:
+        """Rewards ``[S]`` of this env step; ``done``/``success`` ``[S]`` for episodes that ended."""
+        self.ep_return += reward
+        if success is not None:
+            self.count += done
+            self.success += success & done
+            self.return_sum += np.where(done, self.ep_return, 0.0)
+            self.ep_return[done] = 0.0
+
+    def stored(self, groups: np.ndarray, steps: np.ndarray) -> None:
+        # (group, length) pairs are distinct within one env step, so fancy-index += counts right.
+        self.hist[groups, steps - 1] += 1
+
+    def loss(self, loss: np.ndarray) -> None:
+        self.loss_sum += loss
+        self.loss_n += 1
+
+    def close(self) -> list[dict[str, object]]:
+        """This epoch's rows (one per seed, without greedy/timing fields); resets the accumulators."""
+        lengths = np.arange(1, self.max_len + 1)
+        rows = []
+        for i in range(len(self.count)):
+            n, stored = int(self.count[i]), int(self.hist[i].sum())
+            rows.append({
+                "episodes": n,
+                "success_rate": float(self.success[i] / n) if n else 0.0,
+                "mean_return": float(self.return_sum[i] / n) if n else 0.0,
+                "mean_steps": float((self.hist[i] * lengths).sum() / stored) if stored else 0.0,
+                "steps_hist": [int(x) for x in self.hist[i]],
+                "stored": stored,
+                "loss": float(self.loss_sum[i] / self.loss_n) if self.loss_n else 0.0,
+            })
+        self.total_hist += self.hist
+        self.hist[:] = 0
+        self.count[:] = 0
+        self.success[:] = 0
+        self.return_sum[:] = 0.0
+        self.loss_sum[:] = 0.0
+        self.loss_n = 0
+        return rows

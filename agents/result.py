@@ -35,6 +35,7 @@ class RunResult:
     best_epoch: int | None
     optimal_length: int  # the oracle's shortest path on this map
     optimal_turns: int
+    optimal_path: list[list[int]]  # the oracle's path, start and goal included
     env_steps: int
     updates: int
     wall_s: float
@@ -43,7 +44,7 @@ class RunResult:
     best_path: list[list[int]] | None
     timing: dict[str, float]  # env_s, learner_s, sampler_s, clustering_s, other_s (group totals)
     d_hist: list[int]  # stored transitions by length: d_hist[i] counts steps == i + 1 (paper's d+1)
-    curve: list[dict[str, Any]]  # one dict per epoch (see agents.train)
+    curve: list[dict[str, Any]]  # one dict per epoch (see the agents.train module docstring)
     group_seeds: list[int] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:

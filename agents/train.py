@@ -11,9 +11,18 @@ episode belongs to the epoch in which it ends; a truncated episode is a failure.
 epoch (``RunResult.curve``): ``success_rate`` (completed episodes that reached the goal,
 exploration included), ``mean_return`` (paper reward units), ``episodes``, ``mean_steps``
 (mean length of the transitions stored this epoch: 1 for dqn, n for nstep, the elastic
-segment length d+1), ``stored``, ``epsilon`` (at the epoch's end), ``loss`` (mean),
-``wall_s``, ``clustering_s``, and the end-of-epoch greedy rollout from the start
-(``greedy_success``, ``greedy_length``, ``greedy_turns``).
+segment length d+1), ``steps_hist`` (their counts by length: index i = length i+1),
+``stored``, ``epsilon`` (at the epoch's end), ``loss`` (mean over the epoch's updates),
+``wall_s``, ``clustering_s``, ``noise_share`` (elastic: share of HDBSCAN noise labels in
+the last fit; None otherwise), and the end-of-epoch greedy rollout from the start
+(``greedy_success``, ``greedy_length``, ``greedy_turns``; lengths None on failure).
+
+One env step, top to bottom: act epsilon-greedily on the online Q-values -> step the
+vector env (SAME_STEP autoreset; the true final observation comes from ``info``) ->
+Q-values of the state reached (they act at the next step and label s_{t+d+1}) -> the
+collector turns the step into stored transitions (one-step, n-step window, or elastic
+segments) -> ``sampler.add`` -> every ``train_freq`` steps: ``sample`` (per_dpp asks
+for fresh TD errors of its candidates) -> ``Learner.update`` -> ``update_priorities``.
 """
 
 from __future__ import annotations
@@ -33,7 +42,7 @@ import samplers
 from agents.collect import Elastic, NStep, OneStep
 from agents.config import ExperimentConfig, config_hash
 from agents.learner import Learner
-from agents.metrics import convergence_epoch, final_success
+from agents.metrics import EpochLog, convergence_epoch, final_success
 from agents.result import RunResult
 from agents.seeds import STREAM_ENV, STREAM_EXPLORE, STREAM_SAMPLER, stream_rng, stream_seed
 
@@ -136,7 +145,8 @@ def train(cfg: ExperimentConfig, seeds: Sequence[int], progress: Callable[[int, 
     """Train ``seeds`` of ``cfg`` in one lockstep group; one ``RunResult`` per seed, in order.
 
     ``progress(done, total)`` is called with env steps per seed, about 100 times per run.
-    ``threads``: torch intra-op threads for the run (None leaves torch's setting).
+    ``threads``: torch intra-op threads (``torch.set_num_threads``, process-wide; None leaves
+    torch's setting). Training also turns on ``torch.set_flush_denormal(True)``.
     """
     return train_group(cfg, seeds, progress, threads=threads).results
 
@@ -148,7 +158,7 @@ def train_group(cfg: ExperimentConfig, seeds: Sequence[int], progress: Callable[
     if not seeds or len(set(seeds)) != len(seeds):
         raise ValueError(f"seeds must be a non-empty list of distinct ints, got {seeds!r}")
     if threads is not None:
-        torch.set_num_threads(threads)
+        torch.set_num_threads(threads)  # process-wide, as torch has it
     # Adam's second moment decays into float32 denormals where a gradient is 0 (dead ReLUs);
     # denormal arithmetic is ~20x slower on x86. Flushing them to 0 changes no result that matters.
     torch.set_flush_denormal(True)
@@ -180,14 +190,7 @@ def train_group(cfg: ExperimentConfig, seeds: Sequence[int], progress: Callable[
 
     sample_takes_td = "td_fn" in inspect.signature(buffer.sample).parameters
 
-    # Per-seed accumulators of the running epoch.
-    ep_return = np.zeros(num)
-    ep_count = np.zeros(num, np.int64)
-    ep_success = np.zeros(num, np.int64)
-    ep_return_sum = np.zeros(num)
-    epoch_hist = np.zeros((num, max_len), np.int64)
-    total_hist = np.zeros((num, max_len), np.int64)
-    loss_sum, loss_n = torch.zeros(num), 0
+    log = EpochLog(num, max_len)
     curves: list[list[dict[str, Any]]] = [[] for _ in seeds]
     best: list[dict[str, Any] | None] = [None] * num
     last_greedy: list[dict[str, Any]] = []
@@ -227,8 +230,7 @@ def train_group(cfg: ExperimentConfig, seeds: Sequence[int], progress: Callable[
         if rows is not None:
             buffer.add(rows.groups, rows.obs, rows.actions, rows.rewards, rows.next_obs, rows.terminated,
                        rows.steps)
-            # (group, length) pairs are distinct within one step, so fancy-index += counts correctly.
-            epoch_hist[rows.groups, rows.steps - 1] += 1
+            log.stored(rows.groups, rows.steps)
         t4 = time.perf_counter()
 
         # -- learn: one update per train_freq env steps, TD errors back to the sampler ---
@@ -245,19 +247,12 @@ def train_group(cfg: ExperimentConfig, seeds: Sequence[int], progress: Callable[
             tc_ = time.perf_counter()
             buffer.update_priorities(batch, td)
             td_ = time.perf_counter()
-            loss_sum += learner.last_loss
-            loss_n += 1
+            log.loss(learner.last_loss)
             learn_s = (tc_ - tb) + td_time[0]
             sampler_s = (tb - ta) - td_time[0] + (td_ - tc_)
 
         # -- record episodes (an episode belongs to the epoch in which it ends) ----------
-        ep_return += reward
-        if done.any():
-            succ = info["final_info"]["success"] & done
-            ep_count += done
-            ep_success += succ
-            ep_return_sum += np.where(done, ep_return, 0.0)
-            ep_return[done] = 0.0
+        log.step(reward, done, info["final_info"]["success"] if done.any() else None)
         obs, q, h = next_obs, next_q, next_h
         timing["env_s"] += t1 - t0
         timing["learner_s"] += (t2 - t1) + learn_s
@@ -267,38 +262,20 @@ def train_group(cfg: ExperimentConfig, seeds: Sequence[int], progress: Callable[
             greedy = greedy_rollouts(learner, eval_env)
             now = time.perf_counter()
             clustering_now = collector.clustering_s
-            for i in range(num):
-                hist_i = epoch_hist[i]
-                stored = int(hist_i.sum())
-                curves[i].append({
-                    "epoch": len(curves[i]) + 1,
-                    "env_steps": step + 1,
-                    "episodes": int(ep_count[i]),
-                    "success_rate": float(ep_success[i] / ep_count[i]) if ep_count[i] else 0.0,
-                    "mean_return": float(ep_return_sum[i] / ep_count[i]) if ep_count[i] else 0.0,
-                    "mean_steps": float((hist_i * np.arange(1, max_len + 1)).sum() / stored) if stored else 0.0,
-                    "stored": stored,
-                    "epsilon": explore.epsilon(step),
-                    "loss": float(loss_sum[i] / loss_n) if loss_n else 0.0,
-                    "wall_s": now - epoch_start,
-                    "clustering_s": clustering_now - clustering_mark,
-                    "greedy_success": greedy[i]["success"],
-                    "greedy_length": greedy[i]["length"] if greedy[i]["success"] else None,
-                    "greedy_turns": greedy[i]["turns"] if greedy[i]["success"] else None,
-                })
+            noise = collector.noise_share
+            for i, row in enumerate(log.close()):
                 g = greedy[i]
-                if g["success"]:
-                    b = best[i]
-                    if b is None or (g["length"], g["turns"]) < (b["length"], b["turns"]):
-                        best[i] = {**g, "epoch": len(curves[i])}
+                curves[i].append({
+                    "epoch": len(curves[i]) + 1, "env_steps": step + 1, **row,
+                    "epsilon": explore.epsilon(step), "wall_s": now - epoch_start,
+                    "clustering_s": clustering_now - clustering_mark, "noise_share": None if noise is None else float(noise[i]),
+                    "greedy_success": g["success"], "greedy_length": g["length"] if g["success"] else None,
+                    "greedy_turns": g["turns"] if g["success"] else None,
+                })
+                b = best[i]
+                if g["success"] and (b is None or (g["length"], g["turns"]) < (b["length"], b["turns"])):
+                    best[i] = {**g, "epoch": len(curves[i])}
             last_greedy = greedy
-            total_hist += epoch_hist
-            epoch_hist[:] = 0
-            ep_count[:] = 0
-            ep_success[:] = 0
-            ep_return_sum[:] = 0.0
-            loss_sum.zero_()
-            loss_n = 0
             clustering_mark = clustering_now
             epoch_start = time.perf_counter()
         if progress is not None and ((step + 1) % report_every == 0 or step + 1 == total_steps):
@@ -325,6 +302,8 @@ def train_group(cfg: ExperimentConfig, seeds: Sequence[int], progress: Callable[
             optimal_length=int(oracle.length), optimal_turns=int(oracle.turns),
             env_steps=total_steps, updates=learner.updates, wall_s=wall, steps_per_s=total_steps / wall,
             final_path=g["path"], best_path=b["path"] if b else None,
-            timing=dict(timing), d_hist=[int(x) for x in total_hist[i]], curve=curves[i], group_seeds=list(seeds),
+            optimal_path=[[int(r), int(c)] for r, c in oracle.path],
+            timing=dict(timing), d_hist=[int(x) for x in log.total_hist[i]], curve=curves[i],
+            group_seeds=list(seeds),
         ))
     return TrainedGroup(results, Networks(list(seeds), list(a.hidden), [p.clone() for p in learner.params]))
