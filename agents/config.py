@@ -297,6 +297,9 @@ def validate(cfg: ExperimentConfig) -> None:
     if cfg.train.epoch_steps < cfg.env.max_episode_steps:
         raise ValueError(f"config key train.epoch_steps: {cfg.train.epoch_steps} is below env.max_episode_steps "
                          f"{cfg.env.max_episode_steps} (every epoch must be able to end an episode)")
+    if cfg.sampler.capacity < cfg.agent.batch_size:
+        raise ValueError(f"config key sampler.capacity: {cfg.sampler.capacity} is below agent.batch_size "
+                         f"{cfg.agent.batch_size}")
     if cfg.agent.eps_end > cfg.agent.eps_start:
         raise ValueError("config key agent.eps_end: must not exceed agent.eps_start")
     if cfg.elastic.min_samples > cfg.elastic.bank_size or cfg.elastic.min_cluster_size > cfg.elastic.bank_size:

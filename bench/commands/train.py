@@ -73,14 +73,14 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 class _Bar:
-    """A tqdm bar over env steps of all groups, on stderr."""
+    """A tqdm bar (with ETA) over env steps per seed, summed over the lockstep groups, on stderr."""
 
     def __init__(self, total: int, enabled: bool) -> None:
         self.bar = None
         if enabled:
             from tqdm import tqdm
 
-            self.bar = tqdm(total=total, unit="step", unit_scale=True, file=sys.stderr, dynamic_ncols=True,
+            self.bar = tqdm(total=total, unit="step", file=sys.stderr, dynamic_ncols=True,
                             desc="train", leave=False)
         self.offset = 0
         self.last = 0

@@ -32,8 +32,8 @@ COMMON = {"env.map": "map1", "env.max_episode_steps": 100, "agent.batch_size": 3
           "agent.target_period": 500, "sampler.capacity": 50000, "train.epoch_steps": 500}
 
 
-def _ours(agent: str, seeds: int, steps: int) -> dict[str, Any]:
-    overrides = {**COMMON, "train.epochs": max(1, steps // 500)}
+def _ours(agent: str, seeds: int, steps: int, **extra: object) -> dict[str, Any]:
+    overrides = {**COMMON, "train.epochs": max(1, steps // 500), **extra}
     if agent != "dqn":
         overrides["agent.learning_starts"] = 200  # elastic buffers need batch_size segments first
     cfg = agents.build(agent, overrides=overrides)
@@ -92,7 +92,7 @@ def _version(pkg: str) -> str:
 
 
 ROWS = (("sb3 dqn", "sb3", 1), ("dqn S=1", "dqn", 1), ("dqn S=10", "dqn", 10), ("pded S=1", "pded", 1),
-        ("pded S=10", "pded", 10))
+        ("pded S=10", "pded", 10), ("pded S=10, refit_every=20", "pded-k20", 10))
 
 
 def measure(quick: bool = False, repeats: int | None = None) -> dict[str, list[dict[str, Any]]]:
@@ -105,7 +105,12 @@ def measure(quick: bool = False, repeats: int | None = None) -> dict[str, list[d
     out: dict[str, list[dict[str, Any]]] = {name: [] for name, _, _ in ROWS}
     for _ in range(repeats):
         for name, agent, seeds in ROWS:
-            m = _sb3(steps) if agent == "sb3" else _ours(agent, seeds, steps)
+            if agent == "sb3":
+                m = _sb3(steps)
+            elif agent == "pded-k20":  # not the default: HDBSCAN refits half as often
+                m = _ours("pded", seeds, steps, **{"elastic.refit_every": 20})
+            else:
+                m = _ours(agent, seeds, steps)
             if m is not None:
                 out[name].append(m)
     return {k: v for k, v in out.items() if v}
@@ -163,10 +168,40 @@ def page(data: dict[str, list[dict[str, Any]]], quick: bool) -> str:
     return "\n".join(lines)
 
 
+def profile_rows(agent: str = "pded", seeds: int = 10, steps: int = 1000, top: int = 15) -> list[str]:
+    """Markdown rows: the ``top`` functions by own time (cProfile) of one short training run."""
+    import cProfile
+    import pstats
+
+    prof = cProfile.Profile()
+    prof.enable()
+    _ours(agent, seeds, steps)
+    prof.disable()
+    stats = pstats.Stats(prof)
+    total = sum(v[2] for v in stats.stats.values())  # type: ignore[attr-defined]
+    rows = sorted(stats.stats.items(), key=lambda kv: kv[1][2], reverse=True)[:top]  # type: ignore[attr-defined]
+    out = [f"## Profile: {agent} S={seeds}, {steps} steps (cProfile, own time)", "",
+           "| function | calls | own s | share |", "|---|---|---|---|"]
+    for (file, line, name), (_, ncalls, tottime, _, _) in rows:
+        where = f"{Path(file).name}:{line}({name})" if line else name
+        out.append(f"| `{where}` | {ncalls} | {tottime:.2f} | {tottime / total:.0%} |")
+    return out + [""]
+
+
 def run(out: Path, quick: bool = False) -> str:
-    """Measure, write the markdown page to ``out`` and return it."""
+    """Measure, write the markdown page to ``out`` and return it.
+
+    When a target is missed, the page adds a cProfile of that row (where the time goes).
+    """
     data = measure(quick)
     text = page(data, quick)
+    med = {k: statistics.median(m["steps_per_s"] for m in v) for k, v in data.items()}
+    sb3 = med.get("sb3 dqn")
+    missed = [name for name, tgt in (("pded S=10", 2.0), ("dqn S=10", 10.0), ("dqn S=1", 3.0))
+              if sb3 and name in med and med[name] / sb3 < tgt]
+    for name in missed:
+        agent, seeds = name.split(" S=")
+        text += "\n".join(profile_rows(agent, int(seeds), 500 if quick else 1000))
     Path(out).parent.mkdir(parents=True, exist_ok=True)
     Path(out).write_text(text)
     return text
