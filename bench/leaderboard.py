@@ -120,21 +120,21 @@ class Page:
 
 
 def _collect(store: Store, experiment: dict[str, Any], reps: int) -> Page:
-    runs = sorted(store.runs(experiment["name"]), key=lambda r: (r["seed"], r["run_id"]))
-    rows: dict[str, dict[str, Row]] = {}
-    order: dict[str, int] = {}
-    for r in sorted(runs, key=lambda r: r["run_id"]):
-        order.setdefault(r["map"], len(order))
+    """Group an experiment's runs into rows per map, keeping the grid's order."""
+    runs = store.runs(experiment["name"])  # grid order
+    rows: dict[str, dict[tuple[str, str], Row]] = {}
     for r in runs:
-        name = (r["label"], r["variant"])
-        rows.setdefault(r["map"], {}).setdefault(f"{name}", Row(r["label"], r["variant"], r["map"])).runs.append(r)
-    maps = sorted(rows, key=lambda m: order[m])
-    # Rows keep the grid's order: the order their first run was stored in.
-    first = {}
-    for r in sorted(runs, key=lambda r: r["run_id"]):
+        key = (r["label"], r["variant"])
+        rows.setdefault(r["map"], {}).setdefault(key, Row(r["label"], r["variant"], r["map"])).runs.append(r)
+    first: dict[tuple[str, str], int] = {}
+    for r in runs:
         first.setdefault((r["label"], r["variant"]), len(first))
-    ordered = {m: sorted(rows[m].values(), key=lambda row: first[(row.label, row.variant)]) for m in maps}
-    return Page(experiment["name"], experiment, runs, maps, ordered, reps)
+    ordered = {}
+    for m, by_key in rows.items():
+        for row in by_key.values():
+            row.runs.sort(key=lambda r: r["seed"])
+        ordered[m] = sorted(by_key.values(), key=lambda row: first[(row.label, row.variant)])
+    return Page(experiment["name"], experiment, runs, list(rows), ordered, reps)
 
 
 # -- formatting --------------------------------------------------------------------

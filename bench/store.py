@@ -558,6 +558,9 @@ class Store:
     def runs(self, experiment: str | None = None) -> list[dict[str, Any]]:
         """Live (not superseded) runs, with the experiment's label and variant.
 
+        With ``experiment``, runs come in the experiment's grid order (row,
+        map, variant, seed as the grid crossed them); otherwise in commit order.
+
         Each dict has the run's columns, ``config`` and ``result`` decoded, and
         ``label``/``variant`` when ``experiment`` is given.
         """
@@ -568,7 +571,7 @@ class Store:
             q = (
                 "SELECT r.*, ec.label AS label, ec.variant AS variant FROM runs r "
                 "JOIN experiment_cells ec ON ec.cell_key = r.cell_key "
-                "WHERE ec.experiment = ? AND r.superseded = 0 ORDER BY r.run_id"
+                "WHERE ec.experiment = ? AND r.superseded = 0 ORDER BY ec.rowid"
             )
             rows = self._con.execute(q, (experiment,))
         out = []
