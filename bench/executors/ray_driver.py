@@ -6,6 +6,9 @@ the leases of groups in flight, so a second bench process (local or Ray) on
 the same store cooperates exactly as local workers do. Each task runs a group
 in lockstep on one cluster CPU and returns its results with the machine and
 package versions it ran with, which the driver records.
+
+Paper maps and generated family members are built into the package; a map
+given as a file path must exist at that path on the workers too.
 """
 
 from __future__ import annotations
