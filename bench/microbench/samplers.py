@@ -305,7 +305,7 @@ def bench_greedy(cases: tuple[tuple[int, int], ...], calls: int) -> list[dict[st
         ref_n = max(3, calls // (1 if k < 4096 else 8))
         ref_us = ours_us = kern_us = 0.0
         ref_t, ours_t, kern_t = [], [], []
-        for _ in range(3):  # interleave to share the machine's load alike
+        for _ in range(5):  # interleave to share the machine's load alike
             ref_t.append(min(_median_us(lambda: reference_greedy_map(x, m, h), ref_n),
                              _single_thread(lambda: _median_us(lambda: reference_greedy_map(x, m, h), ref_n))))
             ours_t.append(_median_us(lambda: samplers.greedy_map(x, m, bandwidth=h), calls))
