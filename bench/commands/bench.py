@@ -111,7 +111,7 @@ def handle(args: argparse.Namespace) -> int:
     try:
         out = run_experiment(exp, args.store, executor=args.executor, workers=args.workers, fresh=args.fresh,
                              address=args.address, lease_s=args.lease_s, progress=not args.quiet)
-    except StoreError as exc:
+    except (StoreError, ConnectionError) as exc:
         raise UserError(str(exc)) from None
     elsewhere = out.done_after - out.done_before - out.committed
     by_others = f", {elsewhere} by another bench" if elsewhere else ""

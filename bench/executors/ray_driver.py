@@ -76,7 +76,12 @@ def run_ray(
     import ray
 
     if not ray.is_initialized():
-        ray.init(address=address, include_dashboard=False, log_to_driver=True, **(init_kwargs or {}))
+        try:
+            ray.init(address=address, include_dashboard=False, log_to_driver=True, **(init_kwargs or {}))
+        except (ConnectionError, RuntimeError, ValueError) as exc:
+            where = f" at {address}" if address else ""
+            first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+            raise ConnectionError(f"cannot start or reach Ray{where}: {first}") from exc
     remote = ray.remote(num_cpus=1, max_retries=0)(_remote_run)
     slots = max(1, int(ray.cluster_resources().get("CPU", 1)))
     name = runner_path(runner)

@@ -17,7 +17,7 @@ import sys
 import threading
 import time
 import traceback
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 from bench.executors.runner import GroupTask, Runner, resolve
@@ -97,7 +97,6 @@ def work(
     *,
     lease_s: float = DEFAULT_LEASE_S,
     poll_s: float = 1.0,
-    on_commit: Callable[[str], None] | None = None,
 ) -> WorkerReport:
     """Run every task's cells that nobody else has done, until all are done.
 
@@ -149,8 +148,6 @@ def work(
                 for key, result in zip(sub.cell_keys, results):
                     if store.commit_result(owner, key, result, provenance, group_seeds=sub.seeds):
                         report.committed += 1
-                        if on_commit is not None:
-                            on_commit(key)
                         if die_after and report.committed >= die_after:
                             _die()
                     else:
