@@ -101,3 +101,24 @@ def test_normalise_and_aggregate_iqm() -> None:
     ragged = stats.aggregate_iqm([a, b[:3]], [0.0, 0.0], [1.0, 40.0], reps=500)
     assert ragged.low <= ragged.point <= ragged.high
     assert stats.normalise([[1.0]], 1.0, 1.0)[0, 0] == 0.0
+
+
+from hypothesis import given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+_scores = st.lists(st.floats(min_value=0.0, max_value=1.0, allow_nan=False), min_size=1, max_size=12)
+
+
+@settings(max_examples=60, deadline=None)
+@given(_scores)
+def test_iqm_lies_between_min_and_max(x: list[float]) -> None:
+    assert min(x) - 1e-12 <= stats.iqm(x) <= max(x) + 1e-12
+
+
+@settings(max_examples=40, deadline=None)
+@given(_scores, _scores)
+def test_probability_of_improvement_is_antisymmetric(x: list[float], y: list[float]) -> None:
+    a = stats.probability_of_improvement(x, y, reps=50).point
+    b = stats.probability_of_improvement(y, x, reps=50).point
+    assert a + b == pytest.approx(1.0)
+    assert 0.0 <= a <= 1.0
