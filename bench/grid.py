@@ -320,8 +320,8 @@ def _pairs(spec: GridSpec) -> list[tuple[str, str | None]]:
     return pairs
 
 
-def _variants(sweep: Mapping[str, list[Any]]) -> list[tuple[str, dict[str, Any]]]:
-    """The cross product of sweep values as (name, overrides)."""
+def variants(sweep: Mapping[str, list[Any]]) -> list[tuple[str, dict[str, Any]]]:
+    """The cross product of sweep values as (name, overrides); the name is the cell's variant."""
     if not sweep:
         return [("", {})]
     keys = list(sweep)
@@ -364,10 +364,10 @@ def expand(spec: GridSpec) -> Experiment:
     _check_maps(eval_maps, "eval map")
     if "env.map" in spec.set or "env.map" in spec.sweep:
         raise GridError("config key env.map: give maps with --maps (or maps = [...] in the file), not --set")
-    variants = _variants(spec.sweep)
+    sweep_variants = variants(spec.sweep)
     cells: list[Cell] = []
     seen: set[str] = set()
-    for (agent, sampler), mp, (vname, vset) in itertools.product(pairs, maps, variants):
+    for (agent, sampler), mp, (vname, vset) in itertools.product(pairs, maps, sweep_variants):
         overrides = {**spec.set, **vset, "env.map": mp}
         try:
             cfg = agent_config.build(agent, sampler, overrides)

@@ -164,6 +164,11 @@ def _mean_std(x: np.ndarray, scale: float = 1.0, digits: int = 1) -> str:
     return f"{float(np.mean(x)):.{digits}f} +- {sd:.{digits}f}"
 
 
+def _nanmean(x: np.ndarray, digits: int) -> str:
+    x = x[~np.isnan(x)]
+    return f"{float(np.mean(x)):.{digits}f}" if x.size else "n/a"
+
+
 def _table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[str]:
     out = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
     out += ["| " + " | ".join(str(c) for c in row) + " |" for row in rows]
@@ -273,7 +278,7 @@ def _map_section(page: Page, m: str, fig_dir: Path, rel: str) -> list[str]:
             _ci_pct(stats.iqm_ci(fs, reps=page.reps)), _mean_std(fs, 100.0),
             _ci_num(stats.iqm_ci(ce, reps=page.reps)), _mean_std(ce),
             f"{int(np.nansum(greedy))}/{len(greedy)}", best, f"{opt_len} / {opt_turns}",
-            f"{np.nanmean(sps):.0f}", f"{np.nanmean(wall):.1f}",
+            _nanmean(sps, 0), _nanmean(wall, 1),
         ])
     lines += _table(["agent + sampler", "seeds", "final success IQM [95% CI]", "mean +- std",
                      "convergence epoch IQM [95% CI]", "mean +- std", "greedy success", "best path len / turns",
@@ -356,12 +361,30 @@ def _epochs_to_converge(page: Page, name: str, maps: Sequence[str]) -> np.ndarra
     return np.where(fs > 0, ep, never)
 
 
+def _split_name(name: str) -> tuple[str, str]:
+    """``"pded [v]"`` -> ``("pded", "v")``; ``"pded"`` -> ``("pded", "")``."""
+    label, sep, rest = name.partition(" [")
+    return label, rest[:-1] if sep else ""
+
+
 def _poi_section(page: Page) -> list[str]:
-    """P(PDED > DQN) and P(PDED > Elastic) on final success, per map and over maps."""
+    """P(PDED > DQN) and P(PDED > Elastic) on final success, per map and over maps.
+
+    With sweep variants, each PDED variant is compared with the same variant of
+    the rival when there is one, else with the rival's plain row.
+    """
     names = page.row_names()
-    target = next((n for n in names if n == "pded"), None)
-    rivals = [n for n in ("dqn+uniform", "elastic+uniform") if n in names]
-    if target is None or not rivals:
+    pairs = []
+    for target in names:
+        label, variant = _split_name(target)
+        if label != "pded":
+            continue
+        for rival_label in ("dqn+uniform", "elastic+uniform"):
+            same = f"{rival_label} [{variant}]" if variant else rival_label
+            rival = same if same in names else (rival_label if rival_label in names else None)
+            if rival is not None:
+                pairs.append((target, rival))
+    if not pairs:
         return []
     lines = ["## Probability of improvement", "",
              "P(X > Y): the chance that a random seed of X ends with a higher final success than a random seed "
@@ -369,7 +392,7 @@ def _poi_section(page: Page) -> list[str]:
              "Convergence: the chance X reaches its final level in fewer epochs (a seed that never succeeds counts "
              "as slowest).", ""]
     table = []
-    for rival in rivals:
+    for target, rival in pairs:
         for m in [*page.maps, "all maps"]:
             maps = page.maps if m == "all maps" else [m]
             x = _row_matrix(page, target, "final_success", maps)
@@ -380,9 +403,62 @@ def _poi_section(page: Page) -> list[str]:
             xe = _epochs_to_converge(page, target, maps)
             ye = _epochs_to_converge(page, rival, maps)
             poe = stats.probability_of_improvement(-xe, -ye, reps=page.reps)  # fewer epochs is better
-            table.append([f"pded vs {rival}", m, _ci_prob(poi), ordering_verdict(poi), _ci_prob(poe)])
-    lines += _table(["comparison", "map", "P(pded better final success)", "reading",
-                     "P(pded converges sooner)"], table)
+            table.append([f"{target} vs {rival}", m, _ci_prob(poi), ordering_verdict(poi), _ci_prob(poe)])
+    lines += _table(["comparison", "map", "P(first better final success)", "reading",
+                     "P(first converges sooner)"], table)
+    lines.append("")
+    return lines
+
+
+def _sweep_section(page: Page) -> list[str]:
+    """Each swept key's effect: P(value > first value) with the other keys held fixed, over all maps.
+
+    Rows are matched by their configs' values of the swept keys, so the
+    comparison does not depend on how variant names are spelled.
+    """
+    import json
+
+    try:
+        sweep = json.loads(page.meta.get("spec_json") or "{}").get("sweep") or {}
+    except json.JSONDecodeError:
+        return []
+    if not sweep:
+        return []
+    # (label, swept values) -> row name, from the first map's rows (every map has the same rows).
+    rows: dict[tuple[str, tuple[Any, ...]], str] = {}
+    for row in page.rows[page.maps[0]] if page.maps else []:
+        label, _ = _split_name(row.name)
+        rows[(label, tuple(row.config(k) for k in sweep))] = row.name
+    keys = list(sweep)
+    table = []
+    for i, key in enumerate(keys):
+        values = sweep[key]
+        if len(values) < 2:
+            continue
+        for (label, vals), base in rows.items():
+            if vals[i] != values[0]:
+                continue
+            fixed = ", ".join(f"{k}={v}" for j, (k, v) in enumerate(zip(keys, vals)) if j != i) or "-"
+            y = _row_matrix(page, base, "final_success", page.maps)
+            for other in values[1:]:
+                name = rows.get((label, vals[:i] + (other,) + vals[i + 1 :]))
+                if name is None:
+                    # A TOML value may differ in type from the parsed config value (1 vs 1.0).
+                    name = next((n for (lb, v), n in rows.items() if lb == label and v[i] == other
+                                 and v[:i] == vals[:i] and v[i + 1 :] == vals[i + 1 :]), None)
+                x = _row_matrix(page, name, "final_success", page.maps) if name else None
+                if x is None or y is None:
+                    continue
+                poi = stats.probability_of_improvement(x, y, reps=page.reps)
+                table.append([f"`{key}`: {other} vs {values[0]}", label, fixed, _ci_prob(poi),
+                              ordering_verdict(poi)])
+    if not table:
+        return []
+    lines = ["## Effect of each swept option", "",
+             "P(the first-named value gives a higher final success than the second), over all maps, with the "
+             "other swept options held fixed; read like the paper's orderings (*supported* when the whole "
+             "interval is above 0.5).", ""]
+    lines += _table(["option", "agent + sampler", "other options", "P(better) [95% CI]", "reading"], table)
     lines.append("")
     return lines
 
@@ -652,6 +728,7 @@ def render_page(page: Page, out: Path, store_path: str) -> Path:
     for m in page.maps:
         lines += _map_section(page, m, fig_dir, rel)
     lines += _poi_section(page)
+    lines += _sweep_section(page)
     if page.runs:
         lines += _aggregate_section(page, fig_dir, rel)
     lines += _d_section(page, fig_dir, rel)

@@ -342,7 +342,7 @@ class Store:
                 "INSERT INTO experiments VALUES (?, ?, ?, ?, ?, ?, ?) ON CONFLICT (name) DO UPDATE SET "
                 "source = excluded.source, description = excluded.description, protocol = excluded.protocol, "
                 "spec_json = excluded.spec_json, updated_at = excluded.updated_at",
-                (name, source, description, protocol, json.dumps(spec or {}, sort_keys=True), now, now),
+                (name, source, description, protocol, json.dumps(spec or {}), now, now),  # sweep order kept
             )
             con.execute("DELETE FROM experiment_cells WHERE experiment = ?", (name,))
             for c in cells:

@@ -105,3 +105,28 @@ def test_verdict_rules() -> None:
     assert ordering_verdict(stats.Interval(0.2, 0.05, 0.45)) == "contradicted"
     assert ordering_verdict(stats.Interval(0.55, 0.3, 0.8)) == "inconclusive"
     assert ordering_verdict(stats.Interval(0.5, 0.5, 0.7)) == "inconclusive"  # the end must be *above* 0.5
+
+
+def rule_runner(task, progress) -> list[dict]:
+    """Scores by the elastic rule: 'section' always beats 'table' (a known answer)."""
+    high = task.config["elastic.rule"] == "section"
+    return [{"seed": s, "map_digest": "x", "final_success": (0.7 if high else 0.2) + s / 100,
+             "convergence_epoch": 2, "curve": [{"epoch": 1, "success_rate": 0.1}, {"epoch": 2, "success_rate": 0.2}]}
+            for s in task.seeds]
+
+
+def test_swept_options_and_variant_comparisons(tmp_path: Path) -> None:
+    spec = merge_flags(GridSpec(name="sweepy"), runs="elastic:uniform,pded", maps="map1,map2", seeds="0-3")
+    spec.sweep = {"elastic.rule": ["table", "section"], "elastic.noise": ["different", "same"]}
+    out = run_experiment(expand(spec), str(tmp_path / "s.db"), runner=rule_runner)
+    assert out.ok and out.done_after == 2 * 2 * 4 * 4
+    with Store(tmp_path / "s.db") as st:
+        write_leaderboards(st, tmp_path / "lb", reps=300)
+    page = (tmp_path / "lb" / "sweepy.md").read_text()
+    effect = page.split("## Effect of each swept option")[1].split("\n## ")[0]
+    rows = [ln for ln in effect.splitlines() if ln.startswith("| `elastic.rule`: section vs table")]
+    assert len(rows) == 4 and all("1.00 [1.00, 1.00] | supported" in ln for ln in rows)
+    noise = [ln for ln in effect.splitlines() if ln.startswith("| `elastic.noise`: same vs different")]
+    assert len(noise) == 4 and all("0.50" in ln and "inconclusive" in ln for ln in noise)
+    poi = page.split("## Probability of improvement")[1].split("\n## ")[0]
+    assert "pded [elastic.rule=section,elastic.noise=same] vs elastic+uniform [elastic.rule=section," in poi
