@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: setup bench test test-all microbench clean
+.PHONY: setup bench paper test test-all microbench clean
 
 setup: $(STAMP)
 
@@ -17,10 +17,17 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -q -e '.[test]'
 	touch $(STAMP)
 
+# The main job: a two-minute benchmark grid into results/perdpp.db, then its
+# leaderboard pages under results/leaderboards/ (the committed leaderboards/
+# are only written by an explicit --out leaderboards/).
 bench: setup
-	$(BIN)/perdpp maze show map1
-	$(BIN)/perdpp maze show map2
-	$(BIN)/perdpp maze show map3
+	$(BIN)/perdpp bench --preset quick --workers 2
+	$(BIN)/perdpp leaderboard --experiment quick
+
+# The paper's experiment (3 maps x 3 agents x 10 seeds), resumable: rerun to continue.
+paper: setup
+	$(BIN)/perdpp bench --preset paper --workers 2
+	$(BIN)/perdpp leaderboard --experiment paper --out leaderboards/
 
 test: setup
 	$(BIN)/python -m pytest -q -m "not slow" --benchmark-disable
