@@ -159,7 +159,7 @@ def train_multi_group(cfg: ExperimentConfig, seeds: Sequence[int], k: int | None
     hit_sum = np.zeros(num, np.int64)
     epoch_hist = np.zeros((num, max_len), np.int64)
     total_hist = np.zeros((num, max_len), np.int64)
-    loss_sum, loss_n = torch.zeros(num), 0
+    loss_sum, loss_n = np.zeros(num), 0
     agent_steps = np.zeros(num, np.int64)
     curves: list[list[dict[str, Any]]] = [[] for _ in seeds]
     best: list[dict[str, Any] | None] = [None] * num
@@ -247,7 +247,7 @@ def train_multi_group(cfg: ExperimentConfig, seeds: Sequence[int], k: int | None
             tc_ = time.perf_counter()
             buffer.update_priorities(batch, td)
             td_ = time.perf_counter()
-            loss_sum += learner.last_loss
+            loss_sum += np.asarray(learner.last_loss, dtype=np.float64)  # per-seed loss, tensor or array
             loss_n += 1
             learn_s = (tc_ - tb) + td_time[0]
             sampler_s = (tb - ta) - td_time[0] + (td_ - tc_)
@@ -301,7 +301,7 @@ def train_multi_group(cfg: ExperimentConfig, seeds: Sequence[int], k: int | None
             episodes[:] = joint_wins[:] = agent_wins[:] = 0
             conflict_sum[:] = hit_sum[:] = 0
             return_sum[:] = 0.0
-            loss_sum.zero_()
+            loss_sum[:] = 0.0
             loss_n = 0
             clustering_mark = clustering_now
             epoch_start = time.perf_counter()
