@@ -109,6 +109,29 @@ def _td_loss_kernel(q, q_next, q_next_online, double, actions, rewards, steps, t
         loss[s] = acc * inv_b
 
 
+@njit(cache=True, nogil=True)
+def _flatten_clip_kernel(grads, max_norm, out):  # pragma: no cover - numba
+    """Copy per-layer gradients ``[S, r, c]`` into the flat ``[S, n]`` row of each seed, scaled so
+    that row's L2 norm is at most ``max_norm`` (<= 0: no clipping), as ``clip_grad_norm_`` does
+    per network (scale = max_norm / (norm + 1e-6) when below 1). O(S n)."""
+    n_seeds = out.shape[0]
+    for s in range(n_seeds):
+        sq = 0.0
+        for g in grads:
+            for i in range(g.shape[1]):
+                for j in range(g.shape[2]):
+                    sq += np.float64(g[s, i, j]) * np.float64(g[s, i, j])
+        scale = 1.0
+        if max_norm > 0.0:
+            scale = min(1.0, max_norm / (np.sqrt(sq) + 1e-6))
+        k = 0
+        for g in grads:
+            for i in range(g.shape[1]):
+                for j in range(g.shape[2]):
+                    out[s, k] = np.float32(g[s, i, j] * scale)
+                    k += 1
+
+
 def _t(a: np.ndarray) -> Tensor:
     """Zero-copy view of a numpy array (copies only if it is not contiguous)."""
     return torch.from_numpy(np.ascontiguousarray(a))
@@ -121,7 +144,8 @@ class Learner:
     nets. Viewed as ``[2S, ...]`` layers, one batched forward evaluates the online nets on
     ``obs`` and the target nets on ``next_obs`` together; the TD target, loss and its
     gradient are one numba pass; the backward pass is hand-written (``agents.qnet``); Adam
-    is PyTorch's fused kernel on the flat online row.
+    is PyTorch's fused kernel on the flat online row. No tensor requires grad, so autograd
+    records nothing (no ``no_grad`` context is needed on the hot path).
     """
 
     def __init__(self, cfg: AgentConfig, seeds: Sequence[int], obs_dim: int, n_actions: int) -> None:
@@ -137,6 +161,8 @@ class Learner:
         self.target = qnet.views(self.target_flat, self.shapes)
         self.joint = qnet.views(self.both.view(2 * n, -1), self.shapes)  # [2S, ...]: online then target
         self.opt = qnet.FlatAdam(self.flat, cfg.lr, eps=cfg.adam_eps)
+        self._grad = torch.zeros_like(self.flat)  # flat [S, n] gradient, rewritten every update
+        self._grad_np = self._grad.numpy()
         # gamma ** k by lookup (k = stored steps).
         self._gamma_pow = torch.pow(torch.tensor(cfg.gamma, dtype=torch.float64), torch.arange(1025)).float()
         self._gamma_np = self._gamma_pow.numpy()
@@ -145,7 +171,6 @@ class Learner:
         self.last_loss: np.ndarray = np.zeros(n, np.float32)  # per-seed loss of the last update
 
     # -- acting ---------------------------------------------------------------
-    @torch.no_grad()
     def q_values(self, obs: Tensor) -> tuple[Tensor, Tensor]:
         """Online Q ``[S, N, A]`` and penultimate features ``[S, N, H]`` of ``obs [S, N, obs_dim]``."""
         q, acts = qnet.forward(self.params, obs)
@@ -172,13 +197,11 @@ class Learner:
                         loss)
         return grad_q, td_abs, loss
 
-    @torch.no_grad()
     def td_errors(self, batch: Any) -> np.ndarray:
         """``|Q(s, a) - y|`` ``[S, K]`` float32 for a sampler's candidate batch (no update)."""
         q, q_next, _, q_next_online = self._forward_pair(_t(batch.obs), _t(batch.next_obs))
         return self._fused_loss(q, q_next, q_next_online, batch)[1]
 
-    @torch.no_grad()
     def update(self, batch: Any) -> np.ndarray:
         """One gradient step per seed on ``batch`` (fields ``[S, B, ...]``); returns ``|TD|`` ``[S, B]``.
 
@@ -187,13 +210,10 @@ class Learner:
         q, q_next, acts, q_next_online = self._forward_pair(_t(batch.obs), _t(batch.next_obs))
         grad_q, td_abs, loss = self._fused_loss(q, q_next, q_next_online, batch)
         grads = qnet.backward(self.params, acts, torch.from_numpy(grad_q))
-        # One [S, n] gradient row per seed, laid out like the flat parameters.
-        grad = torch.cat([g.view(g.shape[0], -1) for g in grads], dim=1)
-        if self.cfg.max_grad_norm > 0:
-            # Per-seed global-norm clipping (as clip_grad_norm_ on each seed's own net).
-            norm = torch.linalg.vector_norm(grad, dim=1, keepdim=True)
-            grad.mul_((self.cfg.max_grad_norm / (norm + 1e-6)).clamp_(max=1.0))
-        self.opt.step(grad)
+        # One [S, n] gradient row per seed, laid out like the flat parameters, clipped per seed
+        # (as clip_grad_norm_ on each seed's own net): one numba pass instead of five torch ops.
+        _flatten_clip_kernel(tuple(g.numpy() for g in grads), float(self.cfg.max_grad_norm), self._grad_np)
+        self.opt.step(self._grad)
         self.updates += 1
         if self.updates % self.cfg.target_period == 0:
             self.target_flat.copy_(self.flat)

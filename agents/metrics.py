@@ -41,6 +41,7 @@ class EpochLog:
         self.success = np.zeros(num_seeds, np.int64)
         self.return_sum = np.zeros(num_seeds)
         self.hist = np.zeros((num_seeds, max_len), np.int64)  # stored transitions by length, this epoch
+        self._flat = self.hist.reshape(-1)  # a view
         self.total_hist = np.zeros((num_seeds, max_len), np.int64)
         self.loss_sum = np.zeros(num_seeds)
         self.loss_n = 0
@@ -55,8 +56,9 @@ class EpochLog:
             self.ep_return[done] = 0.0
 
     def stored(self, groups: np.ndarray, steps: np.ndarray) -> None:
-        # (group, length) pairs are distinct within one env step, so fancy-index += counts right.
-        self.hist[groups, steps - 1] += 1
+        """Count stored transitions ``groups[i]`` of length ``steps[i]``."""
+        # (group, length) pairs are distinct within one env step, so a flat fancy-index += counts right.
+        self._flat[groups * self.max_len + (steps - 1)] += 1
 
     def loss(self, loss: np.ndarray) -> None:
         self.loss_sum += loss
