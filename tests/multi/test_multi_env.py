@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 import pettingzoo
 import pytest
-from pettingzoo.test import parallel_api_test, parallel_seed_test, render_test
+from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, render_test
 from pettingzoo.utils import parallel_to_aec
 
 import envs
@@ -35,6 +35,11 @@ def test_parallel_api_test(env_id: str) -> None:
 @pytest.mark.parametrize("env_id", IDS)
 def test_parallel_seed_test(env_id: str) -> None:
     parallel_seed_test(lambda: pettingzoo.make("parallel", env_id), num_cycles=100)
+
+
+@pytest.mark.parametrize("env_id", IDS)
+def test_aec_api_test_through_the_conversion(env_id: str) -> None:
+    api_test(parallel_to_aec(pettingzoo.make("parallel", env_id)), num_cycles=100)
 
 
 @pytest.mark.parametrize("env_id", IDS)
