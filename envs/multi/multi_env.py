@@ -185,7 +185,6 @@ class MultiMazeEnv(ParallelEnv[str, np.ndarray, np.int64]):
     # -- state ------------------------------------------------------------------
     def _set_task(self, maze: MultiMap) -> None:
         self.maze = maze
-        self._goals = np.ascontiguousarray(maze.goals)
         self._goal_rows = [np.ascontiguousarray(maze.goals[i]) for i in range(maze.num_agents)]
         self._tables = [observation_table(self._grid, (int(g[0]), int(g[1]))) for g in maze.goals]
 
@@ -224,8 +223,8 @@ class MultiMazeEnv(ParallelEnv[str, np.ndarray, np.int64]):
         obs = {a: self._obs[i].copy() for i, a in enumerate(self.possible_agents)}
         return obs, {a: self._info(i) for i, a in enumerate(self.possible_agents)}
 
-    def _probe(self, i: int, action: int) -> tuple[int, np.ndarray, float]:
-        """Agent i's single-agent outcome (kind, destination, reward) from the shared kernel."""
+    def _probe(self, i: int, action: int) -> tuple[int, np.ndarray, float, bool]:
+        """Agent i's single-agent outcome (kind, destination, reward, goal reached) from the shared kernel."""
         self._p1[0] = self._pos[i]
         self._s1[0] = 0
         self._a1[0] = action
@@ -233,11 +232,12 @@ class MultiMazeEnv(ParallelEnv[str, np.ndarray, np.int64]):
         step_batch(self._grid, self._tables[i], self._goal_rows[i], self._reward_table, _NO_LIMIT,
                    self._a1, self._skip1, self._p1, self._s1, self._o1, self._r1,
                    terminated, truncated, success, collision, ended)
+        dest, reward = self._p1[0].copy(), float(self._r1[0])
         if collision[0]:
-            return LEAVE, self._p1[0].copy(), float(self._r1[0])
-        if self._p1[0, 0] == self._pos[i, 0] and self._p1[0, 1] == self._pos[i, 1]:
-            return STAY, self._p1[0].copy(), float(self._r1[0])
-        return MOVE, self._p1[0].copy(), float(self._r1[0])
+            return LEAVE, dest, reward, False
+        if dest[0] == self._pos[i, 0] and dest[1] == self._pos[i, 1]:
+            return STAY, dest, reward, False
+        return MOVE, dest, reward, bool(success[0])
 
     def step(self, actions: dict[str, Any]) -> tuple[
         dict[str, np.ndarray], dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict[str, Any]]
@@ -258,11 +258,12 @@ class MultiMazeEnv(ParallelEnv[str, np.ndarray, np.int64]):
         kinds = np.empty(n, dtype=np.int64)
         dests = np.empty((n, 2), dtype=np.int64)
         base_reward = np.empty(n, dtype=np.float64)
+        reaches = np.zeros(n, dtype=bool)
         for j, (agent, i) in enumerate(zip(live, idx)):
             a = actions[agent]
             if isinstance(a, (bool, np.bool_)) or not isinstance(a, (int, np.integer)) or not 0 <= int(a) < 8:
                 raise ValueError(f"action of {agent} must be an int in 0..7, got {a!r}")
-            kinds[j], dests[j], base_reward[j] = self._probe(i, int(a))
+            kinds[j], dests[j], base_reward[j], reaches[j] = self._probe(i, int(a))
         blocked = resolve(self._pos[idx], kinds, dests)
 
         self._steps += 1
@@ -281,7 +282,7 @@ class MultiMazeEnv(ParallelEnv[str, np.ndarray, np.int64]):
                     self._flags[1, i] = done = True
                 elif kinds[j] == MOVE:
                     self._pos[i] = dests[j]
-                    if dests[j, 0] == self._goals[i, 0] and dests[j, 1] == self._goals[i, 1]:
+                    if reaches[j]:
                         self._flags[0, i] = done = True
             terminations[agent] = done
             if done:
