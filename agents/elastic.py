@@ -29,6 +29,7 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
+import sklearn
 import torch
 from sklearn.cluster import HDBSCAN
 
@@ -141,6 +142,9 @@ class ClusterBank:
         self.min_cluster_size = int(min_cluster_size)
         self.min_samples = int(min_samples) or None
         self.refit_every = int(refit_every)
+        if self.min_cluster_size < 2 or (self.min_samples is not None and self.min_samples < 1):
+            # Checked here because refits skip sklearn's own parameter validation.
+            raise ValueError("elastic.min_cluster_size must be >= 2 and elastic.min_samples >= 0")
         self.bank = torch.zeros(num_seeds, self.size, feat_dim)
         self.count = 0
         self.pos = 0
@@ -165,7 +169,9 @@ class ClusterBank:
         pts = self.bank[:, : self.count].clone()
         labels = np.empty((self.S, self.count), np.int64)
         data = pts.numpy().astype(np.float64)
-        with warnings.catch_warnings():
+        # The bank is finite float64 and the parameters were checked once at construction, so
+        # sklearn's per-call input and parameter validation (~30% of a 256-point fit) is skipped.
+        with warnings.catch_warnings(), sklearn.config_context(assume_finite=True, skip_parameter_validation=True):
             warnings.simplefilter("ignore")  # duplicate points are expected (revisited states)
             for s in range(self.S):
                 model = HDBSCAN(min_cluster_size=self.min_cluster_size, min_samples=self.min_samples,

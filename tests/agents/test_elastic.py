@@ -122,3 +122,17 @@ def test_cluster_bank_refit_schedule_and_ring() -> None:
         bank.push(torch.full((1, 3), float(t % 4)))
     assert bank.fits == 4 and bank.count == 16
     assert bank.fit_points.shape == (1, 16, 3)
+
+
+def test_cluster_bank_labels_equal_plain_hdbscan() -> None:
+    """The refit (validation skipped) labels exactly as a plain HDBSCAN fit_predict of the bank."""
+    from sklearn.cluster import HDBSCAN
+
+    rng = np.random.default_rng(3)
+    bank = ClusterBank(3, 8, bank_size=128, min_cluster_size=5, refit_every=128)
+    for t in range(128):
+        centre = (t % 3) * 2.0
+        bank.push(torch.tensor(rng.normal(loc=centre, scale=0.5, size=(3, 8)), dtype=torch.float32))
+    for s in range(3):
+        ref = HDBSCAN(min_cluster_size=5, copy=False).fit_predict(bank.fit_points[s].numpy().astype(np.float64))
+        assert np.array_equal(bank.fit_labels[s].numpy(), ref)
