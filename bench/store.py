@@ -30,7 +30,7 @@ import socket
 import sqlite3
 import time
 import uuid
-from collections.abc import Iterable, Iterator, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -369,6 +369,25 @@ class Store:
                     (time.time(), k),
                 )
         return len(keys)
+
+    def stale_cells(self, map_digests: Mapping[str, str]) -> list[str]:
+        """Done cells whose live run was trained on another version of its map.
+
+        ``map_digests`` maps cell key -> the digest of the map that cell names
+        now. A map is named in the config (``env.map``), so editing a map file
+        keeps the cell key; this is what keeps a rerun from reusing results of
+        the old map.
+        """
+        stale = []
+        for key, digest in map_digests.items():
+            row = self._con.execute(
+                "SELECT r.map_digest FROM runs r JOIN cells c ON c.cell_key = r.cell_key "
+                "WHERE r.cell_key = ? AND r.superseded = 0 AND c.state = 'done'",
+                (key,),
+            ).fetchone()
+            if row is not None and row[0] != digest:
+                stale.append(key)
+        return stale
 
     def running_progress(self, cell_keys: Iterable[str]) -> float:
         """Sum of the reported progress (0..1) of the given cells now running."""

@@ -8,6 +8,7 @@ an executor. Finished cells are skipped, so rerunning a command resumes it.
 
 from __future__ import annotations
 
+import sys
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -75,6 +76,14 @@ def tasks_for(exp: Experiment, states: dict[str, str]) -> list[GroupTask]:
     return sorted(tasks, key=estimated_cost, reverse=True)  # stable: grid order among equals
 
 
+def _map_digests(exp: Experiment) -> dict[str, str]:
+    """Cell key -> digest of the map the cell names, as that map reads now."""
+    import envs
+
+    by_map = {m: envs.load_map(m).digest() for m in dict.fromkeys(c.map for c in exp.cells)}
+    return {c.key: by_map[c.map] for c in exp.cells}
+
+
 def run_experiment(
     exp: Experiment,
     store_path: str,
@@ -96,6 +105,12 @@ def run_experiment(
         register(store, exp)
         if fresh:
             store.reset_cells(keys)
+        else:
+            stale = store.stale_cells(_map_digests(exp))
+            if stale:
+                print(f"perdpp bench: {len(stale)} finished cell(s) were trained on an older version of their "
+                      "map file; running them again", file=sys.stderr)
+                store.reset_cells(stale)
         states = store.cell_states(keys)
     finally:
         store.close()

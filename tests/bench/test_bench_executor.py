@@ -7,6 +7,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+import envs
 from bench.executors.experiment import run_experiment
 from bench.executors.runner import GroupTask
 from bench.grid import GridSpec, expand, merge_flags
@@ -21,7 +22,8 @@ def fake_runner(task: GroupTask, progress: Any) -> list[dict[str, Any]]:
     """Deterministic stand-in for agents.train: a score that depends on the seed only."""
     CALLS.append(list(task.seeds))
     progress(1.0)
-    return [{"seed": s, "map_digest": "x", "final_success": s / 10, "convergence_epoch": s + 1,
+    digest = envs.load_map(task.config["env.map"]).digest()
+    return [{"seed": s, "map_digest": digest, "final_success": s / 10, "convergence_epoch": s + 1,
              "curve": [{"epoch": 1, "success_rate": s / 10}]} for s in task.seeds]
 
 
@@ -125,3 +127,26 @@ def test_seed_result_does_not_depend_on_its_lockstep_group(tmp_path: Path) -> No
         assert [e["success_rate"] for e in together["curve"]] == [e["success_rate"] for e in alone["curve"]]
         assert [e["loss"] for e in together["curve"]] == [e["loss"] for e in alone["curve"]]
         assert together["final_path"] == alone["final_path"]
+
+
+def test_editing_a_map_file_reruns_its_finished_cells(tmp_path: Path, capsys) -> None:
+    """A map keeps its name (and so its cell keys) when its file is edited; its old results must not be reused."""
+    grid = tmp_path / "tiny.txt"
+    grid.write_text("S...\n.#..\n....\n...G\n")
+    exp = expand(merge_flags(GridSpec(name="edit"), runs="dqn", maps=str(grid), seeds="0-1"))
+    path = str(tmp_path / "s.db")
+    CALLS.clear()
+    assert run_experiment(exp, path, runner=fake_runner).committed == 2
+    assert run_experiment(exp, path, runner=fake_runner).committed == 0  # unchanged map: resume skips
+    grid.write_text("S...\n.##.\n....\n...G\n")
+    exp2 = expand(merge_flags(GridSpec(name="edit"), runs="dqn", maps=str(grid), seeds="0-1"))
+    assert [c.key for c in exp2.cells] == [c.key for c in exp.cells]
+    out = run_experiment(exp2, path, runner=fake_runner)
+    assert out.committed == 2 and out.ok
+    assert CALLS == [[0, 1], [0, 1]]
+    assert "older version of their map file" in capsys.readouterr().err
+    new_digest = envs.load_map(str(grid)).digest()
+    with Store(path) as st:
+        live = st.runs("edit")
+        assert st.count_runs(live_only=False) == 4
+    assert [r["map_digest"] for r in live] == [new_digest, new_digest]
