@@ -37,6 +37,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                      help="config override for every cell (repeatable; perdpp config --list shows the keys)")
     src.add_argument("--experiment", metavar="NAME", help="experiment name in the store (default: the preset's or "
                      "file's name, 'adhoc' for flags)")
+    src.add_argument("--params", metavar="best:STUDY",
+                     help="start from a tuning study's best parameters (perdpp tune); --set still wins")
+    src.add_argument("--tune-storage", metavar="URL|PATH",
+                     help="where --params finds the study (default: perdpp tune's default journal file)")
     src.add_argument("--group-size", type=int, metavar="N", help="at most N seeds per lockstep group (default: all)")
     run = p.add_argument_group("how to run")
     run.add_argument("--store", default=DEFAULT_STORE, metavar="FILE", help=f"results store (default {DEFAULT_STORE})")
@@ -51,6 +55,20 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=handle)
 
 
+def _tuned_sets(params: str, storage: str | None) -> list[str]:
+    """``best:STUDY`` -> that study's best parameters as ``KEY=VALUE`` strings."""
+    kind, _, study = params.partition(":")
+    if kind != "best" or not study:
+        raise UserError(f"--params {params!r}: expected best:STUDY (a study made by perdpp tune)")
+    from bench.tune import best_params
+
+    try:
+        best = best_params(study, storage)
+    except ValueError as exc:
+        raise UserError(f"--params {params}: {str(exc).splitlines()[0]}") from None
+    return [f"{k}={v}" for k, v in best.items()]
+
+
 def spec_from_args(args: argparse.Namespace) -> GridSpec:
     """The grid spec the arguments describe (preset/file first, flags on top)."""
     if args.preset and args.config:
@@ -62,8 +80,13 @@ def spec_from_args(args: argparse.Namespace) -> GridSpec:
             base = load_file(args.config)
         else:
             base = GridSpec()
-        spec = merge_flags(base, name=args.experiment, runs=args.runs, agents=args.agents, samplers=args.samplers,
-                           maps=args.maps, seeds=args.seeds, sets=args.sets)
+        sets, name = list(args.sets), args.experiment
+        if args.params:
+            tuned = _tuned_sets(args.params, args.tune_storage)
+            sets = tuned + sets
+            name = name or f"{base.name or 'bench'}-{args.params.replace(':', '-')}"
+        spec = merge_flags(base, name=name, runs=args.runs, agents=args.agents, samplers=args.samplers,
+                           maps=args.maps, seeds=args.seeds, sets=sets)
     except GridError as exc:
         raise UserError(str(exc)) from None
     if args.runs and (args.agents or args.samplers):
