@@ -1,7 +1,8 @@
 """Grid-maze environments of the PER-DPP benchmark: maps, generator, oracle, Gymnasium envs.
 
 Importing this package registers the ``perdpp/Maze-*`` Gymnasium ids
-(see :mod:`envs.registration`). It imports numpy, numba and gymnasium only
+(see :mod:`envs.registration`) and the ``perdpp/MultiMaze-*`` PettingZoo ids
+(:mod:`envs.multi`). It imports numpy, numba, gymnasium and pettingzoo only
 (matplotlib lazily, for :func:`envs.render.draw_png`).
 """
 
@@ -19,6 +20,8 @@ from envs.starts import valid_starts
 from envs.vector_env import MazeVectorEnv
 
 register_envs()
+
+from envs import multi  # noqa: E402 - after the single-agent modules it builds on; registers its ids
 
 __all__ = [
     "ACTIONS",

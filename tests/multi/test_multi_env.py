@@ -180,3 +180,12 @@ def test_loads_letters_file_and_single_file(tmp_path) -> None:
     single.write_text("S...\n....\n....\n...G\n")
     m = load_multi_map(str(single), k=2, placement_seed=1)
     assert m.num_agents == 2 and m.name == "one+k2@1"
+
+
+def test_import_envs_registers_the_multi_agent_ids_without_torch() -> None:
+    import subprocess
+    import sys
+
+    code = ("import sys, envs, pettingzoo; pettingzoo.make('parallel', 'perdpp/MultiMaze-Pair-v0'); "
+            "assert 'torch' not in sys.modules and 'agents' not in sys.modules")
+    subprocess.run([sys.executable, "-c", code], check=True)
