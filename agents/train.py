@@ -146,7 +146,7 @@ def train(cfg: ExperimentConfig, seeds: Sequence[int], progress: Callable[[int, 
 
     ``progress(done, total)`` is called with env steps per seed, about 100 times per run.
     ``threads``: torch intra-op threads (``torch.set_num_threads``, process-wide; None leaves
-    torch's setting). Training also turns on ``torch.set_flush_denormal(True)``.
+    torch's setting). Training runs with ``torch.set_flush_denormal(True)`` and turns it off on return.
     """
     return train_group(cfg, seeds, progress, threads=threads).results
 
@@ -161,7 +161,16 @@ def train_group(cfg: ExperimentConfig, seeds: Sequence[int], progress: Callable[
         torch.set_num_threads(threads)  # process-wide, as torch has it
     # Adam's second moment decays into float32 denormals where a gradient is 0 (dead ReLUs);
     # denormal arithmetic is ~20x slower on x86. Flushing them to 0 changes no result that matters.
+    # The flag is process-wide (it is the CPU's FTZ/DAZ mode), so it is switched off again on the
+    # way out: code that runs after training in the same process expects IEEE subnormals.
     torch.set_flush_denormal(True)
+    try:
+        return _train_group(cfg, seeds, progress)
+    finally:
+        torch.set_flush_denormal(False)
+
+
+def _train_group(cfg: ExperimentConfig, seeds: list[int], progress: Callable[[int, int], None] | None) -> TrainedGroup:
     a, tc = cfg.agent, cfg.train
     num = len(seeds)
     maze = envs.load_map(cfg.env.map)
