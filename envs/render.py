@@ -120,4 +120,4 @@ def draw_png(
     ax.set_title(title if title is not None else maze.name)
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
     fig.tight_layout()
-    fig.savefig(file, format="png", dpi=100)
+    fig.savefig(file, format="png", dpi=100, bbox_inches="tight")  # keep the outside legend
