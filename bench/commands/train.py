@@ -66,6 +66,14 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="set a config key (repeatable); perdpp config --list shows them")
     p.add_argument("--group-size", type=int, default=0,
                    help="seeds per lockstep group (default: all seeds in one group)")
+    p.add_argument("--env", choices=("single", "multi"), default="single",
+                   help="single: the paper's maze; multi: the PettingZoo multi-agent maze, one parameter-shared "
+                        "Q-network per seed (map: a letters map such as multi_cross, or a single-agent map with "
+                        "--num-agents placed agents)")
+    p.add_argument("--num-agents", type=int, metavar="K",
+                   help="multi: number of agents (default: every letter pair of a letters map, 3 on other maps)")
+    p.add_argument("--placement-seed", type=int, default=0, metavar="N",
+                   help="multi: seed that places the agents' starts and goals on a single-agent map (default 0)")
     p.add_argument("--json", action="store_true", help="print one JSON object per seed, one per line")
     p.add_argument("--save", metavar="DIR", help="write the trained networks, config and results to DIR")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -107,6 +115,10 @@ def _run(args: argparse.Namespace) -> int:
         raise UserError("--group-size must be >= 0")
     if args.epochs is not None and args.epochs < 1:
         raise UserError("--epochs must be >= 1")
+    if args.env == "multi":
+        return _run_multi(args, seeds)
+    if args.num_agents is not None:
+        raise UserError("--num-agents needs --env multi")
     cfg = build_config(args.agent, args.sampler, args.sets, map_spec=args.map, epochs=args.epochs)
     size = args.group_size or len(seeds)
     groups = [seeds[i : i + size] for i in range(0, len(seeds), size)]
@@ -134,6 +146,51 @@ def _run(args: argparse.Namespace) -> int:
             print(json.dumps(r.to_dict()))
     else:
         _print_table(cfg, results)
+    return 0
+
+
+def _run_multi(args: argparse.Namespace, seeds: list[int]) -> int:
+    """``--env multi``: parameter-shared agents on the multi-agent maze (agents.multi)."""
+    import agents.multi
+    import envs.multi
+
+    if args.save:
+        raise UserError("--save is not available with --env multi")
+    overrides = parse_sets(args.sets)
+    if args.epochs is not None:
+        overrides["train.epochs"] = args.epochs
+    try:
+        # A letters map is not a single-agent map, so the map is checked here, not by build_config.
+        cfg = agents.build(args.agent, args.sampler, {**overrides, "env.map": args.map or "multi_cross"})
+    except ValueError as exc:
+        raise UserError(str(exc)) from None
+    try:
+        maze = envs.multi.load_multi_map(cfg.env.map, args.num_agents, args.placement_seed)
+    except ValueError as exc:
+        raise UserError(f"--map/--num-agents: {str(exc).splitlines()[0]}") from None
+    size = args.group_size or len(seeds)
+    groups = [seeds[i : i + size] for i in range(0, len(seeds), size)]
+    steps = cfg.train.epochs * cfg.train.epoch_steps
+    bar = _Bar(steps * len(groups), enabled=not args.quiet)
+    results: list[dict] = []
+    try:
+        for g in groups:
+            results += agents.multi.train_multi(cfg, g, k=maze.num_agents, progress=bar,
+                                                placement_seed=args.placement_seed)
+            bar.next_group(steps)
+    finally:
+        bar.close()
+    if args.json:
+        for r in results:
+            print(json.dumps(r))
+        return 0
+    print(f"{cfg.label} + {cfg.sampler.name} on {cfg.env.map}, {maze.num_agents} agents (sum of individual optima: "
+          f"{results[0]['sum_optimal_length']} moves), {cfg.train.epochs} epochs x {cfg.train.epoch_steps} steps")
+    print(f"{'seed':>5} {'joint':>6} {'agent':>6} {'conflicts/ep':>12} {'greedy':>6} {'sum len':>7} {'best sum':>8}")
+    for r in results:
+        print(f"{r['seed']:>5} {r['final_joint_success']:>6.3f} {r['final_agent_success']:>6.3f} "
+              f"{r['final_conflicts_per_episode']:>12.2f} {str(r['greedy_joint_success']):>6} "
+              f"{_fmt(r['sum_path_length']):>7} {_fmt(r['best_sum_path_length']):>8}")
     return 0
 
 
