@@ -26,12 +26,24 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="only this experiment (repeatable; default: every experiment in the store)")
     p.add_argument("--reps", type=int, default=stats.DEFAULT_REPS, metavar="N",
                    help=f"bootstrap replicates per interval (default {stats.DEFAULT_REPS})")
+    p.add_argument("--multi", nargs="+", metavar="FILE",
+                   help="instead of a store: write multi.md from JSON-lines files of perdpp train --env multi --json")
     p.set_defaults(func=handle)
 
 
 def handle(args: argparse.Namespace) -> int:
     if args.reps < 100:
         raise UserError("--reps must be >= 100")
+    if args.multi:
+        from bench import multi_leaderboard
+
+        try:
+            page = multi_leaderboard.write(args.multi, args.out, reps=args.reps,
+                                           command="perdpp leaderboard --multi " + " ".join(args.multi))
+        except ValueError as exc:
+            raise UserError(str(exc)) from None
+        print(f"perdpp leaderboard: wrote {page}", file=sys.stderr)
+        return 0
     try:
         store = Store(args.store, create=False)
     except StoreError as exc:
