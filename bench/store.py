@@ -36,6 +36,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from bench.liveness import process_gone
+
 SCHEMA_VERSION = 1
 DEFAULT_STORE = "results/perdpp.db"
 #: Seconds a claim stays valid without renewal. Workers renew at a third of it.
@@ -221,26 +223,13 @@ def _owner_is_dead_here(owner: str | None) -> bool:
     if not owner:
         return False
     parts = owner.split(":")
-    if len(parts) != 3 or parts[0] != socket.gethostname():
+    if len(parts) != 3:
         return False
     try:
         pid = int(parts[1])
     except ValueError:
         return False
-    if pid == os.getpid():
-        return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return True
-    except PermissionError:
-        return False
-    # A zombie (killed, not yet reaped by its parent) still answers kill(0).
-    try:
-        with open(f"/proc/{pid}/stat", encoding="ascii") as fh:
-            return fh.read().rsplit(")", 1)[1].split()[0] == "Z"
-    except OSError:
-        return False
+    return process_gone(parts[0], pid)
 
 
 def _read_schema_version(path: Path) -> int | None:

@@ -14,32 +14,13 @@ import os
 import socket
 from collections.abc import Mapping
 
-
-def _start_ticks(pid: int) -> int | None:
-    """Start time of ``pid`` in clock ticks since boot, or None where /proc is absent or the pid is gone."""
-    try:
-        with open(f"/proc/{pid}/stat", "rb") as f:
-            stat = f.read()
-    except OSError:
-        return None
-    # The command name (field 2) may hold spaces and parentheses: split after the last ')'.
-    fields = stat[stat.rindex(b")") + 2:].split()
-    return int(fields[19])  # field 22 of stat(5); fields[0] is field 3
-
-
-def _state(pid: int) -> str | None:
-    try:
-        with open(f"/proc/{pid}/stat", "rb") as f:
-            stat = f.read()
-    except OSError:
-        return None
-    return stat[stat.rindex(b")") + 2:].split()[0].decode()
+from bench.liveness import process_gone, start_ticks
 
 
 def worker_identity() -> dict[str, object]:
     """This process as a trial's owner: ``{"host": ..., "pid": ..., "start": ...}``."""
     pid = os.getpid()
-    return {"host": socket.gethostname(), "pid": pid, "start": _start_ticks(pid)}
+    return {"host": socket.gethostname(), "pid": pid, "start": start_ticks(pid)}
 
 
 def worker_gone(owner: Mapping[str, object]) -> bool:
@@ -49,20 +30,9 @@ def worker_gone(owner: Mapping[str, object]) -> bool:
     journal file is meant for one machine; use an RDB storage, with its heartbeat, for
     many). A zombie (killed, not yet reaped) counts as gone.
     """
-    if owner.get("host") != socket.gethostname():
-        return False
     try:
         pid = int(owner["pid"])  # type: ignore[arg-type]
+        start = None if owner.get("start") is None else int(owner["start"])  # type: ignore[arg-type]
     except (KeyError, TypeError, ValueError):
         return False
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return True
-    except PermissionError:
-        pass  # exists, owned by another user
-    if _state(pid) == "Z":
-        return True
-    start = owner.get("start")
-    now = _start_ticks(pid)
-    return start is not None and now is not None and int(start) != now  # type: ignore[arg-type]
+    return process_gone(str(owner.get("host")), pid, start)
