@@ -93,6 +93,11 @@ class Exploration:
         return np.where(explore, self.random_actions[:, j], greedy)
 
 
+#: ``on_epoch(epoch, success_rates)``: called after each epoch with the 0-based epoch index and
+#: that epoch's success rate per seed, shape ``(S,)`` (for pruning in ``perdpp tune``).
+EpochHook = Callable[[int, np.ndarray], None]
+
+
 def make_buffer(cfg: ExperimentConfig, seeds: Sequence[int], obs_dim: int) -> Any:
     """The grouped sampler of a lockstep group: one buffer and generator per seed.
 
@@ -141,18 +146,18 @@ def greedy_rollouts(learner: Learner, env: envs.MazeVectorEnv) -> list[dict[str,
 
 
 def train(cfg: ExperimentConfig, seeds: Sequence[int], progress: Callable[[int, int], None] | None = None,
-          *, threads: int | None = 1) -> list[RunResult]:
+          *, threads: int | None = 1, on_epoch: EpochHook | None = None) -> list[RunResult]:
     """Train ``seeds`` of ``cfg`` in one lockstep group; one ``RunResult`` per seed, in order.
 
     ``progress(done, total)`` is called with env steps per seed, about 100 times per run.
     ``threads``: torch intra-op threads (``torch.set_num_threads``, process-wide; None leaves
     torch's setting). Training runs with ``torch.set_flush_denormal(True)`` and turns it off on return.
     """
-    return train_group(cfg, seeds, progress, threads=threads).results
+    return train_group(cfg, seeds, progress, threads=threads, on_epoch=on_epoch).results
 
 
 def train_group(cfg: ExperimentConfig, seeds: Sequence[int], progress: Callable[[int, int], None] | None = None,
-                *, threads: int | None = 1) -> TrainedGroup:
+                *, threads: int | None = 1, on_epoch: EpochHook | None = None) -> TrainedGroup:
     """``train`` that also returns the trained networks (for ``agents.save_run``)."""
     seeds = [int(s) for s in seeds]
     if not seeds or len(set(seeds)) != len(seeds):
@@ -165,12 +170,13 @@ def train_group(cfg: ExperimentConfig, seeds: Sequence[int], progress: Callable[
     # way out: code that runs after training in the same process expects IEEE subnormals.
     torch.set_flush_denormal(True)
     try:
-        return _train_group(cfg, seeds, progress)
+        return _train_group(cfg, seeds, progress, on_epoch)
     finally:
         torch.set_flush_denormal(False)
 
 
-def _train_group(cfg: ExperimentConfig, seeds: list[int], progress: Callable[[int, int], None] | None) -> TrainedGroup:
+def _train_group(cfg: ExperimentConfig, seeds: list[int], progress: Callable[[int, int], None] | None,
+                 on_epoch: EpochHook | None) -> TrainedGroup:
     a, tc = cfg.agent, cfg.train
     num = len(seeds)
     maze = envs.load_map(cfg.env.map)
@@ -286,6 +292,9 @@ def _train_group(cfg: ExperimentConfig, seeds: list[int], progress: Callable[[in
                     best[i] = {**g, "epoch": len(curves[i])}
             last_greedy = greedy
             clustering_mark = clustering_now
+            if on_epoch is not None:
+                # An exception from the hook (e.g. Optuna's TrialPruned) ends training here.
+                on_epoch(len(curves[0]) - 1, np.array([c[-1]["success_rate"] for c in curves]))
             epoch_start = time.perf_counter()
         if progress is not None and ((step + 1) % report_every == 0 or step + 1 == total_steps):
             progress(step + 1, total_steps)
