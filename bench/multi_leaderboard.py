@@ -71,6 +71,34 @@ def _fmt(v: object) -> str:
     return "-" if v is None else str(v)
 
 
+def train_commands(groups: dict[tuple[str, str], list[dict[str, Any]]]) -> list[str]:
+    """The ``perdpp train --env multi`` command that reproduces each group (keys that differ from defaults as --set)."""
+    from agents import config as agent_config
+
+    out = []
+    for (mp, _), g in groups.items():
+        r = g[0]
+        agent = str(r["agent"])
+        flat = r.get("config", {})
+        defaults = agent_config.build(agent, str(r["sampler"]), {"env.map": mp}).flat()
+        sets = [f"--set {k}={_cli_value(v)}" for k, v in sorted(flat.items())
+                if k in defaults and defaults[k] != v and k != "env.map"]
+        sampler = "" if agent_config.build(agent).flat()["sampler.name"] == r["sampler"] else f" --sampler {r['sampler']}"
+        seeds = ",".join(str(x["seed"]) for x in g)
+        placement = f" --num-agents {r['k']} --placement-seed {r['placement_seed']}" if r.get("placement_seed") is not None else ""
+        out.append(" ".join(filter(None, [f"perdpp train --env multi --agent {agent}{sampler} --map {mp}{placement} "
+                                          f"--seeds {seeds}", *sets, "--json"])))
+    return out
+
+
+def _cli_value(v: object) -> str:
+    if isinstance(v, bool):
+        return str(v).lower()
+    if isinstance(v, list | tuple):
+        return ",".join(str(x) for x in v)
+    return str(v)
+
+
 def render(rows: list[dict[str, Any]], *, command: str = "", reps: int = stats.DEFAULT_REPS) -> str:
     """The markdown page for ``rows`` (see the module docstring)."""
     groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
@@ -99,8 +127,9 @@ def render(rows: list[dict[str, Any]], *, command: str = "", reps: int = stats.D
         "- **Statistics:** IQM with 95% stratified-bootstrap CIs over seeds, as rliable; mean +- std beside it. "
         "Rates in %.",
     ]
+    lines.append("- **Runs:** " + "; ".join(f"`{c}`" for c in train_commands(groups)))
     if command:
-        lines.append(f"- **Reproduce:** `{command}`")
+        lines.append(f"- **Page:** `{command}`")
     lines.append("")
     for mp in dict.fromkeys(m for m, _ in groups):
         rows_here = {lab: g for (m, lab), g in groups.items() if m == mp}

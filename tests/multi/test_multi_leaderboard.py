@@ -35,6 +35,10 @@ def test_multi_page_has_a_row_per_agent_every_seed_and_the_comparison(runs: list
     assert "## multi_pair (2 agents)" in page
     assert "| dqn+uniform | 3 |" in page and "| pded | 3 |" in page
     assert "pded vs dqn+uniform" in page
+    # the page says how to rerun each row, with the keys that differ from the defaults
+    assert ("`perdpp train --env multi --agent dqn --map multi_pair --seeds 0,1,2 --set agent.learning_starts=50 "
+            "--set env.max_episode_steps=50 --set train.epoch_steps=100 --set train.epochs=2 "
+            "--set train.final_window=1 --json`") in page
     every = page.split("## Every seed")[1]
     assert sum(1 for line in every.splitlines() if line.startswith("| multi_pair |")) == 6
 
