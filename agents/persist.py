@@ -24,7 +24,7 @@ from agents import qnet
 from agents.config import ExperimentConfig, config_hash, from_flat
 from agents.result import RunResult
 from agents.seeds import STREAM_EVAL, stream_seed
-from agents.train import Networks
+from agents.train import Networks, greedy_rollouts
 
 
 def save_run(directory: str | os.PathLike[str], cfg: ExperimentConfig, results: Sequence[RunResult],
@@ -86,30 +86,14 @@ def evaluate(directory: str | os.PathLike[str], map: str | None = None, episodes
                                       for s in nets.seeds]
     for ep in range(episodes):
         # Every trained seed sees the same start cell in episode ep.
-        obs, info = env.reset(seed=[base + ep] * num)
-        paths = [[[int(r), int(c)]] for r, c in info["position"]]
-        acts: list[list[int]] = [[] for _ in range(num)]
-        done = np.zeros(num, bool)
-        success = np.zeros(num, bool)
-        with torch.no_grad():
-            for _ in range(cfg.env.max_episode_steps):
-                q, _ = qnet.forward(nets.params, torch.from_numpy(obs).unsqueeze(1))
-                a = q[:, 0].argmax(dim=1).numpy()
-                obs, _, term, trunc, info = env.step(a)
-                for i in np.flatnonzero(~done):
-                    paths[i].append([int(info["position"][i, 0]), int(info["position"][i, 1])])
-                    acts[i].append(int(a[i]))
-                success |= ~done & info["success"]
-                done |= term | trunc
-                if done.all():
-                    break
-        for i, rec in enumerate(per_seed):
+        rollouts = greedy_rollouts(lambda x: qnet.forward(nets.params, x), env, reset_seed=[base + ep] * num)
+        for rec, g in zip(per_seed, rollouts):
             if rec["path"] is None:
-                rec["path"] = paths[i]
-            if success[i]:
+                rec["path"] = g["path"]
+            if g["success"]:
                 rec["successes"] += 1
-                rec["lengths"].append(len(acts[i]))
-                rec["turns"].append(envs.count_turns(acts[i]))
+                rec["lengths"].append(g["length"])
+                rec["turns"].append(g["turns"])
     out = []
     for rec in per_seed:
         n_ok = rec["successes"]

@@ -122,25 +122,33 @@ def make_collector(cfg: ExperimentConfig, num_seeds: int, obs_dim: int) -> OneSt
     return Elastic(num_seeds, obs_dim, feat_dim, a.gamma, cfg.elastic)
 
 
-def greedy_rollouts(learner: Learner, env: envs.MazeVectorEnv) -> list[dict[str, Any]]:
-    """One greedy episode per seed from the map's start: success, moves, turns, path, actions."""
+def greedy_rollouts(q_values: Callable[[torch.Tensor], tuple[torch.Tensor, Any]], env: envs.MazeVectorEnv,
+                    reset_seed: list[int] | None = None) -> list[dict[str, Any]]:
+    """One greedy episode per seed: success, moves (``length``), turns and path (cells).
+
+    ``q_values(obs [S, 1, obs_dim]) -> (q [S, 1, actions], _)`` is the batched Q-network
+    (``Learner.q_values`` during training, ``qnet.forward`` over saved parameters in
+    :func:`agents.evaluate`); ``env`` has one env per seed and no autoreset, and is
+    reset with ``reset_seed`` (the map's start unless it draws random starts).
+    """
     s = env.num_envs
-    obs, info = env.reset()
+    obs, info = env.reset(seed=reset_seed)
     paths = [[[int(r), int(c)]] for r, c in info["position"]]
     acts: list[list[int]] = [[] for _ in range(s)]
     done = np.zeros(s, bool)
     success = np.zeros(s, bool)
-    for _ in range(env.max_episode_steps):
-        q, _ = learner.q_values(torch.from_numpy(obs).unsqueeze(1))
-        a = q[:, 0].argmax(dim=1).numpy()
-        obs, _, term, trunc, info = env.step(a)
-        for i in np.flatnonzero(~done):
-            paths[i].append([int(info["position"][i, 0]), int(info["position"][i, 1])])
-            acts[i].append(int(a[i]))
-        success |= ~done & info["success"]
-        done |= term | trunc
-        if done.all():
-            break
+    with torch.no_grad():
+        for _ in range(env.max_episode_steps):
+            q, _ = q_values(torch.from_numpy(obs).unsqueeze(1))
+            a = q[:, 0].argmax(dim=1).numpy()
+            obs, _, term, trunc, info = env.step(a)
+            for i in np.flatnonzero(~done):
+                paths[i].append([int(info["position"][i, 0]), int(info["position"][i, 1])])
+                acts[i].append(int(a[i]))
+            success |= ~done & info["success"]
+            done |= term | trunc
+            if done.all():
+                break
     return [{"success": bool(success[i]), "length": len(acts[i]), "turns": envs.count_turns(acts[i]),
              "path": paths[i]} for i in range(s)]
 
@@ -274,7 +282,7 @@ def _train_group(cfg: ExperimentConfig, seeds: list[int], progress: Callable[[in
         timing["sampler_s"] += (t4 - t3) + sampler_s
 
         if (step + 1) % tc.epoch_steps == 0:
-            greedy = greedy_rollouts(learner, eval_env)
+            greedy = greedy_rollouts(learner.q_values, eval_env)
             now = time.perf_counter()
             clustering_now = collector.clustering_s
             noise = collector.noise_share
