@@ -17,7 +17,6 @@ import datetime as _dt
 import os
 import platform
 import statistics
-import subprocess
 import time
 from importlib import metadata
 from pathlib import Path
@@ -26,6 +25,7 @@ from typing import Any
 import torch
 
 import agents
+from bench.executors.provenance import git_info, machine_info
 
 COMMON = {"env.map": "map1", "env.max_episode_steps": 100, "agent.batch_size": 32, "agent.train_freq": 1,
           "agent.hidden": "64,64", "agent.learning_starts": 100, "agent.lr": 1e-3, "agent.gamma": 0.9,
@@ -63,25 +63,8 @@ def _sb3(steps: int) -> dict[str, Any] | None:
 
 
 def _git() -> str:
-    try:
-        root = Path(__file__).resolve().parents[2]
-        head = subprocess.run(["git", "rev-parse", "--short", "HEAD"], cwd=root, capture_output=True, text=True,
-                              check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                               capture_output=True, text=True, check=True).stdout.strip()
-        return f"{head}{' (dirty)' if dirty else ''}"
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
-def _cpu() -> str:
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                return line.split(":", 1)[1].strip()
-    except OSError:
-        pass
-    return platform.processor() or "unknown"
+    commit, dirty = git_info()
+    return f"{commit[:7]}{' (dirty)' if dirty else ''}"
 
 
 def _version(pkg: str) -> str:
@@ -125,7 +108,7 @@ def page(data: dict[str, list[dict[str, Any]]], quick: bool) -> str:
         "# Training throughput: agents vs Stable-Baselines3 DQN",
         "",
         f"- date: {_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}; commit {_git()}",
-        f"- machine: {_cpu()}, {os.cpu_count()} cores, {platform.system()} {platform.release()}; "
+        f"- machine: {machine_info()['cpu']}, {os.cpu_count()} cores, {platform.system()} {platform.release()}; "
         f"load average at the end {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} (other jobs share the cores: "
         "compare ratios, not absolute figures)",
         f"- versions: python {platform.python_version()}, torch {torch.__version__}, numpy {_version('numpy')}, "
