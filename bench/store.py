@@ -642,3 +642,17 @@ def _json_default(obj: Any) -> Any:
     if hasattr(obj, "item"):
         return obj.item()
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
+
+
+def open_existing(path: str | os.PathLike[str]) -> Store:
+    """Open a store that must already exist (``status``, ``export``, ``leaderboard``).
+
+    Raises ``UserError`` with the store's one-line reason (missing file, other
+    schema version), so the commands need no conversion of their own.
+    """
+    from bench.errors import UserError
+
+    try:
+        return Store(path, create=False)
+    except StoreError as exc:
+        raise UserError(str(exc)) from None

@@ -15,7 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from bench.errors import UserError
-from bench.store import DEFAULT_STORE, EPOCH_COLUMNS, FINAL_COLUMNS, Store, StoreError
+from bench.store import DEFAULT_STORE, EPOCH_COLUMNS, FINAL_COLUMNS, Store, open_existing
 
 RESULT_ID_COLUMNS = ("experiment", "label", "variant", "agent", "sampler", "map", "map_digest", "seed",
                      "config_hash", "git_commit", "git_dirty", "code_version", "run_id")
@@ -70,10 +70,7 @@ def export_csv(store: Store, out: Path) -> list[Path]:
 
 
 def handle(args: argparse.Namespace) -> int:
-    try:
-        store = Store(args.store, create=False)
-    except StoreError as exc:
-        raise UserError(str(exc)) from None
+    store = open_existing(args.store)
     try:
         files = export_csv(store, Path(args.csv))
     except OSError as exc:

@@ -13,7 +13,7 @@ import sys
 from bench import stats
 from bench.errors import UserError
 from bench.leaderboard import DEFAULT_OUT, write_leaderboards
-from bench.store import DEFAULT_STORE, Store, StoreError
+from bench.store import DEFAULT_STORE, open_existing
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -44,10 +44,7 @@ def handle(args: argparse.Namespace) -> int:
             raise UserError(str(exc)) from None
         print(f"perdpp leaderboard: wrote {page}", file=sys.stderr)
         return 0
-    try:
-        store = Store(args.store, create=False)
-    except StoreError as exc:
-        raise UserError(str(exc)) from None
+    store = open_existing(args.store)
     try:
         files = write_leaderboards(store, args.out, experiments=args.experiment or None, reps=args.reps,
                                    store_label=args.store)

@@ -5,8 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 
-from bench.errors import UserError
-from bench.store import DEFAULT_STORE, Store, StoreError
+from bench.store import DEFAULT_STORE, open_existing
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -19,10 +18,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def handle(args: argparse.Namespace) -> int:
-    try:
-        store = Store(args.store, create=False)
-    except StoreError as exc:
-        raise UserError(str(exc)) from None
+    store = open_existing(args.store)
     try:
         rows = store.status()
     finally:

@@ -428,14 +428,9 @@ def _git(*args: str) -> str:
 
 
 def machine_info() -> dict[str, str]:
-    cpu = platform.processor() or "unknown"
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    from bench.executors.provenance import machine_info as host_info
+
+    cpu = host_info()["cpu"]
     commit = _git("rev-parse", "HEAD") or "unknown"
     dirty_all = bool(_git("status", "--porcelain"))
     dirty_mine = bool(_git("status", "--porcelain", "--", "samplers", "bench/microbench/samplers.py"))
