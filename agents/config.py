@@ -110,6 +110,13 @@ class EnvConfig:
     map: str = _f("map1", "map1..map3, <family>@<seed> (e.g. sparse16@3), or a map file path")
     max_episode_steps: int = _f(100, "episode truncation (a truncated episode is a failure)", lo=1)
     random_start: bool = _f(False, "start training episodes from random free cells instead of the map's start")
+    kind: str = _f("single", "single: the paper's maze, one agent | multi: the PettingZoo multi-agent maze, "
+                   "parameter-shared agents (agents.multi; env.map may be a letters map such as multi_cross)",
+                   choices=("single", "multi"))
+    agents: int = _f(0, "multi only: number of agents; 0 = every agent of a letters map, or 3 placed on a "
+                     "single-agent map", lo=0)
+    placement_seed: int = _f(0, "multi only: seed that places the agents' starts and goals on a single-agent map",
+                             lo=0)
 
 
 @dataclass(frozen=True)
@@ -302,6 +309,9 @@ def validate(cfg: ExperimentConfig) -> None:
                          f"{cfg.agent.batch_size}")
     if cfg.agent.eps_end > cfg.agent.eps_start:
         raise ValueError("config key agent.eps_end: must not exceed agent.eps_start")
+    if cfg.env.kind == "single" and (cfg.env.agents or cfg.env.placement_seed):
+        key = "env.agents" if cfg.env.agents else "env.placement_seed"
+        raise ValueError(f"config key {key}: only meaningful with env.kind=multi")
     if cfg.elastic.min_samples > cfg.elastic.bank_size or cfg.elastic.min_cluster_size > cfg.elastic.bank_size:
         raise ValueError("config key elastic.min_cluster_size: must not exceed elastic.bank_size")
 
@@ -335,8 +345,19 @@ def from_flat(flat: Mapping[str, object]) -> ExperimentConfig:
     return _apply(ExperimentConfig(), dict(flat))
 
 
+# Keys added after results stores existed: at their default they are left out of the
+# hash, so every configuration that existed before keeps its hash (and its stored cells).
+_HASH_OMITTED_AT_DEFAULT: dict[str, object] = {"env.kind": "single", "env.agents": 0, "env.placement_seed": 0}
+
+
 def config_hash(cfg: ExperimentConfig) -> str:
-    """Stable sha256 (hex) of the flat config: sorted keys, canonical JSON; seeds are not part of it."""
-    flat = {k: v for k, v in cfg.flat().items() if k != "seed"}
+    """Stable sha256 (hex) of the flat config: sorted keys, canonical JSON; seeds are not part of it.
+
+    The multi-agent keys (``env.kind``, ``env.agents``, ``env.placement_seed``) enter
+    the hash only when they differ from their defaults, so single-agent configurations
+    hash as they did before those keys existed.
+    """
+    flat = {k: v for k, v in cfg.flat().items()
+            if k != "seed" and not (k in _HASH_OMITTED_AT_DEFAULT and v == _HASH_OMITTED_AT_DEFAULT[k])}
     blob = json.dumps(flat, sort_keys=True, separators=(",", ":"), allow_nan=False)
     return hashlib.sha256(blob.encode()).hexdigest()

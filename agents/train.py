@@ -167,6 +167,9 @@ def train(cfg: ExperimentConfig, seeds: Sequence[int], progress: Callable[[int, 
 def train_group(cfg: ExperimentConfig, seeds: Sequence[int], progress: Callable[[int, int], None] | None = None,
                 *, threads: int | None = 1, on_epoch: EpochHook | None = None) -> TrainedGroup:
     """``train`` that also returns the trained networks (for ``agents.save_run``)."""
+    if cfg.env.kind != "single":
+        raise ValueError(f"config key env.kind: {cfg.env.kind!r} configurations train with agents.multi.train_multi; "
+                         "agents.train is the single-agent maze")
     seeds = [int(s) for s in seeds]
     if not seeds or len(set(seeds)) != len(seeds):
         raise ValueError(f"seeds must be a non-empty list of distinct ints, got {seeds!r}")

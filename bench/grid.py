@@ -278,19 +278,38 @@ def expand_maps(specs: Sequence[str]) -> list[str]:
     return list(dict.fromkeys(out))
 
 
-def _check_maps(maps: Sequence[str], what: str) -> dict[str, str]:
-    """Load every map once (catches unknown names early); returns name -> digest."""
+def task_digest(config: Mapping[str, Any]) -> str:
+    """The digest of the task a cell's flat config names, as its map file reads now.
+
+    A single-agent cell's map (:func:`envs.load_map`); a multi-agent cell's
+    (``env.kind = "multi"``) map with its agents placed
+    (:func:`envs.multi.load_multi_map`). Raises ``ValueError``/``OSError`` for a
+    bad map or agent count.
+    """
+    if config.get("env.kind") == "multi":
+        from envs.multi import load_multi_map
+
+        agents = int(config.get("env.agents") or 0) or None
+        return load_multi_map(str(config["env.map"]), agents, int(config.get("env.placement_seed") or 0)).digest()
     import envs
 
-    digests: dict[str, str] = {}
-    for m in maps:
+    return envs.load_map(str(config["env.map"])).digest()
+
+
+def _check_map(config: Mapping[str, Any], what: str, checked: dict[tuple[Any, ...], str]) -> str:
+    """:func:`task_digest` once per distinct task, with a one-line :class:`GridError` for a bad map."""
+    m = str(config["env.map"])
+    task = (m, config.get("env.kind"), config.get("env.agents"), config.get("env.placement_seed"))
+    if task not in checked:
         try:
-            digests[m] = envs.load_map(m).digest()
+            checked[task] = task_digest(config)
         except (ValueError, OSError) as exc:
             msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
             # envs' messages usually name the map already; do not say it twice.
+            if config.get("env.kind") != "multi" and m.startswith("multi_"):
+                msg += " (a multi-agent map: set env.kind=multi)"
             raise GridError(msg if repr(m) in msg else f"{what} {m!r}: {msg}") from None
-    return digests
+    return checked[task]
 
 
 def _pairs(spec: GridSpec) -> list[tuple[str, str | None]]:
@@ -359,9 +378,10 @@ def expand(spec: GridSpec) -> Experiment:
     maps = expand_maps(spec.maps)
     if not maps:
         raise GridError("no maps given")
-    _check_maps(maps, "map")
     eval_maps = tuple(expand_maps(spec.eval_maps))
-    _check_maps(eval_maps, "eval map")
+    checked: dict[tuple[Any, ...], str] = {}
+    for em in eval_maps:
+        _check_map({"env.map": em}, "eval map", checked)
     if "env.map" in spec.set or "env.map" in spec.sweep:
         raise GridError("config key env.map: give maps with --maps (or maps = [...] in the file), not --set")
     sweep_variants = variants(spec.sweep)
@@ -375,6 +395,9 @@ def expand(spec: GridSpec) -> Experiment:
             raise GridError(str(exc).splitlines()[0]) from None
         h = agent_config.config_hash(cfg)
         flat = cfg.flat()
+        _check_map(flat, "map", checked)
+        if eval_maps and cfg.env.kind == "multi":
+            raise GridError("eval_maps: held-out evaluation is single-agent only (not with env.kind=multi)")
         label = cfg.label if cfg.label == "pded" else f"{cfg.label}+{flat['sampler.name']}"
         for seed in seeds:
             cell = Cell(spec.name, agent, str(flat["sampler.name"]), mp, seed, vname, label, flat, h, eval_maps)

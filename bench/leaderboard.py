@@ -111,6 +111,12 @@ class Page:
     maps: list[str]
     rows: dict[str, list[Row]]  # map -> rows in first-seen order
     reps: int
+    multi: list[dict[str, Any]] = field(default_factory=list)  # multi-agent runs (env.kind=multi), apart
+
+    @property
+    def all_runs(self) -> list[dict[str, Any]]:
+        """Single- and multi-agent runs (the header's provenance covers both)."""
+        return self.runs + self.multi
 
     def row(self, map_name: str, name: str) -> Row | None:
         return next((r for r in self.rows.get(map_name, []) if r.name == name), None)
@@ -120,8 +126,14 @@ class Page:
 
 
 def _collect(store: Store, experiment: dict[str, Any], reps: int) -> Page:
-    """Group an experiment's runs into rows per map, keeping the grid's order."""
-    runs = store.runs(experiment["name"])  # grid order
+    """Group an experiment's runs into rows per map, keeping the grid's order.
+
+    Multi-agent runs (``env.kind = "multi"``) are kept apart in ``Page.multi``: their
+    metrics are joint ones, shown in their own section (:mod:`bench.multi_leaderboard`).
+    """
+    everything = store.runs(experiment["name"])  # grid order
+    multi = [r for r in everything if r["config"].get("env.kind") == "multi"]
+    runs = [r for r in everything if r["config"].get("env.kind") != "multi"]
     rows: dict[str, dict[tuple[str, str], Row]] = {}
     for r in runs:
         key = (r["label"], r["variant"])
@@ -134,7 +146,7 @@ def _collect(store: Store, experiment: dict[str, Any], reps: int) -> Page:
         for row in by_key.values():
             row.runs.sort(key=lambda r: r["seed"])
         ordered[m] = sorted(by_key.values(), key=lambda row: first[(row.label, row.variant)])
-    return Page(experiment["name"], experiment, runs, list(rows), ordered, reps)
+    return Page(experiment["name"], experiment, runs, list(rows), ordered, reps, multi)
 
 
 # -- formatting --------------------------------------------------------------------
@@ -187,7 +199,7 @@ def _map_title(m: str) -> str:
 
 
 def _header(page: Page, store_path: str) -> list[str]:
-    meta, runs = page.meta, page.runs
+    meta, runs = page.meta, page.all_runs
     now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     commits: dict[tuple[str, bool], int] = {}
     for r in runs:
@@ -295,17 +307,23 @@ def _map_section(page: Page, m: str, fig_dir: Path, rel: str) -> list[str]:
     return lines
 
 
-def _curves_figure(page: Page, m: str, file: Path) -> bool:
+def _curve_bands(curves_by_row: dict[str, list[list[dict[str, Any]]]], reps: int) -> dict[str, figures.Band]:
+    """Per row: IQM and 95% CI over seeds of ``success_rate`` at each epoch (up to the shortest curve)."""
     series: dict[str, figures.Band] = {}
-    for row in page.rows[m]:
-        curves = [r["result"].get("curve") or [] for r in row.runs]
+    for name, curves in curves_by_row.items():
         n = min((len(c) for c in curves), default=0)
         if n == 0:
             continue
         mat = np.array([[float(ep.get("success_rate") or 0.0) for ep in c[:n]] for c in curves])
-        cis = [stats.iqm_ci(mat[:, e], reps=min(page.reps, 1000), seed=e) for e in range(n)]
+        cis = [stats.iqm_ci(mat[:, e], reps=min(reps, 1000), seed=e) for e in range(n)]
         xs = [float(c.get("epoch", e + 1)) for e, c in enumerate(curves[0][:n])]
-        series[row.name] = figures.Band(xs, [c.point for c in cis], [c.low for c in cis], [c.high for c in cis])
+        series[name] = figures.Band(xs, [c.point for c in cis], [c.low for c in cis], [c.high for c in cis])
+    return series
+
+
+def _curves_figure(page: Page, m: str, file: Path) -> bool:
+    series = _curve_bands({row.name: [r["result"].get("curve") or [] for r in row.runs] for row in page.rows[m]},
+                          page.reps)
     if not series:
         return False
     figures.curves_png(file, series, title=f"Success rate per epoch, {m} (IQM over seeds, 95% CI)",
@@ -712,6 +730,29 @@ def _seed_appendix(page: Page) -> list[str]:
     return lines
 
 
+def _multi_section(page: Page, fig_dir: Path, rel: str) -> list[str]:
+    """The multi-agent cells' tables (joint success, per-agent success, paths against the bound), with curves."""
+    from bench import multi_leaderboard
+
+    rows = []
+    for r in page.multi:
+        name = f"{r['label']} [{r['variant']}]" if r["variant"] else r["label"]
+        rows.append({**r["result"], "row_label": name})
+
+    def figure(task: str, by_row: dict[str, list[dict[str, Any]]]) -> list[str]:
+        file = fig_dir / f"multi_curves_{_slug(task)}.png"
+        series = _curve_bands({name: [r.get("curve") or [] for r in runs] for name, runs in by_row.items()},
+                              page.reps)
+        if not series:
+            return []
+        figures.curves_png(file, series, title=f"Joint success rate per epoch, {task} (IQM over seeds, 95% CI)",
+                           note="joint success = share of the epoch's joint episodes in which every agent "
+                                "reached its goal (exploration on)")
+        return [f"![joint success curves on {task}]({rel}/{file.name})", ""]
+
+    return multi_leaderboard.section(rows, page.reps, figure=figure)
+
+
 # -- pages ----------------------------------------------------------------------------
 
 
@@ -721,7 +762,7 @@ def render_page(page: Page, out: Path, store_path: str) -> Path:
     fig_dir.mkdir(parents=True, exist_ok=True)
     rel = fig_dir.name
     lines = _header(page, store_path)
-    if not page.runs:
+    if not page.all_runs:
         lines += ["No finished runs yet: `perdpp status` shows progress.", ""]
     paper_lines, _ = _paper_section(page)
     lines += paper_lines
@@ -735,6 +776,8 @@ def render_page(page: Page, out: Path, store_path: str) -> Path:
     lines += _heldout_section(page)
     if page.runs:
         lines += _seed_appendix(page)
+    if page.multi:
+        lines += _multi_section(page, fig_dir, rel)
     path = out / f"{_slug(page.name)}.md"
     path.write_text("\n".join(lines).rstrip() + "\n", encoding="utf-8")
     return path
@@ -768,7 +811,7 @@ def write_leaderboards(
         if exp["name"] in chosen:
             page = _collect(store, exp, reps)
             written.append(render_page(page, out, label))
-            commits = sorted({r["git_commit"][:8] for r in page.runs})
+            commits = sorted({r["git_commit"][:8] for r in page.all_runs})
         elif not page_path.exists():
             continue  # an experiment with no page here: not linked from this index
         else:

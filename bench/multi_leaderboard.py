@@ -1,10 +1,16 @@
-"""The multi-agent leaderboard section: ``multi.md`` from ``perdpp train --env multi --json`` output.
+"""The multi-agent leaderboard: per-map tables of parameter-shared runs.
 
-Multi-agent cells are not yet cells of ``perdpp bench`` (the results store keys
-single-agent configurations), so this page is built from the JSON lines that
-``perdpp train --env multi --json`` prints, one object per seed
-(:class:`agents.multi.result.MultiRunResult`). Each file may hold any agents
-and maps; rows are grouped by (map, agent + sampler).
+Two ways in, the same tables:
+
+- :func:`section`: the multi-agent section of an experiment's page in the results
+  store (cells with ``env.kind = "multi"``, from ``perdpp bench``), written by
+  :mod:`bench.leaderboard`;
+- :func:`write`: a stand-alone ``multi.md`` from the JSON lines that
+  ``perdpp train --env multi --json`` prints, one object per seed
+  (:class:`agents.multi.result.MultiRunResult`), for runs outside a store.
+
+Rows are grouped by (task, agent + sampler); the task is the result's ``map``
+(a letters map's name, or ``<map>+k<K>@<placement seed>`` for placed agents).
 
 Statistics are the single-agent pages' (:mod:`bench.stats`): IQM with 95%
 stratified-bootstrap CIs over seeds, mean +- std beside it, and probability of
@@ -15,7 +21,7 @@ from __future__ import annotations
 
 import json
 import platform
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any
@@ -51,6 +57,8 @@ def read_results(files: Iterable[str | Path]) -> list[dict[str, Any]]:
 
 
 def _label(r: dict[str, Any]) -> str:
+    if r.get("row_label"):
+        return str(r["row_label"])
     agent = str(r["agent"])
     return agent if agent == "pded" else f"{agent}+{r['sampler']}"
 
@@ -80,13 +88,18 @@ def train_commands(groups: dict[tuple[str, str], list[dict[str, Any]]]) -> list[
         r = g[0]
         agent = str(r["agent"])
         flat = r.get("config", {})
-        defaults = agent_config.build(agent, str(r["sampler"]), {"env.map": mp}).flat()
+        defaults = agent_config.build(agent, str(r["sampler"])).flat()
+        own = ("env.map", "env.kind", "env.agents", "env.placement_seed")  # spelled as flags below
         sets = [f"--set {k}={_cli_value(v)}" for k, v in sorted(flat.items())
-                if k in defaults and defaults[k] != v and k != "env.map"]
+                if k in defaults and defaults[k] != v and k not in own]
         sampler = "" if agent_config.build(agent).flat()["sampler.name"] == r["sampler"] else f" --sampler {r['sampler']}"
         seeds = ",".join(str(x["seed"]) for x in g)
-        placement = f" --num-agents {r['k']} --placement-seed {r['placement_seed']}" if r.get("placement_seed") is not None else ""
-        out.append(" ".join(filter(None, [f"perdpp train --env multi --agent {agent}{sampler} --map {mp}{placement} "
+        task = f" --map {flat.get('env.map', mp)}"
+        if flat.get("env.agents"):
+            task += f" --num-agents {flat['env.agents']}"
+        if flat.get("env.placement_seed"):
+            task += f" --placement-seed {flat['env.placement_seed']}"
+        out.append(" ".join(filter(None, [f"perdpp train --env multi --agent {agent}{sampler}{task} "
                                           f"--seeds {seeds}", *sets, "--json"])))
     return out
 
@@ -99,43 +112,32 @@ def _cli_value(v: object) -> str:
     return str(v)
 
 
-def render(rows: list[dict[str, Any]], *, command: str = "", reps: int = stats.DEFAULT_REPS) -> str:
-    """The markdown page for ``rows`` (see the module docstring)."""
+def group_rows(rows: Iterable[dict[str, Any]]) -> dict[tuple[str, str], list[dict[str, Any]]]:
+    """(task, row label) -> that row's results in seed order, in first-seen order."""
     groups: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for r in rows:
         groups.setdefault((str(r["map"]), _label(r)), []).append(r)
     for g in groups.values():
         g.sort(key=lambda r: int(r["seed"]))
-    commit, dirty = git_info()
-    versions = package_versions()
-    first = rows[0]
-    cfg = first.get("config", {})
-    lines = [
-        "# Leaderboard: multi-agent maze",
-        "",
-        "Parameter-shared agents (one Q-network and one replay buffer per seed; every agent's transitions go "
-        "into it; the agent's identity is part of its observation) on the PettingZoo multi-agent maze "
-        "(`envs.multi`). Joint success = every agent reached its own goal in that episode.",
-        "",
-        f"- **Generated:** {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC by `perdpp leaderboard --multi`",
-        f"- **Commit:** `{commit[:10]}`{' (dirty)' if dirty else ''}",
-        "- **Versions:** " + ", ".join(f"{k} {v}" for k, v in sorted(versions.items())),
-        f"- **Machine:** {platform.machine()}, {platform.system()} {platform.release()}",
-        f"- **Protocol:** {cfg.get('train.epochs')} epochs of {cfg.get('train.epoch_steps')} joint env steps per "
-        f"seed, episodes truncated at {cfg.get('env.max_episode_steps')} steps; final joint success = mean joint "
-        f"success rate of the last {cfg.get('train.final_window')} epochs (exploration included)",
-        "- **Statistics:** IQM with 95% stratified-bootstrap CIs over seeds, as rliable; mean +- std beside it. "
-        "Rates in %.",
-    ]
-    lines.append("- **Runs:** " + "; ".join(f"`{c}`" for c in train_commands(groups)))
-    if command:
-        lines.append(f"- **Page:** `{command}`")
-    lines.append("")
+    return groups
+
+
+Figure = Callable[[str, dict[str, list[dict[str, Any]]]], list[str]]
+
+
+def map_tables(groups: dict[tuple[str, str], list[dict[str, Any]]], reps: int, level: str = "##",
+               figure: Figure | None = None) -> list[str]:
+    """One heading per task: the row table, PDED's probability of improvement over each other row.
+
+    ``figure(task, {row label: results})``, when given, returns markdown lines (a
+    figure link) placed under the task's tables.
+    """
+    lines: list[str] = []
     for mp in dict.fromkeys(m for m, _ in groups):
         rows_here = {lab: g for (m, lab), g in groups.items() if m == mp}
         g0 = next(iter(rows_here.values()))[0]
         lines += [
-            f"## {mp} ({g0['k']} agents)",
+            f"{level} {mp} ({g0['k']} agents)",
             "",
             f"Sum of the agents' individual shortest paths (a lower bound for any joint plan): "
             f"{g0['sum_optimal_length']} moves.",
@@ -167,8 +169,15 @@ def render(rows: list[dict[str, Any]], *, command: str = "", reps: int = stats.D
                 poi = stats.probability_of_improvement(x, y, reps=reps)
                 lines.append(f"| pded vs {lab} | {poi.point:.2f} [{poi.low:.2f}, {poi.high:.2f}] |")
         lines.append("")
-    lines += [
-        "## Every seed",
+        if figure is not None:
+            lines += figure(mp, rows_here)
+    return lines
+
+
+def seed_table(groups: dict[tuple[str, str], list[dict[str, Any]]], title: str = "## Every seed") -> list[str]:
+    """One line per seed: joint and per-agent success, conflicts, the greedy rollout's paths."""
+    lines = [
+        title,
         "",
         "| map | agent + sampler | seed | final joint % | per-agent % | conflicts / ep | greedy joint | "
         "greedy path per agent | best sum | convergence epoch |",
@@ -184,6 +193,59 @@ def render(rows: list[dict[str, Any]], *, command: str = "", reps: int = stats.D
                 f"{r['convergence_epoch']} |"
             )
     lines.append("")
+    return lines
+
+
+_ABOUT = ("Parameter-shared agents (one Q-network and one replay buffer per seed; every agent's transitions go "
+          "into it; the agent's identity is part of its observation) on the PettingZoo multi-agent maze "
+          "(`envs.multi`). Joint success = every agent reached its own goal in that episode.")
+
+
+def section(rows: list[dict[str, Any]], reps: int = stats.DEFAULT_REPS, figure: Figure | None = None) -> list[str]:
+    """The multi-agent section of a store experiment's page (``rows``: result dicts, ``row_label`` set)."""
+    groups = group_rows(rows)
+    cfg = rows[0].get("config", {})
+    lines = [
+        "## Multi-agent maze",
+        "",
+        _ABOUT + f" Final joint success: mean joint success rate of the last {cfg.get('train.final_window')} "
+        "epochs (exploration included); per-agent success: share of agent-episodes that reached their goal; "
+        "conflicts: moves another agent blocked (same target or swap); greedy: the rollout after the last epoch.",
+        "",
+    ]
+    lines += map_tables(groups, reps, level="###", figure=figure)
+    lines += seed_table(groups, title="### Every seed (multi-agent)")
+    return lines
+
+
+def render(rows: list[dict[str, Any]], *, command: str = "", reps: int = stats.DEFAULT_REPS) -> str:
+    """The stand-alone markdown page for ``rows`` (see the module docstring)."""
+    groups = group_rows(rows)
+    commit, dirty = git_info()
+    versions = package_versions()
+    first = rows[0]
+    cfg = first.get("config", {})
+    lines = [
+        "# Leaderboard: multi-agent maze",
+        "",
+        _ABOUT,
+        "",
+        f"- **Generated:** {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC by `perdpp leaderboard --multi`",
+        f"- **Commit:** `{commit[:10]}`{' (dirty)' if dirty else ''}",
+        "- **Versions:** " + ", ".join(f"{k} {v}" for k, v in sorted(versions.items())),
+        f"- **Machine:** {platform.machine()}, {platform.system()} {platform.release()}",
+        f"- **Protocol:** {cfg.get('train.epochs')} epochs of {cfg.get('train.epoch_steps')} joint env steps per "
+        f"seed, episodes truncated at {cfg.get('env.max_episode_steps')} steps; final joint success = mean joint "
+        f"success rate of the last {cfg.get('train.final_window')} epochs (exploration included)",
+        "- **Statistics:** IQM with 95% stratified-bootstrap CIs over seeds, as rliable; mean +- std beside it. "
+        "Rates in %.",
+    ]
+    lines.append("- **Runs:** " + "; ".join(f"`{c}`" for c in train_commands(groups)))
+    if command:
+        lines.append(f"- **Page:** `{command}`")
+    lines.append("")
+    lines += map_tables(groups, reps)
+    lines += seed_table(groups)
     return "\n".join(lines)
 
 

@@ -10,9 +10,10 @@ sampler, any rule), built by any step mechanism (``dqn`` one step, ``nstep``,
 sampler, env) derive from s alone, as in ``agents.train``.
 
 The configuration is the single-agent one (``agents.config``; every key means the
-same): ``env.map`` names the map (:func:`envs.multi.load_multi_map`: a letters map
-such as ``multi_cross``, or a single-agent map with ``k`` agents placed by
-``placement_seed``), ``env.random_start`` redraws starts and goals every training
+same) with ``env.kind = "multi"``: ``env.map`` names the map
+(:func:`envs.multi.load_multi_map`: a letters map such as ``multi_cross``, or a
+single-agent map with ``env.agents`` agents placed by ``env.placement_seed``), and
+``env.random_start`` redraws starts and goals every training
 episode (evaluation stays on the fixed task), ``train.epoch_steps`` counts joint env
 steps. One gradient update per ``agent.train_freq`` env steps, whatever k.
 
@@ -48,7 +49,7 @@ from agents.multi.result import MultiRunResult
 from agents.multi.rollout import greedy_episode, stack_obs
 from agents.seeds import STREAM_ENV, stream_seed
 from agents.train import Networks, make_buffer
-from envs.multi import MultiMazeEnv, load_multi_map, obs_size
+from envs.multi import MultiMap, MultiMazeEnv, load_multi_map, obs_size
 
 
 @dataclass
@@ -71,22 +72,21 @@ def make_multi_collector(cfg: ExperimentConfig, num_seeds: int, k: int,
     return MultiElastic(num_seeds, k, obs_dim, feat_dim, a.gamma, cfg.elastic)
 
 
-def train_multi(cfg: ExperimentConfig, seeds: Sequence[int], k: int | None = None,
-                progress: Callable[[int, int], None] | None = None, *, placement_seed: int = 0,
-                threads: int | None = 1) -> list[dict[str, Any]]:
-    """Train ``seeds`` of ``cfg`` with k parameter-sharing agents; one JSON-able dict per seed, in order.
+def train_multi(cfg: ExperimentConfig, seeds: Sequence[int], progress: Callable[[int, int], None] | None = None,
+                *, threads: int | None = 1) -> list[dict[str, Any]]:
+    """Train ``seeds`` of ``cfg`` with parameter-sharing agents; one JSON-able dict per seed, in order.
 
-    ``k``: agents (None: all of a letters map's agents, 3 on a single-agent map).
-    ``placement_seed``: starts and goals on a single-agent map. ``progress(done, total)``
-    is called with env steps per seed, about 100 times. ``threads``: torch intra-op
-    threads (None leaves torch's setting). See :class:`MultiRunResult` for the fields.
+    ``cfg.env.kind`` must be ``multi``; ``env.agents`` is k (0: all of a letters map's
+    agents, 3 on a single-agent map) and ``env.placement_seed`` places starts and goals
+    on a single-agent map. ``progress(done, total)`` is called with env steps per seed,
+    about 100 times. ``threads``: torch intra-op threads (None leaves torch's setting).
+    See :class:`MultiRunResult` for the fields.
     """
-    return [r.to_dict() for r in train_multi_group(cfg, seeds, k, progress, placement_seed=placement_seed,
-                                                   threads=threads).results]
+    return [r.to_dict() for r in train_multi_group(cfg, seeds, progress, threads=threads).results]
 
 
 def train_multi_flat(config: Mapping[str, object], seeds: Sequence[int], *, config_hash: str | None = None,
-                     k: int | None = None, placement_seed: int = 0) -> list[dict[str, Any]]:
+                     progress: Callable[[int, int], None] | None = None) -> list[dict[str, Any]]:
     """``train_multi`` from a flat config (``ExperimentConfig.flat()``, as a results store keeps it).
 
     ``config_hash``, when given, must match the rebuilt config's (a mismatch means this
@@ -96,12 +96,21 @@ def train_multi_flat(config: Mapping[str, object], seeds: Sequence[int], *, conf
     got = agent_config.config_hash(cfg)
     if config_hash is not None and got != config_hash:
         raise RuntimeError(f"config hash mismatch: planned {config_hash[:12]}, rebuilt {got[:12]}")
-    return train_multi(cfg, seeds, k, placement_seed=placement_seed)
+    return train_multi(cfg, seeds, progress)
 
 
-def train_multi_group(cfg: ExperimentConfig, seeds: Sequence[int], k: int | None = None,
-                      progress: Callable[[int, int], None] | None = None, *, placement_seed: int = 0,
-                      threads: int | None = 1) -> MultiTrainedGroup:
+def multi_map_of(cfg: ExperimentConfig) -> MultiMap:
+    """The multi-agent task a config names: ``env.map`` with ``env.agents`` and ``env.placement_seed``.
+
+    Raises ValueError when ``env.kind`` is not ``multi``, or for a bad map or agent count.
+    """
+    if cfg.env.kind != "multi":
+        raise ValueError(f"config key env.kind: multi-agent training needs env.kind=multi, got {cfg.env.kind!r}")
+    return load_multi_map(cfg.env.map, cfg.env.agents or None, cfg.env.placement_seed)
+
+
+def train_multi_group(cfg: ExperimentConfig, seeds: Sequence[int], progress: Callable[[int, int], None] | None = None,
+                      *, threads: int | None = 1) -> MultiTrainedGroup:
     """``train_multi`` returning :class:`MultiRunResult` objects and the trained networks."""
     seeds = [int(s) for s in seeds]
     if not seeds or len(set(seeds)) != len(seeds):
@@ -109,7 +118,7 @@ def train_multi_group(cfg: ExperimentConfig, seeds: Sequence[int], k: int | None
     if threads is not None:
         torch.set_num_threads(threads)
     a, tc = cfg.agent, cfg.train
-    maze = load_multi_map(cfg.env.map, k, placement_seed)
+    maze = multi_map_of(cfg)
     n, num = maze.num_agents, len(seeds)
     streams = num * n
     limit = cfg.env.max_episode_steps

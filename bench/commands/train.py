@@ -117,8 +117,8 @@ def _run(args: argparse.Namespace) -> int:
         raise UserError("--epochs must be >= 1")
     if args.env == "multi":
         return _run_multi(args, seeds)
-    if args.num_agents is not None:
-        raise UserError("--num-agents needs --env multi")
+    if args.num_agents is not None or args.placement_seed:
+        raise UserError(f"{'--num-agents' if args.num_agents is not None else '--placement-seed'} needs --env multi")
     cfg = build_config(args.agent, args.sampler, args.sets, map_spec=args.map, epochs=args.epochs)
     size = args.group_size or len(seeds)
     groups = [seeds[i : i + size] for i in range(0, len(seeds), size)]
@@ -152,20 +152,26 @@ def _run(args: argparse.Namespace) -> int:
 def _run_multi(args: argparse.Namespace, seeds: list[int]) -> int:
     """``--env multi``: parameter-shared agents on the multi-agent maze (agents.multi)."""
     import agents.multi
-    import envs.multi
 
     if args.save:
         raise UserError("--save is not available with --env multi")
     overrides = parse_sets(args.sets)
     if args.epochs is not None:
         overrides["train.epochs"] = args.epochs
+    if args.num_agents is not None:
+        if args.num_agents < 1:
+            raise UserError(f"--num-agents must be >= 1, got {args.num_agents}")
+        overrides["env.agents"] = args.num_agents
+    if args.placement_seed:
+        overrides["env.placement_seed"] = args.placement_seed
     try:
         # A letters map is not a single-agent map, so the map is checked here, not by build_config.
-        cfg = agents.build(args.agent, args.sampler, {**overrides, "env.map": args.map or "multi_cross"})
+        cfg = agents.build(args.agent, args.sampler, {**overrides, "env.kind": "multi",
+                                                      "env.map": args.map or "multi_cross"})
     except ValueError as exc:
         raise UserError(str(exc)) from None
     try:
-        maze = envs.multi.load_multi_map(cfg.env.map, args.num_agents, args.placement_seed)
+        maze = agents.multi.multi_map_of(cfg)
     except ValueError as exc:
         raise UserError(f"--map/--num-agents: {str(exc).splitlines()[0]}") from None
     size = args.group_size or len(seeds)
@@ -175,8 +181,7 @@ def _run_multi(args: argparse.Namespace, seeds: list[int]) -> int:
     results: list[dict] = []
     try:
         for g in groups:
-            results += agents.multi.train_multi(cfg, g, k=maze.num_agents, progress=bar,
-                                                placement_seed=args.placement_seed)
+            results += agents.multi.train_multi(cfg, g, progress=bar)
             bar.next_group(steps)
     finally:
         bar.close()

@@ -77,11 +77,11 @@ def tasks_for(exp: Experiment, states: dict[str, str]) -> list[GroupTask]:
 
 
 def _map_digests(exp: Experiment) -> dict[str, str]:
-    """Cell key -> digest of the map the cell names, as that map reads now."""
-    import envs
+    """Cell key -> digest of the task (map, and placed agents) the cell names, as its map reads now."""
+    from bench.grid import task_digest
 
-    by_map = {m: envs.load_map(m).digest() for m in dict.fromkeys(c.map for c in exp.cells)}
-    return {c.key: by_map[c.map] for c in exp.cells}
+    by_hash = {c.config_hash: task_digest(c.config) for c in exp.cells}
+    return {c.key: by_hash[c.config_hash] for c in exp.cells}
 
 
 def run_experiment(

@@ -70,7 +70,9 @@ def _no_progress(fraction: float) -> None:
 def train_group(task: GroupTask, progress: Progress = _no_progress) -> list[dict[str, Any]]:
     """Train ``task.seeds`` of one configuration in lockstep with ``agents.train``.
 
-    The configuration is rebuilt from its flat keys and its hash checked
+    A multi-agent configuration (``env.kind = "multi"``) trains with
+    ``agents.multi.train_multi`` instead (parameter-shared agents; its results
+    carry the single-agent columns with their joint meaning). The configuration is rebuilt from its flat keys and its hash checked
     against the cell's: a mismatch means this process runs different config
     code from the one that planned the grid, and its results would be stored
     under the wrong key.
@@ -88,6 +90,12 @@ def train_group(task: GroupTask, progress: Progress = _no_progress) -> list[dict
     def steps(done: int, total: int) -> None:
         progress(done / total if total else 1.0)
 
+    if cfg.env.kind == "multi":
+        if task.eval_maps:
+            raise ValueError("held-out evaluation maps are single-agent only (env.kind=multi)")
+        import agents.multi
+
+        return agents.multi.train_multi(cfg, seeds, progress=steps)
     if not task.eval_maps:
         return [r.to_dict() for r in agents.train(cfg, seeds, progress=steps)]
     trained = agents.train_group(cfg, seeds, progress=steps)

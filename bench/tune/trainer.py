@@ -82,6 +82,8 @@ class AgentsTrainer:
         from agents.config import build
 
         cfg = build(agent, None, dict(overrides))
+        if cfg.env.kind != "single":
+            raise ValueError("config key env.kind: perdpp tune tunes the single-agent maze (env.kind=single)")
         envs.load_map(cfg.env.map)  # the config only knows it is a string; training would fail late
 
     def epochs(self, agent: str, overrides: Mapping[str, object]) -> int:

@@ -17,7 +17,7 @@ from agents.multi.collect import MultiElastic, MultiNStep, MultiOneStep
 from envs.multi import load_multi_map
 
 # A small budget on multi_pair (6x6, two agents whose straight paths meet): 4000 joint env steps.
-QUICK = {"env.map": "multi_pair", "train.epochs": 8, "train.epoch_steps": 500, "env.max_episode_steps": 30,
+QUICK = {"env.kind": "multi", "env.map": "multi_pair", "train.epochs": 8, "train.epoch_steps": 500, "env.max_episode_steps": 30,
          "agent.learning_starts": 200, "agent.eps_decay_steps": 3000, "agent.target_period": 100}
 
 
@@ -60,7 +60,7 @@ def test_every_step_mechanism_learns(agent: str) -> None:
 def test_any_sampler_and_mechanism_runs(agent: str, sampler: str, extra: dict) -> None:
     cfg = agents.config.build(agent, sampler, {**QUICK, "train.epochs": 2, "train.epoch_steps": 100,
                                                 "agent.learning_starts": 50, "elastic.bank_size": 32, **extra})
-    r = train_multi(cfg, seeds=[3], k=2)[0]
+    r = train_multi(cfg, seeds=[3])[0]
     assert r["sampler"] == sampler and len(r["curve"]) == 2 and r["updates"] > 0
     assert sum(r["d_hist"]) == sum(e["stored"] for e in r["curve"]) > 0
 
@@ -85,8 +85,9 @@ def test_same_seed_same_run_and_group_independence() -> None:
 
 def test_placed_agents_on_a_single_agent_map() -> None:
     cfg = agents.config.build("dqn", overrides={**QUICK, "env.map": "map2", "train.epochs": 1,
-                                                "train.epoch_steps": 100, "env.max_episode_steps": 50})
-    r = train_multi(cfg, seeds=[0], k=4, placement_seed=3)[0]
+                                                "train.epoch_steps": 100, "env.max_episode_steps": 50,
+                                                "env.agents": 4, "env.placement_seed": 3})
+    r = train_multi(cfg, seeds=[0])[0]
     maze = load_multi_map("map2", 4, 3)
     assert r["k"] == 4 and r["placement_seed"] == 3 and r["map"] == "map2+k4@3"
     assert r["optimal_lengths"] == [envs.solve(maze.agent_maze(i)).length for i in range(4)]
@@ -94,11 +95,29 @@ def test_placed_agents_on_a_single_agent_map() -> None:
 
 def test_bad_agent_count_and_seeds() -> None:
     with pytest.raises(ValueError, match="3 agents do not fit"):
-        train_multi(_cfg("dqn"), seeds=[0], k=3)
-    with pytest.raises(ValueError, match="at least 1"):
-        train_multi(_cfg("dqn"), seeds=[0], k=0)
+        train_multi(_cfg("dqn", **{"env.agents": 3}), seeds=[0])
+    with pytest.raises(ValueError, match="env.agents"):
+        _cfg("dqn", **{"env.agents": -1})
     with pytest.raises(ValueError, match="distinct"):
         train_multi(_cfg("dqn"), seeds=[1, 1])
+    with pytest.raises(ValueError, match="env.kind=multi"):
+        train_multi(_cfg("dqn", **{"env.kind": "single"}), seeds=[0])
+
+
+def test_multi_keys_need_multi_kind_and_leave_single_agent_hashes_alone() -> None:
+    with pytest.raises(ValueError, match="env.agents: only meaningful with env.kind=multi"):
+        agents.config.build("dqn", overrides={"env.agents": 2})
+    with pytest.raises(ValueError, match="env.placement_seed"):
+        agents.config.build("dqn", overrides={"env.placement_seed": 2})
+    # A single-agent config hashes as it did before the multi keys existed (stores keep their cells).
+    single = agents.config.build("dqn")
+    assert agents.config_hash(single) == agents.config_hash(single.replace({"env.kind": "single"}))
+    import hashlib
+    flat = {k: v for k, v in single.flat().items() if k not in ("env.kind", "env.agents", "env.placement_seed")}
+    blob = json.dumps(flat, sort_keys=True, separators=(",", ":"))
+    assert agents.config_hash(single) == hashlib.sha256(blob.encode()).hexdigest()
+    multi = [_cfg("dqn"), _cfg("dqn", **{"env.agents": 2}), _cfg("dqn", **{"env.placement_seed": 1})]
+    assert len({agents.config_hash(c) for c in [single, *multi]}) == 4
 
 
 def _step_args(m: int, active: np.ndarray, term: np.ndarray | None = None) -> tuple:
