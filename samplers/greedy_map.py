@@ -26,20 +26,36 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from samplers.fast_exp import exp_nonpositive
+from samplers.fast_exp import exp_nonpositive_scalar
 
 _EXACT_PAIRS_MAX_K = 128
 _SAMPLED_PAIRS = 8192
 
 
-@njit(cache=True, fastmath={"nnan", "nsz"})
-def _max_value(v):
-    """Largest entry of ``v`` float64 [K] (-inf if empty). O(K), vectorised."""
-    # nnan/nsz let LLVM vectorise the max reduction; inputs are never NaN.
+@njit(cache=True)
+def _max_value(v, lanes):
+    """Largest entry of ``v`` float64 [K] (-inf if empty); ``lanes`` float64 [8] scratch. O(K).
+
+    LLVM does not vectorise a float max reduction here (numba's compare/select
+    carries no no-NaN flag), so a single running max is one 4-cycle
+    dependency chain per element. Eight independent running maxima (kept in
+    registers) break the chain; exact, as max is order-independent.
+    """
+    n = v.shape[0]
+    for lane in range(8):
+        lanes[lane] = -np.inf
+    j = 0
+    while j + 8 <= n:
+        for lane in range(8):
+            x = v[j + lane]
+            lanes[lane] = x if x > lanes[lane] else lanes[lane]
+        j += 8
     best = -np.inf
-    for j in range(v.shape[0]):
-        x = v[j]
-        best = x if x > best else best
+    for lane in range(8):
+        best = lanes[lane] if lanes[lane] > best else best
+    while j < n:
+        best = v[j] if v[j] > best else best
+        j += 1
     return best
 
 
@@ -53,43 +69,56 @@ def _first_equal(v, value):
 
 
 @njit(cache=True)
-def _argmax_first(v):
-    """Index of the largest entry, the lowest on ties (as ``np.argmax``); no NaN allowed."""
-    return _first_equal(v, _max_value(v))
+def _argmax_first(v, lanes):
+    """Index of the largest entry, the lowest on ties (as ``np.argmax``); no NaN allowed. ``lanes`` [8] scratch."""
+    return _first_equal(v, _max_value(v, lanes))
 
 
-@njit(cache=True, fastmath={"nnan", "nsz"})
+@njit(cache=True)
 def _finish_step(row, inv_di, ci, d2):
-    """``ci = row / d_i``; ``d2 -= ci**2``; returns ``max(d2)`` (one fused, vectorised pass).
+    """``ci = row / d_i``; ``d2 -= ci**2`` (one vectorised pass).
 
     ``row``, ``ci``, ``d2`` float64 [K]. O(K). ``d2`` entries of selected items
     are ``-inf`` and stay so.
     """
-    best = -np.inf
     for j in range(row.shape[0]):
         e = row[j] * inv_di
         ci[j] = e
-        x = d2[j] - e * e
-        d2[j] = x
-        best = x if x > best else best
-    return best
+        d2[j] = d2[j] - e * e
 
 
 @njit(cache=True, fastmath={"contract"})
-def _sq_dist_row(xt, best, xi, scale, out):
-    """``out[j] = scale * ||x_j - x_best||^2`` for all j; ``xt`` [D, K], ``xi`` [D] scratch, ``out`` [K].
+def _kernel_row(xt, xi, scale, row):
+    """``row[j] = exp(scale * ||x_j - x_i||^2)`` for all j; ``xt`` [D, K], ``xi`` [D] = x_i, ``row`` [K].
 
-    O(K D), vectorised over K.
-
-    Four feature rows per pass so ``out`` is loaded and stored D/4 times, not D.
+    O(K D), vectorised over K. Direct differences (exact for duplicates: d^2
+    is then exactly 0). Four feature rows per pass so ``row`` is loaded and
+    stored D/4 times, not D; the first pass stores without a zero fill and
+    the last pass also takes the ``exp``, so neither the zeros nor the
+    squared distances make a pass of their own.
     """
     d, k = xt.shape
-    for c in range(d):
-        xi[c] = xt[c, best]
-    for j in range(k):
-        out[j] = 0.0
     c = 0
-    while c + 4 <= d:
+    if d <= 4:
+        for j in range(k):
+            row[j] = 0.0
+    else:  # the first pass stores (no zero fill to add to)
+        x0 = xi[0]
+        x1 = xi[1]
+        x2 = xi[2]
+        x3 = xi[3]
+        f0 = xt[0]
+        f1 = xt[1]
+        f2 = xt[2]
+        f3 = xt[3]
+        for j in range(k):
+            u0 = f0[j] - x0
+            u1 = f1[j] - x1
+            u2 = f2[j] - x2
+            u3 = f3[j] - x3
+            row[j] = (u0 * u0 + u1 * u1) + (u2 * u2 + u3 * u3)
+        c = 4
+    while c + 4 < d:  # all but the last (up to) four feature rows
         x0 = xi[c]
         x1 = xi[c + 1]
         x2 = xi[c + 2]
@@ -103,17 +132,92 @@ def _sq_dist_row(xt, best, xi, scale, out):
             u1 = f1[j] - x1
             u2 = f2[j] - x2
             u3 = f3[j] - x3
-            out[j] += (u0 * u0 + u1 * u1) + (u2 * u2 + u3 * u3)
+            row[j] += (u0 * u0 + u1 * u1) + (u2 * u2 + u3 * u3)
         c += 4
+    if d - c == 4:
+        x0 = xi[c]
+        x1 = xi[c + 1]
+        x2 = xi[c + 2]
+        x3 = xi[c + 3]
+        f0 = xt[c]
+        f1 = xt[c + 1]
+        f2 = xt[c + 2]
+        f3 = xt[c + 3]
+        for j in range(k):
+            u0 = f0[j] - x0
+            u1 = f1[j] - x1
+            u2 = f2[j] - x2
+            u3 = f3[j] - x3
+            row[j] = exp_nonpositive_scalar(scale * (row[j] + ((u0 * u0 + u1 * u1) + (u2 * u2 + u3 * u3))))
+        return
     while c < d:
         x0 = xi[c]
         f0 = xt[c]
         for j in range(k):
             u0 = f0[j] - x0
-            out[j] += u0 * u0
+            row[j] += u0 * u0
         c += 1
     for j in range(k):
-        out[j] *= scale
+        row[j] = exp_nonpositive_scalar(scale * row[j])
+
+
+@njit(cache=True, fastmath={"contract"})
+def _project(cis, a, i, row):
+    """``row -= a[:i] @ cis[:i]`` (the ``<c_i, c_j>`` of every j); ``cis`` [m, K], ``a`` [m], ``row`` [K].
+
+    O(i K), vectorised over K; bound by reading the factor from L2. Eight
+    factor rows per pass, one FMA each (a chain per element: fewer
+    instructions than a sum tree), then one pass each for a remaining 4, 2
+    and 1, so ``row`` is loaded and stored about i/8 + 3 times.
+    """
+    k = row.shape[0]
+    t = 0
+    while t + 8 <= i:
+        a0 = a[t]
+        a1 = a[t + 1]
+        a2 = a[t + 2]
+        a3 = a[t + 3]
+        a4 = a[t + 4]
+        a5 = a[t + 5]
+        a6 = a[t + 6]
+        a7 = a[t + 7]
+        r0 = cis[t]
+        r1 = cis[t + 1]
+        r2 = cis[t + 2]
+        r3 = cis[t + 3]
+        r4 = cis[t + 4]
+        r5 = cis[t + 5]
+        r6 = cis[t + 6]
+        r7 = cis[t + 7]
+        for j in range(k):
+            row[j] = (((((((row[j] - a0 * r0[j]) - a1 * r1[j]) - a2 * r2[j]) - a3 * r3[j])
+                        - a4 * r4[j]) - a5 * r5[j]) - a6 * r6[j]) - a7 * r7[j]
+        t += 8
+    if t + 4 <= i:
+        a0 = a[t]
+        a1 = a[t + 1]
+        a2 = a[t + 2]
+        a3 = a[t + 3]
+        r0 = cis[t]
+        r1 = cis[t + 1]
+        r2 = cis[t + 2]
+        r3 = cis[t + 3]
+        for j in range(k):
+            row[j] = (((row[j] - a0 * r0[j]) - a1 * r1[j]) - a2 * r2[j]) - a3 * r3[j]
+        t += 4
+    if t + 2 <= i:
+        a0 = a[t]
+        a1 = a[t + 1]
+        r0 = cis[t]
+        r1 = cis[t + 1]
+        for j in range(k):
+            row[j] = (row[j] - a0 * r0[j]) - a1 * r1[j]
+        t += 2
+    if t < i:
+        a0 = a[t]
+        r0 = cis[t]
+        for j in range(k):
+            row[j] -= a0 * r0[j]
 
 
 # fastmath "contract" = fused multiply-adds only (no reassociation, NaN/inf kept).
@@ -138,10 +242,10 @@ def greedy_map_t(xt, quality, m, bandwidth, eps, out):
     d, k = xt.shape
     cis = np.empty((m, k), dtype=np.float64)
     d2 = np.empty(k, dtype=np.float64)
-    arg = np.empty(k, dtype=np.float64)
     row = np.empty(k, dtype=np.float64)
-    scratch = np.empty(k, dtype=np.float64)
+    a = np.empty(m, dtype=np.float64)
     xi = np.empty(d, dtype=np.float64)
+    lanes = np.empty(8, dtype=np.float64)
     selected = np.zeros(k, dtype=np.bool_)
     uniform_q = True
     for j in range(k):
@@ -149,7 +253,7 @@ def greedy_map_t(xt, quality, m, bandwidth, eps, out):
         if quality[j] != 1.0:
             uniform_q = False
     neg_inv_two_h2 = -1.0 / (2.0 * bandwidth * bandwidth)
-    best = _argmax_first(d2)
+    best = _argmax_first(d2, lanes)
     filled = 0
     for i in range(m):
         if not d2[best] >= eps:
@@ -169,45 +273,20 @@ def greedy_map_t(xt, quality, m, bandwidth, eps, out):
         if i == m - 1:
             break
         inv_di = 1.0 / np.sqrt(d2[best])
-        # Kernel row of the chosen item, from the features; separate in/out
-        # arrays so the exp loop vectorises.
-        _sq_dist_row(xt, best, xi, neg_inv_two_h2, arg)
-        exp_nonpositive(arg, row, scratch)
+        # Kernel row of the chosen item, from the features.
+        for c in range(d):
+            xi[c] = xt[c, best]
+        _kernel_row(xt, xi, neg_inv_two_h2, row)
         if not uniform_q:
             qi = quality[best]
             for j in range(k):
                 row[j] *= qi * quality[j]
-        # Subtract <c_i, c_j>, eight factor rows per pass to cut loads/stores of row.
-        t = 0
-        while t + 8 <= i:
-            a0 = cis[t, best]
-            a1 = cis[t + 1, best]
-            a2 = cis[t + 2, best]
-            a3 = cis[t + 3, best]
-            a4 = cis[t + 4, best]
-            a5 = cis[t + 5, best]
-            a6 = cis[t + 6, best]
-            a7 = cis[t + 7, best]
-            r0 = cis[t]
-            r1 = cis[t + 1]
-            r2 = cis[t + 2]
-            r3 = cis[t + 3]
-            r4 = cis[t + 4]
-            r5 = cis[t + 5]
-            r6 = cis[t + 6]
-            r7 = cis[t + 7]
-            for j in range(k):
-                row[j] -= ((a0 * r0[j] + a1 * r1[j]) + (a2 * r2[j] + a3 * r3[j])) + (
-                    (a4 * r4[j] + a5 * r5[j]) + (a6 * r6[j] + a7 * r7[j]))
-            t += 8
-        while t < i:
-            a0 = cis[t, best]
-            r0 = cis[t]
-            for j in range(k):
-                row[j] -= a0 * r0[j]
-            t += 1
+        for t in range(i):  # c_best, contiguous
+            a[t] = cis[t, best]
+        _project(cis, a, i, row)
         d2[best] = -np.inf  # selected: stays -inf through the update
-        best = _first_equal(d2, _finish_step(row, inv_di, cis[i], d2))
+        _finish_step(row, inv_di, cis[i], d2)
+        best = _argmax_first(d2, lanes)
     return filled
 
 
@@ -263,12 +342,36 @@ def median_pairwise_distance_t(xt):
     return np.median(dist[:count])
 
 
+_EXPONENT_BITS = np.int64(0x7FF0000000000000)  # all set: inf or NaN
+
+
+@njit(cache=True)
+def _transpose_finite(x, xt):
+    """``xt[c, j] = x[j, c]`` (``x`` float64 [K, D], ``xt`` [D, K]); False if any entry is NaN or inf.
+
+    A transposing copy, then the finiteness check on the copy's bit patterns
+    (an integer test that vectorises), in place of ``np.isfinite`` plus
+    ``np.ascontiguousarray(x.T)``. O(K D).
+    """
+    k, d = x.shape
+    for c in range(d):
+        row = xt[c]
+        for j in range(k):
+            row[j] = x[j, c]
+    bad = 0
+    bits = xt.reshape(-1).view(np.int64)
+    for j in range(bits.shape[0]):
+        bad |= (bits[j] & _EXPONENT_BITS) == _EXPONENT_BITS
+    return bad == 0
+
+
 def _prepare(features: np.ndarray, m: int, bandwidth: float | None, quality: np.ndarray | None,
              eps: float) -> tuple[np.ndarray, np.ndarray, float]:
     x = np.asarray(features, dtype=np.float64)
     if x.ndim != 2 or x.shape[0] < 1:
         raise ValueError(f"features must be a non-empty [K, D] array, got shape {x.shape}")
-    if not np.all(np.isfinite(x)):
+    xt = np.empty((x.shape[1], x.shape[0]), dtype=np.float64)
+    if not _transpose_finite(np.ascontiguousarray(x), xt):
         raise ValueError("features contain NaN or inf")
     k = x.shape[0]
     if isinstance(m, bool) or not isinstance(m, (int, np.integer)) or not 1 <= m <= k:
@@ -281,7 +384,6 @@ def _prepare(features: np.ndarray, m: int, bandwidth: float | None, quality: np.
             raise ValueError(f"quality must be finite, >= 0 and of shape ({k},)")
     if not (np.isfinite(eps) and eps >= 0):
         raise ValueError(f"eps must be finite and >= 0, got {eps!r}")
-    xt = np.ascontiguousarray(x.T)
     if bandwidth is None:
         h = float(median_pairwise_distance_t(xt))
     else:

@@ -320,41 +320,48 @@ def bench_greedy(cases: tuple[tuple[int, int], ...], calls: int) -> list[dict[st
 
 
 def greedy_profile(k: int = 1024, m: int = 64, calls: int = 200) -> dict[str, float]:
-    """Where greedy_map's time goes at (K, m): microseconds per call for each stage run m times."""
-    from samplers.fast_exp import exp_nonpositive
-    from samplers.greedy_map import _argmax_first, _sq_dist_row
+    """Where greedy_map's time goes at (K, m): microseconds per call for each stage of ``greedy_map_t`` run m times.
+
+    Each stage runs its m calls inside one numba loop, as in the kernel, so
+    the figures carry no Python call overhead and add up to about the whole.
+    """
+    from numba import njit
+
+    from samplers.greedy_map import _argmax_first, _finish_step, _kernel_row, _project
+
+    @njit
+    def kernel_rows(xt, xi, row, m):
+        for i in range(m):
+            for c in range(xt.shape[0]):
+                xi[c] = xt[c, i]
+            _kernel_row(xt, xi, -0.1, row)
+
+    @njit
+    def project(cis, a, row, m):
+        for i in range(m):
+            _project(cis, a, i, row)
+
+    @njit
+    def finish(row, ci, d2, lanes, m):
+        d2[:] = 1.0
+        for _ in range(m):
+            _finish_step(row, 0.5, ci, d2)
+            _argmax_first(d2, lanes)
 
     rng = np.random.default_rng(0)
     x = rng.normal(size=(k, GREEDY_D))
     xt = np.ascontiguousarray(x.T)
     xi = np.empty(GREEDY_D)
-    arg = np.empty(k)
     row = np.empty(k)
-    scratch = np.empty(k)
+    ci = np.empty(k)
+    d2 = np.ones(k)
+    lanes = np.empty(8)
     cis = rng.normal(size=(m, k)) * 0.01
-
-    def dist() -> None:
-        for i in range(m):
-            _sq_dist_row(xt, i, xi, -0.1, arg)
-
-    def expo() -> None:
-        for _ in range(m):
-            exp_nonpositive(arg, row, scratch)
-
-    def argmax() -> None:
-        for _ in range(m):
-            _argmax_first(arg)
-
-    def update() -> None:  # the O(m^2 K) projection, as numpy would do it per step
-        for i in range(1, m):
-            row[:] -= cis[:i, 5] @ cis[:i]
-
-    dist()
+    a = cis[:, 5].copy()
     return {
-        "distance rows (m x K x D)": _median_us(dist, calls // 4),
-        "exp of rows (m x K)": _median_us(expo, calls // 4),
-        "argmax (m x K)": _median_us(argmax, calls // 4),
-        "projection update in numpy, for scale (m^2 K / 2)": _median_us(update, calls // 8),
+        "kernel rows: distances + exp (m x K x D)": _median_us(lambda: kernel_rows(xt, xi, row, m), calls // 4),
+        "projection row -= C[:i, best] @ C[:i] (m^2 K / 2)": _median_us(lambda: project(cis, a, row, m), calls // 4),
+        "finish + argmax (m x K)": _median_us(lambda: finish(row, ci, d2, lanes, m), calls // 4),
     }
 
 

@@ -127,7 +127,7 @@ def test_bad_arguments():
 def test_fast_exp_accuracy():
     x = -np.concatenate([np.linspace(0, 700, 200_001), np.random.default_rng(0).exponential(3, 10_000)])
     out = np.empty_like(x)
-    exp_nonpositive(x, out, np.empty_like(x))
+    exp_nonpositive(x, out)
     ref = np.exp(x)
     assert np.max(np.abs(out - ref) / ref) < 4e-16
     assert out[0] == 1.0
