@@ -27,9 +27,10 @@ for fresh TD errors of its candidates) -> ``Learner.update`` -> ``update_priorit
 
 from __future__ import annotations
 
+import contextlib
 import inspect
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -175,13 +176,23 @@ def train_group(cfg: ExperimentConfig, seeds: Sequence[int], progress: Callable[
         raise ValueError(f"seeds must be a non-empty list of distinct ints, got {seeds!r}")
     if threads is not None:
         torch.set_num_threads(threads)  # process-wide, as torch has it
-    # Adam's second moment decays into float32 denormals where a gradient is 0 (dead ReLUs);
-    # denormal arithmetic is ~20x slower on x86. Flushing them to 0 changes no result that matters.
-    # The flag is process-wide (it is the CPU's FTZ/DAZ mode), so it is switched off again on the
-    # way out: code that runs after training in the same process expects IEEE subnormals.
+    with flushed_denormals():
+        return _train_group(cfg, seeds, progress, on_epoch)
+
+
+@contextlib.contextmanager
+def flushed_denormals() -> Iterator[None]:
+    """Run the block with float denormals flushed to zero (``torch.set_flush_denormal``), then restore IEEE.
+
+    Adam's second moment decays into float32 denormals where a gradient is 0 (dead
+    ReLUs); denormal arithmetic is ~20x slower on x86, and a long run slows down by
+    several times. Flushing them to 0 changes no result that matters. The flag is the
+    thread's FTZ/DAZ mode, so it is switched off again on the way out: code that runs
+    after training expects IEEE subnormals.
+    """
     torch.set_flush_denormal(True)
     try:
-        return _train_group(cfg, seeds, progress, on_epoch)
+        yield
     finally:
         torch.set_flush_denormal(False)
 

@@ -48,7 +48,7 @@ from agents.multi.explore import N_ACTIONS, MultiExploration
 from agents.multi.result import MultiRunResult
 from agents.multi.rollout import greedy_episode, stack_obs
 from agents.seeds import STREAM_ENV, stream_seed
-from agents.train import Networks, make_buffer
+from agents.train import Networks, flushed_denormals, make_buffer
 from envs.multi import MultiMap, MultiMazeEnv, load_multi_map, obs_size
 
 
@@ -111,12 +111,22 @@ def multi_map_of(cfg: ExperimentConfig) -> MultiMap:
 
 def train_multi_group(cfg: ExperimentConfig, seeds: Sequence[int], progress: Callable[[int, int], None] | None = None,
                       *, threads: int | None = 1) -> MultiTrainedGroup:
-    """``train_multi`` returning :class:`MultiRunResult` objects and the trained networks."""
+    """``train_multi`` returning :class:`MultiRunResult` objects and the trained networks.
+
+    Like ``agents.train``, training runs with float denormals flushed to zero
+    (:func:`agents.train.flushed_denormals`).
+    """
     seeds = [int(s) for s in seeds]
     if not seeds or len(set(seeds)) != len(seeds):
         raise ValueError(f"seeds must be a non-empty list of distinct ints, got {seeds!r}")
     if threads is not None:
         torch.set_num_threads(threads)
+    with flushed_denormals():
+        return _train_multi_group(cfg, seeds, progress)
+
+
+def _train_multi_group(cfg: ExperimentConfig, seeds: list[int],
+                       progress: Callable[[int, int], None] | None) -> MultiTrainedGroup:
     a, tc = cfg.agent, cfg.train
     maze = multi_map_of(cfg)
     n, num = maze.num_agents, len(seeds)
