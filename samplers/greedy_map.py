@@ -291,6 +291,62 @@ def greedy_map_t(xt, quality, m, bandwidth, eps, out):
 
 
 @njit(cache=True)
+def _all_pair_sq_dists(xt, out):
+    """``out`` [K(K-1)/2] = squared distances of every pair (i < j), i-major; ``xt`` float64 [D, K].
+
+    Vectorised over j: one contiguous slice per (i, feature). The sum over
+    features runs in feature order without FMA, as a scalar per-pair loop
+    would, so the values are bit-identical to it. O(K^2 D).
+    """
+    d, k = xt.shape
+    p = 0
+    for i in range(k - 1):
+        n = k - 1 - i
+        seg = out[p:p + n]
+        seg[:] = 0.0
+        for c in range(d):
+            xi = xt[c, i]
+            row = xt[c, i + 1:]
+            for j in range(n):
+                u = row[j] - xi
+                seg[j] += u * u
+        p += n
+
+
+@njit(cache=True)
+def _sampled_pair_sq_dists(xt, out):
+    """``out`` [n] = squared distances of n pairs drawn by a fixed xorshift sequence (i != j).
+
+    The candidates are first copied row-major, so each pair reads two
+    contiguous rows instead of 2 D scattered entries of ``xt`` [D, K].
+    """
+    d, k = xt.shape
+    x = np.empty((k, d), dtype=np.float64)
+    for c in range(d):
+        for j in range(k):
+            x[j, c] = xt[c, j]
+    state = np.uint64(0x9E3779B97F4A7C15)
+    for p in range(out.shape[0]):
+        state ^= state << np.uint64(13)
+        state ^= state >> np.uint64(7)
+        state ^= state << np.uint64(17)
+        i = np.int64(state % np.uint64(k))
+        state ^= state << np.uint64(13)
+        state ^= state >> np.uint64(7)
+        state ^= state << np.uint64(17)
+        j = np.int64(state % np.uint64(k - 1))
+        if j >= i:
+            j += 1
+        xi = x[i]
+        xj = x[j]
+        acc = 0.0
+        for c in range(d):
+            diff = xi[c] - xj[c]
+            acc += diff * diff
+        out[p] = acc
+
+
+@njit(cache=True)
 def median_pairwise_distance_t(xt):
     """Median Euclidean distance between distinct-position candidates, zeros excluded.
 
@@ -300,46 +356,29 @@ def median_pairwise_distance_t(xt):
     median would cost O(K^2 D), more than the greedy MAP itself. Returns 1.0
     when every distance is 0 (all candidates identical: any bandwidth gives the
     same all-ones kernel).
+
+    The distances are computed vectorised over candidates (all pairs) or
+    from a row-major copy (sampled pairs), then rooted in one pass.
     """
     d, k = xt.shape
     if k < 2:
         return 1.0
-    exact = k <= _EXACT_PAIRS_MAX_K
-    npairs = k * (k - 1) // 2 if exact else _SAMPLED_PAIRS
-    dist = np.empty(npairs, dtype=np.float64)
+    if k <= _EXACT_PAIRS_MAX_K:
+        sq = np.empty(k * (k - 1) // 2, dtype=np.float64)
+        _all_pair_sq_dists(xt, sq)
+    else:
+        sq = np.empty(_SAMPLED_PAIRS, dtype=np.float64)
+        _sampled_pair_sq_dists(xt, sq)
+    for p in range(sq.shape[0]):  # one vectorised pass of square roots
+        sq[p] = np.sqrt(sq[p])
     count = 0
-    state = np.uint64(0x9E3779B97F4A7C15)
-    a = 0
-    b = 1
-    for p in range(npairs):
-        if exact:
-            if b == k:
-                a += 1
-                b = a + 1
-            i = a
-            j = b
-            b += 1
-        else:
-            state ^= state << np.uint64(13)
-            state ^= state >> np.uint64(7)
-            state ^= state << np.uint64(17)
-            i = np.int64(state % np.uint64(k))
-            state ^= state << np.uint64(13)
-            state ^= state >> np.uint64(7)
-            state ^= state << np.uint64(17)
-            j = np.int64(state % np.uint64(k - 1))
-            if j >= i:
-                j += 1
-        acc = 0.0
-        for c in range(d):
-            diff = xt[c, i] - xt[c, j]
-            acc += diff * diff
-        if acc > 0.0:
-            dist[count] = np.sqrt(acc)
+    for p in range(sq.shape[0]):  # drop zero distances (duplicates), in place
+        if sq[p] > 0.0:
+            sq[count] = sq[p]
             count += 1
     if count == 0:
         return 1.0
-    return np.median(dist[:count])
+    return np.median(sq[:count])
 
 
 _EXPONENT_BITS = np.int64(0x7FF0000000000000)  # all set: inf or NaN
