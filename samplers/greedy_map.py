@@ -87,6 +87,16 @@ def _finish_step(row, inv_di, ci, d2):
         d2[j] = d2[j] - e * e
 
 
+@njit(inline="always")
+def _sq4(xt, xi, c, j):
+    """``sum_{f=c}^{c+3} (xt[f, j] - xi[f])^2``, paired as ``(a + b) + (c + d)``; inlined into vector loops."""
+    u0 = xt[c, j] - xi[c]
+    u1 = xt[c + 1, j] - xi[c + 1]
+    u2 = xt[c + 2, j] - xi[c + 2]
+    u3 = xt[c + 3, j] - xi[c + 3]
+    return (u0 * u0 + u1 * u1) + (u2 * u2 + u3 * u3)
+
+
 @njit(cache=True, fastmath={"contract"})
 def _kernel_row(xt, xi, scale, row):
     """``row[j] = exp(scale * ||x_j - x_i||^2)`` for all j; ``xt`` [D, K], ``xi`` [D] = x_i, ``row`` [K].
@@ -103,52 +113,16 @@ def _kernel_row(xt, xi, scale, row):
         for j in range(k):
             row[j] = 0.0
     else:  # the first pass stores (no zero fill to add to)
-        x0 = xi[0]
-        x1 = xi[1]
-        x2 = xi[2]
-        x3 = xi[3]
-        f0 = xt[0]
-        f1 = xt[1]
-        f2 = xt[2]
-        f3 = xt[3]
         for j in range(k):
-            u0 = f0[j] - x0
-            u1 = f1[j] - x1
-            u2 = f2[j] - x2
-            u3 = f3[j] - x3
-            row[j] = (u0 * u0 + u1 * u1) + (u2 * u2 + u3 * u3)
+            row[j] = _sq4(xt, xi, 0, j)
         c = 4
     while c + 4 < d:  # all but the last (up to) four feature rows
-        x0 = xi[c]
-        x1 = xi[c + 1]
-        x2 = xi[c + 2]
-        x3 = xi[c + 3]
-        f0 = xt[c]
-        f1 = xt[c + 1]
-        f2 = xt[c + 2]
-        f3 = xt[c + 3]
         for j in range(k):
-            u0 = f0[j] - x0
-            u1 = f1[j] - x1
-            u2 = f2[j] - x2
-            u3 = f3[j] - x3
-            row[j] += (u0 * u0 + u1 * u1) + (u2 * u2 + u3 * u3)
+            row[j] += _sq4(xt, xi, c, j)
         c += 4
     if d - c == 4:
-        x0 = xi[c]
-        x1 = xi[c + 1]
-        x2 = xi[c + 2]
-        x3 = xi[c + 3]
-        f0 = xt[c]
-        f1 = xt[c + 1]
-        f2 = xt[c + 2]
-        f3 = xt[c + 3]
         for j in range(k):
-            u0 = f0[j] - x0
-            u1 = f1[j] - x1
-            u2 = f2[j] - x2
-            u3 = f3[j] - x3
-            row[j] = exp_nonpositive_scalar(scale * (row[j] + ((u0 * u0 + u1 * u1) + (u2 * u2 + u3 * u3))))
+            row[j] = exp_nonpositive_scalar(scale * (row[j] + _sq4(xt, xi, c, j)))
         return
     while c < d:
         x0 = xi[c]
