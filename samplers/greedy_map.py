@@ -362,17 +362,23 @@ _EXPONENT_BITS = np.int64(0x7FF0000000000000)  # all set: inf or NaN
 def _transpose_finite(x, xt):
     """``xt[c, j] = x[j, c]`` (``x`` float64 [K, D], ``xt`` [D, K]); False if any entry is NaN or inf.
 
-    A transposing copy, then the finiteness check on the copy's bit patterns
-    (an integer test that vectorises), in place of ``np.isfinite`` plus
+    A transposing copy in blocks of 16 candidates (their rows stay in L1 while
+    they are scattered), then the finiteness check on the bit patterns (an
+    integer test that vectorises), in place of ``np.isfinite`` plus
     ``np.ascontiguousarray(x.T)``. O(K D).
     """
     k, d = x.shape
-    for c in range(d):
-        row = xt[c]
-        for j in range(k):
-            row[j] = x[j, c]
+    j0 = 0
+    while j0 + 16 <= k:
+        for c in range(d):
+            for jj in range(16):
+                xt[c, j0 + jj] = x[j0 + jj, c]
+        j0 += 16
+    for j in range(j0, k):
+        for c in range(d):
+            xt[c, j] = x[j, c]
     bad = 0
-    bits = xt.reshape(-1).view(np.int64)
+    bits = x.reshape(-1).view(np.int64)
     for j in range(bits.shape[0]):
         bad |= (bits[j] & _EXPONENT_BITS) == _EXPONENT_BITS
     return bad == 0
