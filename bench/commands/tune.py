@@ -44,6 +44,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--extra", default=None, metavar="NAMES",
                    help=f"extra parameters to search, comma-separated: {', '.join(extra_names())}")
     p.add_argument("--pruner", default="median", choices=PRUNERS, help="trial pruner (default: median)")
+    p.add_argument("--pruner-warmup", type=int, default=None, metavar="EPOCHS",
+                   help="epochs of a trial (counted over its maps) before the median pruner judges, or "
+                        "Hyperband's smallest budget (default: half / a quarter of one map's epochs)")
+    p.add_argument("--pruner-startup", type=int, default=5, metavar="N",
+                   help="median pruner: finished trials before it prunes at all (default: 5)")
     p.add_argument("--sampler-seed", type=int, default=0, help="TPE seed (worker i uses a seed derived from it)")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", dest="overrides",
                    help="fix a configuration key for every trial (repeatable)")
@@ -105,7 +110,8 @@ def build_spec(args: argparse.Namespace, trainer: Trainer) -> TuneSpec:
         raise UserError(str(exc)) from None
     return TuneSpec(study=args.study or args.agent, storage=args.storage, agent=args.agent, maps=tuple(maps),
                     seeds=tuple(seeds), trials=args.trials, epochs=int(epochs), space=space,
-                    fixed=tuple(sorted(fixed.items())), pruner=args.pruner, sampler_seed=args.sampler_seed,
+                    fixed=tuple(sorted(fixed.items())), pruner=args.pruner, pruner_warmup=args.pruner_warmup,
+                    pruner_startup=args.pruner_startup, sampler_seed=args.sampler_seed,
                     workers=args.workers, trainer=args.trainer, quiet=args.quiet)
 
 

@@ -97,7 +97,7 @@ def render(study: optuna.Study, storage: str, figs: Mapping[str, str], top: int 
         f"({by_state[TrialState.COMPLETE]} complete, {by_state[TrialState.PRUNED]} pruned), "
         f"{by_state[TrialState.FAIL]} failed, {by_state[TrialState.RUNNING]} running, "
         f"{by_state[TrialState.WAITING]} waiting; {retried} were retries of failed trials.",
-        f"- Sampler: TPE, seed {run.get('sampler_seed', '?')}; pruner: {run.get('pruner', '?')}; "
+        f"- Sampler: TPE, seed {run.get('sampler_seed', '?')}; pruner: {_pruner_text(run)}; "
         f"latest run: {run.get('workers', '?')} worker(s), target {run.get('trials', '?')} trials.",
         "",
         "## Best parameters",
@@ -162,3 +162,9 @@ def write_report(study_name: str, storage: str | None = None, out: str | Path = 
     return path
 
 
+def _pruner_text(run: Mapping[str, object]) -> str:
+    """The pruner and, when they were given, its warm-up and startup settings."""
+    text = str(run.get("pruner", "?"))
+    extra = [f"{label} {run[key]}" for key, label in (("pruner_warmup", "warm-up"), ("pruner_startup", "startup"))
+             if run.get(key) is not None and not (key == "pruner_startup" and run[key] == 5)]
+    return f"{text} ({', '.join(extra)})" if extra else text

@@ -32,6 +32,8 @@ class TuneSpec:
     space: Space
     fixed: tuple[tuple[str, object], ...] = ()
     pruner: str = "median"
+    pruner_warmup: int | None = None  # epochs before pruning (median) / smallest budget (hyperband); None: default
+    pruner_startup: int = 5  # median: finished trials before it prunes at all
     sampler_seed: int = 0
     workers: int = 1
     trainer: str = DEFAULT_TRAINER

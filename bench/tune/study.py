@@ -135,11 +135,24 @@ def prepare(spec: TuneSpec, trainer: Trainer | None = None) -> Prepared:
         raise ValueError(f"--workers: must be at least 1, got {spec.workers}")
     if spec.epochs < 1:
         raise ValueError(f"--epochs: must be at least 1, got {spec.epochs}")
+    total = len(spec.maps) * spec.epochs
+    if spec.pruner_warmup is not None:
+        if spec.pruner == "none":
+            raise ValueError("--pruner-warmup: there is no pruner (--pruner none)")
+        low = 0 if spec.pruner == "median" else 1
+        if not low <= spec.pruner_warmup < total:
+            raise ValueError(f"--pruner-warmup: must be in [{low}, {total - 1}] (epochs over all maps of a trial), "
+                             f"got {spec.pruner_warmup}")
+    if spec.pruner_startup != 5 and spec.pruner != "median":
+        raise ValueError(f"--pruner-startup: only the median pruner has startup trials (--pruner {spec.pruner})")
+    if spec.pruner_startup < 0:
+        raise ValueError(f"--pruner-startup: must be at least 0, got {spec.pruner_startup}")
     trainer = trainer if trainer is not None else load_trainer(spec.trainer)
     check_config(spec, trainer)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = open_study(spec)
-    study.set_user_attr(RUN_ATTR, {"pruner": spec.pruner, "sampler_seed": spec.sampler_seed,
+    study.set_user_attr(RUN_ATTR, {"pruner": spec.pruner, "pruner_warmup": spec.pruner_warmup,
+                                   "pruner_startup": spec.pruner_startup, "sampler_seed": spec.sampler_seed,
                                    "workers": spec.workers, "trials": spec.trials})
     return Prepared(study, recover(study, spec.storage), trainer)
 

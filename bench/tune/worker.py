@@ -55,16 +55,18 @@ def make_sampler(spec: TuneSpec, index: int) -> optuna.samplers.BaseSampler:
 def make_pruner(spec: TuneSpec) -> optuna.pruners.BasePruner:
     """MedianPruner (default), Hyperband, or none.
 
-    Steps are epochs counted across maps (``bench.tune.objective``). The median pruner
-    waits for 5 finished trials and half of the first map before it judges; Hyperband's
-    smallest budget is a quarter of a map and its largest the whole trial.
+    Steps are epochs counted across maps (``bench.tune.objective``). By default the
+    median pruner waits for 5 finished trials (``pruner_startup``) and half of the first
+    map (``pruner_warmup`` epochs) before it judges; Hyperband's smallest budget is a
+    quarter of a map (or ``pruner_warmup`` epochs) and its largest the whole trial.
     """
     total = len(spec.maps) * spec.epochs
     if spec.pruner == "median":
-        return optuna.pruners.MedianPruner(n_startup_trials=5, n_warmup_steps=spec.epochs // 2)
+        warmup = spec.epochs // 2 if spec.pruner_warmup is None else spec.pruner_warmup
+        return optuna.pruners.MedianPruner(n_startup_trials=spec.pruner_startup, n_warmup_steps=warmup)
     if spec.pruner == "hyperband":
-        return optuna.pruners.HyperbandPruner(min_resource=max(1, spec.epochs // 4), max_resource=total,
-                                              reduction_factor=3)
+        smallest = max(1, spec.epochs // 4) if spec.pruner_warmup is None else spec.pruner_warmup
+        return optuna.pruners.HyperbandPruner(min_resource=smallest, max_resource=total, reduction_factor=3)
     if spec.pruner == "none":
         return optuna.pruners.NopPruner()
     raise ValueError(f"--pruner: unknown pruner {spec.pruner!r} (valid: median, hyperband, none)")

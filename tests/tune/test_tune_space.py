@@ -93,6 +93,11 @@ def test_bad_space_file_exits_2_with_one_line(case: str, tmp_path: Path, capsys:
     (["--trials", "0"], "--trials: must be at least 1"),
     (["--workers", "0"], "--workers: must be at least 1"),
     (["--pruner", "bogus"], "invalid choice"),
+    (["--pruner", "none", "--pruner-warmup", "3"], "--pruner-warmup: there is no pruner"),
+    (["--epochs", "4", "--maps", "map1,map2", "--pruner-warmup", "8"], "--pruner-warmup: must be in [0, 7]"),
+    (["--pruner", "hyperband", "--pruner-warmup", "0"], "--pruner-warmup: must be in [1,"),
+    (["--pruner", "hyperband", "--pruner-startup", "2"], "only the median pruner has startup trials"),
+    (["--pruner-startup", "-1"], "--pruner-startup: must be at least 0"),
     (["--trainer", "no_such_module:X"], "cannot import"),
 ])
 def test_bad_options_exit_2(argv: list[str], message: str, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
