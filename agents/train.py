@@ -28,7 +28,6 @@ for fresh TD errors of its candidates) -> ``Learner.update`` -> ``update_priorit
 from __future__ import annotations
 
 import contextlib
-import inspect
 import time
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -46,6 +45,7 @@ from agents.learner import Learner
 from agents.metrics import EpochLog, convergence_epoch, final_success
 from agents.result import RunResult
 from agents.seeds import STREAM_ENV, STREAM_EXPLORE, STREAM_SAMPLER, stream_rng, stream_seed
+from agents.update import Updater, max_stored_steps
 
 N_ACTIONS = 8
 _DRAW_BLOCK = 1024  # exploration draws are made per seed in blocks of this many steps
@@ -213,19 +213,10 @@ def _train_group(cfg: ExperimentConfig, seeds: list[int], progress: Callable[[in
     collector = make_collector(cfg, num, obs_dim)
     explore = Exploration(seeds, a.eps_start, a.eps_end, a.eps_decay_steps)
     hidden_features = cfg.elastic.features == "hidden"
-    max_len = max(cfg.elastic.max_d if a.name == "elastic" else 1, a.n_step if a.name == "nstep" else 1)
+    max_len = max_stored_steps(cfg)
 
     timing = {"env_s": 0.0, "learner_s": 0.0, "sampler_s": 0.0, "clustering_s": 0.0, "other_s": 0.0}
-    td_time = [0.0]
-
-    def td_fn(candidates: Any) -> np.ndarray:
-        # The sampler asks for fresh TD errors of its K candidates (per_dpp, Table 3.1 step 8).
-        t = time.perf_counter()
-        out = learner.td_errors(candidates)
-        td_time[0] += time.perf_counter() - t
-        return out
-
-    sample_takes_td = "td_fn" in inspect.signature(buffer.sample).parameters
+    updater = Updater(learner, buffer, a.batch_size)
 
     log = EpochLog(num, max_len)
     curves: list[list[dict[str, Any]]] = [[] for _ in seeds]
@@ -276,17 +267,8 @@ def _train_group(cfg: ExperimentConfig, seeds: list[int], progress: Callable[[in
             # Normally true at learning_starts; an elastic buffer may need a few more steps.
             ready = int(np.min(buffer.sizes())) >= a.batch_size
         if ready and step % a.train_freq == 0:
-            td_time[0] = 0.0
-            ta = time.perf_counter()
-            batch = buffer.sample(a.batch_size, td_fn=td_fn) if sample_takes_td else buffer.sample(a.batch_size)
-            tb = time.perf_counter()
-            td = learner.update(batch)
-            tc_ = time.perf_counter()
-            buffer.update_priorities(batch, td)
-            td_ = time.perf_counter()
+            learn_s, sampler_s = updater.step()
             log.loss(learner.last_loss)
-            learn_s = (tc_ - tb) + td_time[0]
-            sampler_s = (tb - ta) - td_time[0] + (td_ - tc_)
 
         # -- record episodes (an episode belongs to the epoch in which it ends) ----------
         log.step(reward, done, info["final_info"]["success"] if done.any() else None)

@@ -29,7 +29,6 @@ that did), ``mean_return`` (summed over agents, paper units), ``conflicts_per_ep
 
 from __future__ import annotations
 
-import inspect
 import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
@@ -48,6 +47,7 @@ from agents.multi.explore import N_ACTIONS, MultiExploration
 from agents.multi.result import MultiRunResult
 from agents.multi.rollout import greedy_episode, stack_obs
 from agents.seeds import STREAM_ENV, stream_seed
+from agents.update import Updater, max_stored_steps
 from agents.train import Networks, flushed_denormals, make_buffer
 from envs.multi import MultiMap, MultiMazeEnv, load_multi_map, obs_size
 
@@ -151,18 +151,10 @@ def _train_multi_group(cfg: ExperimentConfig, seeds: list[int],
     collector = make_multi_collector(cfg, num, n, obs_dim)
     explore = MultiExploration(seeds, n, a.eps_start, a.eps_end, a.eps_decay_steps)
     hidden_features = cfg.elastic.features == "hidden"
-    max_len = max(cfg.elastic.max_d if a.name == "elastic" else 1, a.n_step if a.name == "nstep" else 1)
+    max_len = max_stored_steps(cfg)
 
     timing = {"env_s": 0.0, "learner_s": 0.0, "sampler_s": 0.0, "clustering_s": 0.0, "other_s": 0.0}
-    td_time = [0.0]
-
-    def td_fn(candidates: Any) -> np.ndarray:
-        t = time.perf_counter()
-        out = learner.td_errors(candidates)
-        td_time[0] += time.perf_counter() - t
-        return out
-
-    sample_takes_td = "td_fn" in inspect.signature(buffer.sample).parameters
+    updater = Updater(learner, buffer, a.batch_size)
 
     # Running joint episode, per seed.
     run_return = np.zeros(num)
@@ -258,18 +250,9 @@ def _train_multi_group(cfg: ExperimentConfig, seeds: list[int],
         # -- learn ---------------------------------------------------------------------------
         learn_s = sampler_s = 0.0
         if step >= a.learning_starts and step % a.train_freq == 0 and int(np.min(buffer.sizes())) >= a.batch_size:
-            td_time[0] = 0.0
-            ta = time.perf_counter()
-            batch = buffer.sample(a.batch_size, td_fn=td_fn) if sample_takes_td else buffer.sample(a.batch_size)
-            tb = time.perf_counter()
-            td = learner.update(batch)
-            tc_ = time.perf_counter()
-            buffer.update_priorities(batch, td)
-            td_ = time.perf_counter()
+            learn_s, sampler_s = updater.step()
             loss_sum += np.asarray(learner.last_loss, dtype=np.float64)  # per-seed loss, tensor or array
             loss_n += 1
-            learn_s = (tc_ - tb) + td_time[0]
-            sampler_s = (tb - ta) - td_time[0] + (td_ - tc_)
 
         obs, q, h = state, next_q, next_h
         timing["env_s"] += t1 - t0
