@@ -84,6 +84,7 @@ class Cell:
     config: dict[str, Any]
     config_hash: str
     eval_maps: tuple[str, ...] = ()
+    task_digest: str = ""  # the map's (and placed agents') digest when the grid was planned
 
     @property
     def key(self) -> str:
@@ -395,12 +396,13 @@ def expand(spec: GridSpec) -> Experiment:
             raise GridError(str(exc).splitlines()[0]) from None
         h = agent_config.config_hash(cfg)
         flat = cfg.flat()
-        _check_map(flat, "map", checked)
+        digest = _check_map(flat, "map", checked)
         if eval_maps and cfg.env.kind == "multi":
             raise GridError("eval_maps: held-out evaluation is single-agent only (not with env.kind=multi)")
         label = cfg.label if cfg.label == "pded" else f"{cfg.label}+{flat['sampler.name']}"
         for seed in seeds:
-            cell = Cell(spec.name, agent, str(flat["sampler.name"]), mp, seed, vname, label, flat, h, eval_maps)
+            cell = Cell(spec.name, agent, str(flat["sampler.name"]), mp, seed, vname, label, flat, h, eval_maps,
+                        digest)
             if cell.key in seen:
                 continue
             seen.add(cell.key)

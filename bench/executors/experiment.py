@@ -77,11 +77,8 @@ def tasks_for(exp: Experiment, states: dict[str, str]) -> list[GroupTask]:
 
 
 def _map_digests(exp: Experiment) -> dict[str, str]:
-    """Cell key -> digest of the task (map, and placed agents) the cell names, as its map reads now."""
-    from bench.grid import task_digest
-
-    by_hash = {c.config_hash: task_digest(c.config) for c in exp.cells}
-    return {c.key: by_hash[c.config_hash] for c in exp.cells}
+    """Cell key -> digest of the task (map, and placed agents) the cell names, as read when the grid was planned."""
+    return {c.key: c.task_digest for c in exp.cells}
 
 
 def run_experiment(
