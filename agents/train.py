@@ -45,6 +45,7 @@ from agents.learner import Learner
 from agents.metrics import EpochLog, convergence_epoch, final_success
 from agents.result import RunResult
 from agents.seeds import STREAM_ENV, STREAM_EXPLORE, STREAM_SAMPLER, stream_rng, stream_seed
+from agents.run_clock import RunClock
 from agents.update import Updater, max_stored_steps
 
 N_ACTIONS = 8
@@ -215,7 +216,6 @@ def _train_group(cfg: ExperimentConfig, seeds: list[int], progress: Callable[[in
     hidden_features = cfg.elastic.features == "hidden"
     max_len = max_stored_steps(cfg)
 
-    timing = {"env_s": 0.0, "learner_s": 0.0, "sampler_s": 0.0, "clustering_s": 0.0, "other_s": 0.0}
     updater = Updater(learner, buffer, a.batch_size)
 
     log = EpochLog(num, max_len)
@@ -224,15 +224,15 @@ def _train_group(cfg: ExperimentConfig, seeds: list[int], progress: Callable[[in
     last_greedy: list[dict[str, Any]] = []
 
     total_steps = tc.epochs * tc.epoch_steps
-    report_every = max(1, total_steps // 100)
-    t_start = epoch_start = time.perf_counter()
+    clock = RunClock(total_steps, progress)
+    epoch_start = clock.start
     clustering_mark = 0.0
 
     ready = False
     obs, _ = env.reset(seed=[stream_seed(s, STREAM_ENV) % (2**32) for s in seeds])
     t = time.perf_counter()
     q, h = learner.q_values(torch.from_numpy(obs).unsqueeze(1))
-    timing["learner_s"] += time.perf_counter() - t
+    clock.add(learner_s=time.perf_counter() - t)
 
     for step in range(total_steps):
         # -- act: epsilon-greedy on the online Q-values computed for this state ---------
@@ -273,9 +273,7 @@ def _train_group(cfg: ExperimentConfig, seeds: list[int], progress: Callable[[in
         # -- record episodes (an episode belongs to the epoch in which it ends) ----------
         log.step(reward, done, info["final_info"]["success"] if done.any() else None)
         obs, q, h = next_obs, next_q, next_h
-        timing["env_s"] += t1 - t0
-        timing["learner_s"] += (t2 - t1) + learn_s
-        timing["sampler_s"] += (t4 - t3) + sampler_s
+        clock.add(env_s=t1 - t0, learner_s=(t2 - t1) + learn_s, sampler_s=(t4 - t3) + sampler_s)
 
         if (step + 1) % tc.epoch_steps == 0:
             greedy = greedy_rollouts(learner.q_values, eval_env)
@@ -300,13 +298,9 @@ def _train_group(cfg: ExperimentConfig, seeds: list[int], progress: Callable[[in
                 # An exception from the hook (e.g. Optuna's TrialPruned) ends training here.
                 on_epoch(len(curves[0]) - 1, np.array([c[-1]["success_rate"] for c in curves]))
             epoch_start = time.perf_counter()
-        if progress is not None and ((step + 1) % report_every == 0 or step + 1 == total_steps):
-            progress(step + 1, total_steps)
+        clock.step_done(step)
 
-    wall = time.perf_counter() - t_start
-    timing["clustering_s"] = collector.clustering_s
-    # Everything else: segmenter bookkeeping, episode records, greedy rollouts.
-    timing["other_s"] = max(0.0, wall - sum(v for k, v in timing.items() if k != "other_s"))
+    wall = clock.finish(collector.clustering_s)
     flat = cfg.flat()
     chash = config_hash(cfg)
     results = []
@@ -325,7 +319,7 @@ def _train_group(cfg: ExperimentConfig, seeds: list[int], progress: Callable[[in
             env_steps=total_steps, updates=learner.updates, wall_s=wall, steps_per_s=total_steps / wall,
             final_path=g["path"], best_path=b["path"] if b else None,
             optimal_path=[[int(r), int(c)] for r, c in oracle.path],
-            timing=dict(timing), d_hist=[int(x) for x in log.total_hist[i]], curve=curves[i],
+            timing=dict(clock.split), d_hist=[int(x) for x in log.total_hist[i]], curve=curves[i],
             group_seeds=list(seeds),
         ))
     return TrainedGroup(results, Networks(list(seeds), list(a.hidden), [p.clone() for p in learner.params]))

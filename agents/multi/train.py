@@ -47,6 +47,7 @@ from agents.multi.explore import N_ACTIONS, MultiExploration
 from agents.multi.result import MultiRunResult
 from agents.multi.rollout import greedy_episode, stack_obs
 from agents.seeds import STREAM_ENV, stream_seed
+from agents.run_clock import RunClock
 from agents.update import Updater, max_stored_steps
 from agents.train import Networks, flushed_denormals, make_buffer
 from envs.multi import MultiMap, MultiMazeEnv, load_multi_map, obs_size
@@ -153,7 +154,6 @@ def _train_multi_group(cfg: ExperimentConfig, seeds: list[int],
     hidden_features = cfg.elastic.features == "hidden"
     max_len = max_stored_steps(cfg)
 
-    timing = {"env_s": 0.0, "learner_s": 0.0, "sampler_s": 0.0, "clustering_s": 0.0, "other_s": 0.0}
     updater = Updater(learner, buffer, a.batch_size)
 
     # Running joint episode, per seed.
@@ -177,8 +177,8 @@ def _train_multi_group(cfg: ExperimentConfig, seeds: list[int],
     last_greedy: list[dict[str, Any]] = []
 
     total_steps = tc.epochs * tc.epoch_steps
-    report_every = max(1, total_steps // 100)
-    t_start = epoch_start = time.perf_counter()
+    clock = RunClock(total_steps, progress)
+    epoch_start = clock.start
     clustering_mark = 0.0
 
     obs = np.zeros((num, n, obs_dim), np.float32)
@@ -255,9 +255,7 @@ def _train_multi_group(cfg: ExperimentConfig, seeds: list[int],
             loss_n += 1
 
         obs, q, h = state, next_q, next_h
-        timing["env_s"] += t1 - t0
-        timing["learner_s"] += (t2 - t1) + learn_s
-        timing["sampler_s"] += (t4 - t3) + sampler_s
+        clock.add(env_s=t1 - t0, learner_s=(t2 - t1) + learn_s, sampler_s=(t4 - t3) + sampler_s)
 
         if (step + 1) % tc.epoch_steps == 0:
             greedy = [greedy_episode(learner, s, env) for s, env in enumerate(eval_envs)]
@@ -307,12 +305,9 @@ def _train_multi_group(cfg: ExperimentConfig, seeds: list[int],
             loss_n = 0
             clustering_mark = clustering_now
             epoch_start = time.perf_counter()
-        if progress is not None and ((step + 1) % report_every == 0 or step + 1 == total_steps):
-            progress(step + 1, total_steps)
+        clock.step_done(step)
 
-    wall = time.perf_counter() - t_start
-    timing["clustering_s"] = collector.clustering_s
-    timing["other_s"] = max(0.0, wall - sum(v for key, v in timing.items() if key != "other_s"))
+    wall = clock.finish(collector.clustering_s)
     flat = cfg.flat()
     chash = config_hash(cfg)
     results = []
@@ -334,7 +329,7 @@ def _train_multi_group(cfg: ExperimentConfig, seeds: list[int],
             optimal_lengths=optima, sum_optimal_length=int(sum(optima)),
             best_sum_path_length=b["sum_length"] if b else None, best_epoch=b["epoch"] if b else None,
             env_steps=total_steps, agent_steps=int(agent_steps[i]), updates=learner.updates, wall_s=wall,
-            steps_per_s=total_steps / wall, final_paths=g["path"], timing=dict(timing),
+            steps_per_s=total_steps / wall, final_paths=g["path"], timing=dict(clock.split),
             d_hist=[int(x) for x in total_hist[i]], curve=curves[i],
             final_success=fin, greedy_success=g["joint_success"],
             path_length=int(sum(g["length"])) if g["joint_success"] else None,
