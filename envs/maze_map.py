@@ -38,6 +38,24 @@ COMMENT = ";"
 SINGLE_AGENT_CHARS = frozenset(FREE + OBSTACLE + START + GOAL)
 
 
+def frozen_grid(grid: np.ndarray) -> np.ndarray:
+    """A read-only bool copy of a 2-D obstacle grid (True = obstacle); ``ValueError`` if not 2-D."""
+    out = np.array(grid, dtype=bool, copy=True)
+    if out.ndim != 2:
+        raise ValueError(f"grid must be 2-D, got shape {out.shape}")
+    out.setflags(write=False)
+    return out
+
+
+def check_free_cell(grid: np.ndarray, cell: tuple[int, int], what: str) -> None:
+    """``ValueError`` naming ``what`` when ``cell`` (row, col) is outside ``grid`` or an obstacle."""
+    r, c = cell
+    if not (0 <= r < grid.shape[0] and 0 <= c < grid.shape[1]):
+        raise ValueError(f"{what} {cell} is outside the {grid.shape} grid")
+    if grid[r, c]:
+        raise ValueError(f"{what} {cell} is an obstacle")
+
+
 @dataclass(frozen=True, eq=False)
 class MazeMap:
     """A rectangular maze with one start and one goal.
@@ -58,19 +76,12 @@ class MazeMap:
     source: str | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
-        grid = np.array(self.grid, dtype=bool, copy=True)
-        if grid.ndim != 2:
-            raise ValueError(f"grid must be 2-D, got shape {grid.shape}")
-        grid.setflags(write=False)
+        grid = frozen_grid(self.grid)
         object.__setattr__(self, "grid", grid)
         object.__setattr__(self, "start", (int(self.start[0]), int(self.start[1])))
         object.__setattr__(self, "goal", (int(self.goal[0]), int(self.goal[1])))
         for label, cell in (("start", self.start), ("goal", self.goal)):
-            r, c = cell
-            if not (0 <= r < grid.shape[0] and 0 <= c < grid.shape[1]):
-                raise ValueError(f"{label} {cell} is outside the {grid.shape} grid")
-            if grid[r, c]:
-                raise ValueError(f"{label} {cell} is an obstacle")
+            check_free_cell(grid, cell, label)
         if self.start == self.goal:
             raise ValueError("start and goal are the same cell")
 

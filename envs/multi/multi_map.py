@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from envs.grid_search import UNREACHABLE, bfs_distances
-from envs.maze_map import COMMENT, FREE, GOAL, OBSTACLE, START, MazeMap, parse_map
+from envs.maze_map import COMMENT, FREE, GOAL, OBSTACLE, START, MazeMap, check_free_cell, frozen_grid, parse_map
 
 STARTS = string.ascii_uppercase
 GOALS = string.ascii_lowercase
@@ -65,9 +65,7 @@ class MultiMap:
     placement_seed: int | None = field(default=None, compare=False)
 
     def __post_init__(self) -> None:
-        grid = np.array(self.grid, dtype=bool, copy=True)
-        if grid.ndim != 2:
-            raise ValueError(f"grid must be 2-D, got shape {grid.shape}")
+        grid = frozen_grid(self.grid)
         starts = np.array(self.starts, dtype=np.int64, copy=True).reshape(-1, 2)
         goals = np.array(self.goals, dtype=np.int64, copy=True).reshape(-1, 2)
         k = starts.shape[0]
@@ -79,15 +77,11 @@ class MultiMap:
         if len(set(cells)) != len(cells):
             raise ValueError("starts and goals must be 2k distinct cells")
         for cell in cells:
-            r, c = cell
-            if not (0 <= r < grid.shape[0] and 0 <= c < grid.shape[1]):
-                raise ValueError(f"cell {cell} is outside the {grid.shape} grid")
-            if grid[r, c]:
-                raise ValueError(f"cell {cell} is an obstacle")
+            check_free_cell(grid, cell, "cell")
         for i in range(k):
             if bfs_distances(grid, (int(starts[i, 0]), int(starts[i, 1])))[goals[i, 0], goals[i, 1]] == UNREACHABLE:
                 raise ValueError(f"agent {self.labels[i]}: goal {tuple(goals[i])} is unreachable from its start")
-        for arr in (grid, starts, goals):
+        for arr in (starts, goals):
             arr.setflags(write=False)
         object.__setattr__(self, "grid", grid)
         object.__setattr__(self, "starts", starts)
