@@ -31,7 +31,7 @@ from __future__ import annotations
 import itertools
 import re
 import tomllib
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, field, replace
 from importlib import resources
 from pathlib import Path
@@ -279,38 +279,35 @@ def expand_maps(specs: Sequence[str]) -> list[str]:
     return list(dict.fromkeys(out))
 
 
-def task_digest(config: Mapping[str, Any]) -> str:
-    """The digest of the task a cell's flat config names, as its map file reads now.
+def task_map(cfg: Any) -> Any:
+    """The map a cell's configuration trains on, as its file reads now.
 
-    A single-agent cell's map (:func:`envs.load_map`); a multi-agent cell's
-    (``env.kind = "multi"``) map with its agents placed
-    (:func:`envs.multi.load_multi_map`). Raises ``ValueError``/``OSError`` for a
+    A single-agent cell's :class:`envs.MazeMap`; a multi-agent cell's
+    (``env.kind = "multi"``) :class:`envs.multi.MultiMap` with its agents placed
+    (:func:`agents.multi.multi_map_of`). Raises ``ValueError``/``OSError`` for a
     bad map or agent count.
     """
-    if config.get("env.kind") == "multi":
-        from envs.multi import load_multi_map
+    if cfg.env.kind == "multi":
+        from agents.multi import multi_map_of
 
-        agents = int(config.get("env.agents") or 0) or None
-        return load_multi_map(str(config["env.map"]), agents, int(config.get("env.placement_seed") or 0)).digest()
+        return multi_map_of(cfg)
     import envs
 
-    return envs.load_map(str(config["env.map"])).digest()
+    return envs.load_map(cfg.env.map)
 
 
-def _check_map(config: Mapping[str, Any], what: str, checked: dict[tuple[Any, ...], str]) -> str:
-    """:func:`task_digest` once per distinct task, with a one-line :class:`GridError` for a bad map."""
-    m = str(config["env.map"])
-    task = (m, config.get("env.kind"), config.get("env.agents"), config.get("env.placement_seed"))
-    if task not in checked:
-        try:
-            checked[task] = task_digest(config)
-        except (ValueError, OSError) as exc:
-            msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-            # envs' messages usually name the map already; do not say it twice.
-            if config.get("env.kind") != "multi" and m.startswith("multi_"):
-                msg += " (a multi-agent map: set env.kind=multi)"
-            raise GridError(msg if repr(m) in msg else f"{what} {m!r}: {msg}") from None
-    return checked[task]
+def _map_digest(name: str, what: str, load: Callable[[], Any], multi: bool) -> str:
+    """``load().digest()``, with a one-line :class:`GridError` naming the map when it fails."""
+    try:
+        return str(load().digest())
+    except (ValueError, OSError) as exc:
+        from envs.multi import MULTI_MAPS
+
+        msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        if not multi and name in MULTI_MAPS:
+            msg += " (a multi-agent map: set env.kind=multi)"
+        # envs' messages usually name the map already; do not say it twice.
+        raise GridError(msg if repr(name) in msg else f"{what} {name!r}: {msg}") from None
 
 
 def _pairs(spec: GridSpec) -> list[tuple[str, str | None]]:
@@ -380,9 +377,11 @@ def expand(spec: GridSpec) -> Experiment:
     if not maps:
         raise GridError("no maps given")
     eval_maps = tuple(expand_maps(spec.eval_maps))
-    checked: dict[tuple[Any, ...], str] = {}
+    import envs
+
     for em in eval_maps:
-        _check_map({"env.map": em}, "eval map", checked)
+        _map_digest(em, "eval map", lambda: envs.load_map(em), multi=False)
+    digests: dict[tuple[Any, ...], str] = {}  # one load per distinct task
     if "env.map" in spec.set or "env.map" in spec.sweep:
         raise GridError("config key env.map: give maps with --maps (or maps = [...] in the file), not --set")
     sweep_variants = variants(spec.sweep)
@@ -396,13 +395,15 @@ def expand(spec: GridSpec) -> Experiment:
             raise GridError(str(exc).splitlines()[0]) from None
         h = agent_config.config_hash(cfg)
         flat = cfg.flat()
-        digest = _check_map(flat, "map", checked)
+        task = (mp, cfg.env.kind, cfg.env.agents, cfg.env.placement_seed)
+        if task not in digests:
+            digests[task] = _map_digest(mp, "map", lambda: task_map(cfg), multi=cfg.env.kind == "multi")
         if eval_maps and cfg.env.kind == "multi":
             raise GridError("eval_maps: held-out evaluation is single-agent only (not with env.kind=multi)")
         label = cfg.label if cfg.label == "pded" else f"{cfg.label}+{flat['sampler.name']}"
         for seed in seeds:
             cell = Cell(spec.name, agent, str(flat["sampler.name"]), mp, seed, vname, label, flat, h, eval_maps,
-                        digest)
+                        digests[task])
             if cell.key in seen:
                 continue
             seen.add(cell.key)
