@@ -347,7 +347,7 @@ def from_flat(flat: Mapping[str, object]) -> ExperimentConfig:
 
 # Keys added after results stores existed: at their default they are left out of the
 # hash, so every configuration that existed before keeps its hash (and its stored cells).
-_HASH_OMITTED_AT_DEFAULT: dict[str, object] = {"env.kind": "single", "env.agents": 0, "env.placement_seed": 0}
+_HASH_OMITTED_AT_DEFAULT = {k.key: k.default for k in KEYS if k.key in ("env.kind", "env.agents", "env.placement_seed")}
 
 
 def config_hash(cfg: ExperimentConfig) -> str:
@@ -357,7 +357,7 @@ def config_hash(cfg: ExperimentConfig) -> str:
     the hash only when they differ from their defaults, so single-agent configurations
     hash as they did before those keys existed.
     """
-    flat = {k: v for k, v in cfg.flat().items()
-            if k != "seed" and not (k in _HASH_OMITTED_AT_DEFAULT and v == _HASH_OMITTED_AT_DEFAULT[k])}
+    omit = _HASH_OMITTED_AT_DEFAULT
+    flat = {k: v for k, v in cfg.flat().items() if k != "seed" and not (k in omit and v == omit[k])}
     blob = json.dumps(flat, sort_keys=True, separators=(",", ":"), allow_nan=False)
     return hashlib.sha256(blob.encode()).hexdigest()
