@@ -217,7 +217,7 @@ def _train_group(cfg: ExperimentConfig, seeds: list[int], progress: Callable[[in
             clustering_now = collector.clustering_s
             noise = collector.noise_share
             episodes = log.count.copy()
-            rows_of_epoch = log.close()
+            rows_of_epoch = [{**row, **sdiag} for row, sdiag in zip(log.close(), updater.close_epoch())]
             extras = task.close_epoch(episodes)
             for i, row in enumerate(rows_of_epoch):
                 g = greedy[i]

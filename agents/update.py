@@ -5,7 +5,9 @@ errors of its candidates, which a rule uses when it refreshes priorities before
 choosing, as per_dpp does for Table 3.1 step 8), update the networks, and give the
 fresh TD errors back to the sampler as priorities. The wall time is split into the
 learner's part (the update and the candidates' TD errors) and the sampler's
-(everything else in ``sample`` and ``update_priorities``).
+(everything else in ``sample`` and ``update_priorities``). Each sampled batch is also
+shown to the sampler diagnostics (``agents.sampler_diagnostics``), read only and
+outside both timings; ``close_epoch`` returns their per-seed epoch values.
 """
 
 from __future__ import annotations
@@ -16,12 +18,17 @@ from typing import Protocol
 import numpy as np
 
 from perdpp.agents.learner import Learner
+from perdpp.agents.sampler_diagnostics import SamplerDiagnostics
 from perdpp.samplers.base import GroupTdFn
 from perdpp.samplers.batch import Batch
+from perdpp.samplers.storage import RingStorage
 
 
 class GroupedBuffer(Protocol):
     """The grouped replay the loop trains from (``samplers.GroupedReplay``): S buffers in lockstep."""
+
+    storage: RingStorage  # read by the sampler diagnostics
+    num_actions: int | None
 
     def sizes(self) -> np.ndarray:
         """int64 ``[S]``: transitions held by each buffer."""
@@ -49,6 +56,7 @@ class Updater:
         self.buffer = buffer
         self.batch_size = batch_size
         self._td_s = 0.0
+        self.diagnostics = SamplerDiagnostics(buffer.storage, buffer.num_actions)
 
     def _td_fn(self, candidates: Batch) -> np.ndarray:
         t = time.perf_counter()
@@ -66,4 +74,9 @@ class Updater:
         tc = time.perf_counter()
         self.buffer.update_priorities(batch, td)
         td_end = time.perf_counter()
+        self.diagnostics.observe(batch)
         return (tc - tb) + self._td_s, (tb - ta) - self._td_s + (td_end - tc)
+
+    def close_epoch(self) -> list[dict[str, float | None]]:
+        """Per seed, the sampler diagnostics of the updates since the last call (all None if there were none)."""
+        return self.diagnostics.close_epoch()
