@@ -60,6 +60,7 @@ from numba import njit
 
 from perdpp.envs.multi.observation import ID_START
 from perdpp.samplers.batch import Batch
+from perdpp.samplers.fast_exp import exp_nonpositive_scalar
 from perdpp.samplers.greedy_map import median_pairwise_distance_t
 from perdpp.samplers.storage import ACTION, GENERATION, RingStorage
 
@@ -70,7 +71,7 @@ LOGDET_JITTER = 1e-6
 
 #: The diversity kernel runs on every k-th update: per update it cost about as much as the
 #: rest of the diagnostics together, and every 4th keeps the epoch mean on >= 100 batches.
-DIVERSITY_EVERY = 4
+DIVERSITY_EVERY = 8
 
 #: The most-drawn share of held transitions whose draws ``reuse_top1`` reports.
 TOP_SHARE = 0.01
@@ -119,69 +120,108 @@ def batch_diversity(obs, next_obs, rewards, actions, mean, scale, bandwidth, jit
     num_groups, b, d = obs.shape
     f = mean.shape[1]
     n_act = f - 2 * d - 1
-    x = np.empty((b, f), dtype=np.float64)
+    xt = np.empty((f, b), dtype=np.float64)  # features by row, so the distance loops run over contiguous j
     lk = np.empty((b, b), dtype=np.float64)
+    row = np.empty(b, dtype=np.float64)
     pairs = b * (b - 1) / 2.0
     for s in range(num_groups):
         g = -1.0 / (2.0 * bandwidth[s] * bandwidth[s])
         mu = mean[s]
         sc = scale[s]
+        for c in range(d):
+            for i in range(b):
+                xt[c, i] = (obs[s, i, c] - mu[c]) * sc[c]
+                xt[d + c, i] = (next_obs[s, i, c] - mu[d + c]) * sc[d + c]
         for i in range(b):
-            for c in range(d):
-                x[i, c] = (obs[s, i, c] - mu[c]) * sc[c]
-                x[i, d + c] = (next_obs[s, i, c] - mu[d + c]) * sc[d + c]
-            x[i, 2 * d] = (rewards[s, i] - mu[2 * d]) * sc[2 * d]
-            a = actions[s, i]
-            for c in range(n_act):
-                hot = 1.0 if a == c else 0.0
-                x[i, 2 * d + 1 + c] = (hot - mu[2 * d + 1 + c]) * sc[2 * d + 1 + c]
+            xt[2 * d, i] = (rewards[s, i] - mu[2 * d]) * sc[2 * d]
+        for c in range(n_act):
+            r = 2 * d + 1 + c
+            for i in range(b):
+                hot = 1.0 if actions[s, i] == c else 0.0
+                xt[r, i] = (hot - mu[r]) * sc[r]
         total = 0.0
         for i in range(b):
             lk[i, i] = 1.0 + jitter
             for j in range(i):
-                sq = 0.0
-                for c in range(f):
-                    u = x[i, c] - x[j, c]
-                    sq += u * u
-                total += np.sqrt(sq)
-                lk[i, j] = np.exp(g * sq)
+                row[j] = 0.0
+            for c in range(f):
+                xi = xt[c, i]
+                for j in range(i):
+                    u = xt[c, j] - xi
+                    row[j] += u * u
+            # Separate loops: the kernel row and the square roots vectorise; only the sum runs in order.
+            for j in range(i):
+                lk[i, j] = exp_nonpositive_scalar(g * row[j])
+            for j in range(i):
+                row[j] = np.sqrt(row[j])
+            for j in range(i):
+                total += row[j]
         spread[s] = total / pairs
-        # Cholesky, lower triangle in place: log det = 2 sum log diag.
+        for i in range(b):  # the upper triangle, which the factorisation below works on
+            for j in range(i):
+                lk[j, i] = lk[i, j]
+        # Right-looking Cholesky L = U^T U on the upper triangle, by rows: each update is a
+        # contiguous row operation with no reduction, so it vectorises. log det = 2 sum log U_jj.
         ld = 0.0
         for j in range(b):
             v = lk[j, j]
-            for k in range(j):
-                v -= lk[j, k] * lk[j, k]
             if not v > 0.0:
                 ld = np.nan
                 break
             dj = np.sqrt(v)
-            lk[j, j] = dj
             ld += 2.0 * np.log(dj)
             inv = 1.0 / dj
-            for i in range(j + 1, b):
-                w = lk[i, j]
-                for k in range(j):
-                    w -= lk[i, k] * lk[j, k]
-                lk[i, j] = w * inv
+            for c in range(j + 1, b):
+                lk[j, c] *= inv
+            for r in range(j + 1, b):
+                u = lk[j, r]
+                for c in range(r, b):
+                    lk[r, c] -= u * lk[j, c]
         logdet[s] = ld
 
 
 @njit(cache=True)
-def count_draws(indices, generations, counts, gens):  # pragma: no cover - numba
-    """Add one draw per entry of ``indices`` [S, B] to ``counts`` [S, C] (int64).
+def count_draws(indices, generations, draws):  # pragma: no cover - numba
+    """Add one draw per entry of ``indices`` [S, B] to ``draws[s, slot, 0]`` (int64 [S, C, 2]).
 
-    ``gens`` [S, C] holds the generation each count belongs to; a draw of a slot
-    written since restarts its count (it is another transition). O(S B).
+    ``draws[s, slot, 1]`` is the generation that count belongs to; a draw of a
+    slot written since restarts its count (it is another transition). Count and
+    generation side by side: one cache line per draw. O(S B).
     """
     num_groups, b = indices.shape
     for s in range(num_groups):
         for k in range(b):
             slot = indices[s, k]
-            if gens[s, slot] != generations[s, k]:
-                gens[s, slot] = generations[s, k]
-                counts[s, slot] = 0
-            counts[s, slot] += 1
+            if draws[s, slot, 1] != generations[s, k]:
+                draws[s, slot, 1] = generations[s, k]
+                draws[s, slot, 0] = 0
+            draws[s, slot, 0] += 1
+
+
+@njit(cache=True)
+def cell_keys(obs, id_start, out):  # pragma: no cover - numba
+    """``out[s, k]`` int64: a key naming the start cell (and agent) of observation ``obs[s, k]`` [S, B, D].
+
+    The goal offset (columns 0 and 1, multiples of ``1 / (W - 1)`` and
+    ``1 / (H - 1)`` in [-1, 1]) rounded to 2**-24, so any two cells of a map up to
+    2**24 wide get different keys; when ``D > id_start`` (the multi-agent
+    observation) the agent's identity (the argmax of columns ``id_start:``) goes
+    in the bits above. O(S B (D - id_start)).
+    """
+    num_groups, b, d = obs.shape
+    half = 1 << 25
+    for s in range(num_groups):
+        for k in range(b):
+            ox = np.int64(np.round(obs[s, k, 0] * 16777216.0)) + half
+            oy = np.int64(np.round(obs[s, k, 1] * 16777216.0)) + half
+            agent = 0
+            if d > id_start:
+                top = obs[s, k, id_start]
+                for c in range(id_start + 1, d):
+                    if obs[s, k, c] > top:
+                        top = obs[s, k, c]
+                        agent = c - id_start
+            out[s, k] = (np.int64(agent) << 52) | (ox << 26) | oy
 
 
 def gini(counts: np.ndarray) -> float | None:
@@ -205,26 +245,19 @@ def top_share(counts: np.ndarray, share: float = TOP_SHARE) -> float | None:
     return float(np.partition(counts, n - top)[n - top:].sum() / total)
 
 
-def cell_keys(obs: np.ndarray) -> np.ndarray:
-    """uint64 [...]: one key per observation (``[..., D]`` float32) naming its start cell (and agent).
-
-    The float32 bits of the goal offset (columns 0, 1) side by side: equal keys
-    are equal offsets, exactly. (A multi-agent observation's agent identity is
-    kept apart and folded in by :func:`distinct_cells`.)
-    """
-    bits = np.ascontiguousarray(obs[..., :2]).view(np.uint32)
-    return (bits[..., 0].astype(np.uint64) << np.uint64(32)) | bits[..., 1].astype(np.uint64)
-
-
-def distinct_cells(keys: np.ndarray, agents: np.ndarray | None) -> int:
-    """Number of distinct keys [N] (distinct (agent, key) pairs when ``agents`` [N] is given)."""
-    if agents is None:
-        return int(np.unique(keys).shape[0])
-    return int(sum(np.unique(keys[agents == a]).shape[0] for a in np.unique(agents)))
+def _mean_finite(values: np.ndarray) -> float | None:
+    """Mean of the finite entries of ``values`` [N]; None if there are none."""
+    ok = values[np.isfinite(values)]
+    return float(ok.mean()) if ok.size else None
 
 
 class SamplerDiagnostics:
-    """Per-seed accumulators of one run's epoch: :meth:`observe` every update, :meth:`close_epoch` per epoch."""
+    """Per-seed accumulators of one run's epoch: :meth:`observe` every update, :meth:`close_epoch` per epoch.
+
+    Per update only numba kernels run, writing into preallocated arrays (draw
+    counts per slot; cell keys and diversity values per update, grown by
+    doubling); the epoch's reductions happen in :meth:`close_epoch`.
+    """
 
     def __init__(self, storage: RingStorage, num_actions: int | None, diversity_every: int = DIVERSITY_EVERY) -> None:
         if diversity_every < 1:
@@ -233,19 +266,15 @@ class SamplerDiagnostics:
         self.num_actions = num_actions
         self.diversity_every = int(diversity_every)
         s, c = storage.num_groups, storage.capacity
-        self.counts = np.zeros((s, c), dtype=np.int64)
-        self.gens = np.full((s, c), -1, dtype=np.int64)
+        self.draws = np.zeros((s, c, 2), dtype=np.int64)  # [..., 0] count, [..., 1] its generation
+        self.draws[..., 1] = -1
         self.reference: list[tuple[np.ndarray, np.ndarray, float]] | None = None
         self.updates = 0  # over the run: which updates the diversity kernel measures
-        self._spread = np.zeros(s)
-        self._logdet = np.zeros(s)
-        self._measured = np.zeros(s, dtype=np.int64)  # batches with a finite log-determinant, per seed
-        self._logdet_n = np.zeros(s, dtype=np.int64)
-        self._keys: list[np.ndarray] = []
-        self._agents: list[np.ndarray] = []
         self._epoch_updates = 0
-        self._out_spread = np.empty(s)
-        self._out_logdet = np.empty(s)
+        self._keys = np.empty((0, s, 0), dtype=np.int64)  # [update, S, B]
+        self._spread = np.empty((0, s))  # [measured update, S]
+        self._logdet = np.empty((0, s))
+        self._measured = 0
 
     def _build_reference(self) -> None:
         st = self.storage
@@ -260,57 +289,54 @@ class SamplerDiagnostics:
         self._scale = np.stack([r[1] for r in self.reference])
         self._bandwidth = np.array([r[2] for r in self.reference])
 
+    @staticmethod
+    def _grown(a: np.ndarray, need: int, shape: tuple[int, ...]) -> np.ndarray:
+        """``a`` [N, ...] with room for ``need`` rows (doubling), rows past the old ones uninitialised."""
+        if a.shape[0] >= need and a.shape[1:] == shape:
+            return a
+        out = np.empty((max(need, 2 * a.shape[0]),) + shape, dtype=a.dtype)
+        if a.shape[1:] == shape:
+            out[: a.shape[0]] = a
+        return out
+
     def observe(self, batch: Batch) -> None:
         """Account for one update's grouped minibatch ``[S, B, ...]`` (read only)."""
         if self.reference is None:
             self._build_reference()
-        count_draws(batch.indices, batch.generations, self.counts, self.gens)
-        self._keys.append(cell_keys(batch.obs))
-        if batch.obs.shape[-1] > ID_START:
-            self._agents.append(np.argmax(batch.obs[..., ID_START:], axis=-1))
-        b = batch.indices.shape[1]
+        num, b = batch.indices.shape
+        count_draws(batch.indices, batch.generations, self.draws)
+        u = self._epoch_updates
+        self._keys = self._grown(self._keys, u + 1, (num, b))
+        cell_keys(batch.obs, ID_START, self._keys[u])
         if self.updates % self.diversity_every == 0 and b >= 2:
-            self._diversity(batch)
+            m = self._measured
+            self._spread = self._grown(self._spread, m + 1, (num,))
+            self._logdet = self._grown(self._logdet, m + 1, (num,))
+            batch_diversity(batch.obs, batch.next_obs, batch.rewards, batch.actions, self._mean, self._scale,
+                            self._bandwidth, LOGDET_JITTER, self._spread[m], self._logdet[m])
+            self._measured = m + 1
         self.updates += 1
-        self._epoch_updates += 1
-
-    def _diversity(self, batch: Batch) -> None:
-        batch_diversity(batch.obs, batch.next_obs, batch.rewards, batch.actions, self._mean, self._scale,
-                        self._bandwidth, LOGDET_JITTER, self._out_spread, self._out_logdet)
-        self._spread += self._out_spread
-        self._measured += 1
-        ok = np.isfinite(self._out_logdet)
-        self._logdet[ok] += self._out_logdet[ok]
-        self._logdet_n += ok
+        self._epoch_updates = u + 1
 
     def close_epoch(self) -> list[dict[str, float | None]]:
         """One dict per seed with :data:`KEYS` for the epoch's updates; resets the epoch's accumulators."""
         st = self.storage
-        num = st.num_groups
         out: list[dict[str, float | None]] = []
-        keys = np.stack(self._keys, axis=1) if self._keys else None  # [S, U, B]
-        agents = np.stack(self._agents, axis=1) if self._agents else None
-        for s in range(num):
-            if self._epoch_updates == 0:
+        u, m = self._epoch_updates, self._measured
+        for s in range(st.num_groups):
+            if u == 0:
                 out.append(dict.fromkeys(KEYS))
                 continue
             n = int(st.size[s])
-            held = self.counts[s, :n] * (self.gens[s, :n] == st.meta[s, :n, GENERATION])
-            assert keys is not None
+            held = self.draws[s, :n, 0] * (self.draws[s, :n, 1] == st.meta[s, :n, GENERATION])
             out.append({
-                "batch_spread": float(self._spread[s] / self._measured[s]) if self._measured[s] else None,
-                "batch_logdet": float(self._logdet[s] / self._logdet_n[s]) if self._logdet_n[s] else None,
+                "batch_spread": _mean_finite(self._spread[:m, s]),
+                "batch_logdet": _mean_finite(self._logdet[:m, s]),
                 "reuse_top1": top_share(held),
                 "reuse_gini": gini(held),
-                "start_cells": float(distinct_cells(keys[s].reshape(-1),
-                                                    None if agents is None else agents[s].reshape(-1))),
+                "start_cells": float(np.unique(self._keys[:u, s]).shape[0]),
             })
-        self.counts[:] = 0
-        self._spread[:] = 0.0
-        self._logdet[:] = 0.0
-        self._measured[:] = 0
-        self._logdet_n[:] = 0
-        self._keys.clear()
-        self._agents.clear()
+        self.draws[..., 0] = 0
         self._epoch_updates = 0
+        self._measured = 0
         return out
