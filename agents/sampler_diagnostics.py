@@ -306,12 +306,14 @@ class SamplerDiagnostics:
         num, b = batch.indices.shape
         count_draws(batch.indices, batch.generations, self.draws)
         u = self._epoch_updates
-        self._keys = self._grown(self._keys, u + 1, (num, b))
+        if u >= self._keys.shape[0] or self._keys.shape[2] != b:
+            self._keys = self._grown(self._keys, u + 1, (num, b))
         cell_keys(batch.obs, ID_START, self._keys[u])
         if self.updates % self.diversity_every == 0 and b >= 2:
             m = self._measured
-            self._spread = self._grown(self._spread, m + 1, (num,))
-            self._logdet = self._grown(self._logdet, m + 1, (num,))
+            if m >= self._spread.shape[0]:
+                self._spread = self._grown(self._spread, m + 1, (num,))
+                self._logdet = self._grown(self._logdet, m + 1, (num,))
             batch_diversity(batch.obs, batch.next_obs, batch.rewards, batch.actions, self._mean, self._scale,
                             self._bandwidth, LOGDET_JITTER, self._spread[m], self._logdet[m])
             self._measured = m + 1
