@@ -46,9 +46,12 @@ training is untouched; and since what a buffer holds before the first update
 depends on the seed and the step mechanism alone, every sampler of one seed and
 step mechanism is measured with the same kernel.
 
-Cost: the diversity kernel is O(B^2 F + B^3) per seed; it runs on every
-``diversity_every``-th update of the run (the first included). The reuse counts
-and the cells are taken at every update. Before the first update every key is None.
+Cost: the diversity kernel is O(B^2 F + B^3) per seed (its ``exp`` is
+:mod:`samplers.fast_exp`'s, as in per_dpp's kernel rows); it runs on every
+:data:`DIVERSITY_EVERY`-th update of the run (8; the first update included), so
+``batch_spread`` and ``batch_logdet`` average the epoch's measured batches. The
+reuse counts and the cells take every update. Before the first update every key
+is None; a value that cannot be formed (no draw of a held transition) is None.
 """
 
 from __future__ import annotations
@@ -69,8 +72,9 @@ KEYS = ("batch_spread", "batch_logdet", "reuse_top1", "reuse_gini", "start_cells
 #: Added to the kernel's diagonal before the log-determinant (see the module docstring).
 LOGDET_JITTER = 1e-6
 
-#: The diversity kernel runs on every k-th update: per update it cost about as much as the
-#: rest of the diagnostics together, and every 4th keeps the epoch mean on >= 100 batches.
+#: The diversity kernel runs on every k-th update: for 10 seeds of batch 32 it costs ~100 us,
+#: several times the rest of the diagnostics' update; every 8th still averages an epoch of
+#: 500 updates over 63 batches per seed.
 DIVERSITY_EVERY = 8
 
 #: The most-drawn share of held transitions whose draws ``reuse_top1`` reports.
@@ -338,7 +342,7 @@ class SamplerDiagnostics:
                 "reuse_gini": gini(held),
                 "start_cells": float(np.unique(self._keys[:u, s]).shape[0]),
             })
-        self.draws[..., 0] = 0
+        self.draws[:, : int(st.size.max()), 0] = 0  # slots past every buffer's size were never drawn
         self._epoch_updates = 0
         self._measured = 0
         return out
