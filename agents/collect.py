@@ -60,6 +60,11 @@ class Collector(Protocol):
         """Elastic: per seed, the share of HDBSCAN noise labels in the last fit; None otherwise."""
         ...
 
+    @property
+    def clusters(self) -> np.ndarray | None:
+        """Elastic: per seed, the number of HDBSCAN clusters in the last fit; None otherwise."""
+        ...
+
     def step(self, active: np.ndarray, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray,
              next_obs: np.ndarray, terminated: np.ndarray, truncated: np.ndarray, feat: torch.Tensor,
              next_feat: torch.Tensor) -> Segments | None:
@@ -75,6 +80,7 @@ class OneStep:
         self.ones = np.ones(streams, np.int32)
         self.clustering_s = 0.0
         self.noise_share: np.ndarray | None = None
+        self.clusters: np.ndarray | None = None
 
     def step(self, active: np.ndarray, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray,
              next_obs: np.ndarray, terminated: np.ndarray, truncated: np.ndarray, feat: torch.Tensor,
@@ -95,6 +101,7 @@ class NStep:
         self.windows: list[deque[tuple[np.ndarray, int, float]]] = [deque() for _ in range(streams)]
         self.clustering_s = 0.0
         self.noise_share: np.ndarray | None = None
+        self.clusters: np.ndarray | None = None
 
     def step(self, active: np.ndarray, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray,
              next_obs: np.ndarray, terminated: np.ndarray, truncated: np.ndarray, feat: torch.Tensor,
@@ -162,6 +169,13 @@ class Elastic:
         if self.k == 1:
             return self.bank.noise_share
         return np.array([b.noise_share[0] for b in self.banks])
+
+    @property
+    def clusters(self) -> np.ndarray:
+        """Per seed: number of HDBSCAN clusters in the last fit (0 before any fit)."""
+        if self.k == 1:
+            return self.bank.clusters
+        return np.array([b.clusters[0] for b in self.banks])
 
     @property
     def fits(self) -> int:

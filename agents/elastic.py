@@ -165,6 +165,7 @@ class ClusterBank:
         self.fit_labels = torch.zeros(num_seeds, 0, dtype=torch.int64)
         self.fits = 0
         self.noise_share = np.ones(num_seeds)  # per seed: share of noise labels in the last fit
+        self.clusters = np.zeros(num_seeds, np.int64)  # per seed: clusters (non-noise labels) in the last fit
         # Pairwise distances of the bank slots, kept between refits: a refit recomputes only the rows
         # of the slots written since the last one (refit_every of bank_size), the rest are unchanged.
         self._dist = np.zeros((num_seeds, self.size, self.size))
@@ -190,6 +191,7 @@ class ClusterBank:
         self.fit_points = pts
         self.fit_labels = torch.from_numpy(labels)
         self.noise_share = (labels < 0).mean(axis=1)
+        self.clusters = labels.max(axis=1) + 1  # HDBSCAN numbers its clusters 0..n-1
         self.fits += 1
 
     def labels(self, queries: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:

@@ -169,6 +169,7 @@ class Learner:
         self._huber = cfg.loss == "huber"
         self.updates = 0
         self.last_loss: np.ndarray = np.zeros(n, np.float32)  # per-seed loss of the last update
+        self.last_td: np.ndarray = np.zeros((n, cfg.batch_size), np.float32)  # |TD| [S, B] of the last update
 
     # -- acting ---------------------------------------------------------------
     def q_values(self, obs: Tensor) -> tuple[Tensor, Tensor]:
@@ -218,6 +219,7 @@ class Learner:
         if self.updates % self.cfg.target_period == 0:
             self.target_flat.copy_(self.flat)
         self.last_loss = loss
+        self.last_td = td_abs
         return td_abs
 
     # -- persistence ----------------------------------------------------------

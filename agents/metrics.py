@@ -44,6 +44,7 @@ class EpochLog:
         self._flat = self.hist.reshape(-1)  # a view
         self.total_hist = np.zeros((num_seeds, max_len), np.int64)
         self.loss_sum = np.zeros(num_seeds)
+        self.td_sum = np.zeros(num_seeds)
         self.loss_n = 0
 
     def step(self, reward: np.ndarray, done: np.ndarray, success: np.ndarray | None) -> None:
@@ -61,9 +62,10 @@ class EpochLog:
         # k agents of one seed may store rows of equal length in one env step: unbuffered add.
         np.add.at(self._flat, groups * self.max_len + (steps - 1), 1)
 
-    def loss(self, loss: np.ndarray) -> None:
-        """Add one update's per-seed loss ``[S]``."""
+    def loss(self, loss: np.ndarray, td_abs: np.ndarray) -> None:
+        """Add one update's per-seed loss ``[S]`` and its TD errors ``|TD|`` ``[S, B]``."""
         self.loss_sum += loss
+        self.td_sum += td_abs.mean(axis=1)
         self.loss_n += 1
 
     def close(self) -> list[dict[str, object]]:
@@ -79,7 +81,9 @@ class EpochLog:
                 "mean_steps": float((self.hist[i] * lengths).sum() / stored) if stored else 0.0,
                 "steps_hist": [int(x) for x in self.hist[i]],
                 "stored": stored,
+                "cap_share": float(self.hist[i, -1] / stored) if stored else None,
                 "loss": float(self.loss_sum[i] / self.loss_n) if self.loss_n else 0.0,
+                "td_mean_abs": float(self.td_sum[i] / self.loss_n) if self.loss_n else None,
             })
         self.total_hist += self.hist
         self.hist[:] = 0
@@ -87,5 +91,6 @@ class EpochLog:
         self.success[:] = 0
         self.return_sum[:] = 0.0
         self.loss_sum[:] = 0.0
+        self.td_sum[:] = 0.0
         self.loss_n = 0
         return rows

@@ -135,7 +135,11 @@ class MazeTask:
 
 def greedy_rollouts(q_values: Callable[[torch.Tensor], tuple[torch.Tensor, Any]], env: envs.MazeVectorEnv,
                     reset_seed: list[int] | None = None) -> list[dict[str, Any]]:
-    """One greedy episode per seed: success, moves (``length``), turns and path (cells).
+    """One greedy episode per seed: success, moves (``length``), turns, path (cells) and ``cycle``.
+
+    ``cycle``: the rollout failed after entering a cell twice. The observation is a
+    function of the cell alone, so the greedy policy is then caught in a loop it never
+    leaves (a move into a wall that keeps the agent in place is a loop of length 1).
 
     ``q_values(obs [S, 1, obs_dim]) -> (q [S, 1, actions], _)`` is the batched Q-network
     (``Learner.q_values`` during training, ``qnet.forward`` over saved parameters in
@@ -161,4 +165,5 @@ def greedy_rollouts(q_values: Callable[[torch.Tensor], tuple[torch.Tensor, Any]]
             if done.all():
                 break
     return [{"success": bool(success[i]), "length": len(acts[i]), "turns": envs.count_turns(acts[i]),
-             "path": paths[i]} for i in range(s)]
+             "path": paths[i], "cycle": not success[i] and len({tuple(c) for c in paths[i]}) < len(paths[i])}
+            for i in range(s)]

@@ -14,12 +14,17 @@ is a failure. Per epoch (``curve``): ``success_rate`` (completed episodes that r
 the goal, every agent's with k > 1, exploration included), ``mean_return`` (paper reward
 units, summed over agents), ``episodes``, ``mean_steps`` (mean length of the transitions
 stored this epoch: 1 for dqn, n for nstep, the elastic segment length d+1),
-``steps_hist`` (their counts by length: index i = length i+1), ``stored``, ``epsilon``
-(at the epoch's end), ``loss`` (mean over the epoch's updates), ``wall_s``,
-``clustering_s``, ``noise_share`` (elastic: share of HDBSCAN noise labels in the last
-fit; None otherwise), the end-of-epoch greedy rollout from the start (``greedy_success``,
-``greedy_length``, ``greedy_turns``, summed over agents; lengths None on failure), and
-the task env's own fields (multi-agent: ``agents.multi.result.MultiRunResult``).
+``steps_hist`` (their counts by length: index i = length i+1), ``stored``, ``cap_share``
+(share of them at the longest length the step mechanism allows), ``epsilon`` (at the
+epoch's end), ``loss`` and ``td_mean_abs`` (mean loss and mean ``|TD error|`` over the
+epoch's updates; None before the first), ``q_mean_abs``, ``q_max_abs`` and
+``target_gap`` (``agents.value_probe``: the nets at the epoch's end on the states visited
+in it), ``wall_s``, ``clustering_s``, ``noise_share`` and ``clusters`` (elastic: share of
+HDBSCAN noise labels and number of clusters in the last fit; None otherwise), the
+end-of-epoch greedy rollout from the start (``greedy_success``, ``greedy_length``,
+``greedy_turns``, summed over agents, lengths None on failure; ``greedy_cycle``: it
+failed after entering a cell twice, so it loops forever), and the task env's own fields
+(multi-agent: ``agents.multi.result.MultiRunResult``).
 
 One env step, top to bottom: act epsilon-greedily on the online Q-values -> step the
 task env (episode ends reset at once; the true final observation is kept apart) ->
@@ -54,6 +59,7 @@ from perdpp.agents.seeds import STREAM_SAMPLER, stream_seed
 from perdpp.agents.task_env import greedy_rollouts
 from perdpp.agents.tasks import task_kind
 from perdpp.agents.update import Updater
+from perdpp.agents.value_probe import ValueProbe
 from perdpp.samplers.group import GroupedReplay
 
 __all__ = ["EpochHook", "Networks", "TrainedGroup", "flushed_denormals", "greedy_rollouts", "make_buffer", "train",
@@ -156,6 +162,7 @@ def _train_group(cfg: ExperimentConfig, seeds: list[int], progress: Callable[[in
     updater = Updater(learner, buffer, a.batch_size)
 
     log = EpochLog(num, max_len)
+    probe = ValueProbe(num, k, obs_dim, tc.epoch_steps)
     curves: list[list[dict[str, Any]]] = [[] for _ in seeds]
     best: list[dict[str, Any] | None] = [None] * num
     last_greedy: list[dict[str, Any]] = []
@@ -176,6 +183,7 @@ def _train_group(cfg: ExperimentConfig, seeds: list[int], progress: Callable[[in
         t0 = time.perf_counter()
         actions = explore.choose(step, q.argmax(dim=2).numpy())
         st = task.step(actions)
+        probe.visit(obs, st.acting)  # the states acted from
         t1 = time.perf_counter()
 
         # -- Q of the state reached: acts at the next step, labels s_{t+d+1} (elastic) ---
@@ -204,7 +212,7 @@ def _train_group(cfg: ExperimentConfig, seeds: list[int], progress: Callable[[in
                                    f"fewer than agent.batch_size {a.batch_size}")
         if ready and step % a.train_freq == 0:
             learn_s, sampler_s = updater.step()
-            log.loss(learner.last_loss)
+            log.loss(learner.last_loss, learner.last_td)
 
         # -- record episodes (an episode belongs to the epoch in which it ends) ----------
         log.step(st.step_reward, st.ended, st.success)
@@ -215,7 +223,8 @@ def _train_group(cfg: ExperimentConfig, seeds: list[int], progress: Callable[[in
             greedy = task.greedy(learner)
             now = time.perf_counter()
             clustering_now = collector.clustering_s
-            noise = collector.noise_share
+            noise, clusters = collector.noise_share, collector.clusters
+            values = probe.close(learner)
             episodes = log.count.copy()
             rows_of_epoch = log.close()
             extras = task.close_epoch(episodes)
@@ -225,8 +234,9 @@ def _train_group(cfg: ExperimentConfig, seeds: list[int], progress: Callable[[in
                     "epoch": len(curves[i]) + 1, "env_steps": step + 1, **row, **extras[i],
                     "epsilon": explore.epsilon(step), "wall_s": now - epoch_start,
                     "clustering_s": clustering_now - clustering_mark, "noise_share": None if noise is None else float(noise[i]),
+                    "clusters": None if clusters is None else int(clusters[i]), **values[i],
                     "greedy_success": g["success"], "greedy_length": g["length"] if g["success"] else None,
-                    "greedy_turns": g["turns"] if g["success"] else None, **g["curve"],
+                    "greedy_turns": g["turns"] if g["success"] else None, "greedy_cycle": g.get("cycle"), **g["curve"],
                 })
                 b = best[i]
                 if g["success"] and (b is None or (g["length"], g["turns"]) < (b["length"], b["turns"])):

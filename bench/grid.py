@@ -10,7 +10,9 @@ An experiment spec (TOML file, preset, or flags) has these fields::
     name = "paper"                      # experiment name in the store
     description = "one paragraph"
     protocol = "what the run measures"  # shown in the leaderboard header
-    runs = ["dqn:uniform", "pded"]      # explicit agent[:sampler] pairs, or:
+    runs = ["dqn:uniform", "pded"]      # explicit agent[:sampler] pairs, each with
+                                        #   optional KEY=VALUE overrides of its own
+                                        #   ("nstep:uniform agent.n_step=2"), or:
     agents = ["dqn", "elastic"]         #   agents x samplers (default: each
     samplers = ["uniform", "per"]       #   agent's default sampler)
     maps = ["map1", "sparse16@0-4"]     # <family>@a-b expands to members a..b
@@ -310,8 +312,8 @@ def _map_digest(name: str, what: str, load: Callable[[], Any], multi: bool) -> s
         raise GridError(msg if repr(name) in msg else f"{what} {name!r}: {msg}") from None
 
 
-def _pairs(spec: GridSpec) -> list[tuple[str, str | None]]:
-    """(agent, sampler or None for the default) in grid order."""
+def _pairs(spec: GridSpec) -> list[tuple[str, str | None, dict[str, str]]]:
+    """(agent, sampler or None for the default, the run's own overrides) in grid order."""
     from perdpp import agents
 
     valid_agents = agents.available()
@@ -320,16 +322,24 @@ def _pairs(spec: GridSpec) -> list[tuple[str, str | None]]:
     valid_samplers = sampler_names()
     if spec.runs and (spec.agents or spec.samplers):
         raise GridError("give either runs (agent:sampler pairs) or agents/samplers, not both")
-    pairs: list[tuple[str, str | None]] = []
+    pairs: list[tuple[str, str | None, dict[str, str]]] = []
     if spec.runs:
         for r in spec.runs:
-            agent, _, sampler = r.partition(":")
-            pairs.append((agent.strip(), sampler.strip() or None))
+            head, *sets = r.split()
+            agent, _, sampler = head.partition(":")
+            try:
+                own = parse_set(sets)
+            except GridError:
+                raise GridError(f"run {r!r}: after agent[:sampler], give KEY=VALUE overrides, "
+                                "e.g. 'nstep:uniform agent.n_step=2'") from None
+            if "env.map" in own:
+                raise GridError(f"run {r!r}: give maps with maps = [...], not env.map")
+            pairs.append((agent.strip(), sampler.strip() or None, own))
     else:
         agent_list = spec.agents or ["dqn"]
         sampler_list: list[str | None] = list(spec.samplers) or [None]
-        pairs = [(a, s) for a in agent_list for s in sampler_list]
-    for a, s in pairs:
+        pairs = [(a, s, {}) for a in agent_list for s in sampler_list]
+    for a, s, _ in pairs:
         if a not in valid_agents:
             raise GridError(f"unknown agent {a!r} (valid: {', '.join(valid_agents)})")
         if s is not None and s not in valid_samplers:
@@ -388,8 +398,9 @@ def expand(spec: GridSpec) -> Experiment:
     sweep_variants = variants(spec.sweep)
     cells: list[Cell] = []
     seen: set[str] = set()
-    for (agent, sampler), mp, (vname, vset) in itertools.product(pairs, maps, sweep_variants):
-        overrides = {**spec.set, **vset, "env.map": mp}
+    for (agent, sampler, own), mp, (vname, vset) in itertools.product(pairs, maps, sweep_variants):
+        overrides = {**spec.set, **own, **vset, "env.map": mp}
+        vname = ",".join([*(f"{k}={v}" for k, v in own.items()), *([vname] if vname else [])])
         try:
             cfg = agent_config.build(agent, sampler, overrides)
             check_config(cfg, group=min(spec.group_size or len(seeds), len(seeds)))

@@ -106,3 +106,16 @@ def test_invalid_toml_names_file_and_line() -> None:
         parse_toml('agnets = ["dqn"]\n', "y.toml")
     with pytest.raises(GridError, match="unknown preset 'nope'.*paper"):
         load_preset("nope")
+
+
+def test_run_with_its_own_overrides() -> None:
+    spec = GridSpec(name="x", runs=["nstep:uniform agent.n_step=2", "nstep:uniform", "dqn:uniform"],
+                         maps=["map1"], seeds="0", set={"train.epochs": 2})
+    cells = expand(spec).cells
+    by_variant = {c.variant: c for c in cells}
+    assert by_variant["agent.n_step=2"].config["agent.n_step"] == 2
+    assert by_variant[""].config["agent.n_step"] == 3 and len(cells) == 3
+    with pytest.raises(GridError, match="KEY=VALUE"):
+        expand(GridSpec(name="x", runs=["nstep:uniform n_step"], maps=["map1"], seeds="0"))
+    with pytest.raises(GridError, match="env.map"):
+        expand(GridSpec(name="x", runs=["dqn env.map=map2"], maps=["map1"], seeds="0"))
