@@ -115,6 +115,10 @@ class EnvConfig:
     map: str = _f("map1", "map1..map3, <family>@<seed> (e.g. sparse16@3), or a map file path")
     max_episode_steps: int = _f(100, "episode truncation (a truncated episode is a failure)", lo=1)
     random_start: bool = _f(False, "start training episodes from random free cells instead of the map's start")
+    reward: str = _f("paper", "paper: eq. 3.2 (+100 closer, -100 farther; a loop of closer moves earns almost as much "
+                     "as the goal) | potential: goal, obstacle and stationary rewards plus potential-based shaping "
+                     "gamma*phi(s') - phi(s), phi = -100 * distance to the goal, at agent.gamma (no loop earns)",
+                     choices=("paper", "potential"))
     kind: str = _f("single", "single: the paper's maze, one agent | multi: the PettingZoo multi-agent maze, "
                    "parameter-shared agents (agents.multi; env.map may be a letters map such as multi_cross)",
                    choices=("single", "multi"))
@@ -322,6 +326,8 @@ def validate(cfg: ExperimentConfig) -> None:
     if cfg.env.kind == "single" and (cfg.env.agents or cfg.env.placement_seed):
         key = "env.agents" if cfg.env.agents else "env.placement_seed"
         raise ValueError(f"config key {key}: only meaningful with env.kind=multi")
+    if cfg.env.kind == "multi" and cfg.env.reward != "paper":
+        raise ValueError("config key env.reward: the multi-agent maze has the paper's reward only (valid: paper)")
     if cfg.elastic.min_samples > cfg.elastic.bank_size or cfg.elastic.min_cluster_size > cfg.elastic.bank_size:
         raise ValueError("config key elastic.min_cluster_size: must not exceed elastic.bank_size")
 

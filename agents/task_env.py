@@ -90,7 +90,8 @@ class MazeTask:
         self.oracle = envs.solve(self.maze)
         self.num_seeds = num_seeds
         self.env = envs.MazeVectorEnv(num_seeds, map=self.maze, max_episode_steps=cfg.env.max_episode_steps,
-                                      random_start=cfg.env.random_start, autoreset_mode=AutoresetMode.SAME_STEP)
+                                      random_start=cfg.env.random_start, autoreset_mode=AutoresetMode.SAME_STEP,
+                                      rewards=task_rewards(cfg))
         self.eval_env = envs.MazeVectorEnv(num_seeds, map=self.maze, max_episode_steps=cfg.env.max_episode_steps,
                                            autoreset_mode=AutoresetMode.DISABLED)
         self.obs_dim = int(self.env.single_observation_space.shape[0])
@@ -131,6 +132,13 @@ class MazeTask:
             final_path=g["path"], best_path=b["path"] if b else None,
             optimal_path=[[int(r), int(c)] for r, c in oracle.path],
         )
+
+
+def task_rewards(cfg: ExperimentConfig) -> envs.Rewards:
+    """The env's rewards under ``env.reward``: the paper's, or potential-based shaping at the agent's discount."""
+    if cfg.env.reward == "potential":
+        return envs.Rewards(shaping=envs.Rewards().closer, shaping_gamma=cfg.agent.gamma)
+    return envs.Rewards()
 
 
 def greedy_rollouts(q_values: Callable[[torch.Tensor], tuple[torch.Tensor, Any]], env: envs.MazeVectorEnv,

@@ -17,6 +17,14 @@ Rule, applied to each env of the batch independently (paper, eq. 3.2):
 5. otherwise the agent moves; reward ``closer`` (+100) if its Euclidean distance
    to the goal strictly decreased, else ``farther`` (-100).
 6. ``truncated = steps >= max_episode_steps and not terminated``.
+
+With ``Rewards.shaping = k > 0`` the reward is potential-based instead (Ng, Harada and
+Russell, 1999): rule 5's move earns 0 in place of ``closer``/``farther``, and every
+step adds ``F = gamma_s * phi(s') - phi(s)`` with ``phi(s) = -k * dist(s, goal)``
+(Euclidean) and ``phi = 0`` once the episode has terminated; ``gamma_s`` is
+``Rewards.shaping_gamma``, the learner's discount. Around any cycle the discounted sum
+of F telescopes to what the start's potential fixes, so no loop earns from shaping and
+the optimal policies are those of the goal, obstacle and stationary rewards alone.
 """
 
 from __future__ import annotations
@@ -60,13 +68,21 @@ class Rewards:
     farther: float = -100.0
     closer: float = 100.0
     goal: float = 500.0
+    shaping: float = 0.0
+    shaping_gamma: float = 0.9
+
+    def __post_init__(self) -> None:
+        if self.shaping < 0:
+            raise ValueError(f"rewards.shaping must be >= 0 (0 = the paper's closer/farther), got {self.shaping!r}")
+        if not 0.0 <= self.shaping_gamma <= 1.0:
+            raise ValueError(f"rewards.shaping_gamma must be in [0, 1], got {self.shaping_gamma!r}")
 
     def as_array(self) -> np.ndarray:
-        """float64 [5] in field order, the layout :func:`step_batch` expects."""
+        """float64 [7] in field order, the layout :func:`step_batch` expects."""
         return np.array(astuple(self), dtype=np.float64)
 
 
-_R_OBSTACLE, _R_STATIONARY, _R_FARTHER, _R_CLOSER, _R_GOAL = range(5)
+_R_OBSTACLE, _R_STATIONARY, _R_FARTHER, _R_CLOSER, _R_GOAL, _R_SHAPING, _R_SHAPING_GAMMA = range(7)
 
 
 def observation_table(grid: np.ndarray, goal: tuple[int, int]) -> np.ndarray:
@@ -156,6 +172,8 @@ def step_batch(
         steps[i] += 1
         hit = False
         reached = False
+        # Squared integer distances: exact, no float ties.
+        before = (goal_r - row) ** 2 + (goal_c - col) ** 2
         if r < 0 or r >= height or c < 0 or c >= width:
             reward[i] = rewards[_R_STATIONARY]
         elif grid[r, c]:
@@ -167,12 +185,20 @@ def step_batch(
             row = r
             col = c
         else:
-            # Squared integer distances: exact, no float ties.
-            before = (goal_r - row) ** 2 + (goal_c - col) ** 2
             after = (goal_r - r) ** 2 + (goal_c - c) ** 2
-            reward[i] = rewards[_R_CLOSER] if after < before else rewards[_R_FARTHER]
+            if rewards[_R_SHAPING] > 0.0:
+                reward[i] = 0.0
+            else:
+                reward[i] = rewards[_R_CLOSER] if after < before else rewards[_R_FARTHER]
             row = r
             col = c
+        if rewards[_R_SHAPING] > 0.0:
+            # F = gamma_s * phi(s') - phi(s), phi = -k * distance, phi = 0 after termination.
+            shaped = rewards[_R_SHAPING] * np.sqrt(np.float64(before))
+            if not (hit or reached):
+                now = (goal_r - row) ** 2 + (goal_c - col) ** 2
+                shaped -= rewards[_R_SHAPING] * rewards[_R_SHAPING_GAMMA] * np.sqrt(np.float64(now))
+            reward[i] += shaped
         positions[i, 0] = row
         positions[i, 1] = col
         done = hit or reached

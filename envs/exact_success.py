@@ -41,8 +41,10 @@ def transitions(maze: MazeMap, rewards: Rewards | None = None) -> tuple[np.ndarr
         :func:`success_index` for the goal, :func:`failure_index` for an
         obstacle; and ``reward`` float64 [H * W, 8] (eq. 3.2: goal, obstacle,
         stationary, closer when the squared Euclidean distance to the goal
-        strictly drops, farther otherwise). Rows of obstacle cells and of the
-        goal are filled but never reached. O(H * W).
+        strictly drops, farther otherwise; or the potential-based form when
+        ``rewards.shaping > 0``, as :func:`envs.dynamics.step_batch` computes
+        it). Rows of obstacle cells and of the goal are filled but never
+        reached. O(H * W).
     """
     rw = rewards or Rewards()
     height, width = maze.height, maze.width
@@ -60,10 +62,14 @@ def transitions(maze: MazeMap, rewards: Rewards | None = None) -> tuple[np.ndarr
         goal = inside & (rr == gr) & (cc == gc)
         closer = ((gr - rr) ** 2 + (gc - cc) ** 2) < here
         nxt[:, a] = np.where(~inside, np.arange(n), np.where(blocked, n + 1, np.where(goal, n, rr * width + cc)))
+        move = 0.0 if rw.shaping > 0 else np.where(closer, rw.closer, rw.farther)
         reward[:, a] = np.where(
-            ~inside, rw.stationary,
-            np.where(blocked, rw.obstacle, np.where(goal, rw.goal, np.where(closer, rw.closer, rw.farther))),
+            ~inside, rw.stationary, np.where(blocked, rw.obstacle, np.where(goal, rw.goal, move)),
         )
+        if rw.shaping > 0:  # envs.dynamics: F = gamma_s * phi(s') - phi(s), phi = 0 after termination
+            there = np.where(~inside, here, (gr - rr) ** 2 + (gc - cc) ** 2)
+            ended = blocked | goal
+            reward[:, a] += rw.shaping * (np.sqrt(here) - np.where(ended, 0.0, rw.shaping_gamma * np.sqrt(there)))
     return nxt, reward
 
 

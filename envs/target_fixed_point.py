@@ -137,3 +137,32 @@ def greedy_outcome(maze: MazeMap, n: int, gamma: float, epsilon: float) -> Targe
     return TargetOutcome(n=int(n), gamma=float(gamma), epsilon=float(epsilon), converged=converged, sweeps=sweeps,
                          value=float(q[start].max()), outcome=outcome, length=moves, cycle_length=cycle,
                          path=[(int(r), int(c)) for r, c in path])
+
+
+def loop_value(maze: MazeMap, gamma: float, tol: float = 1e-9) -> tuple[float, float]:
+    """``(V*(start), best value from the start among policies that never enter the goal)``, paper units.
+
+    The second is value iteration with every move into the goal removed, so what is left
+    to earn is "closer" rewards, through cycles that step away from the goal and back:
+    how much a loop pays against the goal under the one-step (optimal) target.
+    """
+    if not 0.0 <= gamma < 1.0:
+        raise ValueError(f"gamma must be in [0, 1), got {gamma!r}")
+    nxt, reward = transitions(maze)
+    size = reward.shape[0]
+    into_goal = nxt == size
+    start = maze.start[0] * maze.width + maze.start[1]
+    out = []
+    for forbid in (False, True):
+        value = np.zeros(size + 2)
+        while True:
+            q = reward + gamma * value[nxt]
+            if forbid:
+                q = np.where(into_goal, -np.inf, q)
+            new = q.max(axis=1)
+            change = float(np.max(np.abs(new - value[:size])))
+            value[:size] = new
+            if change < tol:
+                break
+        out.append(float(value[start]))
+    return out[0], out[1]

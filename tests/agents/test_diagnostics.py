@@ -99,3 +99,17 @@ def test_diagnostics_in_every_curve_row(small_map: str) -> None:
             assert last["cap_share"] == 1.0 and last["clusters"] is None
         else:
             assert 0.0 <= last["cap_share"] <= 1.0 and last["clusters"] >= 0
+
+
+def test_potential_reward_reaches_the_training_env(small_map: str) -> None:
+    from perdpp.agents.task_env import MazeTask
+
+    cfg = agents.build("dqn", None, {**SMALL, "env.map": small_map, "env.reward": "potential", "agent.gamma": 0.8})
+    task = MazeTask(cfg, 1)
+    assert task.env.rewards == envs.Rewards(shaping=100.0, shaping_gamma=0.8)
+    paper = agents.build("dqn", None, {**SMALL, "env.map": small_map})
+    assert MazeTask(paper, 1).env.rewards == envs.Rewards()
+    assert agents.config_hash(paper) == agents.config_hash(agents.build("dqn", None, {**SMALL, "env.map": small_map,
+                                                                                     "env.reward": "paper"}))
+    assert agents.config_hash(cfg) != agents.config_hash(agents.build("dqn", None, {**SMALL, "env.map": small_map,
+                                                                                   "agent.gamma": 0.8}))

@@ -192,3 +192,39 @@ def test_bad_action_and_arguments() -> None:
         MazeEnv(map=SMALL, render_mode="human")
     with pytest.raises(ValueError, match="obstacle"):
         env.reset(options={"start": (1, 1)})
+
+
+def test_potential_shaping_matches_its_formula_and_the_transition_table() -> None:
+    from perdpp.envs.exact_success import transitions
+
+    k, g = 100.0, 0.9
+    rewards = Rewards(shaping=k, shaping_gamma=g)
+    maze = envs.load_map("map3")
+    nxt, table = transitions(maze, rewards)
+    env = MazeEnv(map=maze, rewards=rewards)
+    env.reset(seed=0)
+    gr, gc = maze.goal
+    rng = np.random.default_rng(1)
+    cells = envs.valid_starts(maze)
+    for _ in range(300):
+        r, c = cells[rng.integers(len(cells))].tolist()
+        a = int(rng.integers(8))
+        env.reset(options={"start": (r, c)})
+        _, reward, terminated, _, info = env.step(a)
+        r2, c2 = info["position"].tolist()
+        base = {(True, False): -500.0, (True, True): 500.0}.get((terminated, bool(info["success"])), 0.0)
+        if not terminated and (r2, c2) == (r, c) and not (0 <= r + ACTIONS[a][0] < 16 and 0 <= c + ACTIONS[a][1] < 16):
+            base = -200.0
+        after = 0.0 if terminated else g * np.hypot(gr - r2, gc - c2)
+        assert reward == pytest.approx(base + k * (np.hypot(gr - r, gc - c) - after), abs=1e-9)
+        assert reward == pytest.approx(table[r * 16 + c, a], abs=1e-9)
+
+
+def test_shaping_pays_nothing_around_a_cycle() -> None:
+    # Two cells back and forth, undiscounted (gamma_s = 1): the shaping terms cancel exactly.
+    env = _env(rewards=Rewards(shaping=100.0, shaping_gamma=1.0))
+    env.reset(options={"start": (2, 0)})
+    total = sum(env.step(a)[1] for a in (RIGHT, LEFT, RIGHT, LEFT))
+    assert total == pytest.approx(0.0, abs=1e-9)
+    with pytest.raises(ValueError, match="shaping"):
+        Rewards(shaping=-1.0)
