@@ -13,13 +13,23 @@ from perdpp.bench.leaderboard.model import FigureDir, Page, collect
 from perdpp.bench.store import Store
 
 
+#: The paper preset's page judges the paper's claims (``claims``) instead of every published value (``vs_paper``).
+PAPER_PAGE_SECTIONS = {"vs_paper": "claims"}
+
+
+def page_sections(page: Page) -> list[str]:
+    """The sections of ``page``, in order: its task kinds', with the paper page's claims in place."""
+    swap = PAPER_PAGE_SECTIONS if page.name == "paper" else {}
+    return [swap.get(name, name) for name in sections.page_order()]
+
+
 def render_page(page: Page, out: Path) -> Path:
     """Write one experiment's markdown page and its figures under ``out``; returns the page's path."""
     fig_dir = out / f"{slug(page.name)}_figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
     figs = FigureDir(fig_dir, fig_dir.name)
     lines: list[str] = []
-    for name in sections.page_order():
+    for name in page_sections(page):
         lines += sections.get(name)(page, figs)
     path = out / f"{slug(page.name)}.md"
     path.write_text("\n".join(lines).rstrip() + "\n", encoding="utf-8")

@@ -69,7 +69,7 @@ def test_presets_ship_and_parse() -> None:
     names = preset_names()
     assert {"paper", "samplers", "elastic", "generated", "quick"} <= set(names)
     paper = load_preset("paper")
-    assert paper.maps == ["map1", "map2", "map3"] and paper.seeds == "0-9"
+    assert paper.maps == ["map1", "map2", "map3"] and paper.seeds == "0-19"
     assert paper.runs == ["dqn:uniform", "elastic:uniform", "pded"]
     gen = load_preset("generated")
     assert gen.eval_maps and not set(expand_maps(gen.maps)) & set(expand_maps(gen.eval_maps))
