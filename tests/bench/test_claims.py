@@ -201,7 +201,7 @@ def test_paths_stand_beside_the_oracle_and_the_reward_optimal_ceiling(tmp_path: 
     sol, opt = envs.solve(maze), envs.reward_optimal(maze, 0.9, epsilon=0.05, steps=100)
     assert f"|  | oracle: shortest path |  | {sol.length} | {sol.turns} |" in text
     assert f"ceiling {100 * opt.success_with_exploration:.1f}% (epsilon 0.05, 100 moves)" in text
-    assert text.count("oracle: reward-optimal, gamma 0.9") == 3
+    assert text.count("oracle: reward-optimal, gamma 0.9 (") == 3
 
 
 def test_the_rules_come_before_the_claims_and_the_paper_page_shows_them(tmp_path: Path) -> None:
@@ -216,3 +216,29 @@ def test_the_rules_come_before_the_claims_and_the_paper_page_shows_them(tmp_path
 
 def test_the_section_says_nothing_without_paper_cells(tmp_path: Path) -> None:
     assert claims.section(build_page("paper", {}, [], REPS), FigureDir(tmp_path, "f")) == []
+
+
+def test_a_store_with_the_paper_experiment_gets_the_claims_page(tmp_path: Path) -> None:
+    """Through the store, as ``perdpp leaderboard`` makes it: the run's finish times give the grid's wall time."""
+    from lb_synthetic import ROWS, _commit, _record, single_result
+
+    from perdpp.bench.leaderboard import write_leaderboards
+    from perdpp.bench.store import Store
+
+    rng = np.random.default_rng(5)
+    cells, results = [], []
+    for m in ("map1", "map2", "map3"):
+        for agent, sampler, label in ROWS:
+            for seed in range(3):
+                rec, flat = _record(agent, sampler, label, m, seed, {})
+                cells.append(rec)
+                results.append(single_result(rng, agent, sampler, m, seed, flat, heldout=False))
+    with Store(tmp_path / "s.db") as st:
+        st.register_experiment("paper", cells, source="preset paper", description="d", protocol="p",
+                               spec={"name": "paper"})
+        _commit(st, cells, results, frozenset())
+        files = write_leaderboards(st, tmp_path / "lb", reps=REPS, store_label="s.db")
+    text = (tmp_path / "lb" / "paper.md").read_text()
+    assert [f.name for f in files] == ["paper.md", "index.md"]
+    assert "- **Made by:** `perdpp bench --preset paper`" in text and "Grid wall time: " in text
+    assert "### Claims" in text and "## Paper vs this suite" not in text

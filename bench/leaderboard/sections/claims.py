@@ -269,7 +269,7 @@ def paths_lines(page: Page, cells: dict[tuple[str, str], Row]) -> list[str]:
              "Per cell: the best greedy path over the epochs (IQM [95% CI] over the seeds that found one), "
              "beside the oracle's shortest path (fewest turns among shortest) and the reward-optimal path: the "
              "greedy path of the optimal policy of the env's reward at the run's discount (value iteration, no "
-             "time limit), with its success ceiling, the exact probability that this policy reaches the goal "
+             "time limit; its undiscounted and discounted return), with its success ceiling, the exact probability that this policy reaches the goal "
              "within the episode limit under the run's final exploration rate (the most a success rate measured "
              "with exploration on can be for that policy).", ""]
     rows = []
@@ -296,7 +296,9 @@ def paths_lines(page: Page, cells: dict[tuple[str, str], Row]) -> list[str]:
         for (gamma, eps, steps), (sol, opt) in refs.items():
             rows.append(["", "oracle: shortest path", "", str(sol.length), str(sol.turns), "", ""])
             length = f"loops (a cycle of {opt.cycle_length} moves)" if opt.loops else str(opt.length)
-            rows.append(["", f"oracle: reward-optimal, gamma {gamma:g}", "", length,
+            ret = (f"discounted return {opt.value:.0f}" if opt.loops else
+                   f"return {opt.reward_sum:.0f}, discounted {opt.value:.0f}")
+            rows.append(["", f"oracle: reward-optimal, gamma {gamma:g} ({ret})", "", length,
                          "-" if opt.loops else str(opt.turns), "",
                          f"ceiling {100 * opt.success_with_exploration:.1f}% (epsilon {eps:g}, {steps} moves)"])
     lines += table(["map", "path of", "seeds with a path", "length (moves)", "turns", "paper length / turns",
