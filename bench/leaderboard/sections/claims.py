@@ -174,7 +174,7 @@ def claims_lines(page: Page, cells: dict[tuple[str, str], Row]) -> list[str]:
     return lines
 
 
-def _cell_text(o: paper.Ordering, vals: np.ndarray, measure: str) -> str:
+def _cell_text(vals: np.ndarray, measure: str) -> str:
     """A side's values as the table shows them: median, and the never / no-path / missing counts."""
     present = vals[~np.isnan(vals)]
     scale = 100.0 if measure.endswith("success") else 1.0
@@ -200,7 +200,7 @@ def ordering_row(page: Page, cells: dict[tuple[str, str], Row], o: paper.Orderin
     x, y = x_all[~np.isnan(x_all)], y_all[~np.isnan(y_all)]
     measure = paper.MEASURES[o.measure]
     what = measure.text if o.second_measure is None else f"{measure.text} vs {paper.MEASURES[second].text}"
-    sides = f"{_cell_text(o, x_all, o.measure)} vs {_cell_text(o, y_all, second)}"
+    sides = f"{_cell_text(x_all, o.measure)} vs {_cell_text(y_all, second)}"
     paper_text = "stated" if o.gap is None else _gap_text(o)
     floors = [c for c in dict.fromkeys((o.first, o.second)) if _floor(cells, c)]
     if floors:
