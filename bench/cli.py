@@ -1,6 +1,7 @@
 """The ``perdpp`` command: a thin face over functions the tests call directly.
 
-Each subcommand lives in ``bench/commands/<name>.py`` and exposes
+Each subcommand lives in ``bench/commands/<name>.py`` (``<name>_.py`` where the
+word is a Python keyword: ``import``) and exposes
 ``register(subparsers)``, which adds its parser and sets ``func`` to a handler
 ``(args) -> int``. A command module imports only the standard library and light
 suite modules at its top; torch, optuna, numba and scikit-learn load inside the
@@ -13,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import keyword
 import os
 import re
 import sys
@@ -31,6 +33,7 @@ COMMANDS = (
     "status",
     "leaderboard",
     "export",
+    "import",
     "tune",
     "tune_report",
     "microbench",
@@ -58,6 +61,11 @@ class _Parser(argparse.ArgumentParser):
         return plain(super().format_usage())
 
 
+def _module(name: str) -> str:
+    """The module of command ``name`` (a keyword such as ``import`` cannot name a module)."""
+    return f"perdpp.bench.commands.{name}_" if keyword.iskeyword(name) else f"perdpp.bench.commands.{name}"
+
+
 def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     """The full parser, or (``only``) one with just that command's module imported.
 
@@ -72,7 +80,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     sub.required = True
     for name in COMMANDS if only is None else (only,):
-        importlib.import_module(f"perdpp.bench.commands.{name}").register(sub)
+        importlib.import_module(_module(name)).register(sub)
     return parser
 
 

@@ -215,6 +215,20 @@ class StoreError(UserError):
     read-only, full disk, deleted during the run): one line naming the file."""
 
 
+#: What makes two copies of a cell the same cell (its claim bookkeeping and memberships aside).
+_CONTENT_KEYS = ("config_hash", "seed", "revision", "agent", "sampler", "map", "map_digest", "config", "result", "run")
+
+
+class CellConflict(StoreError):
+    """A copied cell is already done in the store with other results."""
+
+
+def _member_keys(con: sqlite3.Connection) -> set[str]:
+    """Keys of the cells that belong to some experiment."""
+    return {r[0] for r in con.execute("SELECT DISTINCT cell_key FROM experiment_cells")}
+
+
+
 def _fault(path: Path, exc: BaseException) -> StoreError:
     """The one-line ``StoreError`` for an SQLite or OS error on the store at ``path``."""
     text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
@@ -657,49 +671,192 @@ class Store:
                 raise KeyError(f"unknown cell {cell_key}")
             if row["state"] == "done":
                 return False
-            cur = con.execute(
-                "INSERT INTO runs (cell_key, config_hash, config_json, agent, sampler, map, map_digest, seed, "
-                "code_version, git_commit, git_dirty, packages_json, machine_json, worker, group_seeds, "
-                "finished_at, result_json, revision) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                (
-                    cell_key,
-                    row["config_hash"],
-                    row["config_json"],
-                    row["agent"],
-                    row["sampler"],
-                    row["map"],
-                    str(result.get("map_digest", "")),
-                    row["seed"],
-                    provenance.code_version,
-                    provenance.git_commit,
-                    int(provenance.git_dirty),
-                    json.dumps(provenance.packages, sort_keys=True),
-                    json.dumps(provenance.machine, sort_keys=True),
-                    owner,
-                    ",".join(str(s) for s in group_seeds),
-                    time.time(),
-                    json.dumps(result, sort_keys=True, default=_json_default),
-                    row["revision"],
-                ),
-            )
-            run_id = cur.lastrowid
-            for i, ep in enumerate(result.get("curve") or []):
-                extra = {k: v for k, v in ep.items() if k not in EPOCH_COLUMNS and k != "epoch"}
-                con.execute(
-                    f"INSERT INTO epochs VALUES (?, ?, {','.join('?' * len(EPOCH_COLUMNS))}, ?)",
-                    (run_id, int(ep.get("epoch", i)), *[_num(ep.get(c)) for c in EPOCH_COLUMNS],
-                     json.dumps(extra, sort_keys=True, default=_json_default)),
-                )
-            con.execute(
-                f"INSERT INTO finals VALUES (?, {','.join('?' * len(FINAL_COLUMNS))})",
-                (run_id, *[_num(result.get(c)) for c in FINAL_COLUMNS]),
-            )
+            _insert_run(con, {
+                "cell_key": cell_key,
+                "config_hash": row["config_hash"],
+                "config_json": row["config_json"],
+                "agent": row["agent"],
+                "sampler": row["sampler"],
+                "map": row["map"],
+                "map_digest": str(result.get("map_digest", "")),
+                "seed": row["seed"],
+                "code_version": provenance.code_version,
+                "git_commit": provenance.git_commit,
+                "git_dirty": int(provenance.git_dirty),
+                "packages_json": json.dumps(provenance.packages, sort_keys=True),
+                "machine_json": json.dumps(provenance.machine, sort_keys=True),
+                "worker": owner,
+                "group_seeds": ",".join(str(s) for s in group_seeds),
+                "finished_at": time.time(),
+                "result_json": json.dumps(result, sort_keys=True, default=_json_default),
+                "revision": row["revision"],
+            }, result)
             con.execute(
                 "UPDATE cells SET state = 'done', owner = ?, lease_expires = NULL, last_error = NULL, "
                 "updated_at = ? WHERE cell_key = ?",
                 (owner, time.time(), cell_key),
             )
         return True
+
+    # -- copies of cells (perdpp export --jsonl / perdpp import) ---------------
+
+    def _copy_of(self, row: sqlite3.Row) -> dict[str, Any]:
+        """A done cell's row joined with its live run, as :meth:`done_cells` describes one."""
+        return {
+            "cell_key": row["cell_key"],
+            "run_id": int(row["run_id"]),
+            "config_hash": row["config_hash"],
+            "seed": int(row["seed"]),
+            "revision": int(row["revision"] or 1) if "revision" in row.keys() else 1,
+            "agent": row["agent"],
+            "sampler": row["sampler"],
+            "map": row["map"],
+            "map_digest": row["map_digest"],
+            "config": json.loads(row["config_json"]),
+            "result": json.loads(row["result_json"]),
+            "run": {"code_version": row["code_version"], "git_commit": row["git_commit"],
+                    "git_dirty": bool(row["git_dirty"]), "packages": json.loads(row["packages_json"]),
+                    "machine": json.loads(row["machine_json"]), "worker": row["worker"],
+                    "group_seeds": row["group_seeds"], "finished_at": row["finished_at"]},
+            "claim": {"owner": row["claim_owner"], "attempts": int(row["claim_attempts"]),
+                      "progress": row["claim_progress"], "updated_at": row["claim_updated_at"]},
+        }
+
+    _COPY_QUERY = ("SELECT r.*, c.owner AS claim_owner, c.attempts AS claim_attempts, c.progress AS claim_progress, "
+                   "c.updated_at AS claim_updated_at FROM cells c JOIN runs r ON r.cell_key = c.cell_key "
+                   "AND r.superseded = 0 WHERE c.state = 'done'")
+
+    @_guarded
+    def done_cells(self, experiments: Sequence[str] | None = None) -> list[dict[str, Any]]:
+        """Every done cell with its live run, as plain JSON data: what rebuilds it in another store.
+
+        Each dict: the cell's ``cell_key``, ``run_id`` (this store's id of its run), ``config_hash``,
+        ``seed``, ``revision``, ``agent``, ``sampler``, ``map``, ``map_digest``, ``config`` and
+        ``result`` (curve included), ``run`` (provenance, worker, group seeds, finish time),
+        ``claim`` (the bookkeeping of the cell row) and ``experiments``: ``{name, label, variant,
+        index}`` per experiment it belongs to, ``index`` counting that experiment's done cells in
+        grid order from 0.
+
+        With ``experiments``, the done cells of those experiments only (and only their
+        memberships); without, every done cell, those of no experiment last. Order: by the
+        first experiment a cell belongs to (the store's experiment order), then grid order;
+        cells of no experiment by key. The same store gives the same list.
+        """
+        order = [e["name"] for e in self.experiments()]
+        chosen = order if experiments is None else [n for n in order if n in set(experiments)]
+        rank = {n: i for i, n in enumerate(chosen)}
+        members: dict[str, list[dict[str, Any]]] = {}
+        counts: dict[str, int] = {}
+        q = ("SELECT ec.experiment AS experiment, ec.cell_key AS cell_key, ec.label AS label, ec.variant AS variant "
+             "FROM experiment_cells ec JOIN cells c ON c.cell_key = ec.cell_key WHERE c.state = 'done' "
+             "AND EXISTS (SELECT 1 FROM runs r WHERE r.cell_key = c.cell_key AND r.superseded = 0) ORDER BY ec.rowid")
+        for r in self._con.execute(q):
+            index = counts.get(r["experiment"], 0)
+            counts[r["experiment"]] = index + 1
+            if r["experiment"] in rank:
+                members.setdefault(r["cell_key"], []).append(
+                    {"name": r["experiment"], "label": r["label"], "variant": r["variant"], "index": index})
+        in_some = _member_keys(self._con)
+        out = []
+        for row in self._con.execute(self._COPY_QUERY):
+            mine = members.get(row["cell_key"])
+            if mine is None and (experiments is not None or row["cell_key"] in in_some):
+                continue  # not chosen, or only in experiments not chosen
+            d = self._copy_of(row)
+            d["experiments"] = sorted(mine or [], key=lambda m: (rank[m["name"]], m["index"]))
+            out.append(d)
+
+        def position(d: dict[str, Any]) -> tuple[Any, ...]:
+            first = d["experiments"][0] if d["experiments"] else None
+            return (0, rank[first["name"]], first["index"], "") if first else (1, 0, 0, d["cell_key"])
+
+        return sorted(out, key=position)
+
+    @_guarded
+    def import_cells(self, experiments: Sequence[Mapping[str, Any]],
+                     cells: Sequence[tuple[str, Mapping[str, Any]]], *, replace: bool = False) -> dict[str, int]:
+        """Add copies of done cells (:meth:`done_cells`' dicts) in one transaction: all or none.
+
+        ``experiments`` are experiment rows (``name``, ``source``, ``description``,
+        ``protocol``, ``spec_json``, ``created_at``, ``updated_at``): one missing here is
+        created; one present is left as it is. ``cells`` pairs each copy with where it
+        came from (``file:line``), named in the error when it cannot go in.
+
+        A cell already done here with the same content (config, map digest, result and run
+        provenance) is skipped. One done here with other content raises
+        :class:`CellConflict`, or with ``replace`` has its run superseded by the copy (as
+        ``--fresh`` supersedes it). A cell known here but not done (pending, or claimed by
+        a worker, who then finds it done and stores nothing) takes the copy's run.
+        Memberships missing here are added after the experiment's cells, in the copy's order.
+        Runs go in in the order of their ``run_id`` and keep it where it is free here.
+        Returns the counts ``imported``, ``present`` and ``replaced``.
+        """
+        counts = {"imported": 0, "present": 0, "replaced": 0}
+        with self._write() as con:
+            for e in experiments:
+                con.execute("INSERT INTO experiments VALUES (?, ?, ?, ?, ?, ?, ?) ON CONFLICT (name) DO NOTHING",
+                            (e["name"], e["source"], e["description"], e["protocol"], e["spec_json"],
+                             e["created_at"], e["updated_at"]))
+            joins: dict[str, list[tuple[int, str, str, str]]] = {}
+            runs: dict[str, Mapping[str, Any]] = {}  # key -> the copy whose run goes in
+            for where, c in cells:  # cell rows in the copy's (grid) order
+                for m in c["experiments"]:
+                    joins.setdefault(m["name"], []).append((int(m["index"]), c["cell_key"], m["label"], m["variant"]))
+                if c["cell_key"] in runs:  # the same cell twice in these files
+                    if all(_canonical(runs[c["cell_key"]][k]) == _canonical(c[k]) for k in _CONTENT_KEYS):
+                        counts["present"] += 1
+                        continue
+                    raise CellConflict(f"{where}: cell {c['cell_key']} comes twice in these files with other "
+                                       f"results; import the files one at a time (--replace for the later one)")
+                row = con.execute(self._COPY_QUERY + " AND c.cell_key = ?", (c["cell_key"],)).fetchone()
+                if row is not None:
+                    here = self._copy_of(row)
+                    differ = [k for k in _CONTENT_KEYS if _canonical(here[k]) != _canonical(c[k])]
+                    if not differ:
+                        counts["present"] += 1
+                        continue
+                    if not replace:
+                        raise CellConflict(
+                            f"{where}: cell {c['cell_key']} is already in {self.path} with other "
+                            f"{', '.join(differ)} (stored run finished at {here['run']['finished_at']}); "
+                            f"--replace supersedes the stored run, or leave this file out")
+                    con.execute("UPDATE runs SET superseded = 1 WHERE cell_key = ? AND superseded = 0",
+                                (c["cell_key"],))
+                    counts["replaced"] += 1
+                else:
+                    counts["imported"] += 1
+                claim = c["claim"]
+                con.execute(
+                    "INSERT INTO cells (cell_key, config_hash, seed, agent, sampler, map, config_json, state, owner, "
+                    "lease_expires, progress, attempts, last_error, updated_at, revision) "
+                    "VALUES (?, ?, ?, ?, ?, ?, ?, 'done', ?, NULL, ?, ?, NULL, ?, ?) ON CONFLICT (cell_key) DO UPDATE "
+                    "SET state = 'done', owner = excluded.owner, lease_expires = NULL, progress = excluded.progress, "
+                    "attempts = excluded.attempts, last_error = NULL, updated_at = excluded.updated_at",
+                    (c["cell_key"], c["config_hash"], c["seed"], c["agent"], c["sampler"], c["map"],
+                     json.dumps(c["config"], sort_keys=True), claim["owner"], claim["progress"], claim["attempts"],
+                     claim["updated_at"], c["revision"]))
+                runs[c["cell_key"]] = c
+            # Runs in their own order, so run ids and the order of the runs, epochs and finals rows
+            # come out as in the store that was copied.
+            for c in sorted(runs.values(), key=lambda r: int(r.get("run_id", 0))):
+                run = c["run"]
+                _insert_run(con, {
+                    "cell_key": c["cell_key"], "config_hash": c["config_hash"],
+                    "config_json": json.dumps(c["config"], sort_keys=True), "agent": c["agent"],
+                    "sampler": c["sampler"], "map": c["map"], "map_digest": c["map_digest"], "seed": c["seed"],
+                    "code_version": run["code_version"], "git_commit": run["git_commit"],
+                    "git_dirty": int(bool(run["git_dirty"])),
+                    "packages_json": json.dumps(run["packages"], sort_keys=True),
+                    "machine_json": json.dumps(run["machine"], sort_keys=True), "worker": run["worker"],
+                    "group_seeds": run["group_seeds"], "finished_at": run["finished_at"],
+                    "result_json": json.dumps(c["result"], sort_keys=True, default=_json_default),
+                    "revision": c["revision"],
+                }, c["result"], run_id=c.get("run_id"))
+            for name, rows in joins.items():
+                for _, key, label, variant in sorted(rows):
+                    con.execute("INSERT INTO experiment_cells VALUES (?, ?, ?, ?) ON CONFLICT DO NOTHING",
+                                (name, key, label, variant))
+        return counts
 
     # -- reading ---------------------------------------------------------------
 
@@ -833,6 +990,47 @@ class Store:
             yield from cur
         except sqlite3.Error as exc:
             raise _fault(self.path, exc) from None
+
+
+_RUN_COLUMNS = ("cell_key", "config_hash", "config_json", "agent", "sampler", "map", "map_digest", "seed",
+                "code_version", "git_commit", "git_dirty", "packages_json", "machine_json", "worker", "group_seeds",
+                "finished_at", "result_json", "revision")
+
+
+def _insert_run(con: sqlite3.Connection, run: Mapping[str, Any], result: Mapping[str, Any],
+                run_id: int | None = None) -> int:
+    """Insert one live run (``run`` holds :data:`_RUN_COLUMNS`) with its epochs and finals; returns its id.
+
+    The epochs and finals rows are derived from ``result`` here only, so a run
+    committed by a worker and the same run imported from a copy have the same rows.
+    ``run_id`` (a copied run's id) is kept when no run of this store has it; otherwise,
+    and without it, the run takes the next id.
+    """
+    if run_id is not None and con.execute("SELECT 1 FROM runs WHERE run_id = ?", (run_id,)).fetchone() is not None:
+        run_id = None
+    cols = ("run_id", *_RUN_COLUMNS) if run_id is not None else _RUN_COLUMNS
+    cur = con.execute(
+        f"INSERT INTO runs ({', '.join(cols)}) VALUES ({', '.join('?' * len(cols))})",
+        [run_id, *[run[c] for c in _RUN_COLUMNS]] if run_id is not None else [run[c] for c in _RUN_COLUMNS],
+    )
+    run_id = int(cur.lastrowid or 0)
+    for i, ep in enumerate(result.get("curve") or []):
+        extra = {k: v for k, v in ep.items() if k not in EPOCH_COLUMNS and k != "epoch"}
+        con.execute(
+            f"INSERT INTO epochs VALUES (?, ?, {','.join('?' * len(EPOCH_COLUMNS))}, ?)",
+            (run_id, int(ep.get("epoch", i)), *[_num(ep.get(c)) for c in EPOCH_COLUMNS],
+             json.dumps(extra, sort_keys=True, default=_json_default)),
+        )
+    con.execute(
+        f"INSERT INTO finals VALUES (?, {','.join('?' * len(FINAL_COLUMNS))})",
+        (run_id, *[_num(result.get(c)) for c in FINAL_COLUMNS]),
+    )
+    return run_id
+
+
+def _canonical(obj: Any) -> str:
+    """One spelling of a JSON value, for comparing a cell's content (NaN equal to NaN)."""
+    return json.dumps(obj, sort_keys=True, default=_json_default)
 
 
 def _num(value: Any) -> float | int | None:

@@ -1,4 +1,4 @@
-"""perdpp export: the results store as CSV files, for pandas and spreadsheets, or as rliable scores.
+"""perdpp export: the results store as CSV files, for pandas and spreadsheets, as rliable scores, or as JSON lines.
 
 --csv DIR writes every store table as <table>.csv and two joined, analysis-ready
 tables: results.csv (one row per experiment cell with a finished run: its
@@ -14,12 +14,30 @@ takes: {"scores": {algorithm: runs x tasks}, "tasks": [...], "metric": ...} as
 JSON, where an algorithm is a grid row (label and variant), a task a map and a
 run a seed. Load it with
 ``scores = {k: np.array(v) for k, v in json.load(open(FILE))["scores"].items()}``.
+
+--jsonl FILE.jsonl.gz writes the finished cells themselves, everything the store
+holds for them, as gzip-compressed JSON lines that ``perdpp import`` turns back
+into a store: first one line per experiment (``"kind": "experiment"``: its name,
+source, description, protocol, spec and times), then one line per done cell
+(``"kind": "cell"``): its key, the id of its run in the store, config hash, seed, results revision, agent, sampler,
+map and map digest, the flat ``config``, the whole ``result`` (every final metric,
+the per-epoch ``curve``, the timings), ``run`` (code version, commit, packages,
+machine, worker, group seeds, finish time), ``claim`` (the cell row's owner,
+attempts, progress and time) and ``experiments`` (each membership's label, variant
+and place among that experiment's done cells). Runs superseded by ``--fresh`` and
+cells not yet done are not written. The bytes depend on the store's content only
+(sorted keys, the store's order, gzip time 0), so the same store exports to the
+same file, and so does a store rebuilt from that file.
+
+--experiment selects (repeatable; default every experiment); with --jsonl its
+cells and those experiments only.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
+import gzip
 import json
 import os
 import shutil
@@ -29,6 +47,12 @@ from typing import Any
 
 from perdpp.bench.errors import UserError
 from perdpp.bench.store import DEFAULT_STORE, EPOCH_COLUMNS, FINAL_COLUMNS, Store, open_existing
+
+#: The layout of a ``--jsonl`` line; ``perdpp import`` reads this one only.
+JSONL_FORMAT = 1
+JSONL_SUFFIX = ".jsonl.gz"
+#: The experiment row fields a ``--jsonl`` experiment line carries.
+EXPERIMENT_FIELDS = ("name", "source", "description", "protocol", "spec_json", "created_at", "updated_at")
 
 RESULT_ID_COLUMNS = ("experiment", "label", "variant", "agent", "sampler", "map", "map_digest", "seed",
                      "config_hash", "revision", "git_commit", "git_dirty", "code_version", "run_id")
@@ -42,13 +66,15 @@ RESULT_COLUMNS = (*FINAL_COLUMNS, *(c for c in MULTI_FINAL_COLUMNS if c not in F
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("export", help="write the results store's tables as CSV",
+    p = sub.add_parser("export", help="write the results store as CSV, rliable scores or JSON lines",
                        description=__doc__.splitlines()[0])
     p.add_argument("--store", default=DEFAULT_STORE, metavar="FILE", help=f"results store (default {DEFAULT_STORE})")
     p.add_argument("--csv", metavar="DIR", help="folder for the CSV files (created)")
     p.add_argument("--rliable", metavar="FILE", help="write one experiment's scores for rliable as JSON")
-    p.add_argument("--experiment", metavar="NAME", help="with --rliable: the experiment (needed when the store "
-                                                         "holds several)")
+    p.add_argument("--jsonl", metavar="FILE", help=f"write the done cells, per-epoch curves included, as gzip JSON "
+                                                   f"lines for perdpp import (name ends {JSONL_SUFFIX})")
+    p.add_argument("--experiment", action="append", default=[], metavar="NAME",
+                   help="only this experiment (repeatable; with --rliable one, needed when the store holds several)")
     p.add_argument("--metric", default=None, help="with --rliable: the per-run score (default final_success, "
                                                   "final_joint_success for multi-agent runs)")
     p.add_argument("--json", action="store_true", help="print what was written as one JSON object")
@@ -113,6 +139,55 @@ def _write_all(store: Store, out: Path) -> list[Path]:
     return written
 
 
+def _chosen_experiments(store: Store, names: list[str]) -> list[str] | None:
+    """``names`` checked against the store (None: every experiment), one line for an unknown one."""
+    if not names:
+        return None
+    known = [e["name"] for e in store.experiments()]
+    unknown = [n for n in names if n not in known]
+    if unknown:
+        raise UserError(f"--experiment {unknown[0]!r}: not in the store (it holds {', '.join(known) or 'none'})")
+    return names
+
+
+def jsonl_records(store: Store, experiments: list[str] | None = None) -> list[dict[str, Any]]:
+    """The ``--jsonl`` lines' objects for the chosen experiments, in file order (see the module docstring)."""
+    chosen = set(experiments) if experiments is not None else None
+    lines = []
+    for e in store.experiments():
+        if chosen is None or e["name"] in chosen:
+            lines.append({"kind": "experiment", "format": JSONL_FORMAT, **{k: e[k] for k in EXPERIMENT_FIELDS}})
+    for cell in store.done_cells(experiments):
+        lines.append({"kind": "cell", "format": JSONL_FORMAT, **cell})
+    return lines
+
+
+def jsonl_line(record: dict[str, Any]) -> bytes:
+    """One ``--jsonl`` line: compact JSON with sorted keys, newline-terminated."""
+    return json.dumps(record, sort_keys=True, separators=(",", ":")).encode("utf-8") + b"\n"
+
+
+def export_jsonl(store: Store, out: Path, experiments: list[str] | None = None) -> dict[str, int]:
+    """Write ``out`` (gzip JSON lines, written beside and moved into place whole); returns line counts."""
+    if not out.name.endswith(JSONL_SUFFIX):
+        raise UserError(f"--jsonl {out}: the file name must end {JSONL_SUFFIX} "
+                        f"(e.g. leaderboards/data/quick{JSONL_SUFFIX})")
+    records = jsonl_records(store, experiments)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", dir=out.parent)
+    try:
+        with os.fdopen(fd, "wb") as raw, gzip.GzipFile(filename="", mode="wb", fileobj=raw, mtime=0) as gz:
+            for record in records:
+                gz.write(jsonl_line(record))
+        os.chmod(tmp, 0o644)  # a file to commit, not a private temporary
+        os.replace(tmp, out)
+    finally:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+    cells = sum(1 for r in records if r["kind"] == "cell")
+    return {"experiments": len(records) - cells, "cells": cells}
+
+
 def rliable_scores(store: Store, experiment: str | None, metric: str | None = None) -> dict[str, Any]:
     """One experiment's per-run ``metric`` as rliable's ``{algorithm: runs x tasks}`` (lists of floats).
 
@@ -155,13 +230,22 @@ def rliable_scores(store: Store, experiment: str | None, metric: str | None = No
 
 
 def handle(args: argparse.Namespace) -> int:
-    if not args.csv and not args.rliable:
-        raise UserError("export: give --csv DIR and/or --rliable FILE")
+    if not args.csv and not args.rliable and not args.jsonl:
+        raise UserError("export: give --csv DIR, --rliable FILE and/or --jsonl FILE.jsonl.gz")
+    if args.rliable and len(args.experiment) > 1:
+        raise UserError("--rliable: give one --experiment (the scores are one experiment's)")
     store = open_existing(args.store)
     report: dict[str, Any] = {}
     try:
+        if args.jsonl:
+            chosen = _chosen_experiments(store, args.experiment)
+            try:
+                counts = export_jsonl(store, Path(args.jsonl), chosen)
+            except OSError as exc:
+                raise UserError(f"{args.jsonl}: cannot write ({exc.strerror})") from None
+            report["jsonl"] = {"file": args.jsonl, **counts}
         if args.rliable:
-            payload = rliable_scores(store, args.experiment, args.metric)
+            payload = rliable_scores(store, args.experiment[0] if args.experiment else None, args.metric)
             try:
                 Path(args.rliable).write_text(json.dumps(payload) + "\n", encoding="utf-8")
             except OSError as exc:
@@ -185,4 +269,7 @@ def handle(args: argparse.Namespace) -> int:
               f"experiment {r['experiment']})")
     if "csv" in report:
         print(f"perdpp export: wrote {len(report['csv'])} CSV files to {args.csv}")
+    if "jsonl" in report:
+        j = report["jsonl"]
+        print(f"perdpp export: wrote {args.jsonl} ({j['cells']} done cells of {j['experiments']} experiments)")
     return 0

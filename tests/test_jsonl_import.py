@@ -1,0 +1,242 @@
+"""``perdpp export --jsonl`` and ``perdpp import``: a store rebuilt from its JSON lines is the same store.
+
+One tiny grid is trained once (two samplers, one map, two seeds, two short
+epochs); every test works on copies of its store and its export.
+"""
+
+from __future__ import annotations
+
+import gzip
+import hashlib
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+
+from perdpp.bench.cli import main
+from perdpp.bench.store import Store
+
+TINY = [
+    "--set", "train.epochs=2", "--set", "train.epoch_steps=100", "--set", "train.final_window=1",
+    "--set", "agent.learning_starts=50", "--set", "env.max_episode_steps=50",
+]
+GRID = ["--runs", "dqn:uniform,dqn:per", "--maps", "map1", "--seeds", "0-1", "--experiment", "tiny", *TINY]
+
+
+def run(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
+    code = main(list(args))
+    out = capsys.readouterr()
+    return code, out.out, out.err
+
+
+@pytest.fixture(scope="module")
+def trained(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
+    """The trained store and its export (never modified by the tests: copy them)."""
+    d = tmp_path_factory.mktemp("trained")
+    store, export = d / "a.db", d / "a.jsonl.gz"
+    assert main(["bench", *GRID, "--store", str(store), "--quiet"]) == 0
+    assert main(["export", "--store", str(store), "--jsonl", str(export)]) == 0
+    return store, export
+
+
+def lines(path: Path) -> list[dict]:
+    with gzip.open(path, "rt", encoding="utf-8") as fh:
+        return [json.loads(line) for line in fh]
+
+
+def write(path: Path, records: list[dict]) -> Path:
+    with gzip.open(path, "wt", encoding="utf-8") as fh:
+        for r in records:
+            fh.write(json.dumps(r, sort_keys=True) + "\n")
+    return path
+
+
+def digest(path: Path) -> str | None:
+    if not path.exists():
+        return None
+    h = hashlib.sha256(path.read_bytes())
+    wal = Path(f"{path}-wal")
+    if wal.exists():
+        h.update(wal.read_bytes())
+    return h.hexdigest()
+
+
+def test_export_holds_every_done_cell_with_its_curve(trained: tuple[Path, Path]) -> None:
+    store, export = trained
+    recs = lines(export)
+    assert [r["kind"] for r in recs] == ["experiment"] + ["cell"] * 4
+    with Store(store, create=False) as st:
+        stored = {r["cell_key"]: r for r in st.runs("tiny")}
+    cells = recs[1:]
+    assert [c["cell_key"] for c in cells] == list(stored)  # grid order
+    for c in cells:
+        run_ = stored[c["cell_key"]]
+        assert c["result"] == run_["result"] and c["config"] == run_["config"]
+        assert c["cell_key"].endswith("@r2") and c["revision"] == 2
+        assert len(c["result"]["curve"]) == 2 and "wall_s" in c["result"]
+        assert c["experiments"] == [{"name": "tiny", "label": run_["label"], "variant": "", "index": cells.index(c)}]
+    with gzip.open(export, "rb") as fh:
+        assert fh.read() == b"".join(json.dumps(r, sort_keys=True, separators=(",", ":")).encode() + b"\n"
+                                     for r in recs)
+    assert export.read_bytes()[4:8] == b"\0\0\0\0"  # gzip mtime 0
+
+
+def test_round_trip_gives_the_same_store(trained: tuple[Path, Path], tmp_path: Path,
+                                         capsys: pytest.CaptureFixture[str]) -> None:
+    store, export = trained
+    b = tmp_path / "b.db"
+    code, out, err = run(capsys, "import", str(export), "--store", str(b))
+    assert code == 0, err
+    assert out == f"perdpp import: 4 cells imported, 0 already present, from 1 file into {b}\n"
+    again = tmp_path / "b.jsonl.gz"
+    assert run(capsys, "export", "--store", str(b), "--jsonl", str(again))[0] == 0
+    assert again.read_bytes() == export.read_bytes()
+    # The CSV tables (the store's own creation time aside) and the pages are the same.
+    for name, st in (("a", store), ("b", b)):
+        assert run(capsys, "export", "--store", str(st), "--csv", str(tmp_path / f"csv-{name}"))[0] == 0
+        assert run(capsys, "leaderboard", "--store", str(st), "--out", str(tmp_path / f"lb-{name}"),
+                   "--reps", "100")[0] == 0
+    csvs = sorted(p.name for p in (tmp_path / "csv-a").iterdir())
+    assert "results.csv" in csvs and "curves.csv" in csvs
+    for n in csvs:
+        if n != "meta.csv":
+            assert (tmp_path / "csv-a" / n).read_text() == (tmp_path / "csv-b" / n).read_text(), n
+    pages = sorted(p.relative_to(tmp_path / "lb-a") for p in (tmp_path / "lb-a").rglob("*.md"))
+    assert pages
+    for page in pages:
+        text_a = (tmp_path / "lb-a" / page).read_text().replace(str(store), "STORE")
+        assert text_a == (tmp_path / "lb-b" / page).read_text().replace(str(b), "STORE"), page
+    # The same grid finds every cell done: nothing is trained again.
+    code, _, err = run(capsys, "bench", *GRID, "--store", str(b), "--quiet")
+    assert code == 0 and "(0 run now, 4 already done)" in err, err
+    with Store(b, create=False) as st:
+        assert st.count_runs(live_only=False) == 4
+
+
+def test_import_twice_changes_nothing(trained: tuple[Path, Path], tmp_path: Path,
+                                      capsys: pytest.CaptureFixture[str]) -> None:
+    _, export = trained
+    b = tmp_path / "b.db"
+    assert run(capsys, "import", str(export), "--store", str(b))[0] == 0
+    code, out, _ = run(capsys, "import", str(export), str(export), "--store", str(b), "--json")
+    assert code == 0
+    assert json.loads(out) == {"imported": 0, "present": 8, "replaced": 0, "cells": 8, "older_revision": 0,
+                               "files": 2, "store": str(b)}
+    with Store(b, create=False) as st:
+        assert st.count_runs(live_only=False) == 4
+
+
+def test_other_results_for_a_done_cell_stop_the_import_unless_replace(trained: tuple[Path, Path], tmp_path: Path,
+                                                                       capsys: pytest.CaptureFixture[str]) -> None:
+    _, export = trained
+    recs = lines(export)
+    b = tmp_path / "b.db"
+    # The store holds cells 2-4; the file also brings cell 1 (new) and another result for cell 3.
+    assert run(capsys, "import", str(write(tmp_path / "part.jsonl.gz", recs[:1] + recs[2:])), "--store", str(b))[0] == 0
+    changed = json.loads(json.dumps(recs))
+    changed[3]["result"]["final_success"] = 0.123
+    other = write(tmp_path / "other.jsonl.gz", changed)
+    code, out, err = run(capsys, "import", str(other), "--store", str(b))
+    assert code == 2 and out == ""
+    assert err.count("\n") == 1 and f"{other}:4: cell {recs[3]['cell_key']}" in err and "--replace" in err
+    assert "result" in err
+    with Store(b, create=False) as st:  # nothing of the file went in, not even the new cell
+        assert st.count_runs() == 3 and st.count_runs(recs[1]["cell_key"]) == 0
+    code, out, err = run(capsys, "import", str(other), "--store", str(b), "--replace")
+    assert code == 0, err
+    assert "1 cells imported, 2 already present, 1 replaced" in out
+    with Store(b, create=False) as st:
+        assert st.count_runs() == 4 and st.count_runs(live_only=False) == 5
+        live = {r["cell_key"]: r for r in st.runs("tiny")}
+    assert live[recs[3]["cell_key"]]["result"]["final_success"] == 0.123
+
+
+def _broken(recs: list[dict], case: str) -> tuple[list[dict] | bytes, int, str]:
+    """A damaged copy of the export: (records or raw bytes, line named, words in the message)."""
+    recs = json.loads(json.dumps(recs))
+    cell = recs[2]
+    if case == "missing":
+        del cell["result"]
+        return recs, 3, "no field 'result'"
+    if case == "type":
+        cell["seed"] = "0"
+        return recs, 3, "field 'seed'"
+    if case == "revision":
+        cell["revision"] = 99
+        cell["cell_key"] = cell["cell_key"].replace("@r2", "@r99")
+        return recs, 3, "results revision 99 is unknown"
+    if case == "key":
+        cell["seed"] = cell["result"]["seed"] = 7
+        return recs, 3, "does not match its config hash"
+    if case == "map":
+        cell["map_digest"] = cell["result"]["map_digest"] = "0" * 64
+        return recs, 3, "its file changed"
+    if case == "experiment":
+        cell["experiments"][0]["name"] = "nowhere"
+        return recs, 3, "experiment 'nowhere'"
+    if case == "format":
+        cell["format"] = 2
+        return recs, 3, "format 2"
+    raw = b"".join(json.dumps(r, sort_keys=True).encode() + b"\n" for r in recs)
+    if case == "json":
+        lines_ = raw.split(b"\n")
+        lines_[3] = lines_[3][:50]
+        return b"\n".join(lines_), 4, "not JSON"
+    raise AssertionError(case)
+
+
+@pytest.mark.parametrize("case", ["json", "missing", "type", "revision", "key", "map", "experiment", "format"])
+def test_a_bad_line_is_one_line_naming_it_and_nothing_is_imported(case: str, trained: tuple[Path, Path],
+                                                                  tmp_path: Path,
+                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+    _, export = trained
+    content, line, words = _broken(lines(export), case)
+    bad = tmp_path / "bad.jsonl.gz"
+    if isinstance(content, bytes):
+        bad.write_bytes(gzip.compress(content))
+    else:
+        write(bad, content)
+    b = tmp_path / "b.db"
+    code, out, err = run(capsys, "import", str(export), str(bad), "--store", str(b))
+    assert code == 2 and out == ""
+    assert err.count("\n") == 1 and err.startswith(f"perdpp: {bad}:{line}: ") and words in err, err
+    assert not b.exists()  # the good file before it did not go in either
+
+
+@pytest.mark.parametrize("case", ["plain", "cut"])
+def test_a_damaged_file_is_one_line(case: str, trained: tuple[Path, Path], tmp_path: Path,
+                                    capsys: pytest.CaptureFixture[str]) -> None:
+    _, export = trained
+    bad = tmp_path / "bad.jsonl.gz"
+    data = export.read_bytes()
+    bad.write_bytes(gzip.decompress(data) if case == "plain" else data[: len(data) // 2])
+    b = tmp_path / "b.db"
+    shutil.copy(trained[0], b)
+    before = digest(b)
+    code, _, err = run(capsys, "import", str(bad), "--store", str(b))
+    assert code == 2 and err.count("\n") == 1 and str(bad) in err
+    assert ("not a gzip file" if case == "plain" else "cut-off") in err
+    assert digest(b) == before
+
+
+def test_export_selects_experiments(trained: tuple[Path, Path], tmp_path: Path,
+                                    capsys: pytest.CaptureFixture[str]) -> None:
+    store, _ = trained
+    a = tmp_path / "a.db"
+    shutil.copy(store, a)
+    # A second experiment sharing one done cell: registered, nothing trained.
+    code, _, err = run(capsys, "bench", "--runs", "dqn:uniform", "--maps", "map1", "--seeds", "0",
+                       "--experiment", "one", *TINY, "--store", str(a), "--quiet")
+    assert code == 0 and "(0 run now, 1 already done)" in err, err
+    out = tmp_path / "one.jsonl.gz"
+    assert run(capsys, "export", "--store", str(a), "--jsonl", str(out), "--experiment", "one")[0] == 0
+    recs = lines(out)
+    assert [r["kind"] for r in recs] == ["experiment", "cell"] and recs[0]["name"] == "one"
+    assert [m["name"] for m in recs[1]["experiments"]] == ["one"]
+    both = lines(trained[1])
+    assert recs[1]["cell_key"] == both[1]["cell_key"]
+    code, _, err = run(capsys, "export", "--store", str(a), "--jsonl", str(out), "--experiment", "nope")
+    assert code == 2 and "'nope': not in the store" in err
+    code, _, err = run(capsys, "export", "--store", str(a), "--jsonl", str(tmp_path / "x.jsonl"))
+    assert code == 2 and "must end .jsonl.gz" in err
