@@ -25,8 +25,8 @@ never stored twice even if two workers finish it.
 Faults: every SQLite or file-system error (a damaged page, a read-only file, a full
 disk, a path that cannot be a file, an incomplete schema) becomes a
 :class:`StoreError` with one line naming the file and what is wrong, which the CLI
-prints with exit code 2. Only ``perdpp bench``, before its workers start, creates a
-store; every other opening (workers, heartbeats, progress) needs the file to exist,
+prints with exit code 2. Only ``perdpp bench``, before its workers start, and
+``perdpp import`` create a store; every other opening (workers, heartbeats, progress) needs the file to exist,
 and each write checks the file is still the one opened, so a store deleted or replaced
 during a run stops it instead of being recreated empty under the old write-ahead log.
 
@@ -39,6 +39,12 @@ revision of the same config hash and seed, marked with that revision. The
 writing (its cells and runs are revision 1); a store opened only for reading is
 left as it is and reads as revision 1. The columns keep :data:`SCHEMA_VERSION`:
 code that does not know them reads such a store and writes revision-1 rows.
+
+Copies: :meth:`Store.done_cells` gives each done cell with its live run as plain
+JSON data (what ``perdpp export --jsonl`` writes) and :meth:`Store.import_cells`
+puts such copies into a store in one transaction, deriving the epochs and finals
+rows exactly as a worker's commit does, so a store rebuilt from a copy reads the
+same as the store copied.
 """
 
 from __future__ import annotations

@@ -9,6 +9,7 @@ from __future__ import annotations
 import gzip
 import hashlib
 import json
+import re
 import shutil
 from pathlib import Path
 
@@ -50,6 +51,11 @@ def write(path: Path, records: list[dict]) -> Path:
         for r in records:
             fh.write(json.dumps(r, sort_keys=True) + "\n")
     return path
+
+
+def page(path: Path, store: Path) -> str:
+    """A page's text with what differs between two stores of the same cells (path, time made) taken out."""
+    return re.sub(r"\d{4}-\d\d-\d\d \d\d:\d\d UTC", "TIME", path.read_text().replace(str(store), "STORE"))
 
 
 def digest(path: Path) -> str | None:
@@ -104,9 +110,8 @@ def test_round_trip_gives_the_same_store(trained: tuple[Path, Path], tmp_path: P
             assert (tmp_path / "csv-a" / n).read_text() == (tmp_path / "csv-b" / n).read_text(), n
     pages = sorted(p.relative_to(tmp_path / "lb-a") for p in (tmp_path / "lb-a").rglob("*.md"))
     assert pages
-    for page in pages:
-        text_a = (tmp_path / "lb-a" / page).read_text().replace(str(store), "STORE")
-        assert text_a == (tmp_path / "lb-b" / page).read_text().replace(str(b), "STORE"), page
+    for name in pages:
+        assert page(tmp_path / "lb-a" / name, store) == page(tmp_path / "lb-b" / name, b), name
     # The same grid finds every cell done: nothing is trained again.
     code, _, err = run(capsys, "bench", *GRID, "--store", str(b), "--quiet")
     assert code == 0 and "(0 run now, 4 already done)" in err, err
@@ -178,6 +183,9 @@ def _broken(recs: list[dict], case: str) -> tuple[list[dict] | bytes, int, str]:
     if case == "format":
         cell["format"] = 2
         return recs, 3, "format 2"
+    if case == "curve":
+        cell["result"]["curve"][1] = 5
+        return recs, 3, "curve is not a list of epoch objects"
     raw = b"".join(json.dumps(r, sort_keys=True).encode() + b"\n" for r in recs)
     if case == "json":
         lines_ = raw.split(b"\n")
@@ -186,7 +194,8 @@ def _broken(recs: list[dict], case: str) -> tuple[list[dict] | bytes, int, str]:
     raise AssertionError(case)
 
 
-@pytest.mark.parametrize("case", ["json", "missing", "type", "revision", "key", "map", "experiment", "format"])
+@pytest.mark.parametrize("case", ["json", "missing", "type", "revision", "key", "map", "experiment", "format",
+                                  "curve"])
 def test_a_bad_line_is_one_line_naming_it_and_nothing_is_imported(case: str, trained: tuple[Path, Path],
                                                                   tmp_path: Path,
                                                                   capsys: pytest.CaptureFixture[str]) -> None:
@@ -202,6 +211,18 @@ def test_a_bad_line_is_one_line_naming_it_and_nothing_is_imported(case: str, tra
     assert code == 2 and out == ""
     assert err.count("\n") == 1 and err.startswith(f"perdpp: {bad}:{line}: ") and words in err, err
     assert not b.exists()  # the good file before it did not go in either
+
+
+def test_one_cell_twice_with_other_results_leaves_no_store(trained: tuple[Path, Path], tmp_path: Path,
+                                                           capsys: pytest.CaptureFixture[str]) -> None:
+    _, export = trained
+    changed = lines(export)
+    changed[2]["result"]["final_success"] = 0.5
+    other = write(tmp_path / "other.jsonl.gz", changed)
+    b = tmp_path / "b.db"
+    code, _, err = run(capsys, "import", str(export), str(other), "--store", str(b))
+    assert code == 2 and f"{other}:3: cell {changed[2]['cell_key']} comes twice" in err, err
+    assert sorted(tmp_path.iterdir()) == [other]
 
 
 @pytest.mark.parametrize("case", ["plain", "cut"])
@@ -240,3 +261,48 @@ def test_export_selects_experiments(trained: tuple[Path, Path], tmp_path: Path,
     assert code == 2 and "'nope': not in the store" in err
     code, _, err = run(capsys, "export", "--store", str(a), "--jsonl", str(tmp_path / "x.jsonl"))
     assert code == 2 and "must end .jsonl.gz" in err
+
+
+def test_a_grid_run_in_pieces(trained: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """Half the grid imported on a fresh store: bench runs the other half only, and the pieces merge back."""
+    store, export = trained
+    recs = lines(export)
+    half = write(tmp_path / "half.jsonl.gz", [recs[0], recs[1], recs[3]])
+    b = tmp_path / "b.db"
+    assert run(capsys, "import", str(half), "--store", str(b))[0] == 0
+    code, _, err = run(capsys, "bench", *GRID, "--store", str(b), "--quiet")
+    assert code == 0 and "(2 run now, 2 already done)" in err, err
+    with Store(b, create=False) as st:
+        runs_b = st.runs("tiny")
+    assert [r["cell_key"] for r in runs_b] == [r["cell_key"] for r in recs[1:]]  # grid order
+    piece = tmp_path / "piece.jsonl.gz"
+    assert run(capsys, "export", "--store", str(b), "--jsonl", str(piece))[0] == 0
+    # Back on a store that holds only the first piece: its cells are there, the new ones go in.
+    c = tmp_path / "c.db"
+    assert run(capsys, "import", str(half), "--store", str(c))[0] == 0
+    code, out, err = run(capsys, "import", str(piece), "--store", str(c))
+    assert code == 0, err
+    assert "2 cells imported, 2 already present" in out
+    # The original store trained those two cells itself: other runs of them (other timings
+    # and workers), so they are conflicts, named, and nothing goes in.
+    a = tmp_path / "a.db"
+    shutil.copy(store, a)
+    code, out, err = run(capsys, "import", str(piece), "--store", str(a))
+    assert code == 2 and f"{piece}:3: cell {recs[2]['cell_key']} is already in" in err, err
+
+
+def test_an_older_results_revision_is_imported_and_said(trained: tuple[Path, Path], tmp_path: Path,
+                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    _, export = trained
+    recs = lines(export)
+    old = json.loads(json.dumps(recs[1]))
+    old["revision"] = 1
+    old["cell_key"] = old["cell_key"].removesuffix("@r2")
+    old["experiments"] = []
+    f = write(tmp_path / "old.jsonl.gz", [recs[0], old])
+    b = tmp_path / "b.db"
+    code, out, err = run(capsys, "import", str(f), "--store", str(b))
+    assert code == 0, err
+    assert "1 cells imported" in out and "1 of an older results revision than this code's 2" in out
+    with Store(b, create=False) as st:
+        assert st.count_runs(old["cell_key"]) == 1

@@ -131,8 +131,12 @@ def _check_cell(where: str, c: Mapping[str, Any]) -> None:
             raise ImportFileError(f"{where}: result {field} {result[field]!r} is not the cell's {value!r}")
     if c["config"].get("env.map", c["map"]) != c["map"]:
         raise ImportFileError(f"{where}: config env.map {c['config']['env.map']!r} is not the cell's map {c['map']!r}")
-    if not isinstance(result.get("curve", []), list):
-        raise ImportFileError(f"{where}: result curve is not a list of epochs")
+    curve = result.get("curve", [])
+    if not isinstance(curve, list) or not all(isinstance(ep, dict) for ep in curve):
+        raise ImportFileError(f"{where}: result curve is not a list of epoch objects")
+    for ep in curve:
+        if "epoch" in ep and (isinstance(ep["epoch"], bool) or not isinstance(ep["epoch"], int)):
+            raise ImportFileError(f"{where}: result curve epoch {json.dumps(ep['epoch'])[:40]} is not a whole number")
     for m in c["experiments"]:
         if not isinstance(m, dict):
             raise ImportFileError(f"{where}: an experiments entry is not an object")
@@ -216,8 +220,16 @@ def handle(args: argparse.Namespace) -> int:
         experiments += exps
         cells += got
     check_maps(cells)
-    with Store(args.store) as store:
-        counts = store.import_cells(experiments, cells, replace=args.replace)
+    path = Path(args.store)
+    made = not path.exists()
+    try:
+        with Store(path) as store:
+            counts = store.import_cells(experiments, cells, replace=args.replace)
+    except UserError:
+        if made:  # a store this import created and then put nothing in: leave no empty file behind
+            for leftover in (path, Path(f"{path}-wal"), Path(f"{path}-shm")):
+                leftover.unlink(missing_ok=True)
+        raise
     older = sum(1 for _, c in cells if c["revision"] < _revision.RESULTS_REVISION)
     report = {**counts, "cells": len(cells), "older_revision": older, "files": len(args.files), "store": args.store}
     if args.json:
