@@ -306,3 +306,15 @@ def test_an_older_results_revision_is_imported_and_said(trained: tuple[Path, Pat
     assert "1 cells imported" in out and "1 of an older results revision than this code's 2" in out
     with Store(b, create=False) as st:
         assert st.count_runs(old["cell_key"]) == 1
+
+
+@pytest.mark.parametrize("where", ["folder", "under a file", "not a store"])
+def test_a_store_that_cannot_take_the_cells_is_one_line(where: str, trained: tuple[Path, Path], tmp_path: Path,
+                                                        capsys: pytest.CaptureFixture[str]) -> None:
+    _, export = trained
+    plain = tmp_path / "plain"
+    plain.write_text("x" * 200)
+    target = {"folder": tmp_path, "under a file": plain / "s.db", "not a store": plain}[where]
+    code, out, err = run(capsys, "import", str(export), "--store", str(target))
+    assert code == 2 and out == "" and err.count("\n") == 1 and str(target) in err, err
+    assert plain.read_text() == "x" * 200

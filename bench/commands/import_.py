@@ -228,7 +228,10 @@ def handle(args: argparse.Namespace) -> int:
     except UserError:
         if made:  # a store this import created and then put nothing in: leave no empty file behind
             for leftover in (path, Path(f"{path}-wal"), Path(f"{path}-shm")):
-                leftover.unlink(missing_ok=True)
+                try:
+                    leftover.unlink(missing_ok=True)
+                except OSError:
+                    pass  # never made (a path under a file): nothing to remove
         raise
     older = sum(1 for _, c in cells if c["revision"] < _revision.RESULTS_REVISION)
     report = {**counts, "cells": len(cells), "older_revision": older, "files": len(args.files), "store": args.store}
