@@ -48,6 +48,14 @@ from typing import Any
 from perdpp.bench.errors import UserError
 from perdpp.bench.store import DEFAULT_STORE, EPOCH_COLUMNS, FINAL_COLUMNS, Store, open_existing
 
+#: Per-epoch diagnostics of every single-agent run's curve (``agents.train``, ``agents.value_probe``,
+#: the sampler diagnostics), written to curves.csv beside the paper's columns; empty for a run
+#: made before they were recorded. Restated here so that export needs no torch.
+DIAGNOSTIC_COLUMNS = (
+    "stored", "cap_share", "loss", "td_mean_abs", "q_mean_abs", "q_max_abs", "target_gap", "noise_share",
+    "clusters", "greedy_cycle",
+)
+
 #: The layout of a ``--jsonl`` line; ``perdpp import`` reads this one only.
 JSONL_FORMAT = 1
 JSONL_SUFFIX = ".jsonl.gz"
@@ -122,7 +130,7 @@ def _write_all(store: Store, out: Path) -> list[Path]:
                 w.writerow([_cell(v) for v in r])
         written.append(path)
     res_path, cur_path = out / "results.csv", out / "curves.csv"
-    curve_cols = ("epoch", *EPOCH_COLUMNS)
+    curve_cols = ("epoch", *EPOCH_COLUMNS, *DIAGNOSTIC_COLUMNS)
     with open(res_path, "w", newline="", encoding="utf-8") as rf, open(cur_path, "w", newline="",
                                                                        encoding="utf-8") as cf:
         rw, cw = csv.writer(rf), csv.writer(cf)

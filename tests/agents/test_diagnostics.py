@@ -12,6 +12,7 @@ from perdpp.agents.learner import Learner
 from perdpp.agents.metrics import EpochLog
 from perdpp.agents.task_env import greedy_rollouts
 from perdpp.agents.value_probe import ValueProbe
+from perdpp.bench.commands.export import DIAGNOSTIC_COLUMNS
 
 SMALL = {"env.max_episode_steps": 30, "train.epochs": 3, "train.epoch_steps": 200, "agent.learning_starts": 100,
          "agent.eps_decay_steps": 400, "agent.target_period": 50}
@@ -92,6 +93,7 @@ def test_diagnostics_in_every_curve_row(small_map: str) -> None:
         r = agents.train(agents.build(agent, None, {**SMALL, "env.map": small_map}), [0])[0]
         for row in r.curve:
             assert set(DIAGNOSTICS) <= set(row)
+            assert set(DIAGNOSTIC_COLUMNS) <= set(row)  # what perdpp export writes to curves.csv
         last = r.curve[-1]
         assert last["q_max_abs"] >= last["q_mean_abs"] > 0 and last["td_mean_abs"] > 0
         assert isinstance(last["greedy_cycle"], bool)
