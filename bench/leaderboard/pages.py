@@ -7,19 +7,23 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from perdpp.bench import revision, stats
-from perdpp.bench.leaderboard import DEFAULT_OUT, sections
+from perdpp.bench.leaderboard import DEFAULT_OUT, elastic_rule, sections
+from perdpp.bench.leaderboard.data import write_data
 from perdpp.bench.leaderboard.format import slug, table
 from perdpp.bench.leaderboard.model import FigureDir, Page, collect
 from perdpp.bench.store import Store
 
 
-def render_page(page: Page, out: Path) -> Path:
-    """Write one experiment's markdown page and its figures under ``out``; returns the page's path."""
+def render_page(page: Page, out: Path, order: Sequence[str] | None = None) -> Path:
+    """Write one experiment's markdown page and its figures under ``out``; returns the page's path.
+
+    ``order``: the page's sections (default :func:`sections.page_order`).
+    """
     fig_dir = out / f"{slug(page.name)}_figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
     figs = FigureDir(fig_dir, fig_dir.name)
     lines: list[str] = []
-    for name in sections.page_order():
+    for name in order or sections.page_order():
         lines += sections.get(name)(page, figs)
     path = out / f"{slug(page.name)}.md"
     path.write_text("\n".join(lines).rstrip() + "\n", encoding="utf-8")
@@ -54,7 +58,13 @@ def write_leaderboards(
     for exp in store.experiments():
         page_path = out / f"{slug(exp['name'])}.md"
         commits: list[str] = []
-        if exp["name"] in chosen:
+        if exp["name"] == elastic_rule.EXPERIMENT and exp["name"] in chosen:
+            # The elastic study's page: its rules first, its per_dpp follow-ups joined, its data beside it.
+            page = elastic_rule.collect(store, exp, reps, label)
+            written.append(render_page(page, out, elastic_rule.PAGE_SECTIONS))
+            written += write_data(page, out, elastic_rule.KEYS)
+            commits = sorted({r["git_commit"][:8] for r in page.all_runs})
+        elif exp["name"] in chosen:
             page = collect(store, exp, reps, label)
             written.append(render_page(page, out))
             commits = sorted({r["git_commit"][:8] for r in page.all_runs})

@@ -2,12 +2,11 @@
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
 from perdpp.bench import figures
-from perdpp.bench.leaderboard.format import table
+from perdpp.bench.leaderboard import elastic_rule
+from perdpp.bench.leaderboard.format import nanmean, table
 from perdpp.bench.leaderboard.model import FigureDir, Page
 
 
@@ -19,9 +18,8 @@ def section(page: Page, figs: FigureDir) -> list[str]:
             if row.config("agent.name") != "elastic":
                 continue
             for r in row.runs:
-                phase = early_late(r["result"].get("curve") or [])
-                if phase is not None:
-                    phases.setdefault(row.name, []).append(phase)
+                phases.setdefault(row.name, []).append(
+                    elastic_rule.early_late(r["result"].get("curve") or [], elastic_rule.run_epochs(r)))
                 h = np.asarray(r["result"].get("d_hist") or [], dtype=float)
                 if h.size == 0:
                     continue
@@ -41,7 +39,7 @@ def section(page: Page, figs: FigureDir) -> list[str]:
         mean = float((share * lens).sum())
         bucket = [share[0:1].sum(), share[1:2].sum(), share[2:4].sum(), share[4:8].sum(), share[8:].sum()]
         ph = np.array(phases.get(name, [(np.nan, np.nan)]))
-        rows.append([name, f"{mean:.2f}", f"{np.nanmean(ph[:, 0]):.2f}", f"{np.nanmean(ph[:, 1]):.2f}",
+        rows.append([name, f"{mean:.2f}", nanmean(ph[:, 0], 2), nanmean(ph[:, 1], 2),
                      *[f"{100 * b:.1f}" for b in bucket], int(total)])
     lines = ["## Elastic step length", "",
              "Share (%) of stored transitions by length d+1 in env steps, pooled over maps and seeds. "
@@ -56,11 +54,3 @@ def section(page: Page, figs: FigureDir) -> list[str]:
     lines += figs.link("elastic step lengths", file)
     return lines
 
-
-def early_late(curve: list[dict[str, Any]]) -> tuple[float, float] | None:
-    """Mean stored transition length in the first and last tenth of the epochs."""
-    vals = [float(e["mean_steps"]) for e in curve if e.get("mean_steps")]
-    if not vals:
-        return None
-    k = max(1, len(vals) // 10)
-    return float(np.mean(vals[:k])), float(np.mean(vals[-k:]))
