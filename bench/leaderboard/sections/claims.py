@@ -15,9 +15,9 @@ import numpy as np
 
 from perdpp.bench import stats
 from perdpp.bench.leaderboard import paper
+from perdpp.bench.leaderboard.elastic_rule import early_late, run_epochs, step_test
 from perdpp.bench.leaderboard.format import ci_num, ci_pct, ci_prob, map_title, table
 from perdpp.bench.leaderboard.model import FigureDir, Page, Row
-from perdpp.bench.leaderboard.sections.elastic import early_late
 
 #: Where the page's per-run data is committed (``perdpp export --csv``, the experiment's rows).
 DATA_CSV = "leaderboards/data/{name}.csv"
@@ -57,8 +57,7 @@ def _mean_success(run: dict[str, Any], epochs: int) -> float:
 
 
 def _step(run: dict[str, Any], which: int) -> float:
-    phase = early_late(run["result"].get("curve") or [])
-    return float("nan") if phase is None else phase[which]
+    return early_late(run["result"].get("curve") or [], run_epochs(run))[which]
 
 
 def per_seed(row: Row, measure: str) -> np.ndarray:
@@ -209,6 +208,14 @@ def ordering_row(page: Page, cells: dict[tuple[str, str], Row], o: paper.Orderin
     if x.size == 0 or y.size == 0:
         return [o.text, o.source, what, paper_text, sides, "no values", ""], "no values"
     sign = 1.0 if measure.higher_better else -1.0
+    if o.measure == "step_early" and second == "step_late":
+        # One seed's early and late windows are a pair: the elastic page's pre-registered test.
+        test = step_test(x_all, y_all, reps=page.reps)
+        if test.prob is None:
+            return [o.text, o.source, what, paper_text, sides, "no values", ""], "no values"
+        verdict = paper.ordering_verdict(test.prob)
+        return [o.text, o.source, what, paper_text, f"P(early > late) = {ci_prob(test.prob)}; {sides}",
+                f"**{verdict}**", ""], verdict
     poi = paper.ranked_poi(sign * x, sign * y, reps=page.reps)
     verdict = paper.ordering_verdict(poi)
     need = ""
