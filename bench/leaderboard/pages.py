@@ -13,13 +13,28 @@ from perdpp.bench.leaderboard.model import FigureDir, Page, collect
 from perdpp.bench.store import Store
 
 
+#: Sections a named experiment's page shows after the header and before its task kind's sections:
+#: the replay crossings name their comparisons before any result.
+EXPERIMENT_SECTIONS: dict[str, tuple[str, ...]] = {
+    "replay-paper-maps": ("crossing", "profiles", "sampler_diag"),
+    "replay-generated": ("crossing", "levelling", "transfer", "profiles", "sampler_diag"),
+}
+
+
+def section_order(name: str) -> list[str]:
+    """The sections of experiment ``name``'s page, in order."""
+    order = sections.page_order()
+    head = len(sections.HEAD)
+    return [*order[:head], *EXPERIMENT_SECTIONS.get(name, ()), *order[head:]]
+
+
 def render_page(page: Page, out: Path) -> Path:
     """Write one experiment's markdown page and its figures under ``out``; returns the page's path."""
     fig_dir = out / f"{slug(page.name)}_figures"
     fig_dir.mkdir(parents=True, exist_ok=True)
     figs = FigureDir(fig_dir, fig_dir.name)
     lines: list[str] = []
-    for name in sections.page_order():
+    for name in section_order(page.name):
         lines += sections.get(name)(page, figs)
     path = out / f"{slug(page.name)}.md"
     path.write_text("\n".join(lines).rstrip() + "\n", encoding="utf-8")

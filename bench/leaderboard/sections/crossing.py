@@ -1,0 +1,127 @@
+"""Every sampler with every step mechanism: the comparisons named before the run, then the grid.
+
+On a page whose runs cross step mechanisms with samplers: the primary comparison (per_dpp
+against per, pooled over step mechanisms and maps or families), the paper's comparison
+second, then every combination's IQM per map or family and each sampler's probability of
+improvement over uniform within its step mechanism (exploratory), and the grid's wall time.
+Generated families are strata whose maps are resampled too (:mod:`..replay`).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from perdpp.bench.leaderboard import replay
+from perdpp.bench.leaderboard.format import ci_pct, ci_prob, table
+from perdpp.bench.leaderboard.model import FigureDir, Page
+from perdpp.bench.leaderboard.paper import ordering_verdict
+
+
+def final(run: dict[str, Any]) -> float | None:
+    v = run["result"].get("final_success")
+    return None if v is None else float(v)
+
+
+def section(page: Page, figs: FigureDir) -> list[str]:
+    """Nothing unless the page crosses two or more step mechanisms with two or more samplers."""
+    runs = page.runs
+    if not replay.is_crossing(runs):
+        return []
+    by_cell = replay.cells(runs)
+    strata = replay.strata(page.maps)
+    generated = any("@" in m for m in page.maps)
+    unit, units = ("family", "families") if generated else ("map", "maps")
+    spread = ("the bootstrap is stratified by family and resamples maps within each family, then seeds within "
+              "each drawn map" if generated else "the bootstrap is stratified by map and resamples seeds")
+    lines = ["## Comparisons named before the run", "",
+             f"1. **Primary:** {replay.PRIMARY[0]} against {replay.PRIMARY[1]}: does the DPP stage add anything to "
+             f"prioritized replay? Probability of improvement in final success, pooled over step mechanisms and "
+             f"{units} (a {replay.PRIMARY[0]} run is compared with {replay.PRIMARY[1]} runs of its own step "
+             f"mechanism on its own map).",
+             f"2. **Second:** the paper's comparison, {replay.combo(*replay.PAPER[0])} (PDED) against "
+             f"{replay.combo(*replay.PAPER[1])} (Elastic DQN).",
+             "3. Every other comparison on this page is **exploratory**: read it as a lead, not a finding.", "",
+             f"P(X > Y) is the chance that a random seed of X ends with a higher final success than a random seed of "
+             f"Y on the same map (ties count half), averaged over maps{' and families' if generated else ''}; 95% CI: {spread}. 0.5 means no "
+             "difference. Reading: *supported* (X better) when the whole interval is above 0.5, *contradicted* when it "
+             "is below, *inconclusive* when it contains 0.5.", ""]
+    lines += _named(page, runs)
+    lines += _grid(page, by_cell, strata, units)
+    lines += _over_uniform(page, by_cell, strata, unit, units)
+    lines += wall_lines(page.runs)
+    return lines
+
+
+def _named(page: Page, runs: list[dict[str, Any]]) -> list[str]:
+    """The primary and the paper's comparison, with their CIs."""
+    rows = []
+    x = [r for r in runs if replay.sampler_of(r) == replay.PRIMARY[0]]
+    y = [r for r in runs if replay.sampler_of(r) == replay.PRIMARY[1]]
+    steps = sorted({replay.step_of(r) for r in x} & {replay.step_of(r) for r in y})
+    if x and y:
+        ci = replay.poi(replay.nested(x, final, by_step=True), replay.nested(y, final, by_step=True), reps=page.reps)
+        rows.append(["primary", f"{replay.PRIMARY[0]} vs {replay.PRIMARY[1]} (pooled over {', '.join(steps)})",
+                     len(x), len(y), ci_prob(ci), ordering_verdict(ci)])
+    (ps, pa), (bs, ba) = replay.PAPER
+    px = [r for r in runs if replay.step_of(r) == ps and replay.sampler_of(r) == pa]
+    py = [r for r in runs if replay.step_of(r) == bs and replay.sampler_of(r) == ba]
+    if px and py:
+        ci = replay.poi(replay.nested(px, final), replay.nested(py, final), reps=page.reps)
+        rows.append(["second", f"{replay.combo(ps, pa)} vs {replay.combo(bs, ba)}", len(px), len(py), ci_prob(ci),
+                     ordering_verdict(ci)])
+    if not rows:
+        return []
+    return [*table(["comparison", "X vs Y", "runs X", "runs Y", "P(X > Y) [95% CI]", "reading"], rows), ""]
+
+
+def _grid(page: Page, by_cell: dict[tuple[str, str], list[dict[str, Any]]], strata: list[str],
+          units: str) -> list[str]:
+    """IQM final success of every combination, per stratum and over all of them."""
+    head = ["step mechanism", "sampler", "runs", *strata, f"all {units}"]
+    rows = []
+    for (step, sampler), rs in by_cell.items():
+        sc = replay.nested(rs, final)
+        cols = [ci_pct(replay.iqm_ci(sc.only([s]), reps=page.reps)) if s in sc.data else "n/a" for s in strata]
+        rows.append([step, sampler, len(rs), *cols, ci_pct(replay.iqm_ci(sc, reps=page.reps))])
+    return ["### Final success of every combination (IQM % [95% CI])", "", *table(head, rows), ""]
+
+
+def _over_uniform(page: Page, by_cell: dict[tuple[str, str], list[dict[str, Any]]], strata: list[str],
+                  unit: str, units: str) -> list[str]:
+    """Each sampler's probability of improvement over uniform within its step mechanism (exploratory)."""
+    rows = []
+    for (step, sampler), rs in by_cell.items():
+        base = by_cell.get((step, "uniform"))
+        if sampler == "uniform" or not base:
+            continue
+        x, y = replay.nested(rs, final), replay.nested(base, final)
+        cols = [ci_prob(replay.poi(x.only([s]), y.only([s]), reps=page.reps)) for s in strata]
+        agg = replay.poi(x, y, reps=page.reps)
+        rows.append([step, f"{sampler} vs uniform", *cols, ci_prob(agg), ordering_verdict(agg)])
+    if not rows:
+        return []
+    return ["### Each sampler against uniform, within its step mechanism (exploratory)", "",
+            f"P(sampler > uniform) in final success [95% CI], per {unit} and over all {units}.", "",
+            *table(["step mechanism", "comparison", *strata, f"all {units}", "reading (all)"], rows), ""]
+
+
+def wall_lines(runs: list[dict[str, Any]]) -> list[str]:
+    """The grid's wall time from what the store records: each lockstep group's ``wall_s`` (counted once),
+    and the span from the first group's start to the last group's finish (pauses between pieces included)."""
+    groups: dict[tuple[str, str], tuple[float, float]] = {}
+    for r in runs:
+        wall = float(r["result"].get("wall_s") or 0.0)
+        groups[(r["config_hash"], str(r["group_seeds"]))] = (wall, float(r["finished_at"]))
+    if not groups:
+        return []
+    total = sum(w for w, _ in groups.values())
+    start = min(f - w for w, f in groups.values())
+    end = max(f for _, f in groups.values())
+    return ["### Wall time of the grid", "",
+            f"{len(groups)} lockstep groups, {len(runs)} runs: {_hours(total)} of group wall time summed over "
+            f"groups (groups run in parallel workers overlap); {_hours(end - start)} from the first group's start to "
+            "the last group's finish, pauses between pieces of the grid included.", ""]
+
+
+def _hours(seconds: float) -> str:
+    return f"{seconds / 3600:.2f} h" if seconds >= 3600 else f"{seconds / 60:.1f} min"

@@ -1,0 +1,167 @@
+"""Sampler diagnostics: how diverse each sampler's minibatches are, how concentrated its reuse is,
+and how many start cells it covers, per step mechanism; and whether PER-DPP's diversity goes with success.
+
+Each is a per-epoch curve key of a run (``agents.train``): ``batch_spread`` (mean pairwise distance of
+the minibatch's features under one fixed reference kernel per run), ``batch_logdet`` (log-determinant of
+that kernel on the minibatch), ``reuse_top1`` (share of the epoch's draws that went to the most-drawn 1%
+of held transitions), ``reuse_gini`` (Gini coefficient of draw counts), ``start_cells`` (distinct grid
+cells the epoch's drawn transitions start from). A run without a key (an older run) shows ``–``.
+"""
+
+from __future__ import annotations
+
+
+import numpy as np
+
+from perdpp.bench import figures, stats
+from perdpp.bench.leaderboard import replay
+from perdpp.bench.leaderboard.format import ci_prob, table
+from perdpp.bench.leaderboard.model import FigureDir, Page
+from perdpp.bench.leaderboard.paper import ordering_verdict
+from perdpp.bench.leaderboard.sections.crossing import final
+
+#: The diagnostic curve keys, with how the page names them and the decimals it shows.
+KEYS: dict[str, tuple[str, int]] = {
+    "batch_spread": ("minibatch spread", 3),
+    "batch_logdet": ("minibatch log-det", 2),
+    "reuse_top1": ("draws to top 1% (%)", 1),
+    "reuse_gini": ("Gini of draw counts", 3),
+    "start_cells": ("start cells covered", 1),
+}
+_PERCENT = {"reuse_top1"}
+#: Epoch buckets of the curve tables.
+BUCKETS = 5
+MISSING = "–"
+#: Bootstrap replicates of a rank correlation's interval and of a figure's bands (read by eye).
+RHO_REPS = 1000
+BAND_REPS = 500
+
+
+def _num(v: float | None, key: str) -> str:
+    if v is None or v != v:
+        return MISSING
+    digits = KEYS[key][1]
+    return f"{100 * v:.{digits}f}" if key in _PERCENT else f"{v:.{digits}f}"
+
+
+def _mean(vals: list[float | None]) -> float | None:
+    got = [v for v in vals if v is not None and v == v]
+    return float(np.mean(got)) if got else None
+
+
+def buckets(epochs: int, n: int = BUCKETS) -> list[slice]:
+    """``n`` consecutive epoch ranges covering ``epochs`` (fewer when there are fewer epochs)."""
+    n = max(1, min(n, epochs))
+    edges = np.linspace(0, epochs, n + 1).round().astype(int)
+    return [slice(int(a), int(b)) for a, b in zip(edges[:-1], edges[1:])]
+
+
+def section(page: Page, figs: FigureDir) -> list[str]:
+    """Nothing unless the page crosses step mechanisms with samplers."""
+    if not replay.is_crossing(page.runs):
+        return []
+    by_cell = replay.cells(page.runs)
+    lines = ["## Sampler diagnostics", "",
+             "Why a sampler helps, not only whether: per run, each diagnostic's mean over its epochs, then the mean "
+             "over the runs of a combination (all maps or families). Spread and log-det use one reference kernel for "
+             "every sampler (per_dpp's features, standardised and with one bandwidth fixed per run), so they compare "
+             f"across samplers. {MISSING}: the runs do not record it.", ""]
+    rows = []
+    for (step, sampler), rs in by_cell.items():
+        rows.append([step, sampler, len(rs),
+                     *(_num(_mean([replay.curve_mean(r, k) for r in rs]), k) for k in KEYS)])
+    lines += [*table(["step mechanism", "sampler", "runs", *(name for name, _ in KEYS.values())], rows), ""]
+    lines += reading(page)
+    epochs = max((len(r["result"].get("curve") or []) for r in page.runs), default=0)
+    if epochs:
+        parts = buckets(epochs)
+        head = ["step mechanism", "sampler", *(f"epochs {p.start + 1}-{p.stop}" for p in parts)]
+        lines += ["### Diagnostics over training", "",
+                  f"Each diagnostic's mean over the runs of a combination in {len(parts)} consecutive epoch ranges.",
+                  ""]
+        for key, (name, _) in KEYS.items():
+            body = [[step, sampler, *(_num(_mean([replay.curve_mean(r, key, p) for r in rs]), key) for p in parts)]
+                    for (step, sampler), rs in by_cell.items()]
+            lines += [f"**{name}** (`{key}`)", "", *table(head, body), ""]
+            lines += curve_figure(page, figs, key)
+    return lines
+
+
+def curve_figure(page: Page, figs: FigureDir, key: str) -> list[str]:
+    """One diagnostic per epoch, one line per sampler (step mechanisms pooled): IQM over runs with its band.
+
+    No figure when no run records ``key``.
+    """
+    series: dict[str, figures.Band] = {}
+    for sampler in replay.ordered({replay.sampler_of(r) for r in page.runs}, replay.SAMPLERS):
+        curves = [r["result"].get("curve") or [] for r in page.runs if replay.sampler_of(r) == sampler]
+        xs, pts, los, his = [], [], [], []
+        for e in range(max((len(c) for c in curves), default=0)):
+            vals = [float(c[e][key]) for c in curves if e < len(c) and c[e].get(key) is not None]
+            if not vals:
+                continue
+            ci = stats.iqm_ci(np.array(vals), reps=min(page.reps, BAND_REPS), seed=e)
+            xs.append(float(e + 1))
+            pts.append(ci.point)
+            los.append(ci.low)
+            his.append(ci.high)
+        if xs:
+            series[sampler] = figures.Band(xs, pts, los, his)
+    if not series:
+        return []
+    file = figs.file(f"diag_{key}.png")
+    name = KEYS[key][0]
+    figures.curves_png(file, series, title=f"{name} per epoch, {page.name} (step mechanisms pooled)",
+                       ylabel=key, ylim=None, note="IQM over runs with its 95% bootstrap band")
+    return figs.link(f"{name} per epoch", file)
+
+
+def reading(page: Page) -> list[str]:
+    """The sentence the data gives: does per_dpp sample more diversely than per, and does that go with success."""
+    x_name, y_name = replay.PRIMARY
+    x = [r for r in page.runs if replay.sampler_of(r) == x_name]
+    y = [r for r in page.runs if replay.sampler_of(r) == y_name]
+    if not x or not y:
+        return []
+    words = []
+    for key in ("batch_spread", "batch_logdet"):
+        sx = replay.nested(x, lambda r, k=key: replay.curve_mean(r, k), by_step=True)
+        sy = replay.nested(y, lambda r, k=key: replay.curve_mean(r, k), by_step=True)
+        if not sx.n or not sy.n:
+            words.append(f"`{key}`: not recorded by these runs")
+            continue
+        ci = replay.poi(sx, sy, reps=page.reps)
+        words.append(f"`{key}` P({x_name} > {y_name}) = {ci_prob(ci)}, {ordering_verdict(ci)}")
+    text = (f"**Does {x_name} sample more diversely than {y_name}?** Per-run mean diagnostics, compared within "
+            f"each step mechanism and map: {'; '.join(words)}.")
+    both = x + y
+    spread = [replay.curve_mean(r, "batch_spread") for r in both]
+    pairs = [(s, final(r)) for s, r in zip(spread, both) if s is not None and final(r) is not None]
+    if len(pairs) >= 3:
+        rho, lo, hi = rho_ci(np.array(pairs))
+        if rho == rho:
+            sign = ("goes with higher final success" if lo > 0 else "goes with lower final success" if hi < 0
+                    else "shows no clear relation to final success (the interval includes 0)")
+            text += (f" **Does that go with success?** Over the {len(pairs)} {x_name} and {y_name} runs, a run's "
+                     f"mean `batch_spread` {sign}: Spearman's rho = {rho:.2f} [95% CI {lo:.2f}, {hi:.2f}] "
+                     "(bootstrap over runs; an association, not a cause).")
+        else:
+            text += " **Does that go with success?** No spread in the values to rank."
+    return [text, ""]
+
+
+def rho_ci(pairs: np.ndarray, seed: int = 0) -> tuple[float, float, float]:
+    """Spearman's rho of (diagnostic, success) pairs with a percentile bootstrap interval over runs."""
+    rho = replay.spearman(pairs[:, 0], pairs[:, 1])
+    if rho != rho:
+        return rho, rho, rho
+    rng = np.random.default_rng(seed)
+    reps = []
+    for _ in range(RHO_REPS):
+        idx = rng.integers(0, len(pairs), size=len(pairs))
+        reps.append(replay.spearman(pairs[idx, 0], pairs[idx, 1]))
+    arr = np.array([v for v in reps if v == v])
+    if arr.size == 0:
+        return rho, rho, rho
+    lo, hi = np.percentile(arr, [2.5, 97.5])
+    return rho, float(lo), float(hi)
