@@ -13,7 +13,7 @@ from perdpp.agents import config as agent_config
 from perdpp.bench import grid, stats
 from perdpp.bench.leaderboard import FigureDir, build_page, replay, sections, write_leaderboards
 from perdpp.bench.leaderboard.pages import EXPERIMENT_SECTIONS, section_order
-from perdpp.bench.leaderboard.sections import levelling, profiles, sampler_diag, transfer
+from perdpp.bench.leaderboard.sections import crossing, levelling, profiles, sampler_diag, transfer
 from perdpp.bench.store import CellRecord, Provenance, Store, cell_key
 
 REPS = 300
@@ -216,7 +216,7 @@ def test_primary_comparison_reads_the_synthetic_ordering(pages: dict[str, str]) 
     # per_dpp's synthetic success is above per's in every run: P(per_dpp > per) must be 1.
     row = next(line for line in pages["replay-paper-maps"].splitlines() if line.startswith("| primary |"))
     assert "1.00 [1.00, 1.00]" in row
-    assert "pooled over dqn, elastic, nstep" in row
+    assert "pooled over dqn, nstep, elastic" in row
 
 
 def test_paper_maps_page_has_every_combination_and_each_sampler_against_uniform(pages: dict[str, str]) -> None:
@@ -276,7 +276,7 @@ def test_sampler_diagnostics_missing_keys_read_as_dashes(store_path: Path, tmp_p
     text = "\n".join(sampler_diag.section(_page(store_path, "replay-paper-maps"), _figs(tmp_path)))
     assert "| dqn | per | 6 | – | – | – | – | – |" in text
     assert "`batch_spread`: not recorded by these runs" in text
-    assert not list(tmp_path.glob("diag_*.png"))
+    assert not list(tmp_path.glob("diag_*.png")) and "### Diagnostics over training" not in text
 
 
 def test_sampler_diagnostics_say_whether_per_dpp_is_more_diverse_and_whether_that_goes_with_success(
@@ -299,3 +299,12 @@ def test_crossing_sections_say_nothing_on_a_page_that_does_not_cross(store_path:
     page.runs = [r for r in page.runs if r["config"]["agent.name"] == "dqn"]
     for name in EXPERIMENT_SECTIONS["replay-generated"]:
         assert sections.get(name)(page, _figs(tmp_path)) == []
+
+
+def test_the_primary_comparison_counts_only_step_mechanisms_with_both_samplers() -> None:
+    def run(step: str, sampler: str) -> dict[str, Any]:
+        return {"config": {"agent.name": step, "sampler.name": sampler}}
+
+    runs = [run("dqn", "per"), run("nstep", "per"), run("nstep", "per_dpp"), run("elastic", "uniform")]
+    x, y, steps = crossing.primary_runs(runs)
+    assert steps == ["nstep"] and x == [runs[2]] and y == [runs[1]]

@@ -55,9 +55,7 @@ def section(page: Page, figs: FigureDir) -> list[str]:
 def _named(page: Page, runs: list[dict[str, Any]]) -> list[str]:
     """The primary and the paper's comparison, with their CIs."""
     rows = []
-    x = [r for r in runs if replay.sampler_of(r) == replay.PRIMARY[0]]
-    y = [r for r in runs if replay.sampler_of(r) == replay.PRIMARY[1]]
-    steps = sorted({replay.step_of(r) for r in x} & {replay.step_of(r) for r in y})
+    x, y, steps = primary_runs(runs)
     if x and y:
         ci = replay.poi(replay.nested(x, final, by_step=True), replay.nested(y, final, by_step=True), reps=page.reps)
         rows.append(["primary", f"{replay.PRIMARY[0]} vs {replay.PRIMARY[1]} (pooled over {', '.join(steps)})",
@@ -72,6 +70,16 @@ def _named(page: Page, runs: list[dict[str, Any]]) -> list[str]:
     if not rows:
         return []
     return [*table(["comparison", "X vs Y", "runs X", "runs Y", "P(X > Y) [95% CI]", "reading"], rows), ""]
+
+
+def primary_runs(runs: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], list[dict[str, Any]], list[str]]:
+    """The primary comparison's runs of X and of Y, in the step mechanisms both have, and those mechanisms."""
+    x_name, y_name = replay.PRIMARY
+    steps = replay.ordered({replay.step_of(r) for r in runs if replay.sampler_of(r) == x_name}
+                           & {replay.step_of(r) for r in runs if replay.sampler_of(r) == y_name}, replay.STEPS)
+    x = [r for r in runs if replay.sampler_of(r) == x_name and replay.step_of(r) in steps]
+    y = [r for r in runs if replay.sampler_of(r) == y_name and replay.step_of(r) in steps]
+    return x, y, steps
 
 
 def _grid(page: Page, by_cell: dict[tuple[str, str], list[dict[str, Any]]], strata: list[str],

@@ -39,6 +39,10 @@ def levelled(runs: list[dict[str, Any]]) -> tuple[float, float, bool] | None:
     return before, last, abs(last - before) <= TOLERANCE + 1e-12
 
 
+def _span(first: int, last: int) -> str:
+    return f"epoch {first}" if first == last else f"epochs {first}-{last}"
+
+
 def section(page: Page, figs: FigureDir) -> list[str]:
     """Nothing unless the page crosses step mechanisms with samplers."""
     if not replay.is_crossing(page.runs):
@@ -60,8 +64,8 @@ def section(page: Page, figs: FigureDir) -> list[str]:
     k = max(1, epochs // 10)
     return ["## Levelled off? (rule fixed before the run)", "",
             f"Rule: per map or family and combination, the IQM over runs of the mean success rate in the last tenth of "
-            f"the epochs (here epochs {epochs - k + 1}-{epochs}) is within {100 * TOLERANCE:g} points of the same IQM "
-            f"for the tenth before it (epochs {epochs - 2 * k + 1}-{epochs - k}). Where it does not hold, the budget "
+            f"the epochs (here {_span(epochs - k + 1, epochs)}) is within {100 * TOLERANCE:g} points of the same IQM "
+            f"for the tenth before it ({_span(epochs - 2 * k + 1, epochs - k)}). Where it does not hold, the budget "
             f"ended before the learning did and that cell's final success understates what the combination reaches. "
             f"**{flat} of {len(rows)}** levelled off.", "",
             *table(["map / family", "step mechanism", "sampler", "tenth before (IQM %)", "last tenth (IQM %)",

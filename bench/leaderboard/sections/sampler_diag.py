@@ -18,7 +18,7 @@ from perdpp.bench.leaderboard import replay
 from perdpp.bench.leaderboard.format import ci_prob, table
 from perdpp.bench.leaderboard.model import FigureDir, Page
 from perdpp.bench.leaderboard.paper import ordering_verdict
-from perdpp.bench.leaderboard.sections.crossing import final
+from perdpp.bench.leaderboard.sections.crossing import final, primary_runs
 
 #: The diagnostic curve keys, with how the page names them and the decimals it shows.
 KEYS: dict[str, tuple[str, int]] = {
@@ -73,13 +73,15 @@ def section(page: Page, figs: FigureDir) -> list[str]:
     lines += [*table(["step mechanism", "sampler", "runs", *(name for name, _ in KEYS.values())], rows), ""]
     lines += reading(page)
     epochs = max((len(r["result"].get("curve") or []) for r in page.runs), default=0)
-    if epochs:
+    recorded = [k for k in KEYS if any(replay.curve_mean(r, k) is not None for r in page.runs)]
+    if epochs and recorded:
         parts = buckets(epochs)
         head = ["step mechanism", "sampler", *(f"epochs {p.start + 1}-{p.stop}" for p in parts)]
         lines += ["### Diagnostics over training", "",
-                  f"Each diagnostic's mean over the runs of a combination in {len(parts)} consecutive epoch ranges.",
-                  ""]
-        for key, (name, _) in KEYS.items():
+                  f"Each diagnostic's mean over the runs of a combination in {len(parts)} consecutive epoch ranges "
+                  "(the figure under each table: per epoch, samplers pooled over step mechanisms).", ""]
+        for key in recorded:
+            name = KEYS[key][0]
             body = [[step, sampler, *(_num(_mean([replay.curve_mean(r, key, p) for r in rs]), key) for p in parts)]
                     for (step, sampler), rs in by_cell.items()]
             lines += [f"**{name}** (`{key}`)", "", *table(head, body), ""]
@@ -119,8 +121,7 @@ def curve_figure(page: Page, figs: FigureDir, key: str) -> list[str]:
 def reading(page: Page) -> list[str]:
     """The sentence the data gives: does per_dpp sample more diversely than per, and does that go with success."""
     x_name, y_name = replay.PRIMARY
-    x = [r for r in page.runs if replay.sampler_of(r) == x_name]
-    y = [r for r in page.runs if replay.sampler_of(r) == y_name]
+    x, y, _ = primary_runs(page.runs)
     if not x or not y:
         return []
     words = []

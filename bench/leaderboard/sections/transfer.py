@@ -16,6 +16,7 @@ from perdpp.bench.leaderboard import replay
 from perdpp.bench.leaderboard.format import ci_pct, ci_prob, table
 from perdpp.bench.leaderboard.model import FigureDir, Page
 from perdpp.bench.leaderboard.paper import ordering_verdict
+from perdpp.bench.leaderboard.sections.crossing import primary_runs
 
 Pick = Callable[[dict[str, Any], dict[str, Any]], bool]
 
@@ -69,8 +70,7 @@ def section(page: Page, figs: FigureDir) -> list[str]:
     lines += table(["step mechanism", "sampler", "runs", *strata, "all families",
                     "path / oracle (solved pairs)"], rows)
     lines.append("")
-    x = [r for r in runs if replay.sampler_of(r) == replay.PRIMARY[0]]
-    y = [r for r in runs if replay.sampler_of(r) == replay.PRIMARY[1]]
+    x, y, _ = primary_runs(runs)
     if x and y:
         ci = replay.poi(replay.nested(x, success, by_step=True), replay.nested(y, success, by_step=True),
                         reps=page.reps)
