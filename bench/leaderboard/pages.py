@@ -14,14 +14,28 @@ from perdpp.bench.leaderboard.model import FigureDir, Page, collect
 from perdpp.bench.store import Store
 
 
-#: The paper preset's page judges the paper's claims (``claims``) instead of every published value (``vs_paper``).
-PAPER_PAGE_SECTIONS = {"vs_paper": "claims"}
+#: Sections a named experiment's page shows after the header and before its task kinds' sections:
+#: the replay crossings name their comparisons before any result.
+EXPERIMENT_SECTIONS: dict[str, tuple[str, ...]] = {
+    "replay-paper-maps": ("crossing", "profiles", "sampler_diag"),
+    "replay-generated": ("crossing", "levelling", "transfer", "profiles", "sampler_diag"),
+}
+#: Sections a named experiment's page shows in place of another: the paper preset's page judges the
+#: paper's claims (``claims``) instead of every published value (``vs_paper``).
+SWAPPED_SECTIONS: dict[str, dict[str, str]] = {"paper": {"vs_paper": "claims"}}
+
+
+def section_order(name: str) -> list[str]:
+    """The sections of experiment ``name``'s page, in order."""
+    order = sections.page_order()
+    head = len(sections.HEAD)
+    swap = SWAPPED_SECTIONS.get(name, {})
+    return [*order[:head], *EXPERIMENT_SECTIONS.get(name, ()), *(swap.get(n, n) for n in order[head:])]
 
 
 def page_sections(page: Page) -> list[str]:
-    """The sections of ``page``, in order: its task kinds', with the paper page's claims in place."""
-    swap = PAPER_PAGE_SECTIONS if page.name == "paper" else {}
-    return [swap.get(name, name) for name in sections.page_order()]
+    """The sections of ``page``, in order (:func:`section_order` of its experiment)."""
+    return section_order(page.name)
 
 
 def render_page(page: Page, out: Path, order: Sequence[str] | None = None) -> Path:
