@@ -69,7 +69,7 @@ def test_presets_ship_and_parse() -> None:
     names = preset_names()
     assert {"paper", "samplers", "elastic", "generated", "quick"} <= set(names)
     paper = load_preset("paper")
-    assert paper.maps == ["map1", "map2", "map3"] and paper.seeds == "0-9"
+    assert paper.maps == ["map1", "map2", "map3"] and paper.seeds == "0-19"
     assert paper.runs == ["dqn:uniform", "elastic:uniform", "pded"]
     gen = load_preset("generated")
     assert gen.eval_maps and not set(expand_maps(gen.maps)) & set(expand_maps(gen.eval_maps))
@@ -106,3 +106,16 @@ def test_invalid_toml_names_file_and_line() -> None:
         parse_toml('agnets = ["dqn"]\n', "y.toml")
     with pytest.raises(GridError, match="unknown preset 'nope'.*paper"):
         load_preset("nope")
+
+
+def test_run_with_its_own_overrides() -> None:
+    spec = GridSpec(name="x", runs=["nstep:uniform agent.n_step=2", "nstep:uniform", "dqn:uniform"],
+                         maps=["map1"], seeds="0", set={"train.epochs": 2})
+    cells = expand(spec).cells
+    by_variant = {c.variant: c for c in cells}
+    assert by_variant["agent.n_step=2"].config["agent.n_step"] == 2
+    assert by_variant[""].config["agent.n_step"] == 3 and len(cells) == 3
+    with pytest.raises(GridError, match="KEY=VALUE"):
+        expand(GridSpec(name="x", runs=["nstep:uniform n_step"], maps=["map1"], seeds="0"))
+    with pytest.raises(GridError, match="env.map"):
+        expand(GridSpec(name="x", runs=["dqn env.map=map2"], maps=["map1"], seeds="0"))
