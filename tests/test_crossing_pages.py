@@ -43,7 +43,8 @@ def test_replay_paper_maps_preset_crosses_12_combinations_and_shares_the_paper_c
             for c in exp.cells} == {(100, 500, 100)}
     mine = _keys("replay-paper-maps")
     paper = _keys("paper")
-    assert paper and all(mine.get(k) == v for k, v in paper.items())  # pded = elastic:per_dpp, one store cell
+    shared = {k: v for k, v in paper.items() if k[2] in range(10)}  # the paper page has seeds 0-19
+    assert len(shared) == 90 and all(mine.get(k) == v for k, v in shared.items())  # pded = elastic:per_dpp
 
 
 def test_replay_generated_preset_trains_on_ten_maps_per_family_and_evaluates_on_twenty_held_out() -> None:
