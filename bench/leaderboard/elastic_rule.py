@@ -37,8 +37,11 @@ EXPERIMENT = "elastic"
 #: given the chosen configuration with ``--set`` under the second name.
 FOLLOW_UPS = ("elastic-pded", "elastic-pded-chosen")
 #: The page's sections in order: the rules come before any result.
-PAGE_SECTIONS = ("header", "elastic_rules", "elastic_default", "elastic_configs", "elastic_curves", "sweep",
-                 "elastic")
+PAGE_SECTIONS = ("header", "elastic_rules", "elastic_default", "elastic_cause", "elastic_configs", "elastic_curves",
+                 "sweep", "elastic")
+#: The experiment that compares Elastic DQN with fixed n-step returns and other rewards
+#: (the ``elastic-cause`` preset): its rows appear on the elastic page as the cause section.
+CAUSE = "elastic-cause"
 #: The configuration keys the study crosses.
 KEYS = ("elastic.rule", "elastic.noise", "elastic.max_d")
 #: The tie-break orders the text gives: the Table 3.1 reading first, then noise never matching.
@@ -311,7 +314,11 @@ def collect(store: Store, experiment: Mapping[str, Any], reps: int, source: str 
     for follow in FOLLOW_UPS:
         if follow in held and follow != name:
             runs += [{**r, "experiment": follow, "variant": setting_of(r).variant()} for r in store.runs(follow)]
-    return build_page(name, dict(experiment), runs, reps, source or str(store.path))
+    meta = dict(experiment)
+    if CAUSE in held and CAUSE != name:
+        cause = next(e for e in store.experiments() if e["name"] == CAUSE)
+        meta["cause_page"] = build_page(CAUSE, dict(cause), store.runs(CAUSE), reps, source or str(store.path))
+    return build_page(name, meta, runs, reps, source or str(store.path))
 
 
 def default_from_store(store: Store, experiment: str = EXPERIMENT, *, reps: int = stats.DEFAULT_REPS) -> Choice:

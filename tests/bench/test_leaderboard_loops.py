@@ -38,3 +38,16 @@ def test_collapse_loops_and_bound(tmp_path: Path) -> None:
 def test_one_mechanism_has_no_section(tmp_path: Path) -> None:
     page = build_page("one", {}, [_run("dqn", 0, [0.1, 0.2], False, 1.0)], 100)
     assert loops.section(page, FigureDir(tmp_path, tmp_path.name)) == []
+
+
+def test_the_elastic_page_shows_the_cause_experiment(tmp_path: Path) -> None:
+    from perdpp.bench.leaderboard.sections import elastic_cause
+
+    cause = build_page("elastic-cause", {}, [_run("dqn", 0, [0.1, 0.9], False, 5.0),
+                                             _run("elastic", 0, [0.3, 0.0], True, 9.0)], 100)
+    figs = FigureDir(tmp_path, tmp_path.name)
+    page = build_page("elastic", {"cause_page": cause}, [_run("elastic", 1, [0.2, 0.4], False, 3.0)], 100)
+    text = "\n".join(elastic_cause.section(page, figs))
+    assert text.startswith("## Why Elastic DQN collapses") and "## Loops" not in text
+    assert "elastic+uniform" in text and "seeds 0-0" in text
+    assert elastic_cause.section(build_page("elastic", {}, page.runs, 100), figs) == []
