@@ -19,7 +19,9 @@ stored this epoch: 1 for dqn, n for nstep, the elastic segment length d+1),
 epoch's end), ``loss`` and ``td_mean_abs`` (mean loss and mean ``|TD error|`` over the
 epoch's updates; None before the first), ``q_mean_abs``, ``q_max_abs`` and
 ``target_gap`` (``agents.value_probe``: the nets at the epoch's end on the states visited
-in it), ``wall_s``, ``clustering_s``, ``noise_share`` and ``clusters`` (elastic: share of
+in it), ``batch_spread``, ``batch_logdet``, ``reuse_top1``, ``reuse_gini`` and
+``start_cells`` (``agents.sampler_diagnostics``: how diverse the minibatches were and how
+concentrated the draws; None before the first update), ``wall_s``, ``clustering_s``, ``noise_share`` and ``clusters`` (elastic: share of
 HDBSCAN noise labels and number of clusters in the last fit; None otherwise), the
 end-of-epoch greedy rollout from the start (``greedy_success``, ``greedy_length``,
 ``greedy_turns``, summed over agents, lengths None on failure; ``greedy_cycle``: it

@@ -53,7 +53,7 @@ from perdpp.bench.store import DEFAULT_STORE, EPOCH_COLUMNS, FINAL_COLUMNS, Stor
 #: made before they were recorded. Restated here so that export needs no torch.
 DIAGNOSTIC_COLUMNS = (
     "stored", "cap_share", "loss", "td_mean_abs", "q_mean_abs", "q_max_abs", "target_gap", "noise_share",
-    "clusters", "greedy_cycle",
+    "clusters", "greedy_cycle", "batch_spread", "batch_logdet", "reuse_top1", "reuse_gini", "start_cells",
 )
 
 #: The layout of a ``--jsonl`` line; ``perdpp import`` reads this one only.

@@ -109,11 +109,12 @@ def test_multi_keys_need_multi_kind_and_leave_single_agent_hashes_alone() -> Non
         agents.config.build("dqn", overrides={"env.agents": 2})
     with pytest.raises(ValueError, match="env.placement_seed"):
         agents.config.build("dqn", overrides={"env.placement_seed": 2})
-    # A single-agent config hashes as it did before the multi keys existed (stores keep their cells).
+    # A single-agent config hashes as it did before the multi keys and env.reward existed (stores keep their cells).
     single = agents.config.build("dqn")
     assert agents.config_hash(single) == agents.config_hash(single.replace({"env.kind": "single"}))
     import hashlib
-    flat = {k: v for k, v in single.flat().items() if k not in ("env.kind", "env.agents", "env.placement_seed")}
+    flat = {k: v for k, v in single.flat().items() if k not in ("env.kind", "env.agents", "env.placement_seed",
+                                                                "env.reward")}
     blob = json.dumps(flat, sort_keys=True, separators=(",", ":"))
     assert agents.config_hash(single) == hashlib.sha256(blob.encode()).hexdigest()
     multi = [_cfg("dqn"), _cfg("dqn", **{"env.agents": 2}), _cfg("dqn", **{"env.placement_seed": 1})]
