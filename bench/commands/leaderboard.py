@@ -88,8 +88,10 @@ def handle(args: argparse.Namespace) -> int:
         store.close()
         if made and out.is_dir() and not any(out.iterdir()):
             out.rmdir()  # a failed run leaves no empty folder behind
-    pages = [f for f in files if f.name != "index.md"]
-    print(f"perdpp leaderboard: wrote {len(pages)} page(s) and index.md to {args.out}", file=sys.stderr)
-    for f in pages:
+    pages = [f for f in files if f.suffix == ".md" and f.name != "index.md"]
+    data = [f for f in files if f.suffix != ".md"]
+    print(f"perdpp leaderboard: wrote {len(pages)} page(s), index.md and {len(data)} data file(s) to {args.out}",
+          file=sys.stderr)
+    for f in [*pages, *data]:
         print(f)
     return 0

@@ -30,7 +30,7 @@ def write_data(page: Page, out: Path, config_keys: Sequence[str] = ()) -> list[P
     """Write the page's runs' CSV and curves under ``out/data/``; returns the two files."""
     folder = out / DATA_DIR
     folder.mkdir(parents=True, exist_ok=True)
-    runs = page.runs
+    runs = page.all_runs
     ids = list(RESULT_ID_COLUMNS)
 
     def id_cells(r: dict[str, Any]) -> list[Any]:

@@ -54,6 +54,15 @@ def render_page(page: Page, out: Path, order: Sequence[str] | None = None) -> Pa
     return path
 
 
+def varying_keys(page: Page) -> list[str]:
+    """The configuration keys whose values differ between the page's runs (maps and seeds aside), sorted."""
+    values: dict[str, set[str]] = {}
+    for r in page.all_runs:
+        for k, v in r["config"].items():
+            values.setdefault(k, set()).add(repr(v))
+    return sorted(k for k, vs in values.items() if len(vs) > 1 and k not in ("env.map", "seed"))
+
+
 def write_leaderboards(
     store: Store,
     out: str | Path = DEFAULT_OUT,
@@ -91,6 +100,7 @@ def write_leaderboards(
         elif exp["name"] in chosen:
             page = collect(store, exp, reps, label)
             written.append(render_page(page, out))
+            written += write_data(page, out, varying_keys(page))
             commits = sorted({r["git_commit"][:8] for r in page.all_runs})
         elif not page_path.exists():
             continue  # an experiment with no page here: not linked from this index

@@ -250,8 +250,12 @@ def test_pages_of_the_synthetic_store_match_their_snapshots(tmp_path: Path, monk
     monkeypatch.setattr("perdpp.bench.revision.RESULTS_REVISION", 1)
     with Store(build(tmp_path / "s.db")) as st:
         files = write_leaderboards(st, tmp_path / "lb", reps=REPS, store_label="synthetic.db")
-    assert sorted(f.name for f in files) == ["empty.md", "index.md", "paperlike.md", "sweepy.md"]
-    for f in files:
+    pages = [f for f in files if f.suffix == ".md"]
+    assert sorted(f.name for f in pages) == ["empty.md", "index.md", "paperlike.md", "sweepy.md"]
+    data = sorted(f.name for f in files if f.suffix != ".md")
+    assert data == ["empty-curves.csv.gz", "empty.csv", "paperlike-curves.csv.gz", "paperlike.csv",
+                    "sweepy-curves.csv.gz", "sweepy.csv"]
+    for f in pages:
         assert _masked(f.read_text()) == (SNAPSHOTS / f.name).read_text(), f.name
     figures = sorted(p.name for p in (tmp_path / "lb" / "paperlike_figures").iterdir())
     assert figures == ["curves_map1.png", "curves_map3.png", "d_hist.png", "multi_curves_multi_pair.png",
