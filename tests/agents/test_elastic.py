@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from perdpp.agents.elastic import ClusterBank, Segmenter, same_cluster
 
@@ -168,3 +170,33 @@ def test_training_refits_label_as_sklearn(monkeypatch: pytest.MonkeyPatch) -> No
                                           "agent.learning_starts": 50, "elastic.bank_size": 128})
     agents.train(cfg, [0, 1])
     assert len(fits) == 30 and max(fits) == 128
+
+
+@settings(max_examples=60, deadline=None)
+@given(rule=st.sampled_from(["table", "section"]), max_d=st.integers(1, 6),
+       steps=st.lists(st.tuples(st.booleans(), st.sampled_from(["go", "go", "go", "term", "trunc"])),
+                      min_size=1, max_size=40))
+def test_segments_tile_the_trajectory_with_exact_returns(rule: str, max_d: int, steps: list) -> None:
+    """Every env step lands in exactly one stored segment, whose return, length, bootstrap flag and end
+    state are recomputed here from the raw trajectory alone (what a bookkeeping bug would break)."""
+    seg = Segmenter(1, obs_dim=1, feat_dim=1, gamma=G, rule=rule, max_d=max_d)
+    rewards = [float((7 * t) % 5 - 2) for t in range(len(steps))]
+    stored: list[tuple[int, int, float, int, bool]] = []
+    for t, (same, event) in enumerate(steps):
+        seg.open(np.array([[t]], np.float32), np.array([t % 8]), np.zeros((1, 1), np.float32))
+        rows = seg.advance(np.array([rewards[t]]), np.array([[t + 1]], np.float32), np.array([event == "term"]),
+                           np.array([event == "trunc"]), np.array([same]))
+        if rows is not None:
+            stored.append((int(rows.obs[0, 0]), int(rows.steps[0]), float(rows.rewards[0]),
+                           int(rows.next_obs[0, 0]), bool(rows.terminated[0])))
+    covered = []
+    for start, k, ret, nxt, term in stored:
+        assert 1 <= k <= max_d and nxt == start + k  # s' is the state k env steps after the start
+        assert ret == pytest.approx(disc(rewards[start:start + k]), rel=1e-6, abs=1e-5)  # gamma**i r_{t+i}
+        assert term == (steps[start + k - 1][1] == "term")  # only a terminal step drops the bootstrap
+        inner = [e for _, e in steps[start:start + k - 1]]
+        assert "term" not in inner and "trunc" not in inner  # no segment runs across an episode end
+        covered += range(start, start + k)
+    last_end = covered[-1] + 1 if covered else 0
+    assert covered == list(range(last_end))  # no gap, no overlap
+    assert int(seg.k[0]) == len(steps) - last_end  # the rest is the open segment
