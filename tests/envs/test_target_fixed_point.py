@@ -10,6 +10,7 @@ from perdpp.envs import parse_map
 from perdpp.envs.exact_success import transitions
 from perdpp.envs.oracle import value_iteration
 from perdpp.envs.target_fixed_point import apply_target, fixed_point, greedy_outcome
+from perdpp.envs.target_fixed_point import loop_value as loop_value_fn
 
 TINY = parse_map("S.#.\n..#.\n....\n#..G\n")
 
@@ -71,3 +72,16 @@ def test_bad_arguments() -> None:
         args = {"n": 2, "gamma": 0.9, "epsilon": 0.1, **kwargs}
         with pytest.raises(ValueError, match=next(iter(kwargs))):
             fixed_point(TINY, **args)
+
+
+def test_loop_value_is_below_the_optimum_and_exact_on_a_corridor() -> None:
+    maze = envs.load_map("map1")
+    best, no_goal = loop_value_fn(maze, 0.9)
+    _, q = value_iteration(maze, 0.9)
+    assert best == pytest.approx(q[maze.start[0] * 16 + maze.start[1]].max(), abs=1e-6)
+    assert no_goal <= best
+    # On an open 4x4 map a back-and-forth policy (right: closer +100, left: farther -100, ...) never enters
+    # the goal, so the best such value is at least its discounted return, and below the optimum.
+    open4 = parse_map("S...\n....\n....\n...G\n")
+    b, ng = loop_value_fn(open4, 0.9)
+    assert 100 / (1 + 0.9) - 1e-9 <= ng < b

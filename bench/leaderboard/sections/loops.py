@@ -14,7 +14,8 @@ elastic) and whose curves carry the value diagnostics. Per row and map, over see
   value the reward can pay on the map (value iteration at the run's gamma, in stored
   units): a ratio above 1 is a value the reward cannot justify.
 
-Then, per map and gamma, where the fixed point of each target sends the greedy policy
+Then, per map and gamma, what the best loop is worth against the goal under the one-step
+target (``envs.target_fixed_point.loop_value``), and where the fixed point of each target sends the greedy policy
 from the start (``envs.target_fixed_point``): the one-step target (n = 1: the optimal
 policy) and the uncorrected n-step targets under epsilon-greedy behaviour at the final
 exploration rate and at 0.3 (a rate the agents pass through while epsilon decays).
@@ -57,6 +58,14 @@ def _value_bound(map_name: str, gamma: float) -> float:
 
     _, q = value_iteration(envs.load_map(map_name), gamma)
     return float(np.abs(q).max())
+
+
+@lru_cache(maxsize=64)
+def _loop_value(map_name: str, gamma: float) -> tuple[float, float]:
+    from perdpp import envs
+    from perdpp.envs.target_fixed_point import loop_value
+
+    return loop_value(envs.load_map(map_name), gamma)
 
 
 @lru_cache(maxsize=256)
@@ -114,6 +123,17 @@ def section(page: Page, figs: FigureDir) -> list[str]:
     lines.append("")
     eps_final = sorted({float(r["config"].get("agent.eps_end")) for r in page.runs})
     gammas = sorted({float(r["config"].get("agent.gamma")) for r in page.runs})
+    loop_rows = []
+    for m in page.maps:
+        for g in gammas:
+            best, no_goal = _loop_value(m, g)
+            loop_rows.append([m, g, f"{best:.1f}", f"{no_goal:.1f}", f"{100 * (best - no_goal) / abs(best):.2f}%"])
+    lines += ["What a loop is worth under the one-step target (value iteration on the known map, paper units, "
+              "from the start): the optimal value, and the best value of a policy that never enters the goal "
+              "(it can only collect closer rewards, through cycles). A small gap means the goal barely "
+              "out-earns looping, so small errors in the learned values can make the greedy policy loop.", ""]
+    lines += table(["map", "gamma", "V*(start)", "best without the goal", "gap"], loop_rows)
+    lines.append("")
     rows = []
     for m in page.maps:
         for g in gammas:
