@@ -23,6 +23,6 @@ def section(page: Page, figs: FigureDir) -> list[str]:
     lines = ["## Why Elastic DQN collapses", "",
              f"From the `elastic-cause` experiment ({len(runs)} runs, seeds {seeds[0]}-{seeds[-1]}; made by "
              "`perdpp bench --preset elastic-cause`; its own page is `elastic-cause.md`): Elastic DQN beside fixed "
-             "n-step DQN (n = 2, 3, 4) and one-step DQN with uniform replay at gamma 0.9 and 0.8, and DQN and "
+             "n-step DQN (n = 2, 3, 4) and one-step DQN with uniform replay at gamma 0.9 and 0.8, and "
              "Elastic DQN under the potential-based reward (`env.reward=potential`).", ""]
     return lines + body[1:]  # its own heading replaces the loops section's
