@@ -63,9 +63,12 @@ class AgentConfig:
 class ElasticConfig:
     """The elastic step (Table 3.1 / section 2.4): memory bank, HDBSCAN, segment rule."""
 
-    rule: str = _f("table", "table: Table 3.1 as written (same label -> store, different -> extend); "
-                   "section: section 2.4 / Elastic Step DQN (same label -> extend, different -> store)",
-                   choices=("table", "section"))
+    rule: str = _f("section", "section: section 2.4 / Elastic Step DQN (same label -> extend, different -> store) | "
+                   "table: Table 3.1 as written (same label -> store, different -> extend). The default is the "
+                   "elastic study's choice (leaderboards/elastic.md, rule fixed before its runs: the configuration "
+                   "whose mean step d+1 is large early and decreases on all three maps, as section 3.4 observed; "
+                   "ties: table, smallest cap, noise different). No table configuration passed; section, "
+                   "noise different, cap 4 did", choices=("table", "section"))
     bank_size: int = _f(256, "memory bank: most recent visited-state feature vectors clustered by HDBSCAN", lo=8)
     min_cluster_size: int = _f(5, "HDBSCAN min_cluster_size", lo=2)
     min_samples: int = _f(0, "HDBSCAN min_samples (0 = min_cluster_size, scikit-learn's default)", lo=0)
@@ -75,8 +78,7 @@ class ElasticConfig:
                     "same (noise matches noise) | own-cluster (each noise point is its own cluster)",
                     choices=("different", "same", "own-cluster"))
     max_d: int = _f(4, "cap on a segment's length in env steps (the buffer's steps = d+1); a full segment is stored. "
-                    "Early on ~all labels are noise, so with noise=different segments run to the cap; caps of 8-16 "
-                    "learned the test maze unreliably", lo=1)
+                    "4: the smallest of the elastic study's caps (4, 8, 16) that passed its step-length test", lo=1)
     features: str = _f("q", "what is clustered: q (Q-value vectors, the paper) | hidden (penultimate layer)",
                        choices=("q", "hidden"))
 
