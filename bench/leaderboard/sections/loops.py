@@ -11,7 +11,7 @@ elastic) and whose curves carry the value diagnostics. Per row and map, over see
   long episodes with a high return and no success are loops) and the share of
   end-of-epoch greedy rollouts from the start that cycle (``greedy_cycle``);
 - the largest online |Q| on the visited states in the last epoch against the largest
-  value the reward can pay on the map (value iteration at the run's gamma, in stored
+  value the reward can pay on the map (value iteration at the run's gamma under its reward, in stored
   units): a ratio above 1 is a value the reward cannot justify.
 
 Then, per map and gamma, what the best loop is worth against the goal under the one-step
@@ -51,12 +51,13 @@ def _mean(values: list[float | None]) -> float:
 
 
 @lru_cache(maxsize=64)
-def _value_bound(map_name: str, gamma: float) -> float:
-    """The largest optimal action value on the map at ``gamma``, paper units (value iteration)."""
+def _value_bound(map_name: str, gamma: float, reward: str) -> float:
+    """The largest optimal action value on the map at ``gamma`` under ``env.reward``, paper units (value iteration)."""
     from perdpp import envs
     from perdpp.envs.oracle import value_iteration
 
-    _, q = value_iteration(envs.load_map(map_name), gamma)
+    rewards = envs.Rewards(shaping=envs.Rewards().closer, shaping_gamma=gamma) if reward == "potential" else None
+    _, q = value_iteration(envs.load_map(map_name), gamma, rewards)
     return float(np.abs(q).max())
 
 
@@ -93,7 +94,7 @@ def _row_line(row: Row) -> list[Any] | None:
     cyc = np.mean([_mean([float(bool(e.get("greedy_cycle"))) for e in t]) for t in tails])
     qmax = np.median([float(c[-1]["q_max_abs"]) if c[-1].get("q_max_abs") is not None else np.nan for c in curves])
     gamma, scale = float(row.config("agent.gamma")), float(row.config("agent.reward_scale"))
-    bound = _value_bound(row.map, gamma) * scale
+    bound = _value_bound(row.map, gamma, str(row.config("env.reward") or "paper")) * scale
     return [row.name, len(row.runs), f"{np.median(peaks):.2f}", f"{np.median(finals):.3f}",
             f"{collapsed}/{len(row.runs)}", f"{ret:.0f}", f"{eps:.1f}", f"{100 * cyc:.0f}%",
             f"{qmax:.2f} / {bound:.2f} = {qmax / bound:.2f}"]
@@ -117,7 +118,7 @@ def section(page: Page, figs: FigureDir) -> list[str]:
              "tenth of the epochs gives the mean return (paper units), the episodes per 500-step epoch and the "
              "share of end-of-epoch greedy rollouts from the start that loop (mean over seeds and epochs). "
              "|Q| max: the online net's largest |Q| on the last epoch's visited states against the largest "
-             "optimal value on the map (value iteration at the run's gamma), in stored units.", ""]
+             "optimal value on the map (value iteration at the run's gamma under its reward), in stored units.", ""]
     lines += table(["map", "row", "seeds", "peak", "final", "collapsed", "return", "episodes", "greedy loops",
                     "|Q| max / bound"], body)
     lines.append("")
