@@ -125,7 +125,7 @@ def paperlike(store: Store, rng: np.random.Generator, *, revision: int | None = 
             results.append(multi_result(rng, agent, sampler, seed, flat))
     store.register_experiment("paperlike", cells, source="test", description="A small paper-shaped grid. Synthetic.",
                               protocol="six epochs of 100 steps", spec={"name": "paperlike"})
-    _commit(store, cells, results, skip)
+    commit_cells(store, cells, results, skip)
 
 
 def sweepy(store: Store, rng: np.random.Generator) -> None:
@@ -143,11 +143,12 @@ def sweepy(store: Store, rng: np.random.Generator) -> None:
                     results.append(res)
     store.register_experiment("sweepy", cells, source="test", description="A sweep.", protocol="",
                               spec={"name": "sweepy", "sweep": {"elastic.rule": ["table", "section"]}})
-    _commit(store, cells, results, frozenset())
+    commit_cells(store, cells, results, frozenset())
 
 
-def _commit(store: Store, cells: list[CellRecord], results: list[dict[str, Any]],
-            skip: frozenset[tuple[str, str, int]]) -> None:
+def commit_cells(store: Store, cells: list[CellRecord], results: list[dict[str, Any]],
+                 skip: frozenset[tuple[str, str, int]] = frozenset()) -> None:
+    """Claim and commit ``results`` for ``cells`` (one each, in order), leaving out the (label, map, seed) in ``skip``."""
     todo = [c for c in cells if (c.label, c.map, c.seed) not in skip]
     keys = [c.cell_key for c in todo]
     assert store.claim(OWNER, keys) == keys

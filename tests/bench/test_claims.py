@@ -220,7 +220,7 @@ def test_the_section_says_nothing_without_paper_cells(tmp_path: Path) -> None:
 
 def test_a_store_with_the_paper_experiment_gets_the_claims_page(tmp_path: Path) -> None:
     """Through the store, as ``perdpp leaderboard`` makes it: the run's finish times give the grid's wall time."""
-    from lb_synthetic import ROWS, _commit, _record, single_result
+    from lb_synthetic import ROWS, _record, commit_cells, single_result
 
     from perdpp.bench.leaderboard import write_leaderboards
     from perdpp.bench.store import Store
@@ -236,7 +236,7 @@ def test_a_store_with_the_paper_experiment_gets_the_claims_page(tmp_path: Path) 
     with Store(tmp_path / "s.db") as st:
         st.register_experiment("paper", cells, source="preset paper", description="d", protocol="p",
                                spec={"name": "paper"})
-        _commit(st, cells, results, frozenset())
+        commit_cells(st, cells, results, frozenset())
         files = write_leaderboards(st, tmp_path / "lb", reps=REPS, store_label="s.db")
     text = (tmp_path / "lb" / "paper.md").read_text()
     assert [f.name for f in files] == ["paper.md", "paper.csv", "paper-curves.csv.gz", "index.md"]

@@ -9,19 +9,17 @@ from typing import Any
 
 import numpy as np
 import pytest
+from lb_synthetic import commit_cells
 
 from perdpp.agents import config as agent_config
 from perdpp.bench import grid
 from perdpp.bench.leaderboard import elastic_rule, write_leaderboards
 from perdpp.bench.leaderboard.elastic_rule import TABLE_3_1, Setting
 from perdpp.bench.leaderboard.sections.elastic_curves import buckets
-from perdpp.bench.store import CellRecord, Provenance, Store, cell_key
+from perdpp.bench.store import CellRecord, Store, cell_key
 
 REPS = 300
 MAPS = ("map1", "map2", "map3")
-PROVENANCE = Provenance(code_version="0.0.0", git_commit="0123456789abcdef", git_dirty=False,
-                        packages={"numpy": "2.0.0"}, machine={"cpu": "Test CPU", "cpus": 2, "system": "Linux 6"})
-OWNER = "test-host:1:elastic"
 
 
 def _curve(steps: list[float], **extra: list[Any]) -> list[dict[str, Any]]:
@@ -171,10 +169,7 @@ def _experiment(store: Store, rng: np.random.Generator, name: str, runs: list[tu
     spec = {"name": name, "maps": list(MAPS), "seeds": f"{SEEDS[0]}-{SEEDS[-1]}", "sweep": sweep,
             "runs": ["elastic:uniform"]}
     store.register_experiment(name, cells, source=f"preset {name}", description="Synthetic.", protocol="p", spec=spec)
-    keys = [c.cell_key for c in cells]
-    assert store.claim(OWNER, keys) == keys
-    for c, r in zip(cells, results):
-        assert store.commit_result(OWNER, c.cell_key, r, PROVENANCE, group_seeds=[c.seed])
+    commit_cells(store, cells, results)
 
 
 @pytest.fixture(scope="module")

@@ -8,20 +8,18 @@ from typing import Any
 
 import numpy as np
 import pytest
+from lb_synthetic import commit_cells
 
 from perdpp.agents import config as agent_config
 from perdpp.bench import grid, stats
 from perdpp.bench.leaderboard import FigureDir, build_page, replay, sections, write_leaderboards
 from perdpp.bench.leaderboard.pages import EXPERIMENT_SECTIONS, section_order
 from perdpp.bench.leaderboard.sections import crossing, levelling, profiles, sampler_diag, transfer
-from perdpp.bench.store import CellRecord, Provenance, Store, cell_key
+from perdpp.bench.store import CellRecord, Store, cell_key
 
 REPS = 300
 EPOCHS = 20
 SMALL = {"train.epochs": EPOCHS, "train.epoch_steps": 100, "train.final_window": 2}
-PROV = Provenance(code_version="0.0.0", git_commit="0123456789abcdef", git_dirty=False,
-                  packages={"numpy": "2.0.0"}, machine={"cpu": "Test CPU", "cpus": 2, "system": "Linux 6"})
-OWNER = "test-host:1:crossing"
 DIAG = ("batch_spread", "batch_logdet", "reuse_top1", "reuse_gini", "start_cells")
 
 
@@ -162,10 +160,7 @@ def _register(store: Store, name: str, samplers: tuple[str, ...], maps: list[str
                                            diag=kw.get("diag", True)))
     store.register_experiment(name, cells, source=f"preset {name}", description="Synthetic crossing.",
                               protocol="tiny", spec={"name": name})
-    keys = [c.cell_key for c in cells]
-    assert store.claim(OWNER, keys) == keys
-    for c, r in zip(cells, results):
-        assert store.commit_result(OWNER, c.cell_key, r, PROV, group_seeds=[c.seed])
+    commit_cells(store, cells, results)
 
 
 @pytest.fixture(scope="module")
