@@ -26,4 +26,36 @@ def section(page: Page, figs: FigureDir) -> list[str]:
              "Table 3.1 reading (the configuration that collapses) and at its default (the section 2.4 reading) "
              "beside fixed n-step DQN (n = 2, 3, 4) and one-step DQN, with uniform replay at gamma 0.9 and 0.8, "
              "and the Table 3.1 reading under the potential-based reward (`env.reward=potential`).", ""]
-    return lines + body[1:]  # its own heading replaces the loops section's
+    lines += _summary(cause)
+    return lines + body[2:]  # its own heading (and the blank line after it) replaces the loops section's
+
+
+def _summary(cause: Page) -> list[str]:
+    """One computed line: the share of looping greedy rollouts per learner and discount, pooled over maps."""
+    pooled: dict[tuple[str, float], list[float]] = {}
+    for m in cause.maps:
+        for row in cause.rows[m]:
+            for r in row.runs:
+                curve = r["result"].get("curve") or []
+                tail = curve[-max(1, len(curve) // 10):]
+                if not tail or "greedy_cycle" not in tail[-1]:
+                    continue
+                gamma = float(r["config"].get("agent.gamma"))
+                pooled.setdefault((_learner(r["config"]), gamma), []).append(
+                    sum(bool(e.get("greedy_cycle")) for e in tail) / len(tail))
+    if not pooled:
+        return []
+    parts = [f"{name} at gamma {g:g}: {100 * sum(v) / len(v):.0f}%" for (name, g), v in sorted(pooled.items())]
+    return ["Share of end-of-epoch greedy rollouts from the start that loop in the last tenth of training, "
+            "pooled over maps and seeds: " + "; ".join(parts) + ".", ""]
+
+
+def _learner(cfg: dict) -> str:
+    name = str(cfg.get("agent.name"))
+    if name == "nstep":
+        name = f"{cfg.get('agent.n_step')}-step"
+    elif name == "elastic":
+        name = f"elastic ({cfg.get('elastic.rule')})"
+    if cfg.get("env.reward") == "potential":
+        name += " with the potential reward"
+    return name
