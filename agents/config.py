@@ -119,7 +119,8 @@ class EnvConfig:
     random_start: bool = _f(False, "start training episodes from random free cells instead of the map's start")
     reward: str = _f("paper", "paper: eq. 3.2 (+100 closer, -100 farther; a loop of closer moves earns almost as much "
                      "as the goal) | potential: goal, obstacle and stationary rewards plus potential-based shaping "
-                     "gamma*phi(s') - phi(s), phi = -100 * distance to the goal, at agent.gamma (no loop earns)",
+                     "gamma*phi(s') - phi(s), phi = -100 * distance to the goal, at agent.gamma (in discounted return a loop "
+                     "earns nothing from it; it did not stop the Table 3.1 reading's loops: leaderboards/elastic.md)",
                      choices=("paper", "potential"))
     kind: str = _f("single", "single: the paper's maze, one agent | multi: the PettingZoo multi-agent maze, "
                    "parameter-shared agents (agents.multi; env.map may be a letters map such as multi_cross)",
