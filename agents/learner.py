@@ -109,11 +109,69 @@ def _td_loss_kernel(q, q_next, q_next_online, double, actions, rewards, steps, t
         loss[s] = acc * inv_b
 
 
+#: A reassociated sum of n >= 0 terms and the in-order sum differ by under n * 2**-53 of it; this margin
+#: (relative, on the norm) covers that for any parameter count below 10**9, with room to spare.
+_CLIP_MARGIN = 1e-6
+
+
+@njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
+def _sum_squares_any_order(grads, s):  # pragma: no cover - numba
+    """Sum of squares (float64) of seed ``s``'s gradients, in whatever order vectorises: a bound only.
+
+    Every term is exact (a float32 squared in float64), so this and the in-order sum of
+    :func:`_flatten_clip_kernel` agree to a relative ``n * 2**-53``. NaN and inf propagate
+    (no ``nnan``/``ninf`` flags), so a non-finite gradient fails the caller's comparison.
+    """
+    acc = 0.0
+    for g in grads:
+        for i in range(g.shape[1]):
+            for j in range(g.shape[2]):
+                v = np.float64(g[s, i, j])
+                acc += v * v
+    return acc
+
+
 @njit(cache=True, nogil=True)
 def _flatten_clip_kernel(grads, max_norm, out):  # pragma: no cover - numba
     """Copy per-layer gradients ``[S, r, c]`` into the flat ``[S, n]`` row of each seed, scaled so
     that row's L2 norm is at most ``max_norm`` (<= 0: no clipping), as ``clip_grad_norm_`` does
-    per network (scale = max_norm / (norm + 1e-6) when below 1). O(S n)."""
+    per network (scale = max_norm / (norm + 1e-6) when below 1). O(S n).
+
+    The norm is the in-order float64 sum of squares. When a vectorised sum of the same terms
+    (:func:`_sum_squares_any_order`) shows the norm below ``max_norm`` by more than any order
+    of summation could move it, the scale is 1 whichever order is used, and the in-order sum
+    (a chain of dependent additions) is skipped: the result is the same bit for bit.
+    """
+    n_seeds = out.shape[0]
+    safe = ((max_norm - 1e-6) * (1.0 - _CLIP_MARGIN)) ** 2 if max_norm > 1e-6 else 0.0
+    for s in range(n_seeds):
+        scale = 1.0
+        if max_norm > 0.0 and not _sum_squares_any_order(grads, s) < safe:
+            sq = 0.0
+            for g in grads:
+                for i in range(g.shape[1]):
+                    for j in range(g.shape[2]):
+                        sq += np.float64(g[s, i, j]) * np.float64(g[s, i, j])
+            scale = min(1.0, max_norm / (np.sqrt(sq) + 1e-6))
+        row = out[s]
+        k = 0
+        for g in grads:
+            cols = g.shape[2]
+            for i in range(g.shape[1]):
+                src = g[s, i]
+                dst = row[k:k + cols]
+                if scale == 1.0:  # float32(g * 1.0) == g: a plain copy, vectorised
+                    for j in range(cols):
+                        dst[j] = src[j]
+                else:
+                    for j in range(cols):
+                        dst[j] = np.float32(src[j] * scale)
+                k += cols
+
+
+@njit(cache=True, nogil=True)
+def _flatten_clip_in_order(grads, max_norm, out):  # pragma: no cover - numba
+    """Reference for :func:`_flatten_clip_kernel`: always the in-order sum of squares."""
     n_seeds = out.shape[0]
     for s in range(n_seeds):
         sq = 0.0

@@ -7,6 +7,8 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from perdpp.agents import qnet
 from perdpp.agents.config import AgentConfig
@@ -173,3 +175,32 @@ def test_fused_kernel_matches_torch_reference(double: bool, kind: str) -> None:
     g_sa = np.take_along_axis(grad_q, b.actions[..., None], axis=2)[..., 0]
     np.testing.assert_allclose(g_sa, ref_g.numpy(), rtol=1e-5, atol=1e-7)
     assert np.count_nonzero(grad_q) <= S * B
+
+
+_SHAPES = [(10, 64), (1, 64), (64, 64), (1, 64), (64, 8), (1, 8)]
+
+
+@settings(deadline=None, max_examples=60)
+@given(seeds=st.integers(1, 4), log_scale=st.floats(-8.0, 2.0), max_norm=st.sampled_from([0.0, 1e-7, 0.5, 10.0, np.inf]),
+       seed=st.integers(0, 2**31), special=st.sampled_from(["none", "nan", "inf", "at_threshold"]))
+def test_the_clip_kernel_equals_the_in_order_reference_bit_for_bit(seeds, log_scale, max_norm, seed, special) -> None:
+    """The vectorised-bound fast path gives the in-order kernel's bits: far below, near and above the clip, and
+    with non-finite gradients."""
+    from perdpp.agents.learner import _flatten_clip_in_order, _flatten_clip_kernel
+
+    rng = np.random.default_rng(seed)
+    grads = tuple((rng.normal(size=(seeds, r, c)) * 10.0 ** log_scale).astype(np.float32) for r, c in _SHAPES)
+    if special == "nan":
+        grads[2][0, 3, 5] = np.nan
+    elif special == "inf":
+        grads[4][-1, 0, 0] = np.inf
+    elif special == "at_threshold" and np.isfinite(max_norm) and max_norm > 0:
+        for s in range(seeds):  # this seed's norm within float32 rounding of max_norm
+            norm = np.sqrt(sum(np.sum(g[s].astype(np.float64) ** 2) for g in grads))
+            for g in grads:
+                g[s] = (g[s].astype(np.float64) * (max_norm / norm)).astype(np.float32)
+    n = sum(r * c for r, c in _SHAPES)
+    got, want = np.empty((seeds, n), np.float32), np.empty((seeds, n), np.float32)
+    _flatten_clip_kernel(grads, float(max_norm), got)
+    _flatten_clip_in_order(grads, float(max_norm), want)
+    assert np.array_equal(got.view(np.int32), want.view(np.int32))
