@@ -6,7 +6,9 @@ import numpy as np
 
 from perdpp.samplers.base import GroupTdFn, NoParams, Sampler
 from perdpp.samplers.batch import Batch
+from perdpp.samplers.bounded_integers import BoundedIntegers
 from perdpp.samplers.registry import register
+from perdpp.samplers.storage import RingStorage
 
 
 @register("uniform")
@@ -19,10 +21,12 @@ class UniformSampler(Sampler):
 
     Params = NoParams
 
+    def __init__(self, storage: RingStorage, rngs: list[np.random.Generator], params: NoParams) -> None:
+        super().__init__(storage, rngs, params)
+        self._integers = BoundedIntegers(self.rngs)
+
     def sample(self, batch_size: int, td_fn: GroupTdFn | None = None) -> Batch:
         self._check_can_sample(batch_size, distinct=False)
-        idx = np.empty((self.storage.num_groups, batch_size), dtype=np.int64)
-        for s, rng in enumerate(self.rngs):
-            idx[s] = rng.integers(0, self.storage.size[s], size=batch_size)
+        idx = self._integers.draw(self.storage.size, batch_size)  # = rng.integers(0, size, batch_size) per group
         self.samples += 1
         return self.storage.gather(idx)
