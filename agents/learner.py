@@ -228,6 +228,8 @@ class Learner:
         self.updates = 0
         self.last_loss: np.ndarray = np.zeros(n, np.float32)  # per-seed loss of the last update
         self.last_td: np.ndarray = np.zeros((n, cfg.batch_size), np.float32)  # |TD| [S, B] of the last update
+        self._candidates: tuple[Tensor, Tensor, list[Tensor], np.ndarray] | None = None  # last td_errors pass
+        self._reuse_rows: bool | None = None  # may update() take rows of it (None: not yet checked)
 
     # -- acting ---------------------------------------------------------------
     def q_values(self, obs: Tensor) -> tuple[Tensor, Tensor]:
@@ -257,16 +259,54 @@ class Learner:
         return grad_q, td_abs, loss
 
     def td_errors(self, batch: Any) -> np.ndarray:
-        """``|Q(s, a) - y|`` ``[S, K]`` float32 for a sampler's candidate batch (no update)."""
-        q, q_next, _, q_next_online = self._forward_pair(_t(batch.obs), _t(batch.next_obs))
+        """``|Q(s, a) - y|`` ``[S, K]`` float32 for a sampler's candidate batch (no update).
+
+        The forward pass is kept until the next :meth:`update`, which may take its rows from it.
+        """
+        fwd = self._forward_pair(_t(batch.obs), _t(batch.next_obs))
+        self._candidates = fwd
+        q, q_next, _, q_next_online = fwd
         return self._fused_loss(q, q_next, q_next_online, batch)[1]
 
-    def update(self, batch: Any) -> np.ndarray:
+    def _rows_of(self, fwd: tuple[Tensor, Tensor, list[Tensor], np.ndarray], rows: np.ndarray
+                 ) -> tuple[Tensor, Tensor, list[Tensor], np.ndarray]:
+        """A forward pass over a candidate batch at ``rows`` [S, B] (positions along its batch axis), copied."""
+        q, q_next, acts, q_next_online = fwd
+        seeds = np.arange(rows.shape[0])[:, None]
+        pick = lambda t: torch.from_numpy(t.numpy()[seeds, rows])  # noqa: E731 - [S, K, ...] -> [S, B, ...]
+        return (pick(q), pick(q_next), [pick(a) for a in acts],
+                q_next_online[seeds, rows] if self.cfg.double else q_next_online)
+
+    def _update_forward(self, batch: Any, candidate_rows: np.ndarray | None
+                        ) -> tuple[Tensor, Tensor, list[Tensor], np.ndarray]:
+        """The update's forward pass: rows of the candidates' pass when the batch is made of them, else fresh.
+
+        A row of a batched matrix product does not depend on the other rows where the BLAS
+        kernel sums each row the same way whatever the row count; that is checked, not
+        assumed: the first time, both are computed and compared bit for bit, and rows are only
+        reused from then on if they were equal (the shapes never change within a run).
+        """
+        kept, self._candidates = self._candidates, None
+        if candidate_rows is None or kept is None or self._reuse_rows is False:
+            return self._forward_pair(_t(batch.obs), _t(batch.next_obs))
+        rows = self._rows_of(kept, candidate_rows)
+        if self._reuse_rows is None:
+            fresh = self._forward_pair(_t(batch.obs), _t(batch.next_obs))
+            self._reuse_rows = (all(torch.equal(a, b) for a, b in zip(rows[:2], fresh[:2]))
+                                and all(torch.equal(a, b) for a, b in zip(rows[2], fresh[2]))
+                                and (not self.cfg.double or np.array_equal(rows[3], fresh[3])))
+            return fresh
+        return rows
+
+    def update(self, batch: Any, candidate_rows: np.ndarray | None = None) -> np.ndarray:
         """One gradient step per seed on ``batch`` (fields ``[S, B, ...]``); returns ``|TD|`` ``[S, B]``.
 
-        Copies the online net into the target net every ``target_period`` updates.
+        ``candidate_rows`` int64 ``[S, B]``: where ``batch`` is rows of the candidate batch of the
+        last :meth:`td_errors` call (same networks since), their positions there; the forward
+        pass is then taken from that call's (see :meth:`_update_forward`). Copies the online
+        net into the target net every ``target_period`` updates.
         """
-        q, q_next, acts, q_next_online = self._forward_pair(_t(batch.obs), _t(batch.next_obs))
+        q, q_next, acts, q_next_online = self._update_forward(batch, candidate_rows)
         grad_q, td_abs, loss = self._fused_loss(q, q_next, q_next_online, batch)
         grads = qnet.backward(self.params, acts, torch.from_numpy(grad_q))
         # One [S, n] gradient row per seed, laid out like the flat parameters, clipped per seed

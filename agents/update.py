@@ -70,7 +70,7 @@ class Updater:
         ta = time.perf_counter()
         batch = self.buffer.sample(self.batch_size, td_fn=self._td_fn)
         tb = time.perf_counter()
-        td = self.learner.update(batch)
+        td = self.learner.update(batch, self.buffer.candidate_rows)
         tc = time.perf_counter()
         self.buffer.update_priorities(batch, td)
         td_end = time.perf_counter()

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 from typing import Any, ClassVar
 
 import numpy as np
+from numba import njit
 
 from perdpp.samplers.batch import Batch
 from perdpp.samplers.storage import RingStorage
@@ -85,14 +86,37 @@ def check_index_array(indices: Any) -> np.ndarray:
     return np.ascontiguousarray(a, dtype=np.int64)
 
 
+@njit(cache=True)
+def _first_bad(flat):  # pragma: no cover - numba
+    """Index of the first entry of ``flat`` that is NaN, infinite or negative; -1 if none. One pass."""
+    for i in range(flat.shape[0]):
+        x = flat[i]
+        if not (x >= 0.0 and x < np.inf):
+            return i
+    return -1
+
+
 def check_td(td: np.ndarray) -> None:
     """Reject NaN, infinite or negative TD magnitudes (one clear ValueError)."""
-    if td.size and not (np.all(np.isfinite(td)) and td.min() >= 0.0):
-        bad = np.flatnonzero(~np.isfinite(td) | (td < 0))
-        first = tuple(int(i) for i in np.unravel_index(bad[0], td.shape))
+    flat = np.ascontiguousarray(td, dtype=np.float64).reshape(-1)
+    bad = _first_bad(flat) if flat.size else -1
+    if bad >= 0:
+        first = tuple(int(i) for i in np.unravel_index(bad, np.shape(td)))
         raise ValueError(
-            f"td_errors must be finite and >= 0 (pass |delta|); got {td[first]!r} at position {first}"
+            f"td_errors must be finite and >= 0 (pass |delta|); got {np.asarray(td)[first]!r} at position {first}"
         )
+
+
+@njit(cache=True)
+def _indices_in_range(indices, size):  # pragma: no cover - numba
+    """Whether every ``indices[s, b]`` (int64 [S, B]) lies in ``[0, size[s])``."""
+    for s in range(indices.shape[0]):
+        hi = size[s]
+        for b in range(indices.shape[1]):
+            i = indices[s, b]
+            if i < 0 or i >= hi:
+                return False
+    return True
 
 
 class Sampler(abc.ABC):
@@ -105,6 +129,9 @@ class Sampler(abc.ABC):
 
     name: ClassVar[str] = ""
     Params: ClassVar[type] = NoParams
+    #: int64 [S, B] after a :meth:`sample` that passed candidates to ``td_fn``: the batch's rows as
+    #: positions in that candidate batch (None for other rules, and where a row was not a candidate).
+    candidate_rows: np.ndarray | None = None
 
     def __init__(self, storage: RingStorage, rngs: list[np.random.Generator], params: Any) -> None:
         if len(rngs) != storage.num_groups:
@@ -143,8 +170,8 @@ class Sampler(abc.ABC):
     # helpers shared by the rules -------------------------------------------------
 
     def _check_indices(self, indices: np.ndarray) -> None:
-        size = self.storage.size[:, None]
-        if indices.size and (indices.min() < 0 or np.any(indices >= size)):
+        if indices.size and not _indices_in_range(np.ascontiguousarray(indices, dtype=np.int64).reshape(
+                self.storage.num_groups, -1), self.storage.size):
             raise ValueError("indices out of range of the filled part of the buffer")
 
     def _check_can_sample(self, batch_size: int, distinct: bool) -> None:

@@ -84,6 +84,11 @@ class GroupedReplay:
         """
         return self.sampler.sample(batch_size, td_fn)
 
+    @property
+    def candidate_rows(self) -> np.ndarray | None:
+        """int64 [S, B]: the last sample's rows as positions in the candidate batch its ``td_fn`` got, or None."""
+        return self.sampler.candidate_rows
+
     def update_priorities(self, batch_or_indices: Batch | np.ndarray, td_errors: np.ndarray) -> int:
         """Set priorities from ``|TD|`` magnitudes ``td_errors`` [S, B]; returns how many applied.
 

@@ -49,7 +49,7 @@ class PERDPPParams(PERParams):
 
 @njit(cache=True)
 def _choose_kernel(rec, meta, d, cand, drawn_prio, leaves, use_quality, batch_size, bandwidth, eps, chosen, prio,
-                   n_distinct, map_filled):  # pragma: no cover - numba
+                   positions, n_distinct, map_filled):  # pragma: no cover - numba
     """Stage 2 for every group: distinct candidates, then greedy MAP keeps ``min(B, distinct)`` of them.
 
     Group s: the distinct slots of ``cand[s]`` [K] ascending, each with its first
@@ -58,7 +58,8 @@ def _choose_kernel(rec, meta, d, cand, drawn_prio, leaves, use_quality, batch_si
     (:func:`samplers.features.storage_features_t`); bandwidth the median pairwise
     distance when ``bandwidth`` is 0; then :func:`samplers.greedy_map.greedy_map_t`.
     Writes ``chosen[s, :m]`` (slots in selection order), ``prio[s, :m]`` (their
-    ``drawn_prio`` at the first draw), ``n_distinct[s]``, adds the quality fills to
+    ``drawn_prio`` at the first draw), ``positions[s, :m]`` (that first draw's
+    position in ``cand[s]``), ``n_distinct[s]``, adds the quality fills to
     ``map_filled[s]``; the caller fills ``m:B`` where fewer than B were distinct.
     O(S (K log K + B^2 K + B K F + K^2 F)).
     """
@@ -100,7 +101,8 @@ def _choose_kernel(rec, meta, d, cand, drawn_prio, leaves, use_quality, batch_si
         map_filled[s] += greedy_map_t(xt, q, m, h, eps, pos)
         for t in range(m):
             chosen[s, t] = slots[pos[t]]
-            prio[s, t] = drawn_prio[s, first[pos[t]]]
+            positions[s, t] = first[pos[t]]
+            prio[s, t] = drawn_prio[s, positions[s, t]]
 
 
 @register("per_dpp")
@@ -157,12 +159,15 @@ class PERDPPSampler(PERSampler):
             self.refreshed += td.size
         chosen = np.empty((num_groups, batch_size), dtype=np.int64)
         prio = np.empty((num_groups, batch_size), dtype=np.float64)
+        positions = np.empty((num_groups, batch_size), dtype=np.int64)
         n_distinct = np.empty(num_groups, dtype=np.int64)
         t = self.tree
         leaves = t.sums[:, t.offsets[t.depth]:]
         _choose_kernel(st.rec, st.meta, st.obs_dim, cand.indices, drawn_prio, leaves, p.kernel == "quality",
                        batch_size, float(p.bandwidth or 0.0), float(p.map_eps), chosen,
-                       prio, n_distinct, self.map_filled)
+                       prio, positions, n_distinct, self.map_filled)
+        # Every chosen row is a candidate unless a shortfall fill adds transitions that were not drawn.
+        self.candidate_rows = positions if p.refresh == "candidates" and n_distinct.min() >= batch_size else None
         for s in np.flatnonzero(n_distinct < batch_size):
             m = int(n_distinct[s])
             extra = self._top_priority_excluding(s, np.unique(cand.indices[s]), batch_size - m)

@@ -204,3 +204,29 @@ def test_the_clip_kernel_equals_the_in_order_reference_bit_for_bit(seeds, log_sc
     _flatten_clip_kernel(grads, float(max_norm), got)
     _flatten_clip_in_order(grads, float(max_norm), want)
     assert np.array_equal(got.view(np.int32), want.view(np.int32))
+
+
+@pytest.mark.parametrize("double", [False, True])
+def test_an_update_from_candidate_rows_equals_a_fresh_forward_pass(double: bool) -> None:
+    """PER-DPP's order (TD errors of K candidates, then an update on B of them): taking the update's
+    forward pass from the candidates' gives the same networks and TD errors, bit for bit."""
+    K, B, S = 128, 32, 3
+    reuse, fresh = Learner(AgentConfig(double=double), [0, 1, 2], 10, 8), Learner(AgentConfig(double=double),
+                                                                                    [0, 1, 2], 10, 8)
+    rng = np.random.default_rng(4)
+    for i in range(6):
+        cand = _batch(S, K, seed=10 + i)
+        rows = np.stack([rng.choice(K, size=B, replace=False) for _ in range(S)])
+        chosen = SimpleNamespace(**{k: np.ascontiguousarray(np.take_along_axis(
+            v, rows.reshape(rows.shape + (1,) * (v.ndim - 2)), axis=1)) for k, v in vars(cand).items()})
+        assert np.array_equal(reuse.td_errors(cand), fresh.td_errors(cand))
+        assert np.array_equal(reuse.update(chosen, rows), fresh.update(chosen))
+    assert torch.equal(reuse.both, fresh.both) and np.array_equal(reuse.last_loss, fresh.last_loss)
+    # The first update compared both passes: on this machine rows are reused from then on, or never.
+    assert reuse._reuse_rows in (True, False)
+
+
+def test_candidate_rows_are_ignored_without_a_candidate_pass() -> None:
+    learner, ref = Learner(AgentConfig(), [0], 10, 8), Learner(AgentConfig(), [0], 10, 8)
+    b = _batch(1, 32, seed=3)
+    assert np.array_equal(learner.update(b, np.arange(32)[None]), ref.update(b))

@@ -151,3 +151,33 @@ def test_features_from_storage_match_array_features():
     want = transition_features(b.obs, b.actions, b.rewards, b.next_obs)
     got = storage_features_t(buf.storage.rec, buf.storage.meta, buf.storage.obs_dim, 0, idx).T
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
+
+
+def test_candidate_rows_point_at_the_chosen_transitions_in_the_candidate_batch():
+    buf = clustered_buffer("per_dpp", candidate_multiple=4)
+    seen = {}
+
+    def td_fn(cand):
+        seen["indices"] = cand.indices.copy()
+        return np.ones(cand.indices.shape)
+
+    b = buf.sample(16, td_fn=td_fn)
+    rows = buf.sampler.candidate_rows  # [S = 1, B]
+    assert rows.shape == (1, 16)
+    rows = rows.reshape(-1)
+    assert np.array_equal(seen["indices"].reshape(-1)[rows], b.indices.reshape(-1))
+
+
+def test_no_candidate_rows_for_the_chosen_refresh_or_a_shortfall():
+    buf = samplers.make("per_dpp", 50, (2,), seed=0, refresh="chosen")
+    rng = np.random.default_rng(0)
+    buf.add(rng.normal(size=(20, 2)), np.zeros(20, int), np.zeros(20), rng.normal(size=(20, 2)), np.zeros(20, bool))
+    buf.sample(4)
+    assert buf.sampler.candidate_rows is None
+    short = samplers.make("per_dpp", 50, (2,), seed=0, alpha=1.0, eps=0.0)
+    short.add(rng.normal(size=(20, 2)), np.zeros(20, int), np.zeros(20), rng.normal(size=(20, 2)), np.zeros(20, bool))
+    td = np.full(20, 1e-3)
+    td[3] = 1e6  # PER draws slot 3 almost always: fewer distinct candidates than the batch
+    short.update_priorities(np.arange(20), td)
+    short.sample(4, td_fn=lambda c: np.where(c.indices == 3, 1e6, 1e-3))
+    assert short.stats()["shortfall_filled"] > 0 and short.sampler.candidate_rows is None
