@@ -304,3 +304,21 @@ def test_the_primary_comparison_counts_only_step_mechanisms_with_both_samplers()
     runs = [run("dqn", "per"), run("nstep", "per"), run("nstep", "per_dpp"), run("elastic", "uniform")]
     x, y, steps = crossing.primary_runs(runs)
     assert steps == ["nstep"] and x == [runs[2]] and y == [runs[1]]
+
+
+def test_a_grid_run_in_pieces_reports_each_piece_and_their_sum() -> None:
+    from perdpp.bench.leaderboard.sections.crossing import PIECE_GAP_S, wall_lines
+
+    day = 1_800_000_000.0
+
+    def run(h: str, wall: float, finished: float) -> dict:
+        return {"config_hash": h, "group_seeds": "0,1,2", "finished_at": finished, "result": {"wall_s": wall}}
+
+    # Two groups overlapping in one piece (0-100 s, 50-160 s), a third one a day later (60 s), each seen twice.
+    runs = [run("a", 100.0, day + 100), run("b", 110.0, day + 160), run("c", 60.0, day + 86_400 + 60)] * 2
+    text = " ".join(wall_lines(runs))
+    assert "3 lockstep groups, 6 runs: 4.5 min of group wall time" in text
+    assert "3.7 min of wall time in 2 pieces" in text and "(2.7 min)" in text and "(1.0 min)" in text
+    assert f"more than {PIECE_GAP_S / 60:.0f} min" in text
+    # Within the gap, one piece.
+    assert "in 1 piece " in " ".join(wall_lines([run("a", 10.0, day + 10), run("b", 10.0, day + 10 + PIECE_GAP_S)]))

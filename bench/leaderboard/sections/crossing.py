@@ -9,6 +9,7 @@ Generated families are strata whose maps are resampled too (:mod:`..replay`).
 
 from __future__ import annotations
 
+import datetime as _dt
 from typing import Any
 
 from perdpp.bench.leaderboard import replay
@@ -113,9 +114,14 @@ def _over_uniform(page: Page, by_cell: dict[tuple[str, str], list[dict[str, Any]
             *table(["step mechanism", "comparison", *strata, f"all {units}", "reading (all)"], rows), ""]
 
 
+#: A pause longer than this between one group's finish and the next group's start splits the grid into
+#: pieces (a grid run across sessions or machines, imported and resumed).
+PIECE_GAP_S = 600.0
+
+
 def wall_lines(runs: list[dict[str, Any]]) -> list[str]:
     """The grid's wall time from what the store records: each lockstep group's ``wall_s`` (counted once),
-    and the span from the first group's start to the last group's finish (pauses between pieces included)."""
+    and the wall time of the pieces it ran in (groups overlapping or following within ``PIECE_GAP_S``)."""
     groups: dict[tuple[str, str], tuple[float, float]] = {}
     for r in runs:
         wall = float(r["result"].get("wall_s") or 0.0)
@@ -123,12 +129,22 @@ def wall_lines(runs: list[dict[str, Any]]) -> list[str]:
     if not groups:
         return []
     total = sum(w for w, _ in groups.values())
-    start = min(f - w for w, f in groups.values())
-    end = max(f for _, f in groups.values())
+    pieces: list[list[float]] = []
+    for start, end in sorted((f - w, f) for w, f in groups.values()):
+        if pieces and start <= pieces[-1][1] + PIECE_GAP_S:
+            pieces[-1][1] = max(pieces[-1][1], end)
+        else:
+            pieces.append([start, end])
+    spans = "; ".join(f"{_day(a)} to {_day(b)} ({_hours(b - a)})" for a, b in pieces)
     return ["### Wall time of the grid", "",
             f"{len(groups)} lockstep groups, {len(runs)} runs: {_hours(total)} of group wall time summed over "
-            f"groups (groups run in parallel workers overlap); {_hours(end - start)} from the first group's start to "
-            "the last group's finish, pauses between pieces of the grid included.", ""]
+            f"groups (groups run in parallel workers overlap); {_hours(sum(b - a for a, b in pieces))} of wall time "
+            f"in {len(pieces)} piece{'s' if len(pieces) > 1 else ''} (a pause of more than "
+            f"{PIECE_GAP_S / 60:.0f} min between groups starts a new piece): {spans}.", ""]
+
+
+def _day(t: float) -> str:
+    return _dt.datetime.fromtimestamp(t, _dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
 
 
 def _hours(seconds: float) -> str:
