@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import functools
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -18,6 +19,7 @@ from perdpp.bench.leaderboard import paper
 from perdpp.bench.leaderboard.elastic_rule import early_late, run_epochs, step_test
 from perdpp.bench.leaderboard.format import ci_num, ci_pct, ci_prob, map_title, table
 from perdpp.bench.leaderboard.model import FigureDir, Page, Row
+from perdpp.bench.microbench import paper as paper_speed
 
 #: Where the page's per-run data is committed (``perdpp export --csv``, the experiment's rows).
 DATA_CSV = "leaderboards/data/{name}.csv"
@@ -27,7 +29,7 @@ def section(page: Page, figs: FigureDir) -> list[str]:
     cells = paper_cells(page)
     if len(cells) < 2:
         return []
-    lines = rules_lines(page)
+    lines = rules_lines(page) + speed_lines(figs.path.parent)
     lines += claims_lines(page, cells)
     lines += paths_lines(page, cells)
     return lines
@@ -138,6 +140,15 @@ def grid_wall_text(page: Page) -> str:
     day = _dt.datetime.fromtimestamp(start, _dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     return (f"Grid wall time: {(end - start) / 60:.1f} min from the first run's start to the last run's finish "
             f"(started {day}; a resumed grid's pause counts).")
+
+
+def speed_lines(pages_dir: Path) -> list[str]:
+    """The preset's wall time against SB3 on the same cores, from ``perdpp microbench paper`` beside the pages."""
+    m = paper_speed.load(pages_dir)
+    if m is None:
+        return [f"Speed against Stable-Baselines3: not measured beside these pages (`{paper_speed.COMMAND}`).", ""]
+    return [f"Speed against Stable-Baselines3 ([`microbench-paper.md`](microbench-paper.md)): "
+            f"{paper_speed.speed_sentence(m)}", ""]
 
 
 # -- the claims table ---------------------------------------------------------------------
