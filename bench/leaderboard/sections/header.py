@@ -26,9 +26,12 @@ def section(page: Page, figs: FigureDir) -> list[str]:
         for k, v in r["packages"].items():
             versions.setdefault(k, set()).add(v)
     ver_text = ", ".join(f"{k} {'/'.join(sorted(v))}" for k, v in sorted(versions.items()))
-    machines = {(m.get("cpu", "?"), m.get("cpus", "?"), m.get("system", "?"))
-                for m in (r["machine"] for r in runs)}
-    mach_text = "; ".join(f"{cpu}, {n} CPUs, {sysname}" for cpu, n, sysname in sorted(machines, key=str))
+    machines: dict[tuple[Any, Any, Any], int] = {}
+    for m in (r["machine"] for r in runs):
+        key = (m.get("cpu", "?"), m.get("cpus", "?"), m.get("system", "?"))
+        machines[key] = machines.get(key, 0) + 1
+    mach_text = "; ".join(f"{cpu}, {n} CPUs, {sysname}" + (f" ({count} runs)" if len(machines) > 1 else "")
+                          for (cpu, n, sysname), count in sorted(machines.items(), key=str))
     seeds = sorted({int(r["seed"]) for r in runs})
     wall = sum(float(r["result"].get("wall_s") or 0.0) / max(1, len(str(r["group_seeds"]).split(",")))
                for r in runs)
@@ -116,7 +119,8 @@ def command_lines(page: Page) -> list[str]:
              f"`perdpp leaderboard --experiment {page.name} --out leaderboards/`"]
     one = cell_command(page.all_runs[0]) if page.all_runs else None
     if one:
-        lines.append(f"- **One cell alone:** `{one}`")
+        lines.append(f"- **One cell alone:** `{one}` (the same numbers on the same CPU model; between CPU "
+                     "models runs differ, as their floating-point kernels do)")
     return lines
 
 
