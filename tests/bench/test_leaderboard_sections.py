@@ -286,3 +286,14 @@ def test_header_states_the_commands_that_remake_the_page_and_one_cell() -> None:
     cfg = build("pded", None, {"train.epochs": 30, "env.map": "map3-v0"}).flat()
     cmd = cell_command({"config": cfg, "agent": "pded", "seed": 12})
     assert cmd == "perdpp train --agent pded --sampler per_dpp --map map3-v0 --seeds 12 --set train.epochs=30 --json"
+
+
+def test_header_counts_runs_per_machine_when_a_page_mixes_cpu_models(figs: FigureDir) -> None:
+    page = small_page(multi=False)
+    for r in page.all_runs[:5]:
+        r["machine"] = {**r["machine"], "cpu": "Other CPU"}
+    text = "\n".join(sections.get("header")(page, figs))
+    line = next(x for x in text.splitlines() if x.startswith("- **Machine:**"))
+    assert "Other CPU, " in line and "(5 runs)" in line and f"({len(page.all_runs) - 5} runs)" in line
+    single = "\n".join(sections.get("header")(small_page(multi=False), figs))
+    assert "runs)" not in next(x for x in single.splitlines() if x.startswith("- **Machine:**"))
