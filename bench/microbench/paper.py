@@ -173,7 +173,9 @@ def page(m: dict[str, Any]) -> str:
     if rep is not None:
         lines += [f"Reproducibility: of the {rep['shared']} cells also in `{Path(rep['csv']).name}`, "
                   f"{rep['identical']} have the same final success in this fresh run"
-                  + (f"; differing: {', '.join(rep['differ'])}" if rep["differ"] else "") + ".", ""]
+                  + (f"; differing (first ten): {', '.join(rep['differ'])}. Runs reproduce bit for bit on the "
+                     "CPU model that made them, not across models: compare this page's machine with the "
+                     "paper page's" if rep["differ"] else "") + ".", ""]
     return "\n".join(lines)
 
 
