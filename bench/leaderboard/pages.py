@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import datetime as _dt
+import re
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -63,6 +64,25 @@ def varying_keys(page: Page) -> list[str]:
     return sorted(k for k, vs in values.items() if len(vs) > 1 and k not in ("env.map", "seed"))
 
 
+_INDEX_ROW = re.compile(r"^\| \[(?P<name>[^\]]+)\]\((?P<page>[^)]+)\) \|(?P<rest>.*)\|$")
+
+
+def _kept_index_rows(index: Path, in_store: set[str]) -> list[list[str]]:
+    """Rows of an existing ``index.md`` for pages still in its folder whose experiments this store lacks.
+
+    A store holds what was run or imported on this machine; the folder holds every committed page. So
+    the index keeps listing a page made from another store, as it was listed then.
+    """
+    if not index.exists():
+        return []
+    kept = []
+    for line in index.read_text(encoding="utf-8").splitlines():
+        m = _INDEX_ROW.match(line)
+        if m and m["name"] not in in_store and (index.parent / m["page"]).exists():
+            kept.append([f"[{m['name']}]({m['page']})", *(c.strip() for c in m["rest"].split(" | "))])
+    return kept
+
+
 def write_leaderboards(
     store: Store,
     out: str | Path = DEFAULT_OUT,
@@ -109,6 +129,7 @@ def write_leaderboards(
         st = status.get(exp["name"])
         index_rows.append([f"[{exp['name']}]({page_path.name})", (exp.get("description") or "").split(". ")[0],
                            f"{st.done}/{st.total}" if st else "-", ", ".join(f"`{c}`" for c in commits) or "-"])
+    index_rows = _kept_index_rows(out / "index.md", {e["name"] for e in store.experiments()}) + index_rows
     now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
     index = ["# perdpp-bench leaderboards", "", f"Generated {now} from `{label}` by `perdpp leaderboard`.",
              f"Results revision of this code: {revision.RESULTS_REVISION} (each page names its runs' revisions).", ""]

@@ -297,3 +297,17 @@ def test_header_counts_runs_per_machine_when_a_page_mixes_cpu_models(figs: Figur
     assert "Other CPU, " in line and "(5 runs)" in line and f"({len(page.all_runs) - 5} runs)" in line
     single = "\n".join(sections.get("header")(small_page(multi=False), figs))
     assert "runs)" not in next(x for x in single.splitlines() if x.startswith("- **Machine:**"))
+
+
+def test_the_index_keeps_pages_made_from_another_store(tmp_path: Path) -> None:
+    out = tmp_path / "lb"
+    out.mkdir()
+    (out / "older.md").write_text("# Leaderboard: older\n")
+    (out / "index.md").write_text("| experiment | what | cells done | commits |\n|---|---|---|---|\n"
+                                  "| [older](older.md) | an older grid | 9/9 | `abcdef12` |\n"
+                                  "| [gone](gone.md) | its page was deleted | 1/1 | `abcdef12` |\n")
+    with Store(build(tmp_path / "s.db")) as store:
+        write_leaderboards(store, out, experiments=["empty"], reps=REPS, store_label="s.db")
+    index = (out / "index.md").read_text()
+    assert "| [older](older.md) | an older grid | 9/9 | `abcdef12` |" in index and "gone.md" not in index
+    assert "[empty](empty.md)" in index
