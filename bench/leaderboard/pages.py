@@ -20,6 +20,7 @@ from perdpp.bench.store import Store
 EXPERIMENT_SECTIONS: dict[str, tuple[str, ...]] = {
     "replay-paper-maps": ("crossing", "profiles", "sampler_diag"),
     "replay-generated": ("crossing", "levelling", "transfer", "profiles", "sampler_diag"),
+    "replay-generated-100": ("crossing", "levelling", "transfer", "profiles", "sampler_diag"),
 }
 #: Sections a named experiment's page shows in place of another: the paper preset's page judges the
 #: paper's claims (``claims``) instead of every published value (``vs_paper``).

@@ -322,3 +322,17 @@ def test_a_grid_run_in_pieces_reports_each_piece_and_their_sum() -> None:
     assert f"more than {PIECE_GAP_S / 60:.0f} min" in text
     # Within the gap, one piece.
     assert "in 1 piece " in " ".join(wall_lines([run("a", 10.0, day + 10), run("b", 10.0, day + 10 + PIECE_GAP_S)]))
+
+
+def test_the_100_epoch_generated_grid_differs_from_the_60_epoch_one_only_in_its_budget() -> None:
+    short = grid.expand(grid.load_preset("replay-generated"))
+    long = grid.expand(grid.load_preset("replay-generated-100"))
+    assert {c.config["train.epochs"] for c in long.cells} == {100}
+
+    def cells(exp):
+        return sorted((c.agent, c.sampler, c.map, c.seed, tuple(c.eval_maps),
+                       tuple(sorted((k, repr(v)) for k, v in c.config.items() if k != "train.epochs")))
+                      for c in exp.cells)
+
+    assert cells(short) == cells(long)
+    assert EXPERIMENT_SECTIONS["replay-generated-100"] == EXPERIMENT_SECTIONS["replay-generated"]
