@@ -273,7 +273,10 @@ class Learner:
         """A forward pass over a candidate batch at ``rows`` [S, B] (positions along its batch axis), copied."""
         q, q_next, acts, q_next_online = fwd
         seeds = np.arange(rows.shape[0])[:, None]
-        pick = lambda t: torch.from_numpy(t.numpy()[seeds, rows])  # noqa: E731 - [S, K, ...] -> [S, B, ...]
+
+        def pick(t: Tensor) -> Tensor:  # [S, K, ...] -> [S, B, ...]
+            return torch.from_numpy(t.numpy()[seeds, rows])
+
         return (pick(q), pick(q_next), [pick(a) for a in acts],
                 q_next_online[seeds, rows] if self.cfg.double else q_next_online)
 

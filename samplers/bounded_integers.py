@@ -63,26 +63,27 @@ def _lemire_row(raw, high, has_kept, kept, out):  # pragma: no cover - numba
     return max(t, 0)
 
 
-class _KeptHalf:
-    """Read/write access to a PCG64 generator's kept 32-bit half, or None where that cannot be had safely."""
+def _kept_half_view(rng: np.random.Generator) -> np.ndarray | None:
+    """uint32 [4] view of ``rng``'s PCG64 state struct (words 2, 3: has_uint32, uinteger), or None.
 
-    @staticmethod
-    def make(rng: np.random.Generator) -> np.ndarray | None:
-        bits = rng.bit_generator
-        if type(bits) is not np.random.PCG64:
-            return None
-        words = np.ctypeslib.as_array((ctypes.c_uint32 * 4).from_address(bits.ctypes.state_address))
-        saved = bits.state
-        try:  # the view must see what the state dict says, for two different settings
-            for has, value in ((1, 0xA5A5F00D), (0, 0x0BADCAFE)):
-                bits.state = {**saved, "has_uint32": has, "uinteger": value}
-                if int(words[_HAS]) != has or int(words[_KEPT]) != value:
-                    return None
-        finally:
-            bits.state = saved
-        if int(words[_HAS]) != saved["has_uint32"] or int(words[_KEPT]) != saved["uinteger"]:
-            return None
-        return words
+    None where that cannot be had safely: another bit generator, or a struct whose words do not
+    follow what ``bit_generator.state`` says for two different settings of the kept half.
+    """
+    bits = rng.bit_generator
+    if type(bits) is not np.random.PCG64:
+        return None
+    words = np.ctypeslib.as_array((ctypes.c_uint32 * 4).from_address(bits.ctypes.state_address))
+    saved = bits.state
+    try:
+        for has, value in ((1, 0xA5A5F00D), (0, 0x0BADCAFE)):
+            bits.state = {**saved, "has_uint32": has, "uinteger": value}
+            if int(words[_HAS]) != has or int(words[_KEPT]) != value:
+                return None
+    finally:
+        bits.state = saved
+    if int(words[_HAS]) != saved["has_uint32"] or int(words[_KEPT]) != saved["uinteger"]:
+        return None
+    return words
 
 
 @njit(cache=True)
@@ -122,7 +123,7 @@ class BoundedIntegers:
     def __init__(self, rngs: Sequence[np.random.Generator]) -> None:
         self.rngs = list(rngs)
         self._bits = [r.bit_generator for r in self.rngs]  # the state views point into these
-        kept = [_KeptHalf.make(r) for r in self.rngs]
+        kept = [_kept_half_view(r) for r in self.rngs]
         self._kept = kept
         self._words = tuple(kept) if all(w is not None for w in kept) else None
         self._ran_out = np.zeros(len(self.rngs), dtype=np.bool_)
