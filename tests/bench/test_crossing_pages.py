@@ -182,7 +182,7 @@ def pages(store_path: Path, tmp_path_factory: pytest.TempPathFactory) -> dict[st
     out = tmp_path_factory.mktemp("pages")
     with Store(store_path) as store:
         write_leaderboards(store, out, reps=REPS)
-    return {n: (out / f"{n}.md").read_text(encoding="utf-8") for n in EXPERIMENT_SECTIONS}
+    return {n: (out / f"{n}.md").read_text(encoding="utf-8") for n in ("replay-paper-maps", "replay-generated")}
 
 
 def _page(store_path: Path, name: str):  # noqa: ANN202 - a Page
