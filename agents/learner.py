@@ -132,6 +132,17 @@ def _sum_squares_any_order(grads, s):  # pragma: no cover - numba
 
 
 @njit(cache=True, nogil=True)
+def _sum_squares_in_order(grads, s):  # pragma: no cover - numba
+    """Sum of squares (float64) of seed ``s``'s gradients, layer by layer, row by row: the norm the clip uses."""
+    sq = 0.0
+    for g in grads:
+        for i in range(g.shape[1]):
+            for j in range(g.shape[2]):
+                sq += np.float64(g[s, i, j]) * np.float64(g[s, i, j])
+    return sq
+
+
+@njit(cache=True, nogil=True)
 def _flatten_clip_kernel(grads, max_norm, out):  # pragma: no cover - numba
     """Copy per-layer gradients ``[S, r, c]`` into the flat ``[S, n]`` row of each seed, scaled so
     that row's L2 norm is at most ``max_norm`` (<= 0: no clipping), as ``clip_grad_norm_`` does
@@ -147,12 +158,7 @@ def _flatten_clip_kernel(grads, max_norm, out):  # pragma: no cover - numba
     for s in range(n_seeds):
         scale = 1.0
         if max_norm > 0.0 and not _sum_squares_any_order(grads, s) < safe:
-            sq = 0.0
-            for g in grads:
-                for i in range(g.shape[1]):
-                    for j in range(g.shape[2]):
-                        sq += np.float64(g[s, i, j]) * np.float64(g[s, i, j])
-            scale = min(1.0, max_norm / (np.sqrt(sq) + 1e-6))
+            scale = min(1.0, max_norm / (np.sqrt(_sum_squares_in_order(grads, s)) + 1e-6))
         row = out[s]
         k = 0
         for g in grads:
@@ -174,11 +180,7 @@ def _flatten_clip_in_order(grads, max_norm, out):  # pragma: no cover - numba
     """Reference for :func:`_flatten_clip_kernel`: always the in-order sum of squares."""
     n_seeds = out.shape[0]
     for s in range(n_seeds):
-        sq = 0.0
-        for g in grads:
-            for i in range(g.shape[1]):
-                for j in range(g.shape[2]):
-                    sq += np.float64(g[s, i, j]) * np.float64(g[s, i, j])
+        sq = _sum_squares_in_order(grads, s)
         scale = 1.0
         if max_norm > 0.0:
             scale = min(1.0, max_norm / (np.sqrt(sq) + 1e-6))
