@@ -43,8 +43,16 @@ def _chosen(store: Store, label: str, names: list[str]) -> list[str]:
     return names or known
 
 
+#: How many (combination, map) groups of missing cells the warning names one by one.
+MISSING_NAMED = 6
+
+
 def _report_missing(store: Store, experiment: str) -> None:
-    """One line naming the cells a page leaves out because they have no finished run yet."""
+    """One line naming the cells a page leaves out because they have no finished run yet.
+
+    The first :data:`MISSING_NAMED` (combination, map) groups are named with their seeds;
+    the rest are counted per combination, so a grid run halfway stays one readable line.
+    """
     missing = store.cells_not_done(experiment)
     if not missing:
         return
@@ -52,10 +60,18 @@ def _report_missing(store: Store, experiment: str) -> None:
     rows: dict[tuple[str, str, str], list[int]] = {}
     for c in missing:
         rows.setdefault((c["label"], c["variant"], c["map"]), []).append(int(c["seed"]))
+    groups = list(rows.items())
     parts = [" ".join(x for x in (label, variant, m) if x) + " seeds " + ",".join(map(str, seeds))
-             for (label, variant, m), seeds in rows.items()]
+             for (label, variant, m), seeds in groups[:MISSING_NAMED]]
+    rest: dict[str, int] = {}
+    for (label, variant, _), seeds in groups[MISSING_NAMED:]:
+        key = " ".join(x for x in (label, variant) if x)
+        rest[key] = rest.get(key, 0) + len(seeds)
+    if rest:
+        parts.append("and " + ", ".join(f"{n} more of {key}" for key, n in rest.items()))
     print(f"perdpp leaderboard: {experiment}: {len(missing)} of {total} cells not done, left out of its page: "
-          f"{'; '.join(parts)} (perdpp bench with the same grid finishes them)", file=sys.stderr)
+          f"{'; '.join(parts)} (perdpp status counts them; perdpp bench with the same grid finishes them)",
+          file=sys.stderr)
 
 
 def handle(args: argparse.Namespace) -> int:

@@ -183,3 +183,22 @@ def test_leaderboard_of_an_unfinished_experiment_names_the_missing_cells(tmp_pat
     missing = [ln for ln in err.splitlines() if "not done" in ln]
     assert len(missing) == 1, err
     assert "e: 2 of 4 cells not done" in missing[0] and "dqn+uniform map1 seeds 2,3" in missing[0]
+
+
+def test_the_missing_cells_line_of_a_large_grid_names_a_few_and_counts_the_rest(capsys) -> None:
+    from types import SimpleNamespace
+
+    from perdpp.bench.commands.leaderboard import MISSING_NAMED, _report_missing
+
+    cells = [{"label": label, "variant": "", "map": f"sparse16@{m}", "seed": seed}
+             for label in ("dqn+uniform", "nstep+per") for m in range(10) for seed in range(3)]
+    store = SimpleNamespace(cells_not_done=lambda name: cells,
+                            status=lambda: [SimpleNamespace(name="g", total=90)])
+    _report_missing(store, "g")
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1
+    assert "g: 60 of 90 cells not done" in err
+    assert "dqn+uniform sparse16@0 seeds 0,1,2" in err
+    assert f"dqn+uniform sparse16@{MISSING_NAMED - 1} seeds" in err
+    assert f"dqn+uniform sparse16@{MISSING_NAMED} seeds" not in err
+    assert f"and {30 - 3 * MISSING_NAMED} more of dqn+uniform, 30 more of nstep+per" in err
