@@ -75,19 +75,26 @@ def test_page_has_tables_and_figures(small_store: Path, tmp_path: Path) -> None:
     assert "[paperlike](paperlike.md)" in index and "18/18" in index
 
 
-def test_mixed_commits_are_warned(small_store: Path, tmp_path: Path) -> None:
+@pytest.mark.parametrize("dirty", [False, True])
+def test_mixed_commits_are_stated_and_dirty_ones_warned(small_store: Path, tmp_path: Path, dirty: bool) -> None:
     copy = tmp_path / "mixed.db"
     src = sqlite3.connect(small_store)
     dst = sqlite3.connect(copy)
     src.backup(dst)
     src.close()
-    dst.execute("UPDATE runs SET git_commit = 'feedface00' WHERE run_id = (SELECT MIN(run_id) FROM runs)")
+    dst.execute("UPDATE runs SET git_dirty = 0")  # as on a clean checkout, whatever this one is
+    dst.execute("UPDATE runs SET git_commit = 'feedface00', git_dirty = ? WHERE run_id = (SELECT MIN(run_id) FROM runs)",
+                (int(dirty),))
     dst.commit()
     dst.close()
     with Store(copy) as st:
         write_leaderboards(st, tmp_path / "lb", reps=200)
     page = (tmp_path / "lb" / "paperlike.md").read_text()
-    assert "**Warning:** these results mix 2 commits" in page and "`feedface00`" in page
+    assert "`feedface00`" in page
+    if dirty:
+        assert "**Warning:** these results mix 2 commits" in page and "**Commits:**" not in page
+    else:
+        assert "**Commits:** 2 commits, all of results revision" in page and "**Warning:** these results mix" not in page
 
 
 def test_cli_writes_under_results_by_default(small_store: Path, tmp_path: Path, monkeypatch, capsys, cli) -> None:

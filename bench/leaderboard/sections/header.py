@@ -43,9 +43,7 @@ def section(page: Page, figs: FigureDir) -> list[str]:
         f"- **Generated:** {now} from `{page.source}` ({len(runs)} runs)",
         f"- **Commit:** {commit_text or 'none'}",
     ]
-    if len(commits) > 1:
-        lines.append(f"- **Warning:** these results mix {len(commits)} commits / dirty states; "
-                     "rerun with `perdpp bench --fresh` for a single-commit leaderboard.")
+    lines += commit_mix_lines(runs, commits)
     lines += revision_lines(runs)
     lines += command_lines(page)
     lines += [
@@ -122,6 +120,26 @@ def command_lines(page: Page) -> list[str]:
         lines.append(f"- **One cell alone:** `{one}` (the same numbers on the same CPU model; between CPU "
                      "models runs differ, as their floating-point kernels do)")
     return lines
+
+
+def commit_mix_lines(runs: list[dict[str, Any]], commits: dict[tuple[str, bool], int]) -> list[str]:
+    """What a page made of several commits means for its numbers.
+
+    Committed code of one results revision gives the same results by the project's rule
+    (:mod:`bench.revision`: a change that moves results bumps the revision), so such a mix
+    is stated, not warned about; a dirty state or mixed revisions is a warning.
+    """
+    if len(commits) <= 1:
+        return []
+    revisions = {int(r["revision"]) for r in runs}
+    if len(revisions) == 1 and not any(dirty for _, dirty in commits):
+        (rev,) = revisions
+        return [f"- **Commits:** {len(commits)} commits, all of results revision {rev}: by the project's rule "
+                "(`bench/revision.py`) a change that moves results for an unchanged configuration bumps the "
+                "revision, so these commits give the same results; `perdpp bench --fresh` reruns every cell "
+                "on one commit."]
+    return [f"- **Warning:** these results mix {len(commits)} commits / dirty states; "
+            "rerun with `perdpp bench --fresh` for a single-commit leaderboard."]
 
 
 def revision_lines(runs: list[dict[str, Any]]) -> list[str]:
