@@ -21,7 +21,7 @@ end: terminated -> ``terminated=True`` (no bootstrap), truncated -> bootstrapped
 features). HDBSCAN (``agents.hdbscan``: scikit-learn's labels, computed for all seeds in
 one pass) is refitted on the bank every ``refit_every`` env steps; between refits a
 vector takes the label of its nearest neighbour among the points of the last fit, for
-all seeds in one batched torch op.
+all seeds in one numba pass (``agents.nearest``).
 """
 
 from __future__ import annotations
@@ -32,6 +32,7 @@ import numpy as np
 import torch
 
 from perdpp.agents.hdbscan import distance_rows_stack, hdbscan_labels_stack, labels_from_distances
+from perdpp.agents.nearest import nearest_labels, transposed
 
 RULES = ("table", "section")
 NOISE_RULES = ("different", "same", "own-cluster")
@@ -163,6 +164,7 @@ class ClusterBank:
         # The last fit: its points and labels (empty before the first fit -> everything is noise).
         self.fit_points = torch.zeros(num_seeds, 0, feat_dim)
         self.fit_labels = torch.zeros(num_seeds, 0, dtype=torch.int64)
+        self._fit_points_t = transposed(self.fit_points)
         self.fits = 0
         self.noise_share = np.ones(num_seeds)  # per seed: share of noise labels in the last fit
         self.clusters = np.zeros(num_seeds, np.int64)  # per seed: clusters (non-noise labels) in the last fit
@@ -189,6 +191,7 @@ class ClusterBank:
         self._written.clear()
         labels = cluster_labels(pts.numpy().astype(np.float64), self.min_cluster_size, self.min_samples, self._dist)
         self.fit_points = pts
+        self._fit_points_t = transposed(pts)
         self.fit_labels = torch.from_numpy(labels)
         self.noise_share = (labels < 0).mean(axis=1)
         self.clusters = labels.max(axis=1) + 1  # HDBSCAN numbers its clusters 0..n-1
@@ -204,7 +207,4 @@ class ClusterBank:
         if self.fit_points.shape[1] == 0:
             neg = np.full((s, q), -1, np.int64)
             return neg, neg.copy()
-        d2 = (queries.unsqueeze(2) - self.fit_points.unsqueeze(1)).square_().sum(dim=3)
-        nearest = d2.argmin(dim=2)
-        lab = self.fit_labels.gather(1, nearest)
-        return lab.numpy(), nearest.numpy()
+        return nearest_labels(queries, self.fit_points, self.fit_labels, self._fit_points_t)
