@@ -86,7 +86,7 @@ class OneStep:
              next_obs: np.ndarray, terminated: np.ndarray, truncated: np.ndarray, feat: torch.Tensor,
              next_feat: torch.Tensor) -> Segments | None:
         rows = Segments(self.ids, obs, actions, rewards.astype(np.float32), next_obs, terminated, self.ones)
-        return _keep(rows, active)
+        return rows if active.all() else _keep(rows, active)
 
 
 class NStep:

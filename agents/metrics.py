@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from numba import njit
 
 
 def final_success(success_rates: Sequence[float], window: int = 10) -> float:
@@ -27,6 +28,20 @@ def convergence_epoch(success_rates: Sequence[float], final: float) -> int:
     return len(success_rates)
 
 
+@njit(cache=True)
+def _count_lengths(flat, groups, steps, max_len):  # pragma: no cover - numba
+    """``flat[groups[i] * max_len + steps[i] - 1] += 1`` for every row ``i``, repeats counted (as ``np.add.at``);
+    returns the first row outside ``flat`` (nothing counted then), else -1."""
+    n = flat.shape[0]
+    for i in range(groups.shape[0]):
+        j = groups[i] * max_len + steps[i] - 1
+        if steps[i] < 1 or steps[i] > max_len or j < 0 or j >= n:
+            return i
+    for i in range(groups.shape[0]):
+        flat[groups[i] * max_len + steps[i] - 1] += 1
+    return -1
+
+
 class EpochLog:
     """Per-seed accumulators of the running epoch, turned into one curve row per seed at its end.
 
@@ -43,9 +58,10 @@ class EpochLog:
         self.hist = np.zeros((num_seeds, max_len), np.int64)  # stored transitions by length, this epoch
         self._flat = self.hist.reshape(-1)  # a view
         self.total_hist = np.zeros((num_seeds, max_len), np.int64)
-        self.loss_sum = np.zeros(num_seeds)
-        self.td_sum = np.zeros(num_seeds)
-        self.loss_n = 0
+        self.num_seeds = num_seeds
+        # This epoch's per-update losses [S] and |TD| [S, B], summed at its end (``_update_sums``).
+        self._losses: list[np.ndarray] = []
+        self._tds: list[np.ndarray] = []
 
     def step(self, reward: np.ndarray, done: np.ndarray, success: np.ndarray | None) -> None:
         """Rewards ``[S]`` of this env step (summed over a seed's agents); ``done``/``success`` ``[S]``
@@ -59,18 +75,34 @@ class EpochLog:
 
     def stored(self, groups: np.ndarray, steps: np.ndarray) -> None:
         """Count stored transitions ``groups[i]`` of length ``steps[i]``."""
-        # k agents of one seed may store rows of equal length in one env step: unbuffered add.
-        np.add.at(self._flat, groups * self.max_len + (steps - 1), 1)
+        bad = _count_lengths(self._flat, groups, steps, self.max_len)
+        if bad >= 0:
+            raise ValueError(f"stored row {bad}: group {groups[bad]} / length {steps[bad]} outside "
+                             f"{len(self.count)} seeds x lengths 1..{self.max_len}")
 
     def loss(self, loss: np.ndarray, td_abs: np.ndarray) -> None:
-        """Add one update's per-seed loss ``[S]`` and its TD errors ``|TD|`` ``[S, B]``."""
-        self.loss_sum += loss
-        self.td_sum += td_abs.mean(axis=1)
-        self.loss_n += 1
+        """Add one update's per-seed loss ``[S]`` and its TD errors ``|TD|`` ``[S, B]`` (kept, not copied:
+        the caller must not write to them afterwards)."""
+        self._losses.append(loss)
+        self._tds.append(td_abs)
+
+    def _update_sums(self) -> tuple[np.ndarray, np.ndarray, int]:
+        """Per seed, the float64 sums over this epoch's updates of the loss and of the mean ``|TD|``, and the count.
+
+        The sums run in update order (``cumsum``) over each update's float32 ``td_abs.mean(axis=1)``,
+        as a running ``+=`` after every update would.
+        """
+        n = len(self._losses)
+        if n == 0:
+            return np.zeros(self.num_seeds), np.zeros(self.num_seeds), 0
+        losses = np.stack(self._losses).astype(np.float64)
+        tds = np.stack(self._tds).mean(axis=2).astype(np.float64)
+        return np.cumsum(losses, axis=0)[-1], np.cumsum(tds, axis=0)[-1], n
 
     def close(self) -> list[dict[str, object]]:
         """This epoch's rows (one per seed, without greedy/timing fields); resets the accumulators."""
         lengths = np.arange(1, self.max_len + 1)
+        loss_sum, td_sum, loss_n = self._update_sums()
         rows = []
         for i in range(len(self.count)):
             n, stored = int(self.count[i]), int(self.hist[i].sum())
@@ -82,15 +114,14 @@ class EpochLog:
                 "steps_hist": [int(x) for x in self.hist[i]],
                 "stored": stored,
                 "cap_share": float(self.hist[i, -1] / stored) if stored else None,
-                "loss": float(self.loss_sum[i] / self.loss_n) if self.loss_n else 0.0,
-                "td_mean_abs": float(self.td_sum[i] / self.loss_n) if self.loss_n else None,
+                "loss": float(loss_sum[i] / loss_n) if loss_n else 0.0,
+                "td_mean_abs": float(td_sum[i] / loss_n) if loss_n else None,
             })
         self.total_hist += self.hist
         self.hist[:] = 0
         self.count[:] = 0
         self.success[:] = 0
         self.return_sum[:] = 0.0
-        self.loss_sum[:] = 0.0
-        self.td_sum[:] = 0.0
-        self.loss_n = 0
+        self._losses.clear()
+        self._tds.clear()
         return rows

@@ -144,8 +144,9 @@ class BoundedIntegers:
             else:
                 raws = tuple(bits.random_raw(count >> 1, output=True) for bits in self._bits)
             _lemire_rows(raws, highs, words, out, self._ran_out)
-            for s in np.flatnonzero(self._ran_out):  # rare: rejections used up a row's raw outputs
-                self._row(s, int(highs[s]), count, out, raws[s])
+            if self._ran_out.any():  # rare: rejections used up a row's raw outputs
+                for s in np.flatnonzero(self._ran_out):
+                    self._row(s, int(highs[s]), count, out, raws[s])
             return out
         for s in range(len(self.rngs)):
             self._row(s, int(highs[s]), count, out, None)

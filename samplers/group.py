@@ -67,8 +67,10 @@ class GroupedReplay:
         expect = (n,) + self.storage.obs_shape
         if obs.shape != expect or next_obs.shape != expect:
             raise ValueError(f"obs and next_obs must have shape {expect}, got {obs.shape} and {next_obs.shape}")
-        steps = np.broadcast_to(np.asarray(steps, dtype=np.int64), (n,))
-        for field, arr in (("action", action), ("reward", reward), ("terminated", terminated)):
+        steps = np.asarray(steps, dtype=np.int64)
+        if steps.ndim == 0:
+            steps = np.full(n, steps, np.int64)
+        for field, arr in (("action", action), ("reward", reward), ("terminated", terminated), ("steps", steps)):
             if np.shape(arr) != (n,):
                 raise ValueError(f"{field} must have shape ({n},), got {np.shape(arr)}")
         action = check_actions(action, self.num_actions)
