@@ -5,9 +5,18 @@ from __future__ import annotations
 from collections.abc import Sequence
 
 import numpy as np
+from numba import njit
 
 from perdpp.agents.collect import N_ACTIONS
 from perdpp.agents.seeds import STREAM_EXPLORE, stream_rng
+
+
+@njit(cache=True)
+def _choose_kernel(coins, random_actions, j, eps, greedy, out):  # pragma: no cover - numba
+    """``out[s, a] = random_actions[s, j, a] if coins[s, j, a] < eps else greedy[s, a]``. O(S k)."""
+    for s in range(out.shape[0]):
+        for a in range(out.shape[1]):
+            out[s, a] = random_actions[s, j, a] if coins[s, j, a] < eps else greedy[s, a]
 
 
 class Exploration:
@@ -39,5 +48,7 @@ class Exploration:
             for s, rng in enumerate(self.rngs):
                 self.coins[s] = rng.random((self.block, self.k))
                 self.random_actions[s] = rng.integers(0, N_ACTIONS, (self.block, self.k))
-        explore = self.coins[:, j] < self.epsilon(step)
-        return np.where(explore, self.random_actions[:, j], greedy)
+        out = np.empty((len(self.rngs), self.k), np.int64)
+        _choose_kernel(self.coins, self.random_actions, j, self.epsilon(step),
+                       np.ascontiguousarray(greedy, dtype=np.int64).reshape(out.shape), out)
+        return out
