@@ -23,6 +23,7 @@ from torch import Tensor
 
 from perdpp.agents import qnet
 from perdpp.agents.config import AgentConfig
+from perdpp.agents.target_cache import TargetCache
 
 
 def td_targets(q_next_target: Tensor, rewards: Tensor, steps: Tensor, terminated: Tensor,
@@ -205,7 +206,9 @@ class Learner:
     ``obs`` and the target nets on ``next_obs`` together; the TD target, loss and its
     gradient are one numba pass; the backward pass is hand-written (``agents.qnet``); Adam
     is PyTorch's fused kernel on the flat online row. No tensor requires grad, so autograd
-    records nothing (no ``no_grad`` context is needed on the hot path).
+    records nothing (no ``no_grad`` context is needed on the hot path). A candidate pass
+    (``td_errors``) runs the target nets only on slots whose values it has not held since
+    the last target copy (``agents.target_cache``).
     """
 
     def __init__(self, cfg: AgentConfig, seeds: Sequence[int], obs_dim: int, n_actions: int) -> None:
@@ -232,6 +235,9 @@ class Learner:
         self.last_td: np.ndarray = np.zeros((n, cfg.batch_size), np.float32)  # |TD| [S, B] of the last update
         self._candidates: tuple[Tensor, Tensor, list[Tensor], np.ndarray] | None = None  # last td_errors pass
         self._reuse_rows: bool | None = None  # may update() take rows of it (None: not yet checked)
+        # Target-net values of candidate slots between target copies, and the miss-block sizes checked.
+        self._target_cache: TargetCache | None = TargetCache(n, n_actions)
+        self._trusted_blocks: set[int] = set()
 
     # -- acting ---------------------------------------------------------------
     def q_values(self, obs: Tensor) -> tuple[Tensor, Tensor]:
@@ -265,10 +271,41 @@ class Learner:
 
         The forward pass is kept until the next :meth:`update`, which may take its rows from it.
         """
-        fwd = self._forward_pair(_t(batch.obs), _t(batch.next_obs))
+        fwd = self._candidate_forward(batch)
         self._candidates = fwd
         q, q_next, _, q_next_online = fwd
         return self._fused_loss(q, q_next, q_next_online, batch)[1]
+
+    def _candidate_forward(self, batch: Any) -> tuple[Tensor, Tensor, list[Tensor], np.ndarray]:
+        """:meth:`_forward_pair` over the candidates, the target net run only on slots its cache misses.
+
+        The online net runs on all K; the target values come from ``agents.target_cache``.
+        The first pass of every miss-block size is compared with a full pass bit for bit;
+        if one differs, the cache is dropped and every later pass is a full one.
+        """
+        obs, next_obs = _t(batch.obs), _t(batch.next_obs)
+        cache = self._target_cache
+        if cache is None or getattr(batch, "generations", None) is None:
+            return self._forward_pair(obs, next_obs)
+        n, k = obs.shape[0], obs.shape[1]
+        indices = np.ascontiguousarray(batch.indices, np.int64)
+        miss_k, n_miss, rows = cache.misses(indices, np.ascontiguousarray(batch.generations, np.int64),
+                                            next_obs.numpy().reshape(n, k, -1))
+        q, acts = qnet.forward(self.params, obs)
+        if rows is not None:
+            cache.store(qnet.forward(self.target, torch.from_numpy(rows))[0].numpy(), indices, miss_k, n_miss)
+        q_next = torch.from_numpy(cache.read(indices))
+        q_next_online = (qnet.forward(self.params, next_obs)[0].numpy() if self.cfg.double
+                         else np.empty((1, 1, 1), np.float32))
+        block = 0 if rows is None else rows.shape[1]
+        if block not in self._trusted_blocks:
+            full = self._forward_pair(obs, next_obs)
+            if not (torch.equal(full[0], q) and torch.equal(full[1], q_next)
+                    and all(torch.equal(a, b) for a, b in zip(full[2], acts))):
+                self._target_cache = None
+                return full
+            self._trusted_blocks.add(block)
+        return q, q_next, acts, q_next_online
 
     def _rows_of(self, fwd: tuple[Tensor, Tensor, list[Tensor], np.ndarray], rows: np.ndarray
                  ) -> tuple[Tensor, Tensor, list[Tensor], np.ndarray]:
@@ -321,6 +358,8 @@ class Learner:
         self.updates += 1
         if self.updates % self.cfg.target_period == 0:
             self.target_flat.copy_(self.flat)
+            if self._target_cache is not None:
+                self._target_cache.version += 1
         self.last_loss = loss
         self.last_td = td_abs
         return td_abs

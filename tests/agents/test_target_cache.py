@@ -1,0 +1,122 @@
+"""The target-value cache of the candidates' TD pass: its bookkeeping, and a learner with it equal to one without."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+
+from perdpp.agents import qnet
+from perdpp.agents.config import AgentConfig
+from perdpp.agents.learner import Learner
+from perdpp.agents.target_cache import BLOCK, TargetCache
+
+OBS, ACTIONS = 10, 8
+
+
+def test_misses_listed_once_and_held_until_the_version_or_the_generation_changes() -> None:
+    cache = TargetCache(2, ACTIONS)
+    idx = np.array([[3, 5, 3, 7], [0, 0, 0, 1]])
+    gen = np.zeros_like(idx)
+    nobs = np.arange(2 * 4 * OBS, dtype=np.float32).reshape(2, 4, OBS)
+    miss_k, n_miss, rows = cache.misses(idx, gen, nobs)
+    assert n_miss.tolist() == [3, 2]
+    assert miss_k[0, :3].tolist() == [0, 1, 3] and miss_k[1, :2].tolist() == [0, 3]
+    assert rows.shape == (2, BLOCK, OBS)
+    np.testing.assert_array_equal(rows[0, :3], nobs[0, [0, 1, 3]])
+    np.testing.assert_array_equal(rows[1, 2:], np.broadcast_to(nobs[1, 0], (BLOCK - 2, OBS)))  # padding
+    q_new = np.random.default_rng(0).random((2, BLOCK, ACTIONS), dtype=np.float32)
+    cache.store(q_new, idx, miss_k, n_miss)
+    got = cache.read(idx)
+    np.testing.assert_array_equal(got[0], q_new[0, [0, 1, 0, 2]])
+    np.testing.assert_array_equal(got[1], q_new[1, [0, 0, 0, 1]])
+    assert cache.misses(idx, gen, nobs)[2] is None  # all held
+    gen2 = gen.copy()
+    gen2[0, 1] = 1  # slot 5 of seed 0 was overwritten
+    _, n_miss, _ = cache.misses(idx, gen2, nobs)
+    assert n_miss.tolist() == [1, 0]
+    cache.version += 1  # a target copy
+    _, n_miss, _ = cache.misses(idx, gen2, nobs)
+    assert n_miss.tolist() == [3, 2]
+
+
+def test_growth_keeps_the_held_values() -> None:
+    cache = TargetCache(1, ACTIONS)
+    idx, gen = np.array([[2]]), np.zeros((1, 1), np.int64)
+    miss_k, n_miss, _ = cache.misses(idx, gen, np.ones((1, 1, OBS), np.float32))
+    cache.store(np.full((1, BLOCK, ACTIONS), 7.0, np.float32), idx, miss_k, n_miss)
+    far = np.array([[5000, 2]])
+    _, n_miss, _ = cache.misses(far, np.zeros((1, 2), np.int64), np.ones((1, 2, OBS), np.float32))
+    assert n_miss.tolist() == [1] and cache.values.shape[1] > 5000
+    assert np.all(cache.read(np.array([[2]])) == 7.0)
+
+
+def _storage(slots: int, seed: int) -> SimpleNamespace:
+    rng = np.random.default_rng(seed)
+    return SimpleNamespace(obs=rng.random((slots, OBS), dtype=np.float32),
+                           next_obs=rng.random((slots, OBS), dtype=np.float32),
+                           actions=rng.integers(0, ACTIONS, slots), rewards=rng.normal(size=slots).astype(np.float32),
+                           steps=rng.integers(1, 4, slots).astype(np.int32), terminated=rng.random(slots) < 0.2,
+                           gen=np.zeros(slots, np.int64))
+
+
+def _candidates(store: list[SimpleNamespace], idx: np.ndarray) -> SimpleNamespace:
+    """A grouped candidate batch ``[S, K]`` of slots ``idx`` of each seed's storage, as a sampler returns it."""
+    def field(name: str) -> np.ndarray:
+        return np.ascontiguousarray(np.stack([getattr(st, name)[i] for st, i in zip(store, idx)]))
+    rng = np.random.default_rng(int(idx.sum()))
+    return SimpleNamespace(indices=idx, generations=field("gen"), obs=field("obs"), next_obs=field("next_obs"),
+                           actions=field("actions"), rewards=field("rewards"), steps=field("steps"),
+                           terminated=field("terminated"), weights=rng.random(idx.shape, dtype=np.float32))
+
+
+@pytest.mark.parametrize("double", [False, True])
+def test_a_learner_with_the_cache_equals_one_without(double: bool) -> None:
+    """TD passes over duplicate-heavy candidates, updates (target copies every 3) and overwritten slots:
+    TD errors, networks and losses equal bit for bit with and without the cache."""
+    S, K, B, SLOTS = 3, 64, 16, 80
+    cfg = AgentConfig(double=double, target_period=3)
+    cached, plain = Learner(cfg, [0, 1, 2], OBS, ACTIONS), Learner(cfg, [0, 1, 2], OBS, ACTIONS)
+    plain._target_cache = None
+    store = [_storage(SLOTS, seed) for seed in range(S)]
+    rng = np.random.default_rng(9)
+    for step in range(14):
+        idx = rng.integers(0, SLOTS if step > 4 else 12, (S, K))  # few distinct slots early on
+        cand = _candidates(store, idx)
+        assert np.array_equal(cached.td_errors(cand), plain.td_errors(cand))
+        rows = np.stack([rng.choice(K, size=B, replace=False) for _ in range(S)])
+        chosen = SimpleNamespace(**{k: np.ascontiguousarray(np.take_along_axis(
+            v, rows.reshape(rows.shape + (1,) * (v.ndim - 2)), axis=1)) for k, v in vars(cand).items()})
+        assert np.array_equal(cached.update(chosen, rows), plain.update(chosen, rows))
+        for st in store:  # a few slots overwritten: new transitions, new generation
+            hit = rng.integers(0, SLOTS, 3)
+            st.next_obs[hit] = rng.random((3, OBS), dtype=np.float32)
+            st.gen[hit] += 1
+    assert torch.equal(cached.both, plain.both) and np.array_equal(cached.last_loss, plain.last_loss)
+    # Where this machine's BLAS gives row results independent of the row count, the check keeps the cache.
+    assert cached._target_cache is not None or not _rows_independent_of_count()
+
+
+def _rows_independent_of_count() -> bool:
+    params = qnet.views(qnet.init_flat([0, 1, 2], OBS, (64, 64), ACTIONS), qnet.param_shapes(OBS, (64, 64), ACTIONS))
+    x = torch.from_numpy(np.random.default_rng(0).random((3, 64, OBS), dtype=np.float32))
+    full = qnet.forward(params, x)[0]
+    return all(torch.equal(qnet.forward(params, x[:, :m].contiguous())[0], full[:, :m]) for m in (BLOCK, 2 * BLOCK))
+
+
+def test_a_pass_that_differs_from_the_full_one_drops_the_cache(monkeypatch: pytest.MonkeyPatch) -> None:
+    learner, plain = Learner(AgentConfig(), [0, 1], OBS, ACTIONS), Learner(AgentConfig(), [0, 1], OBS, ACTIONS)
+    plain._target_cache = None
+    store = [_storage(40, seed) for seed in range(2)]
+    cand = _candidates(store, np.random.default_rng(1).integers(0, 40, (2, 32)))
+    real = qnet.forward
+
+    def off_by_one_ulp(params, x):  # a BLAS whose rows depend on the row count: the misses' pass is off
+        q, acts = real(params, x)
+        return (torch.nextafter(q, torch.full_like(q, np.inf)) if params is learner.target else q), acts
+
+    monkeypatch.setattr(qnet, "forward", off_by_one_ulp)
+    assert np.array_equal(learner.td_errors(cand), plain.td_errors(cand))
+    assert learner._target_cache is None
