@@ -50,28 +50,35 @@ def _plan(indices, generations, stamp_gen, stamp_ver, version, miss_k, n_miss): 
 @njit(cache=True)
 def _rows(next_obs, miss_k, n_miss, out):  # pragma: no cover - numba
     """``out[s, i] = next_obs[s, miss_k[s, i]]`` for the misses, then copies of the first row as padding."""
-    n_seeds, rows, _ = out.shape
+    n_seeds, rows, d = out.shape
     for s in range(n_seeds):
         n = n_miss[s]
         for i in range(rows):
             j = miss_k[s, i] if i < n else (miss_k[s, 0] if n > 0 else 0)
-            out[s, i] = next_obs[s, j]
+            for c in range(d):
+                out[s, i, c] = next_obs[s, j, c]
 
 
 @njit(cache=True)
 def _store(q_new, indices, miss_k, n_miss, values):  # pragma: no cover - numba
     """``values[s, slot] = q_new[s, i]`` for miss ``i`` of seed ``s`` (slot ``indices[s, miss_k[s, i]]``)."""
+    a = q_new.shape[2]
     for s in range(q_new.shape[0]):
         for i in range(n_miss[s]):
-            values[s, indices[s, miss_k[s, i]]] = q_new[s, i]
+            slot = indices[s, miss_k[s, i]]
+            for c in range(a):
+                values[s, slot, c] = q_new[s, i, c]
 
 
 @njit(cache=True)
 def _read(values, indices, out):  # pragma: no cover - numba
     """``out[s, j] = values[s, indices[s, j]]``."""
+    a = out.shape[2]
     for s in range(indices.shape[0]):
         for j in range(indices.shape[1]):
-            out[s, j] = values[s, indices[s, j]]
+            slot = indices[s, j]
+            for c in range(a):
+                out[s, j, c] = values[s, slot, c]
 
 
 class TargetCache:
