@@ -314,94 +314,140 @@ def _all_pair_sq_dists(xt, out):
 
 
 _RADIX_BITS = 11
+#: Entries of the radix selection's histogram scratch (four interleaved histograms of 2**_RADIX_BITS bins).
+RADIX_HIST_SIZE = 4 << _RADIX_BITS
 _SELECT_SMALL = 48
 
 
 @njit(cache=True)
-def _select_positive(v, n, rank, buf, hist):
-    """The ``rank``-th smallest (0-based) of ``v[:n]``, all finite and > 0; ``v`` is reordered.
+def _select_positive_pair(v, n, rank, zeros, buf, hist, lo, hi):
+    """The ``rank``-th and ``rank + 1``-th smallest (0-based) of the positive entries of ``v[:n]``.
 
-    Radix selection on the float64 bit patterns (for positive floats they order as
-    the values): a histogram of ``_RADIX_BITS`` bits below the candidates' common
-    prefix picks the bin holding the rank, the bin's entries are compacted, and
-    the next level looks at the next bits; the last few candidates are sorted. Exact;
-    O(n) per level, at most 6 levels, usually 1-2. ``buf`` int64 [n], ``hist`` int64 [2**_RADIX_BITS] scratch.
+    ``v`` float64, finite and >= 0, only read; ``zeros``: how many of its entries are 0
+    (they are skipped); ``lo``/``hi``: the smallest and largest bit patterns (as int64)
+    of its positive entries; ``rank + 1`` must be below their count, else the second
+    value is inf. Radix selection on the bit patterns (for positive floats they order as
+    the values): a histogram of ``_RADIX_BITS`` bits below the candidates' common prefix
+    picks the bin holding the rank, the bin's entries are compacted into ``buf``, and the
+    next level looks at the next bits; the last few candidates are sorted. The level at
+    which the rank is the last entry of its bin also takes the smallest entry above the
+    bin: that is the next order statistic. Exact; O(n) per level, at most 6 levels,
+    usually 1-2. ``buf`` int64 [n], ``hist`` int64 [RADIX_HIST_SIZE] scratch.
     """
-    keys = v[:n].view(np.int64)
-    lo = keys[0]
-    hi = keys[0]
-    for i in range(n):
-        x = keys[i]
-        lo = x if x < lo else lo
-        hi = x if x > hi else hi
-    for i in range(n):
-        buf[i] = keys[i]
+    src = v[:n].view(np.int64)
     cnt = n
+    skip = zeros  # entries of src below lo (only at the first level: the zeros)
+    nxt = np.int64(0x7FF0000000000000)  # the pattern of inf: no entry above found yet
+    stepped = False
     while lo != hi:
-        if cnt <= _SELECT_SMALL:  # a few candidates left: insertion sort them, cheaper than a histogram
-            for i in range(1, cnt):
+        if cnt - skip <= _SELECT_SMALL:  # a few candidates left: insertion sort them, cheaper than a histogram
+            m = 0
+            for i in range(cnt):
+                x = src[i]
+                if x >= lo:
+                    buf[m] = x
+                    m += 1
+            for i in range(1, m):
                 x = buf[i]
                 j = i
                 while j > 0 and buf[j - 1] > x:
                     buf[j] = buf[j - 1]
                     j -= 1
                 buf[j] = x
+            if rank + 1 < m:
+                nxt = buf[rank + 1]
             lo = buf[rank]
-            break
+            return np.array([lo]).view(np.float64)[0], np.array([nxt]).view(np.float64)[0]
         span = hi - lo
         shift = 0
         while (span >> shift) >= (1 << _RADIX_BITS):
             shift += 1
         nbins = (span >> shift) + 1
-        for b in range(nbins):
-            hist[b] = 0
-        for i in range(cnt):
-            hist[(buf[i] - lo) >> shift] += 1
+        # Entries below lo (zeros) are counted into bin 0 and taken out of it afterwards.
+        if cnt >= 4 * nbins:  # four interleaved histograms: no increment waits on the one before
+            for b in range(4 * nbins):
+                hist[b] = 0
+            i = 0
+            while i + 4 <= cnt:
+                x0 = src[i]
+                x1 = src[i + 1]
+                x2 = src[i + 2]
+                x3 = src[i + 3]
+                hist[((x0 if x0 > lo else lo) - lo) >> shift] += 1
+                hist[nbins + (((x1 if x1 > lo else lo) - lo) >> shift)] += 1
+                hist[2 * nbins + (((x2 if x2 > lo else lo) - lo) >> shift)] += 1
+                hist[3 * nbins + (((x3 if x3 > lo else lo) - lo) >> shift)] += 1
+                i += 4
+            while i < cnt:
+                x0 = src[i]
+                hist[((x0 if x0 > lo else lo) - lo) >> shift] += 1
+                i += 1
+            for b in range(nbins):
+                hist[b] += (hist[nbins + b] + hist[2 * nbins + b]) + hist[3 * nbins + b]
+        else:
+            for b in range(nbins):
+                hist[b] = 0
+            for i in range(cnt):
+                x0 = src[i]
+                hist[((x0 if x0 > lo else lo) - lo) >> shift] += 1
+        hist[0] -= skip
         below = 0
         b = 0
         while below + hist[b] <= rank:
             below += hist[b]
             b += 1
         rank -= below
+        last = not stepped and rank + 1 == hist[b]  # the next order statistic lies above this bin
         base = lo
         new_lo = hi
         new_hi = lo
         m = 0
-        for i in range(cnt):
-            x = buf[i]
-            inside = ((x - base) >> shift) == b
-            buf[m] = x
-            m += 1 if inside else 0
-            if inside:
-                new_lo = x if x < new_lo else new_lo
-                new_hi = x if x > new_hi else new_hi
+        if last:
+            stepped = True
+            for i in range(cnt):
+                x = src[i]
+                key = (x - base) >> shift  # negative for the skipped entries
+                if key == b:
+                    buf[m] = x
+                    m += 1
+                    new_lo = x if x < new_lo else new_lo
+                    new_hi = x if x > new_hi else new_hi
+                elif key > b and x < nxt:
+                    nxt = x
+        else:
+            for i in range(cnt):  # the bin is a small share: a branch that is rarely taken
+                x = src[i]
+                if ((x - base) >> shift) == b:
+                    buf[m] = x
+                    m += 1
+                    new_lo = x if x < new_lo else new_lo
+                    new_hi = x if x > new_hi else new_hi
+        src = buf
         cnt = m
+        skip = 0
         lo = new_lo
         hi = new_hi
-    return np.array([lo]).view(np.float64)[0]
+    # Every candidate left equals lo; the next one is among them unless the rank is the last.
+    if not stepped and rank + 1 < cnt - skip:
+        nxt = lo
+    return np.array([lo]).view(np.float64)[0], np.array([nxt]).view(np.float64)[0]
 
 
 @njit(cache=True)
-def _median_positive_sq(sq, n, buf, hist):
-    """Median of ``sqrt(sq[:n])`` (``sq`` > 0), equal to numba's ``np.median`` of the rooted values.
+def _median_positive_sq(sq, n, zeros, buf, hist, lo, hi):
+    """Median of ``sqrt`` of the positive entries of ``sq[:n]``, equal to numba's ``np.median`` of them rooted.
 
-    ``sqrt`` is monotone, so the order statistics of the roots are the roots of
-    the order statistics: only the one or two middle values are rooted. For even
-    ``n`` the two middle roots are averaged as ``(a + b) / 2``, numba's formula.
+    ``zeros``: the number of zero entries (left out); ``lo``/``hi``: the smallest and
+    largest bit patterns among the positive ones (as int64). ``sqrt`` is monotone, so the
+    order statistics of the roots are the roots of the order statistics: only the one or
+    two middle values are rooted. For an even count the two middle roots are averaged as
+    ``(a + b) / 2``, numba's formula.
     """
-    half = n >> 1
-    if n & 1:
-        return np.sqrt(_select_positive(sq, n, half, buf, hist))
-    a2 = _select_positive(sq, n, half - 1, buf, hist)
-    # The next order statistic: a2 itself if it occurs more than ``half`` times, else the
-    # smallest value above it.
-    at_most = 0
-    above = np.inf
-    for i in range(n):
-        x = sq[i]
-        at_most += 1 if x <= a2 else 0
-        above = x if (x > a2 and x < above) else above
-    b2 = a2 if at_most > half else above
+    count = n - zeros
+    half = count >> 1
+    if count & 1:
+        return np.sqrt(_select_positive_pair(sq, n, half, zeros, buf, hist, lo, hi)[0])
+    a2, b2 = _select_positive_pair(sq, n, half - 1, zeros, buf, hist, lo, hi)
     return (np.sqrt(a2) + np.sqrt(b2)) / 2
 
 
@@ -452,7 +498,7 @@ def median_pairwise_distance_t(xt):
     k = xt.shape[1]
     n = _SAMPLED_PAIRS if k > _EXACT_PAIRS_MAX_K else max(k * (k - 1) // 2, 1)
     return median_pairwise_distance_into(xt, np.empty(n, dtype=np.float64), np.empty(n, dtype=np.int64),
-                                         np.empty(1 << _RADIX_BITS, dtype=np.int64))
+                                         np.empty(RADIX_HIST_SIZE, dtype=np.int64))
 
 
 @njit(cache=True)
@@ -460,10 +506,10 @@ def median_pairwise_distance_into(xt, sq, buf, hist):
     """:func:`median_pairwise_distance_t` with caller-owned scratch (no allocation in a loop over groups).
 
     ``sq`` float64 and ``buf`` int64 of at least ``min(K(K-1)/2, 8192)`` entries
-    (``K <= 128``: all pairs; else 8192 sampled), ``hist`` int64 [2**_RADIX_BITS].
+    (``K <= 128``: all pairs; else 8192 sampled), ``hist`` int64 [RADIX_HIST_SIZE].
     The squared distances are computed vectorised over candidates (all pairs) or
-    from a row-major copy (sampled pairs); the zeros are dropped and the middle
-    order statistics selected on the squares (:func:`_median_positive_sq`), so
+    from a row-major copy (sampled pairs); the middle order statistics of the
+    nonzero ones are selected on the squares (:func:`_median_positive_sq`), so
     only one or two square roots are taken.
     """
     k = xt.shape[1]
@@ -475,14 +521,19 @@ def median_pairwise_distance_into(xt, sq, buf, hist):
     else:
         n = _SAMPLED_PAIRS
         _sampled_pair_sq_dists(xt, sq[:n])
-    count = 0
-    for p in range(n):  # drop zero distances (duplicates), in place, branch-free
-        x = sq[p]
-        sq[count] = x
-        count += 1 if x > 0.0 else 0
-    if count == 0:
+    keys = sq[:n].view(np.int64)
+    zeros = 0
+    lo = np.int64(0x7FF0000000000000)  # above every finite positive pattern
+    hi = np.int64(0)
+    for p in range(n):  # zero distances (duplicates) and the positive patterns' range, read only
+        x = keys[p]
+        zeros += 1 if x == 0 else 0  # a positive float's pattern is > 0, +0.0's is 0
+        y = x if x > 0 else lo
+        lo = y if y < lo else lo
+        hi = x if x > hi else hi
+    if zeros == n:
         return 1.0
-    return _median_positive_sq(sq, count, buf, hist)
+    return _median_positive_sq(sq, n, zeros, buf, hist, lo, hi)
 
 
 _EXPONENT_BITS = np.int64(0x7FF0000000000000)  # all set: inf or NaN

@@ -16,7 +16,7 @@ from perdpp.samplers.base import GroupTdFn, check_choice, check_int, check_real,
 from perdpp.samplers.batch import Batch
 from perdpp.samplers.dpp import check_bandwidth
 from perdpp.samplers.features import storage_features_t
-from perdpp.samplers.greedy_map import (_EXACT_PAIRS_MAX_K, _RADIX_BITS, _SAMPLED_PAIRS, greedy_map_t,
+from perdpp.samplers.greedy_map import (_EXACT_PAIRS_MAX_K, _SAMPLED_PAIRS, RADIX_HIST_SIZE, greedy_map_t,
                                         median_pairwise_distance_into)
 from perdpp.samplers.per import PERParams, PERSampler
 from perdpp.samplers.registry import param, register
@@ -67,7 +67,7 @@ def _choose_kernel(rec, meta, d, cand, drawn_prio, leaves, use_quality, batch_si
     n_pairs = _SAMPLED_PAIRS if k > _EXACT_PAIRS_MAX_K else max(k * (k - 1) // 2, 1)
     sq = np.empty(n_pairs, dtype=np.float64)
     buf = np.empty(n_pairs, dtype=np.int64)
-    hist = np.empty(1 << _RADIX_BITS, dtype=np.int64)
+    hist = np.empty(RADIX_HIST_SIZE, dtype=np.int64)
     uniq = np.empty(k, dtype=np.int64)
     first = np.empty(k, dtype=np.int64)
     quality = np.empty(k, dtype=np.float64)

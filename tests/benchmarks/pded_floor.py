@@ -51,7 +51,7 @@ def main() -> None:
     xt = np.ascontiguousarray(np.random.default_rng(0).normal(size=(features, K)))
     n = K * (K - 1) // 2
     sq, buf = np.empty(n), np.empty(n, np.int64)
-    hist = np.empty(1 << greedy._RADIX_BITS, np.int64)
+    hist = np.empty(greedy.RADIX_HIST_SIZE, np.int64)
     out, quality = np.empty(B, np.int64), np.ones(K)
     h = greedy.median_pairwise_distance_into(xt, sq, buf, hist)
     median = best_us(lambda: greedy.median_pairwise_distance_into(xt, sq, buf, hist), 2000)

@@ -195,3 +195,32 @@ def test_median_bandwidth_bit_identical_to_naive(k: int, d: int, seed: int, kind
         xt = rng.normal(size=(d, 4))[:, rng.integers(0, 4, size=k)]  # four distinct candidates, repeated
     xt = np.ascontiguousarray(xt)
     assert median_pairwise_distance_t(xt) == _naive_median_pairwise(xt)
+
+
+@settings(deadline=None, max_examples=300)
+@given(st.integers(2, 9000), st.integers(0, 2**32 - 1), st.sampled_from(["spread", "ties", "zeros", "narrow", "one"]),
+       st.floats(0.0, 1.0))
+def test_radix_pair_selection_equals_sorting(n: int, seed: int, kind: str, where: float) -> None:
+    """The rank-th and next order statistics of the positive entries, zeros skipped, equal np.sort's."""
+    from perdpp.samplers.greedy_map import RADIX_HIST_SIZE, _select_positive_pair
+
+    rng = np.random.default_rng(seed)
+    if kind == "spread":
+        v = rng.lognormal(0.0, 3.0, n)
+    elif kind == "ties":
+        v = rng.integers(1, 6, n) * 0.25
+    elif kind == "zeros":
+        v = np.where(rng.random(n) < 0.6, 0.0, rng.random(n))
+    elif kind == "narrow":  # patterns that differ in the last bits only
+        v = 1.0 + rng.integers(0, 64, n) * np.finfo(np.float64).eps
+    else:
+        v = np.full(n, 3.5)
+    pos = np.sort(v[v > 0])
+    if pos.shape[0] < 2:
+        return
+    rank = min(int(where * (pos.shape[0] - 1)), pos.shape[0] - 2)
+    keys = v.view(np.int64)
+    lo, hi = int(keys[v > 0].min()), int(keys.max())
+    a, b = _select_positive_pair(v.copy(), n, rank, int((v == 0).sum()), np.empty(n, np.int64),
+                                 np.empty(RADIX_HIST_SIZE, np.int64), lo, hi)
+    assert (a, b) == (pos[rank], pos[rank + 1])
