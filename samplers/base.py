@@ -62,6 +62,18 @@ def check_choice(name: str, value: Any, options: tuple[str, ...]) -> str:
     return str(value)
 
 
+@njit(cache=True)
+def _int_range(a):  # pragma: no cover - numba
+    """``(min, max)`` of a non-empty int64 array in one pass."""
+    lo = a[0]
+    hi = a[0]
+    for i in range(1, a.shape[0]):
+        x = a[i]
+        lo = x if x < lo else lo
+        hi = x if x > hi else hi
+    return lo, hi
+
+
 def check_actions(action: Any, num_actions: int | None) -> np.ndarray:
     """``action`` as int64, refusing floats, bools and strings (``3.5`` must not become 3) and values
     outside ``[0, num_actions)`` (or negative ones when the action count is not known)."""
@@ -70,7 +82,7 @@ def check_actions(action: Any, num_actions: int | None) -> np.ndarray:
         raise ValueError(f"action must be integers, got {action!r} ({a.dtype})")
     a = a.astype(np.int64, copy=False)
     if a.size:
-        lo, hi = int(a.min()), int(a.max())
+        lo, hi = _int_range(a.reshape(-1))
         if num_actions is not None and (lo < 0 or hi >= num_actions):
             raise ValueError(f"action must be in [0, {num_actions}), got {lo if lo < 0 else hi}")
         if lo < 0:
