@@ -31,7 +31,8 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 
-from perdpp.agents.hdbscan import distance_rows_stack, hdbscan_labels_stack, labels_from_distances
+from perdpp.agents.hdbscan import (check_params, core_distances_stack, distance_rows_stack, hdbscan_labels_stack,
+                                   labels_from_distances, update_core_distances)
 from perdpp.agents.nearest import nearest_labels, transposed
 
 RULES = ("table", "section")
@@ -135,15 +136,16 @@ def same_cluster(la: np.ndarray | torch.Tensor, lb: np.ndarray | torch.Tensor, n
 
 
 def cluster_labels(banks: np.ndarray, min_cluster_size: int, min_samples: int | None,
-                   dist: np.ndarray | None = None) -> np.ndarray:
+                   dist: np.ndarray | None = None, core: np.ndarray | None = None) -> np.ndarray:
     """HDBSCAN labels int64 ``[S, n]`` of the banks float64 ``[S, n, D]`` (what every refit calls).
 
     ``dist``: the banks' pairwise distances ``[S, >= n, >= n]`` when the caller keeps
-    them up to date (``agents.hdbscan.distance_rows``); None computes them.
+    them up to date (``agents.hdbscan.distance_rows``); None computes them. ``core``:
+    their core distances ``[S, n]`` where the caller keeps those too (with ``dist`` only).
     """
     if dist is None:
         return hdbscan_labels_stack(banks, min_cluster_size, min_samples)
-    return labels_from_distances(dist, banks.shape[1], min_cluster_size, min_samples)
+    return labels_from_distances(dist, banks.shape[1], min_cluster_size, min_samples, core)
 
 
 class ClusterBank:
@@ -172,6 +174,7 @@ class ClusterBank:
         # of the slots written since the last one (refit_every of bank_size), the rest are unchanged.
         self._dist = np.zeros((num_seeds, self.size, self.size))
         self._written: list[int] = []
+        self._core: np.ndarray | None = None  # core distances [S, count] of the last fit's points
 
     def push(self, feats: torch.Tensor) -> None:
         """Store this step's feature vector ``[S, D]`` of each seed; refit every ``refit_every`` pushes."""
@@ -184,12 +187,26 @@ class ClusterBank:
             self.refit()
 
     def refit(self) -> None:
-        """Fit HDBSCAN on each seed's bank (``sklearn.cluster.HDBSCAN``'s labels, all seeds in one call)."""
-        pts = self.bank[:, : self.count].clone()
+        """Fit HDBSCAN on each seed's bank (``sklearn.cluster.HDBSCAN``'s labels, all seeds in one call).
+
+        Between fits of a full bank only the core distances that the new points can move
+        are recomputed (``agents.hdbscan.update_core_distances``).
+        """
+        n = self.count
+        pts = self.bank[:, :n].clone()
         rows = np.unique(np.array(self._written[-self.size:], dtype=np.int64))
+        keep_core = self._core is not None and self._core.shape[1] == n
+        old_cols = np.ascontiguousarray(self._dist[:, :n][:, :, rows]) if keep_core else None
         distance_rows_stack(pts.numpy(), rows, self._dist)
         self._written.clear()
-        labels = cluster_labels(pts.numpy().astype(np.float64), self.min_cluster_size, self.min_samples, self._dist)
+        k = check_params(n, self.min_cluster_size, self.min_samples)
+        if keep_core:
+            update_core_distances(self._dist, n, k, self._core, rows, old_cols)
+        else:
+            self._core = np.empty((self.S, n), dtype=np.float64)
+            core_distances_stack(self._dist, n, k, self._core)
+        labels = cluster_labels(pts.numpy().astype(np.float64), self.min_cluster_size, self.min_samples, self._dist,
+                                self._core)
         self.fit_points = pts
         self._fit_points_t = transposed(pts)
         self.fit_labels = torch.from_numpy(labels)

@@ -26,7 +26,8 @@ fused multiply-adds, as sklearn's ``euclidean_dist``; every comparison is made o
 those rooted values. Steps 1-2 and 4 are numba kernels over a stack of banks, step
 3 is one ``np.argsort`` per bank between them. A caller that refits a slowly changing
 bank keeps the distance matrix (:func:`distance_rows` for the points that changed) and
-calls :func:`labels_from_distances`; :func:`hdbscan_labels` computes everything.
+the core distances (:func:`update_core_distances`) and calls :func:`labels_from_distances`;
+:func:`hdbscan_labels` computes everything.
 """
 
 from __future__ import annotations
@@ -109,35 +110,80 @@ def _kth_smallest(v, n, k, low):
 
 
 @njit(cache=True)
-def _core_distances(dist, s, n, k, core, low, lanes, cand):
-    """``core[i]`` = the ``k``-th smallest of ``dist[s, i, :n]`` (the point itself, at 0, counted). O(n^2).
+def _core_of_row(row, n, k, low, lanes, cand):
+    """The ``k``-th smallest of ``row[:n]``.
 
-    Per row: the minima of ``_LANES`` interleaved lanes are k distinct entries where
+    The minima of ``_LANES`` interleaved lanes are k distinct entries where
     ``k <= _LANES``, so their k-th smallest bounds the row's k-th smallest from above;
     one vectorised pass takes the lane minima, one branch-free pass keeps the entries
     at or below the bound (a handful, ties included), and the k-th smallest of those
     is the row's. Exact. ``lanes`` [_LANES], ``cand`` [n], ``low`` [k] scratch.
     """
-    for i in range(n):
-        row = dist[s, i, :n]
-        if k > _LANES or n < 2 * _LANES:
-            core[i] = _kth_smallest(row, n, k, low)
-            continue
+    if k > _LANES or n < 2 * _LANES:
+        return _kth_smallest(row, n, k, low)
+    for lane in range(_LANES):
+        lanes[lane] = np.inf
+    j = 0
+    while j + _LANES <= n:
         for lane in range(_LANES):
-            lanes[lane] = np.inf
-        j = 0
-        while j + _LANES <= n:
-            for lane in range(_LANES):
-                x = row[j + lane]
-                lanes[lane] = x if x < lanes[lane] else lanes[lane]
-            j += _LANES
-        bound = _kth_smallest(lanes, _LANES, k, low)
-        cnt = 0
-        for j in range(n):
-            x = row[j]
-            cand[cnt] = x
-            cnt += 1 if x <= bound else 0
-        core[i] = _kth_smallest(cand, cnt, k, low)
+            x = row[j + lane]
+            lanes[lane] = x if x < lanes[lane] else lanes[lane]
+        j += _LANES
+    bound = _kth_smallest(lanes, _LANES, k, low)
+    cnt = 0
+    for j in range(n):
+        x = row[j]
+        cand[cnt] = x
+        cnt += 1 if x <= bound else 0
+    return _kth_smallest(cand, cnt, k, low)
+
+
+@njit(cache=True)
+def _core_distances(dist, s, n, k, core, low, lanes, cand):
+    """``core[i]`` = the ``k``-th smallest of ``dist[s, i, :n]`` (the point itself, at 0, counted). O(n^2)."""
+    for i in range(n):
+        core[i] = _core_of_row(dist[s, i, :n], n, k, low, lanes, cand)
+
+
+@njit(cache=True)
+def update_core_distances(dist, n, k, core, rows, old_cols):  # pragma: no cover - numba
+    """Core distances ``core`` float64 [S, n] (in place) after the points ``rows`` [R] of every bank changed.
+
+    ``core`` holds the core distances before the change and ``old_cols`` float64 [S, n, R]
+    the old ``dist[s, :, rows]``; ``dist`` holds the new distances. A point's k-th smallest
+    distance stays the same when every changed distance of it, old and new, is above it
+    (the entries at or below it are then the same multiset), so only the changed points and
+    the points with a changed distance at or below their core distance are recomputed.
+    Exact; O(S n (R + n m)) for m recomputed rows.
+    """
+    n_banks = dist.shape[0]
+    r_count = rows.shape[0]
+    low = np.empty(k, dtype=np.float64)
+    lanes = np.empty(_LANES, dtype=np.float64)
+    cand = np.empty(n, dtype=np.float64)
+    changed = np.zeros(n, dtype=np.bool_)
+    for t in range(r_count):
+        changed[rows[t]] = True
+    for s in range(n_banks):
+        for i in range(n):
+            c = core[s, i]
+            redo = changed[i]
+            t = 0
+            while not redo and t < r_count:
+                redo = old_cols[s, i, t] <= c or dist[s, i, rows[t]] <= c
+                t += 1
+            if redo:
+                core[s, i] = _core_of_row(dist[s, i, :n], n, k, low, lanes, cand)
+
+
+@njit(cache=True)
+def core_distances_stack(dist, n, k, core):  # pragma: no cover - numba
+    """``core[s, i]`` = the ``k``-th smallest of ``dist[s, i, :n]`` for every bank ``s``. O(S n^2)."""
+    low = np.empty(k, dtype=np.float64)
+    lanes = np.empty(_LANES, dtype=np.float64)
+    cand = np.empty(n, dtype=np.float64)
+    for s in range(dist.shape[0]):
+        _core_distances(dist, s, n, k, core[s], low, lanes, cand)
 
 
 @njit(cache=True)
@@ -203,21 +249,16 @@ def _min_value(v, lanes):
 
 
 @njit(cache=True)
-def _spanning_trees(dist, n, min_samples, src, dst, weight):
-    """Steps 1-2 for a stack of banks: ``dist`` float64 [S, >= n, >= n] (the first n points of each);
-    writes ``src``, ``dst``, ``weight`` [S, n-1]."""
+def _spanning_trees(dist, n, core, src, dst, weight):
+    """Step 2 for a stack of banks: ``dist`` float64 [S, >= n, >= n] (the first n points of each) and their
+    core distances ``core`` [S, n]; writes ``src``, ``dst``, ``weight`` [S, n-1]."""
     n_banks = dist.shape[0]
-    core = np.empty(n, dtype=np.float64)
-    low = np.empty(min_samples, dtype=np.float64)
-    lane_min = np.empty(_LANES, dtype=np.float64)
-    cand = np.empty(n, dtype=np.float64)
     reach = np.empty(n, dtype=np.float64)
     sources = np.empty(n, dtype=np.int64)
     core_open = np.empty(n, dtype=np.float64)
     lanes = np.empty(8, dtype=np.float64)
     for s in range(n_banks):
-        _core_distances(dist, s, n, min_samples, core, low, lane_min, cand)
-        _prim(dist, s, n, core, src[s], dst[s], weight[s], reach, sources, core_open, lanes)
+        _prim(dist, s, n, core[s], src[s], dst[s], weight[s], reach, sources, core_open, lanes)
 
 
 @njit(cache=True)
@@ -474,18 +515,22 @@ def check_params(n_points: int, min_cluster_size: int, min_samples: int | None) 
 
 
 def labels_from_distances(dist: np.ndarray, n: int, min_cluster_size: int,
-                          min_samples: int | None = None) -> np.ndarray:
+                          min_samples: int | None = None, core: np.ndarray | None = None) -> np.ndarray:
     """Labels int64 ``[S, n]`` of ``S`` banks given their distances ``dist`` float64 ``[S, >= n, >= n]``.
 
     ``dist[s, :n, :n]`` must hold :func:`distance_rows` of bank s's first ``n`` points
-    (kept by the caller between fits). O(S n^2).
+    (kept by the caller between fits). ``core`` float64 ``[S, n]``: their core distances
+    where the caller keeps them (:func:`update_core_distances`); None computes them. O(S n^2).
     """
     k = check_params(n, int(min_cluster_size), min_samples)
     n_banks = dist.shape[0]
+    if core is None:
+        core = np.empty((n_banks, n), dtype=np.float64)
+        core_distances_stack(dist, n, k, core)
     src = np.empty((n_banks, n - 1), dtype=np.int64)
     dst = np.empty((n_banks, n - 1), dtype=np.int64)
     weight = np.empty((n_banks, n - 1), dtype=np.float64)
-    _spanning_trees(dist, n, k, src, dst, weight)
+    _spanning_trees(dist, n, core, src, dst, weight)
     # Step 3 in numpy, one call per bank exactly as sklearn's _process_mst makes it.
     order = np.empty((n_banks, n - 1), dtype=np.int64)
     for s in range(n_banks):

@@ -142,7 +142,8 @@ def test_cluster_bank_labels_equal_plain_hdbscan() -> None:
 
 def test_training_refits_label_as_sklearn(monkeypatch: pytest.MonkeyPatch) -> None:
     """Inside a short pded run (duplicate-heavy banks before and after learning starts, PER-DPP
-    replay), every refit's labels equal sklearn's HDBSCAN on the same banks."""
+    replay), every refit's labels equal sklearn's HDBSCAN on the same banks, the fits of the full
+    bank from core distances updated between fits."""
     import warnings
 
     from sklearn.cluster import HDBSCAN
@@ -154,9 +155,9 @@ def test_training_refits_label_as_sklearn(monkeypatch: pytest.MonkeyPatch) -> No
     fits = []
 
     def checked(banks: np.ndarray, min_cluster_size: int, min_samples: int | None,
-                dist: np.ndarray | None = None) -> np.ndarray:
-        assert dist is not None  # the bank's kept distances, updated row by row
-        got = port(banks, min_cluster_size, min_samples, dist)
+                dist: np.ndarray | None = None, core: np.ndarray | None = None) -> np.ndarray:
+        assert dist is not None and core is not None  # the bank's kept distances and core distances
+        got = port(banks, min_cluster_size, min_samples, dist, core)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             ref = np.stack([HDBSCAN(min_cluster_size=min_cluster_size, min_samples=min_samples,

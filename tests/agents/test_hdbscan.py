@@ -132,3 +132,42 @@ def test_follows_the_installed_sklearn() -> None:
     assert sklearn.__version__ == SKLEARN_VERSION, (
         f"agents.hdbscan follows scikit-learn {SKLEARN_VERSION}, installed is {sklearn.__version__}: compare "
         "sklearn/cluster/_hdbscan (_linkage.pyx, _tree.pyx, hdbscan.py) and update the port and SKLEARN_VERSION")
+
+
+@SETTINGS
+@given(st.integers(8, 90), st.integers(1, 6), st.integers(1, 20), st.integers(0, 2**32 - 1),
+       st.sampled_from(["normal", "duplicates", "grid"]), st.integers(1, 4))
+def test_core_distances_updated_between_fits_equal_a_full_recompute(n: int, d: int, k: int, seed: int, kind: str,
+                                                                   fits: int) -> None:
+    """A ring of points overwritten a few at a time, as the elastic bank is: the updated core distances
+    equal those computed from nothing, bit for bit, ties and duplicates included."""
+    from perdpp.agents.hdbscan import core_distances_stack, distance_rows, update_core_distances
+
+    k = min(k, n)
+    rng = np.random.default_rng(seed)
+
+    def points(m: int) -> np.ndarray:
+        if kind == "normal":
+            return rng.normal(size=(m, d))
+        if kind == "duplicates":
+            return np.repeat(rng.normal(size=(1, d)), m, axis=0) if rng.random() < 0.5 else rng.normal(size=(m, d))
+        return rng.integers(-1, 2, size=(m, d)).astype(np.float64)
+
+    banks = np.stack([points(n) for _ in range(2)])
+    dist = np.empty((2, n, n))
+    for s in range(2):
+        distance_rows(np.ascontiguousarray(banks[s].T), np.arange(n), dist[s])
+    core = np.empty((2, n))
+    core_distances_stack(dist, n, k, core)
+    pos = 0
+    for _ in range(fits):
+        rows = np.unique((pos + np.arange(rng.integers(1, max(2, n // 3)))) % n)
+        pos = int(rows[-1]) + 1
+        old_cols = np.ascontiguousarray(dist[:, :, rows])
+        for s in range(2):
+            banks[s, rows] = points(len(rows)) if kind != "duplicates" else banks[s, rng.integers(0, n, len(rows))]
+            distance_rows(np.ascontiguousarray(banks[s].T), rows, dist[s])
+        update_core_distances(dist, n, k, core, rows, old_cols)
+        full = np.empty((2, n))
+        core_distances_stack(dist, n, k, full)
+        np.testing.assert_array_equal(core, full)
