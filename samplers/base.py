@@ -110,7 +110,10 @@ def _first_bad(flat):  # pragma: no cover - numba
 
 def check_td(td: np.ndarray) -> None:
     """Reject NaN, infinite or negative TD magnitudes (one clear ValueError)."""
-    flat = np.ascontiguousarray(td, dtype=np.float64).reshape(-1)
+    if isinstance(td, np.ndarray) and td.dtype in (np.float32, np.float64) and td.flags.c_contiguous:
+        flat = td.reshape(-1)  # checked in its own precision: no copy
+    else:
+        flat = np.ascontiguousarray(td, dtype=np.float64).reshape(-1)
     bad = _first_bad(flat) if flat.size else -1
     if bad >= 0:
         first = tuple(int(i) for i in np.unravel_index(bad, np.shape(td)))

@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from perdpp.samplers.base import Sampler, check_actions, check_index_array
+from perdpp.samplers.base import Sampler, check_actions, check_index_array, check_td
 from perdpp.samplers.batch import Batch
 from perdpp.samplers.storage import RingStorage
 
@@ -30,6 +30,8 @@ class GroupedReplay:
         self.seeds = list(seeds)
         self.rngs = [np.random.default_rng(s) for s in self.seeds]
         self.sampler = sampler_cls(self.storage, self.rngs, params)
+        # A rule with the base update_priorities validates and ignores them.
+        self._keeps_no_priorities = sampler_cls.update_priorities is Sampler.update_priorities
         self.name = sampler_cls.name
         self.params = params
 
@@ -60,7 +62,9 @@ class GroupedReplay:
         group are written in order. NaN/inf observations or rewards and
         ``steps < 1`` are rejected (ValueError) before anything is written.
         """
-        groups = np.atleast_1d(np.asarray(groups, dtype=np.int64))
+        groups = np.asarray(groups, dtype=np.int64)
+        if groups.ndim == 0:
+            groups = groups.reshape(1)
         n = groups.shape[0]
         obs = np.asarray(obs, dtype=np.float32)
         next_obs = np.asarray(next_obs, dtype=np.float32)
@@ -71,8 +75,9 @@ class GroupedReplay:
         if steps.ndim == 0:
             steps = np.full(n, steps, np.int64)
         for field, arr in (("action", action), ("reward", reward), ("terminated", terminated), ("steps", steps)):
-            if np.shape(arr) != (n,):
-                raise ValueError(f"{field} must have shape ({n},), got {np.shape(arr)}")
+            shape = arr.shape if isinstance(arr, np.ndarray) else np.shape(arr)
+            if shape != (n,):
+                raise ValueError(f"{field} must have shape ({n},), got {shape}")
         action = check_actions(action, self.num_actions)
         slots = self.storage.add(groups, obs, action, reward, next_obs, terminated, steps)
         self.sampler.on_add(groups, slots)
@@ -100,6 +105,14 @@ class GroupedReplay:
         if isinstance(batch_or_indices, Batch):
             indices = batch_or_indices.indices
             generations: np.ndarray | None = batch_or_indices.generations
+            if self._keeps_no_priorities:  # validated as below, without the float64 copy the rule would ignore
+                td = np.asarray(td_errors)
+                if td.shape != indices.shape or indices.ndim != 2 or indices.shape[0] != self.num_groups:
+                    raise ValueError(f"indices and td_errors must both have shape [S={self.num_groups}, B]; "
+                                     f"got {indices.shape} and {td.shape}")
+                check_td(td)
+                self.sampler._check_indices(indices)
+                return 0
         else:
             indices = check_index_array(batch_or_indices)
             generations = None
