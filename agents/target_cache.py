@@ -12,6 +12,9 @@ many rows the product has. That holds for the BLAS kernel from some row count on
 one AMD EPYC, from 4 rows): misses are computed in blocks padded to a multiple of
 ``BLOCK`` rows, and the learner compares the first pass of every block size with a full
 forward pass before it trusts it (``agents.learner.Learner.td_errors``).
+
+Memory: per seed and slot up to the highest slot drawn, the A float32 values and two
+int64 stamps (48 bytes with the maze's 8 actions).
 """
 
 from __future__ import annotations
