@@ -58,7 +58,6 @@ class EpochLog:
         self.hist = np.zeros((num_seeds, max_len), np.int64)  # stored transitions by length, this epoch
         self._flat = self.hist.reshape(-1)  # a view
         self.total_hist = np.zeros((num_seeds, max_len), np.int64)
-        self.num_seeds = num_seeds
         # This epoch's per-update losses [S] and |TD| [S, B], summed at its end (``_update_sums``).
         self._losses: list[np.ndarray] = []
         self._tds: list[np.ndarray] = []
@@ -94,7 +93,7 @@ class EpochLog:
         """
         n = len(self._losses)
         if n == 0:
-            return np.zeros(self.num_seeds), np.zeros(self.num_seeds), 0
+            return np.zeros(len(self.count)), np.zeros(len(self.count)), 0
         losses = np.stack(self._losses).astype(np.float64)
         tds = np.stack(self._tds).mean(axis=2).astype(np.float64)
         return np.cumsum(losses, axis=0)[-1], np.cumsum(tds, axis=0)[-1], n

@@ -171,8 +171,8 @@ class Sampler(abc.ABC):
                           td_errors: np.ndarray) -> int:
         """Store new priorities from ``|TD|`` magnitudes; returns how many were applied.
 
-        ``indices``/``generations`` int64 [S, B], ``td_errors`` float64 [S, B].
-        This base version validates and ignores (returns 0).
+        ``indices``/``generations`` int64 [S, B], ``td_errors`` float64 [S, B] (the base
+        version, which validates and ignores them and returns 0, takes any float array).
         """
         check_td(td_errors)
         self._check_indices(indices)

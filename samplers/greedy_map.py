@@ -363,11 +363,13 @@ def _select_positive_pair(v, n, rank, zeros, buf, hist, lo, hi):
         while (span >> shift) >= (1 << _RADIX_BITS):
             shift += 1
         nbins = (span >> shift) + 1
-        # Entries below lo (zeros) are counted into bin 0 and taken out of it afterwards.
-        if cnt >= 4 * nbins:  # four interleaved histograms: no increment waits on the one before
-            for b in range(4 * nbins):
-                hist[b] = 0
-            i = 0
+        # Entries below lo (zeros) are counted into bin 0 and taken out of it afterwards. With many
+        # entries per bin, four interleaved histograms: no increment waits on the one before.
+        ways = 4 if cnt >= 4 * nbins else 1
+        for b in range(ways * nbins):
+            hist[b] = 0
+        i = 0
+        if ways == 4:
             while i + 4 <= cnt:
                 x0 = src[i]
                 x1 = src[i + 1]
@@ -378,18 +380,13 @@ def _select_positive_pair(v, n, rank, zeros, buf, hist, lo, hi):
                 hist[2 * nbins + (((x2 if x2 > lo else lo) - lo) >> shift)] += 1
                 hist[3 * nbins + (((x3 if x3 > lo else lo) - lo) >> shift)] += 1
                 i += 4
-            while i < cnt:
-                x0 = src[i]
-                hist[((x0 if x0 > lo else lo) - lo) >> shift] += 1
-                i += 1
+        while i < cnt:
+            x0 = src[i]
+            hist[((x0 if x0 > lo else lo) - lo) >> shift] += 1
+            i += 1
+        if ways == 4:
             for b in range(nbins):
                 hist[b] += (hist[nbins + b] + hist[2 * nbins + b]) + hist[3 * nbins + b]
-        else:
-            for b in range(nbins):
-                hist[b] = 0
-            for i in range(cnt):
-                x0 = src[i]
-                hist[((x0 if x0 > lo else lo) - lo) >> shift] += 1
         hist[0] -= skip
         below = 0
         b = 0
@@ -402,7 +399,7 @@ def _select_positive_pair(v, n, rank, zeros, buf, hist, lo, hi):
         new_lo = hi
         new_hi = lo
         m = 0
-        if last:
+        if last:  # also the smallest entry above the bin; a loop of its own keeps the usual one lean
             stepped = True
             for i in range(cnt):
                 x = src[i]

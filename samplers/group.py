@@ -15,7 +15,7 @@ from typing import Any
 
 import numpy as np
 
-from perdpp.samplers.base import Sampler, check_actions, check_index_array, check_td
+from perdpp.samplers.base import Sampler, check_actions, check_index_array
 from perdpp.samplers.batch import Batch
 from perdpp.samplers.storage import RingStorage
 
@@ -105,19 +105,12 @@ class GroupedReplay:
         if isinstance(batch_or_indices, Batch):
             indices = batch_or_indices.indices
             generations: np.ndarray | None = batch_or_indices.generations
-            if self._keeps_no_priorities:  # validated as below, without the float64 copy the rule would ignore
-                td = np.asarray(td_errors)
-                if td.shape != indices.shape or indices.ndim != 2 or indices.shape[0] != self.num_groups:
-                    raise ValueError(f"indices and td_errors must both have shape [S={self.num_groups}, B]; "
-                                     f"got {indices.shape} and {td.shape}")
-                check_td(td)
-                self.sampler._check_indices(indices)
-                return 0
         else:
             indices = check_index_array(batch_or_indices)
             generations = None
         indices = np.ascontiguousarray(indices, dtype=np.int64)
-        td = np.ascontiguousarray(td_errors, dtype=np.float64)
+        # A rule that keeps no priorities only validates them: no float64 copy for it.
+        td = np.asarray(td_errors) if self._keeps_no_priorities else np.ascontiguousarray(td_errors, dtype=np.float64)
         if indices.ndim != 2 or indices.shape[0] != self.num_groups or td.shape != indices.shape:
             raise ValueError(
                 f"indices and td_errors must both have shape [S={self.num_groups}, B]; "
