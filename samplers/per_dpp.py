@@ -16,8 +16,8 @@ from perdpp.samplers.base import GroupTdFn, check_choice, check_int, check_real,
 from perdpp.samplers.batch import Batch
 from perdpp.samplers.dpp import check_bandwidth
 from perdpp.samplers.features import storage_features_t
-from perdpp.samplers.greedy_map import (_EXACT_PAIRS_MAX_K, _SAMPLED_PAIRS, RADIX_HIST_SIZE, greedy_map_t,
-                                        median_pairwise_distance_into)
+from perdpp.samplers.greedy_map import _EXACT_PAIRS_MAX_K, _SAMPLED_PAIRS, RADIX_HIST_SIZE, greedy_map_t
+from perdpp.samplers.pair_median import median_pairwise_distance_dedup
 from perdpp.samplers.per import PERParams, PERSampler
 from perdpp.samplers.registry import param, register
 from perdpp.samplers.storage import RingStorage
@@ -56,7 +56,8 @@ def _choose_kernel(rec, meta, d, cand, drawn_prio, leaves, use_quality, batch_si
     draw (a stable sort, as ``np.unique(return_index=True)``); quality
     ``leaves[s, slot] / max`` when ``use_quality`` else 1; features
     (:func:`samplers.features.storage_features_t`); bandwidth the median pairwise
-    distance when ``bandwidth`` is 0; then :func:`samplers.greedy_map.greedy_map_t`.
+    distance when ``bandwidth`` is 0 (over the distinct feature columns with their
+    multiplicities, :mod:`samplers.pair_median`); then :func:`samplers.greedy_map.greedy_map_t`.
     Writes ``chosen[s, :m]`` (slots in selection order), ``prio[s, :m]`` (their
     ``drawn_prio`` at the first draw), ``positions[s, :m]`` (that first draw's
     position in ``cand[s]``), ``n_distinct[s]``, adds the quality fills to
@@ -66,8 +67,12 @@ def _choose_kernel(rec, meta, d, cand, drawn_prio, leaves, use_quality, batch_si
     num_groups, k = cand.shape
     n_pairs = _SAMPLED_PAIRS if k > _EXACT_PAIRS_MAX_K else max(k * (k - 1) // 2, 1)
     sq = np.empty(n_pairs, dtype=np.float64)
-    buf = np.empty(n_pairs, dtype=np.int64)
+    pw = np.empty(n_pairs, dtype=np.int64)
+    keys = np.empty(n_pairs, dtype=np.int64)
+    kw = np.empty(n_pairs, dtype=np.int64)
     hist = np.empty(RADIX_HIST_SIZE, dtype=np.int64)
+    rep = np.empty(k, dtype=np.int64)
+    weight = np.empty(k, dtype=np.int64)
     uniq = np.empty(k, dtype=np.int64)
     first = np.empty(k, dtype=np.int64)
     quality = np.empty(k, dtype=np.float64)
@@ -95,7 +100,7 @@ def _choose_kernel(rec, meta, d, cand, drawn_prio, leaves, use_quality, batch_si
         else:
             q[:] = 1.0
         xt = storage_features_t(rec, meta, d, s, slots)
-        h = bandwidth if bandwidth > 0.0 else median_pairwise_distance_into(xt, sq, buf, hist)
+        h = bandwidth if bandwidth > 0.0 else median_pairwise_distance_dedup(xt, sq, pw, keys, kw, hist, rep, weight)
         m = min(batch_size, u)
         pos = out[:m]
         map_filled[s] += greedy_map_t(xt, q, m, h, eps, pos)
