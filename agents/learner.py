@@ -21,7 +21,7 @@ import torch
 from numba import njit
 from torch import Tensor
 
-from perdpp.agents import qnet
+from perdpp.agents import mkl_mlp, qnet
 from perdpp.agents.config import AgentConfig
 from perdpp.agents.target_cache import TargetCache
 
@@ -176,6 +176,38 @@ def _flatten_clip_kernel(grads, max_norm, out):  # pragma: no cover - numba
                 k += cols
 
 
+@njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
+def _row_sum_squares_any_order(row):  # pragma: no cover - numba
+    """:func:`_sum_squares_any_order` of one flat gradient row: a bound only."""
+    acc = 0.0
+    for j in range(row.shape[0]):
+        v = np.float64(row[j])
+        acc += v * v
+    return acc
+
+
+@njit(cache=True, nogil=True)
+def _clip_rows_kernel(grad, max_norm):  # pragma: no cover - numba
+    """:func:`_flatten_clip_kernel` on gradients already in the flat ``[S, n]`` layout: each row scaled in place.
+
+    The flat row holds the layers in order and each layer row by row, so its in-order sum
+    of squares adds the same terms in the same order as the per-layer kernel's; the scale
+    and every scaled value are the same bit for bit.
+    """
+    n_seeds = grad.shape[0]
+    safe = ((max_norm - 1e-6) * (1.0 - _CLIP_MARGIN)) ** 2 if max_norm > 1e-6 else 0.0
+    for s in range(n_seeds):
+        row = grad[s]
+        if max_norm > 0.0 and not _row_sum_squares_any_order(row) < safe:
+            sq = 0.0
+            for j in range(row.shape[0]):
+                sq += np.float64(row[j]) * np.float64(row[j])
+            scale = min(1.0, max_norm / (np.sqrt(sq) + 1e-6))
+            if scale != 1.0:
+                for j in range(row.shape[0]):
+                    row[j] = np.float32(row[j] * scale)
+
+
 @njit(cache=True, nogil=True)
 def _flatten_clip_in_order(grads, max_norm, out):  # pragma: no cover - numba
     """Reference for :func:`_flatten_clip_kernel`: always the in-order sum of squares."""
@@ -209,6 +241,12 @@ class Learner:
     records nothing (no ``no_grad`` context is needed on the hot path). A candidate pass
     (``td_errors``) runs the target nets only on slots whose values it has not held since
     the last target copy (``agents.target_cache``).
+
+    Where torch runs on MKL, the forward and backward passes make torch's MKL calls
+    directly (``agents.mkl_mlp``: one dispatch per pass). The first pass of every network
+    and input shape, and the first backward pass of every batch shape, is also run by
+    ``agents.qnet`` and compared bit for bit; on any difference qnet does every pass of
+    the run from then on.
     """
 
     def __init__(self, cfg: AgentConfig, seeds: Sequence[int], obs_dim: int, n_actions: int) -> None:
@@ -223,6 +261,11 @@ class Learner:
         self.params = qnet.views(self.flat, self.shapes)
         self.target = qnet.views(self.target_flat, self.shapes)
         self.joint = qnet.views(self.both.view(2 * n, -1), self.shapes)  # [2S, ...]: online then target
+        both_np = self.both.numpy()
+        self._flat_np = {id(self.params): both_np[0], id(self.target): both_np[1],
+                         id(self.joint): both_np.reshape(2 * n, -1)}
+        self._engine = mkl_mlp.MklMlp(self.shapes, 2 * n) if mkl_mlp.available() else None
+        self._checked: set[tuple[int, ...]] = set()  # pass shapes compared with qnet
         self.opt = qnet.FlatAdam(self.flat, cfg.lr, eps=cfg.adam_eps)
         self._grad = torch.zeros_like(self.flat)  # flat [S, n] gradient, rewritten every update
         self._grad_np = self._grad.numpy()
@@ -242,15 +285,57 @@ class Learner:
     # -- acting ---------------------------------------------------------------
     def q_values(self, obs: Tensor) -> tuple[Tensor, Tensor]:
         """Online Q ``[S, N, A]`` and penultimate features ``[S, N, H]`` of ``obs [S, N, obs_dim]``."""
-        q, acts = qnet.forward(self.params, obs)
+        q, acts = self._forward(self.params, obs)
         return q, acts[-1]
+
+    def _forward(self, params: list[Tensor], x: Tensor) -> tuple[Tensor, list[Tensor]]:
+        """``qnet.forward(params, x)`` (``params`` one of the learner's three views), through MKL where it can."""
+        eng = self._engine
+        if eng is None or not eng.handles(x.shape[1]):
+            return qnet.forward(params, x)
+        xn = np.ascontiguousarray(x.numpy())
+        q, acts = eng.forward(self._flat_np[id(params)], xn)
+        key = (id(params), *x.shape)
+        if key not in self._checked:
+            ref_q, ref_acts = qnet.forward(params, x)
+            if not (torch.equal(q, ref_q) and all(torch.equal(a, b) for a, b in zip(acts, ref_acts))):
+                self._engine = None
+                return ref_q, ref_acts
+            self._checked.add(key)
+        return q, acts
+
+    def _backward(self, acts: list[Tensor], grad_q: np.ndarray) -> None:
+        """The gradients of ``qnet.backward`` into the flat gradient buffer, clipped (``agent.max_grad_norm``)."""
+        eng = self._engine
+        max_norm = float(self.cfg.max_grad_norm)
+        if eng is not None and eng.handles(grad_q.shape[1]):
+            eng.backward(self._flat_np[id(self.params)], [np.ascontiguousarray(a.numpy()) for a in acts], grad_q,
+                         self._grad_np)
+            key = (-1, *grad_q.shape)
+            if key in self._checked:
+                _clip_rows_kernel(self._grad_np, max_norm)
+                return
+            got = self._grad_np.copy()
+            grads = qnet.backward(self.params, acts, torch.from_numpy(grad_q))
+            _flatten_clip_in_order(tuple(g.numpy() for g in grads), 0.0, self._grad_np)  # unclipped, flat
+            if np.array_equal(got.view(np.int32), self._grad_np.view(np.int32)):
+                self._checked.add(key)
+                _clip_rows_kernel(self._grad_np, max_norm)
+                return
+            self._engine = None
+            _flatten_clip_kernel(tuple(g.numpy() for g in grads), max_norm, self._grad_np)
+            return
+        grads = qnet.backward(self.params, acts, torch.from_numpy(grad_q))
+        # One [S, n] gradient row per seed, laid out like the flat parameters, clipped per seed
+        # (as clip_grad_norm_ on each seed's own net): one numba pass instead of five torch ops.
+        _flatten_clip_kernel(tuple(g.numpy() for g in grads), max_norm, self._grad_np)
 
     # -- learning -------------------------------------------------------------
     def _forward_pair(self, obs: Tensor, next_obs: Tensor) -> tuple[Tensor, Tensor, list[Tensor], np.ndarray]:
         """Online Q(obs), target Q(next_obs), online activations, online Q(next_obs) (Double DQN only)."""
         n = obs.shape[0]
-        q_all, acts_all = qnet.forward(self.joint, torch.cat([obs, next_obs]))
-        q_next_online = (qnet.forward(self.params, next_obs)[0].numpy() if self.cfg.double
+        q_all, acts_all = self._forward(self.joint, torch.cat([obs, next_obs]))
+        q_next_online = (self._forward(self.params, next_obs)[0].numpy() if self.cfg.double
                          else np.empty((1, 1, 1), np.float32))
         return q_all[:n], q_all[n:], [a[:n] for a in acts_all], q_next_online
 
@@ -291,11 +376,11 @@ class Learner:
         indices = np.ascontiguousarray(batch.indices, np.int64)
         miss_k, n_miss, rows = cache.misses(indices, np.ascontiguousarray(batch.generations, np.int64),
                                             next_obs.numpy().reshape(n, k, -1))
-        q, acts = qnet.forward(self.params, obs)
+        q, acts = self._forward(self.params, obs)
         if rows is not None:
-            cache.store(qnet.forward(self.target, torch.from_numpy(rows))[0].numpy(), indices, miss_k, n_miss)
+            cache.store(self._forward(self.target, torch.from_numpy(rows))[0].numpy(), indices, miss_k, n_miss)
         q_next = torch.from_numpy(cache.read(indices))
-        q_next_online = (qnet.forward(self.params, next_obs)[0].numpy() if self.cfg.double
+        q_next_online = (self._forward(self.params, next_obs)[0].numpy() if self.cfg.double
                          else np.empty((1, 1, 1), np.float32))
         block = 0 if rows is None else rows.shape[1]
         if block not in self._trusted_blocks:
@@ -350,10 +435,7 @@ class Learner:
         """
         q, q_next, acts, q_next_online = self._update_forward(batch, candidate_rows)
         grad_q, td_abs, loss = self._fused_loss(q, q_next, q_next_online, batch)
-        grads = qnet.backward(self.params, acts, torch.from_numpy(grad_q))
-        # One [S, n] gradient row per seed, laid out like the flat parameters, clipped per seed
-        # (as clip_grad_norm_ on each seed's own net): one numba pass instead of five torch ops.
-        _flatten_clip_kernel(tuple(g.numpy() for g in grads), float(self.cfg.max_grad_norm), self._grad_np)
+        self._backward(acts, grad_q)
         self.opt.step(self._grad)
         self.updates += 1
         if self.updates % self.cfg.target_period == 0:

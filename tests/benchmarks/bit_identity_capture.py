@@ -7,6 +7,8 @@ The set covers one-step, n-step, Elastic DQN and PDED; uniform, per and per_dpp 
 lockstep groups of up to 10; Double DQN, active gradient clipping, both per_dpp refresh modes and its
 quality kernel; a generated map with random starts. Four epochs of 500 steps each, learning from step 300.
 Results are bit-reproducible on one CPU model, not across models: compare files made on one machine.
+Each line on stderr says whether the learner's direct MKL passes (``agents.mkl_mlp``) were still on at
+the end of that training (off: a comparison with ``agents.qnet`` failed, or the checkout has none).
 Not collected by pytest.
 """
 import json
@@ -44,14 +46,31 @@ def strip(x):
     return x
 
 
+def _learners() -> list:
+    """Every Learner built from now on (to report, on stderr, whether its MKL passes stayed on)."""
+    from perdpp.agents import learner
+
+    made: list = []
+    init = learner.Learner.__init__
+
+    def record(self, *args, **kwargs):
+        init(self, *args, **kwargs)
+        made.append(self)
+
+    learner.Learner.__init__ = record
+    return made
+
+
 def main(path: str) -> None:
     out = []
+    made = _learners()
     for agent, sampler, map_name, seeds, extra in CONFIGS:
         cfg = agents.build(agent, sampler, overrides={"env.map": map_name, "train.epochs": 4,
                                                      "train.epoch_steps": 500, "agent.learning_starts": 300, **extra})
         results = agents.train(cfg, seeds)
         out.append({"cfg": [agent, sampler, map_name, seeds, extra], "results": [strip(r.to_dict()) for r in results]})
-        print(agent, sampler, map_name, f"{len(seeds)} seeds", file=sys.stderr)
+        mkl = "on" if made and getattr(made[-1], "_engine", None) is not None else "off"
+        print(agent, sampler, map_name, f"{len(seeds)} seeds", f"(MKL passes {mkl} at the end)", file=sys.stderr)
     with open(path, "w", encoding="utf-8") as fh:
         json.dump(out, fh, sort_keys=True, default=str)
 
