@@ -121,9 +121,9 @@ def forward_kernel(flat, layout, x, iv, fv, cv, pv):  # pragma: no cover - numba
 
     ``flat`` float32 [S, n] (rows may be strided), ``layout`` as the module docstring.
     Layer l's output ``[S, N, out_l]`` starts at a 64-byte boundary of the returned buffer
-    (the offsets follow from the layout); all but the last are ReLU'd in place, as
-    ``torch.relu_`` (NaN and -0.0 kept). Per layer: the bias copied into the output, then
-    MKL with ``beta = 1`` (``torch.baddbmm``).
+    (the offsets follow from the layout). Per layer: the bias copied into the product's
+    buffer, then MKL with ``beta = 1`` (``torch.baddbmm``); all but the last layer then
+    through the ReLU as ``torch.relu_`` (NaN and -0.0 kept).
     """
     s, n, _ = x.shape
     n_layers = layout.shape[0]
@@ -132,25 +132,33 @@ def forward_kernel(flat, layout, x, iv, fv, cv, pv):  # pragma: no cover - numba
         total += (s * n * layout[layer, 3] + 15) & ~15
     out = _aligned(total)
     seed_bytes = flat.strides[0]
+    widest = 0
+    for layer in range(n_layers - 1):
+        widest = max(widest, layout[layer, 3])
+    z = _aligned(s * n * widest)  # a hidden layer's product before the ReLU
     src = x.reshape(x.size)
     src_seed = x.strides[0]
     start = 0
+    zero = np.float32(0.0)
     for layer in range(n_layers):
         w_off, b_off, fan_in, fan_out = layout[layer, 0], layout[layer, 1], layout[layer, 2], layout[layer, 3]
         size = s * n * fan_out
         y = out[start:start + size]
-        for q in range(s):
+        last = layer == n_layers - 1
+        dst = y if last else z[:size]
+        for q in range(s):  # 1-D slices: contiguous loops the compiler vectorises
             bias = flat[q, b_off:b_off + fan_out]
             for r in range(n):
-                row = y[(q * n + r) * fan_out:(q * n + r + 1) * fan_out]
+                row = dst[(q * n + r) * fan_out:(q * n + r + 1) * fan_out]
                 for c in range(fan_out):
                     row[c] = bias[c]
         _gemm(_N, _N, fan_out, n, fan_in, flat, 4 * w_off, seed_bytes, fan_out, src, src_seed, fan_in, 1.0,
-              y, 4 * n * fan_out, fan_out, s, iv, fv, cv, pv)
-        if layer < n_layers - 1:
+              dst, 4 * n * fan_out, fan_out, s, iv, fv, cv, pv)
+        if not last:
+            # Out of place: an in-place conditional store compiles to masked stores, slow on some CPUs.
             for j in range(size):
-                if y[j] < 0.0:
-                    y[j] = 0.0
+                v = dst[j]
+                y[j] = zero if v < zero else v
         src = y
         src_seed = 4 * n * fan_out
         start += (size + 15) & ~15
@@ -185,27 +193,26 @@ def backward_kernel(flat, layout, acts, grad_out, wides, grad, iv, fv, cv, pv): 
         dw = _aligned(s * fan_in * fan_out)
         _gemm(_N, _T, fan_out, fan_in, n, g3, 0, g_seed, fan_out, h, h.strides[0], fan_in, 0.0,
               dw, 4 * fan_in * fan_out, fan_out, s, iv, fv, cv, pv)
+        block = fan_in * fan_out
         for q in range(s):
-            dst = grad[q, w_off:w_off + fan_in * fan_out]
-            srcw = dw[q * fan_in * fan_out:(q + 1) * fan_in * fan_out]
-            for j in range(fan_in * fan_out):
-                dst[j] = srcw[j]
+            dst = grad[q, w_off:w_off + block]
+            src_w = dw[q * block:(q + 1) * block]
+            for j in range(block):
+                dst[j] = src_w[j]
         _column_sums(g3, wides[layer], sums[:, :, :fan_out], acc, parts)
         for q in range(s):
             dst = grad[q, b_off:b_off + fan_out]
             for c in range(fan_out):
                 dst[c] = sums[q, 0, c]
         if layer > 0:
-            gh = _aligned(s * n * fan_in)
+            raw = _aligned(s * n * fan_in)
             _gemm(_T, _N, fan_in, n, fan_out, flat, 4 * w_off, seed_bytes, fan_out, g3, g_seed, fan_out, 0.0,
-                  gh, 4 * n * fan_in, fan_in, s, iv, fv, cv, pv)
-            for q in range(s):
-                for r in range(n):
-                    hr = h[q, r]
-                    row = gh[(q * n + r) * fan_in:(q * n + r + 1) * fan_in]
-                    for c in range(fan_in):
-                        if hr[c] <= 0.0:
-                            row[c] = 0.0
+                  raw, 4 * n * fan_in, fan_in, s, iv, fv, cv, pv)
+            gh = _aligned(s * n * fan_in)  # out of place, as in the forward pass
+            hf = h.reshape(h.size)
+            zero = np.float32(0.0)
+            for j in range(s * n * fan_in):
+                gh[j] = zero if hf[j] <= zero else raw[j]
             g3 = gh.reshape((s, n, fan_in))
 
 
