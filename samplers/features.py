@@ -99,6 +99,34 @@ def storage_features_t(rec, meta, d, s, indices):
 
 
 @njit(cache=True)
+def batch_features_t(obs, next_obs, rewards, actions, s, positions):
+    """:func:`storage_features_t` of the rows ``positions`` [K] of group ``s`` of a gathered batch.
+
+    ``obs``/``next_obs`` float32 [S, B, D], ``rewards`` float32 [S, B], ``actions`` int64
+    [S, B]: the exact copies of the storage fields that a draw gathered, so the features
+    are the same bit for bit; read from the batch, which the draw has just written
+    (in cache), rather than from scattered ring slots. O(K (D + A)).
+    """
+    k = positions.shape[0]
+    d = obs.shape[2]
+    acts = np.empty(k, dtype=np.int64)
+    for j in range(k):
+        acts[j] = actions[s, positions[j]]
+    codes, n_act = _action_codes(acts)
+    xt = np.zeros((2 * d + 1 + n_act, k), dtype=np.float64)
+    for j in range(k):
+        p = positions[j]
+        for c in range(d):
+            xt[c, j] = obs[s, p, c]
+        for c in range(d):
+            xt[d + c, j] = next_obs[s, p, c]
+        xt[2 * d, j] = rewards[s, p]
+    _fill_onehot(xt, 2 * d + 1, codes)
+    standardise_rows(xt)
+    return xt
+
+
+@njit(cache=True)
 def _arrays_features_t(obs, actions, rewards, next_obs):
     """As :func:`storage_features_t`, from arrays: float64 [K, D] x2, int64 [K], float64 [K]."""
     k, d = obs.shape

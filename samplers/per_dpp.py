@@ -15,7 +15,7 @@ from numba import njit
 from perdpp.samplers.base import GroupTdFn, check_choice, check_int, check_real, check_td
 from perdpp.samplers.batch import Batch
 from perdpp.samplers.dpp import check_bandwidth
-from perdpp.samplers.features import storage_features_t
+from perdpp.samplers.features import batch_features_t
 from perdpp.samplers.greedy_map import _EXACT_PAIRS_MAX_K, _SAMPLED_PAIRS, RADIX_HIST_SIZE, greedy_map_t
 from perdpp.samplers.pair_median import median_pairwise_distance_dedup
 from perdpp.samplers.per import PERParams, PERSampler
@@ -48,14 +48,16 @@ class PERDPPParams(PERParams):
 
 
 @njit(cache=True)
-def _choose_kernel(rec, meta, d, cand, drawn_prio, leaves, use_quality, batch_size, bandwidth, eps, chosen, prio,
-                   positions, n_distinct, map_filled):  # pragma: no cover - numba
+def _choose_kernel(obs, next_obs, rewards, actions, cand, drawn_prio, leaves, use_quality, batch_size, bandwidth, eps,
+                   chosen, prio, positions, n_distinct, map_filled):  # pragma: no cover - numba
     """Stage 2 for every group: distinct candidates, then greedy MAP keeps ``min(B, distinct)`` of them.
 
     Group s: the distinct slots of ``cand[s]`` [K] ascending, each with its first
     draw (a stable sort, as ``np.unique(return_index=True)``); quality
-    ``leaves[s, slot] / max`` when ``use_quality`` else 1; features
-    (:func:`samplers.features.storage_features_t`); bandwidth the median pairwise
+    ``leaves[s, slot] / max`` when ``use_quality`` else 1; features from the
+    candidates' gathered rows ``obs``, ``next_obs`` [S, K, D], ``rewards``,
+    ``actions`` [S, K] (:func:`samplers.features.batch_features_t`, equal to the
+    storage's :func:`~samplers.features.storage_features_t`); bandwidth the median pairwise
     distance when ``bandwidth`` is 0 (over the distinct feature columns with their
     multiplicities, :mod:`samplers.pair_median`); then :func:`samplers.greedy_map.greedy_map_t`.
     Writes ``chosen[s, :m]`` (slots in selection order), ``prio[s, :m]`` (their
@@ -99,7 +101,7 @@ def _choose_kernel(rec, meta, d, cand, drawn_prio, leaves, use_quality, batch_si
                 q[t] = q[t] / top
         else:
             q[:] = 1.0
-        xt = storage_features_t(rec, meta, d, s, slots)
+        xt = batch_features_t(obs, next_obs, rewards, actions, s, first[:u])
         h = bandwidth if bandwidth > 0.0 else median_pairwise_distance_dedup(xt, sq, pw, keys, kw, hist, rep, weight)
         m = min(batch_size, u)
         pos = out[:m]
@@ -168,9 +170,11 @@ class PERDPPSampler(PERSampler):
         n_distinct = np.empty(num_groups, dtype=np.int64)
         t = self.tree
         leaves = t.sums[:, t.offsets[t.depth]:]
-        _choose_kernel(st.rec, st.meta, st.obs_dim, cand.indices, drawn_prio, leaves, p.kernel == "quality",
-                       batch_size, float(p.bandwidth or 0.0), float(p.map_eps), chosen,
-                       prio, positions, n_distinct, self.map_filled)
+        k = cand.indices.shape[1]
+        _choose_kernel(cand.obs.reshape(num_groups, k, -1), cand.next_obs.reshape(num_groups, k, -1), cand.rewards,
+                       cand.actions, cand.indices, drawn_prio, leaves, p.kernel == "quality", batch_size,
+                       float(p.bandwidth or 0.0), float(p.map_eps), chosen, prio, positions, n_distinct,
+                       self.map_filled)
         # Every chosen row is a candidate unless a shortfall fill adds transitions that were not drawn.
         self.candidate_rows = positions if p.refresh == "candidates" and n_distinct.min() >= batch_size else None
         for s in np.flatnonzero(n_distinct < batch_size):

@@ -153,6 +153,20 @@ def test_features_from_storage_match_array_features():
     np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12)
 
 
+def test_features_from_a_gathered_batch_equal_the_storage_features_bit_for_bit():
+    from perdpp.samplers.features import batch_features_t, storage_features_t
+
+    buf = clustered_buffer("uniform", n=50)
+    rng = np.random.default_rng(0)
+    idx = rng.integers(0, 50, 40).astype(np.int64)  # repeats, as PER candidates
+    b = buf.storage.gather(idx[None])
+    for positions in (np.arange(40), np.unique(idx, return_index=True)[1], np.array([3])):
+        positions = positions.astype(np.int64)
+        got = batch_features_t(b.obs, b.next_obs, b.rewards, b.actions, 0, positions)
+        want = storage_features_t(buf.storage.rec, buf.storage.meta, buf.storage.obs_dim, 0, idx[positions])
+        np.testing.assert_array_equal(got.view(np.int64), want.view(np.int64))
+
+
 def test_candidate_rows_point_at_the_chosen_transitions_in_the_candidate_batch():
     buf = clustered_buffer("per_dpp", candidate_multiple=4)
     seen = {}
