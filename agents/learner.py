@@ -225,6 +225,17 @@ def _flatten_clip_in_order(grads, max_norm, out):  # pragma: no cover - numba
                     k += 1
 
 
+@njit(cache=True, nogil=True)
+def _pick_rows_kernel(srcs, rows, outs):  # pragma: no cover - numba
+    """``outs[i][s, b] = srcs[i][s, rows[s, b]]`` for every array of the tuples (float32 [S, K, C] -> [S, B, C])."""
+    for i in range(len(srcs)):
+        src = srcs[i]
+        out = outs[i]
+        for s in range(rows.shape[0]):
+            for b in range(rows.shape[1]):
+                out[s, b, :] = src[s, rows[s, b], :]
+
+
 def _t(a: np.ndarray) -> Tensor:
     """Zero-copy view of a numpy array (copies only if it is not contiguous)."""
     return torch.from_numpy(np.ascontiguousarray(a))
@@ -396,13 +407,14 @@ class Learner:
                  ) -> tuple[Tensor, Tensor, list[Tensor], np.ndarray]:
         """A forward pass over a candidate batch at ``rows`` [S, B] (positions along its batch axis), copied."""
         q, q_next, acts, q_next_online = fwd
-        seeds = np.arange(rows.shape[0])[:, None]
-
-        def pick(t: Tensor) -> Tensor:  # [S, K, ...] -> [S, B, ...]
-            return torch.from_numpy(t.numpy()[seeds, rows])
-
-        return (pick(q), pick(q_next), [pick(a) for a in acts],
-                q_next_online[seeds, rows] if self.cfg.double else q_next_online)
+        rows = np.ascontiguousarray(rows, np.int64)
+        srcs = [np.ascontiguousarray(t.numpy()) for t in (q, q_next, *acts)]
+        if self.cfg.double:
+            srcs.append(np.ascontiguousarray(q_next_online))
+        outs = tuple(np.empty((rows.shape[0], rows.shape[1], a.shape[2]), np.float32) for a in srcs)
+        _pick_rows_kernel(tuple(srcs), rows, outs)
+        picked = [torch.from_numpy(o) for o in outs[:len(acts) + 2]]
+        return picked[0], picked[1], picked[2:], (outs[-1] if self.cfg.double else q_next_online)
 
     def _update_forward(self, batch: Any, candidate_rows: np.ndarray | None
                         ) -> tuple[Tensor, Tensor, list[Tensor], np.ndarray]:

@@ -112,6 +112,23 @@ def _choose_kernel(obs, next_obs, rewards, actions, cand, drawn_prio, leaves, us
             prio[s, t] = drawn_prio[s, positions[s, t]]
 
 
+@njit(cache=True)
+def _take_rows_kernel(positions, idx, obs, act, rew, nobs, term, steps, gen, o_idx, o_obs, o_act, o_rew, o_nobs,
+                      o_term, o_steps, o_gen):  # pragma: no cover - numba
+    """Row ``positions[s, b]`` of every field of a grouped batch ``[S, K, ...]`` into ``[S, B, ...]`` outputs."""
+    for s in range(positions.shape[0]):
+        for b in range(positions.shape[1]):
+            j = positions[s, b]
+            o_idx[s, b] = idx[s, j]
+            o_obs[s, b, :] = obs[s, j, :]
+            o_act[s, b] = act[s, j]
+            o_rew[s, b] = rew[s, j]
+            o_nobs[s, b, :] = nobs[s, j, :]
+            o_term[s, b] = term[s, j]
+            o_steps[s, b] = steps[s, j]
+            o_gen[s, b] = gen[s, j]
+
+
 @register("per_dpp")
 class PERDPPSampler(PERSampler):
     """PER candidates, DPP selection, PER weights.
@@ -187,9 +204,23 @@ class PERDPPSampler(PERSampler):
             p_min = np.minimum(drawn_min, prio.min(axis=1))[:, None]
         else:
             p_min = prio.min(axis=1, keepdims=True)
-        out = st.gather(chosen)
+        out = self._take_candidates(cand, positions) if n_distinct.min() >= batch_size else st.gather(chosen)
         out.weights[...] = (prio / p_min) ** (-beta)
         return out
+
+    def _take_candidates(self, cand: Batch, positions: np.ndarray) -> Batch:
+        """The candidates at ``positions`` [S, B]: what ``storage.gather`` of their slots gives (nothing was
+        written since the draw), copied from the batch the draw gathered."""
+        st = self.storage
+        s, b = positions.shape
+        k = cand.indices.shape[1]
+        out = st.empty_batch(s, b)
+        out.weights[...] = 1.0
+        _take_rows_kernel(positions, cand.indices, cand.obs.reshape(s, k, -1), cand.actions, cand.rewards,
+                          cand.next_obs.reshape(s, k, -1), cand.terminated, cand.steps, cand.generations,
+                          out.indices, out.obs, out.actions, out.rewards, out.next_obs, out.terminated, out.steps,
+                          out.generations)
+        return st.shape_obs(out)
 
     def _top_priority_excluding(self, s: int, exclude: np.ndarray, count: int) -> np.ndarray:
         """``count`` slots of group ``s`` with the highest priority, not in ``exclude`` (ties: lowest slot)."""
