@@ -194,6 +194,8 @@ class Elastic:
         else:
             same = self._same_shared(active, feat, next_feat)
         self.clustering_s += time.perf_counter() - t0
+        if active.all():  # single-agent tasks: every stream acts at every step
+            return seg.advance(rewards, next_obs, terminated, truncated, same)
         rows = seg.advance(np.where(active, rewards, 0.0), next_obs, terminated & active, truncated & active,
                            same & active)
         idle = ~active

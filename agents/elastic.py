@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+from numba import njit
 
 from perdpp.agents.hdbscan import (check_params, core_distances_stack, distance_rows_stack, hdbscan_labels_stack,
                                    labels_from_distances, update_core_distances)
@@ -67,6 +68,8 @@ class Segmenter:
         self.start_obs = np.zeros((num_seeds, obs_dim), np.float32)
         self.start_act = np.zeros(num_seeds, np.int64)
         self.start_feat = np.zeros((num_seeds, feat_dim), np.float32)
+        # gamma ** k for k = 0..max_d by the same numpy power as gamma ** k of the int32 counts.
+        self._gamma_pow = np.power(self.gamma, np.arange(self.max_d + 1, dtype=np.int32))
 
     def open(self, obs: np.ndarray, actions: np.ndarray, feats: np.ndarray) -> None:
         """Start a segment at ``obs`` (state s_t, its action, its feature vector) for seeds with none open."""
@@ -89,26 +92,51 @@ class Segmenter:
         ``next_obs`` must be the true final observation where an episode ended.
         Returns the closed segments (None if none closed).
         """
-        self.ret += np.power(self.gamma, self.k) * rewards
-        self.k += 1
-        ended = terminated | truncated
-        close = same if self.rule == "table" else ~same
-        close = close | ended | (self.k >= self.max_d)
-        if not close.any():
+        m = self.k.shape[0]
+        out = Segments(groups=np.empty(m, np.int64), obs=np.empty_like(self.start_obs),
+                       actions=np.empty(m, np.int64), rewards=np.empty(m, np.float32),
+                       next_obs=np.empty((m, self.start_obs.shape[1]), np.float32), terminated=np.empty(m, np.bool_),
+                       steps=np.empty(m, np.int32))
+        n = _advance_kernel(self.ret, self.k, self._gamma_pow, np.ascontiguousarray(rewards, np.float64),
+                            np.ascontiguousarray(terminated, np.bool_), np.ascontiguousarray(truncated, np.bool_),
+                            np.ascontiguousarray(same, np.bool_), self.rule == "table", self.max_d, self.start_obs,
+                            self.start_act, np.ascontiguousarray(next_obs), out.groups, out.obs, out.actions,
+                            out.rewards, out.next_obs, out.terminated, out.steps)
+        if n == 0:
             return None
-        idx = np.flatnonzero(close)
-        out = Segments(
-            groups=idx.astype(np.int64),
-            obs=self.start_obs[idx].copy(),
-            actions=self.start_act[idx].copy(),
-            rewards=self.ret[idx].astype(np.float32),
-            next_obs=np.ascontiguousarray(next_obs[idx], dtype=np.float32),
-            terminated=terminated[idx].astype(bool),
-            steps=self.k[idx].astype(np.int32),
-        )
-        self.k[idx] = 0
-        self.ret[idx] = 0.0
-        return out
+        if n == m:
+            return out
+        return Segments(*(getattr(out, f)[:n] for f in ("groups", "obs", "actions", "rewards", "next_obs",
+                                                        "terminated", "steps")))
+
+
+@njit(cache=True)
+def _advance_kernel(ret, k, gamma_pow, rewards, terminated, truncated, same, table_rule, max_d, start_obs, start_act,
+                    next_obs, o_groups, o_obs, o_act, o_rew, o_nobs, o_term, o_steps):  # pragma: no cover - numba
+    """:meth:`Segmenter.advance` for every seed in one pass; the closed segments go to the outputs in seed order.
+
+    ``ret += gamma_pow[k] * rewards`` (float64), ``k += 1``; a segment closes where the rule
+    says (table: same cluster; section: different), the episode ended or ``k >= max_d``;
+    a closed one is written out (start obs/action, ``float32(ret)``, ``next_obs``,
+    terminated, ``k``) and reset. Returns how many closed.
+    """
+    n = 0
+    for s in range(k.shape[0]):
+        ret[s] = ret[s] + gamma_pow[k[s]] * rewards[s]
+        k[s] += 1
+        close = same[s] if table_rule else not same[s]
+        if close or terminated[s] or truncated[s] or k[s] >= max_d:
+            o_groups[n] = s
+            o_obs[n, :] = start_obs[s, :]
+            o_act[n] = start_act[s]
+            o_rew[n] = np.float32(ret[s])
+            o_nobs[n, :] = next_obs[s, :]
+            o_term[n] = terminated[s]
+            o_steps[n] = k[s]
+            k[s] = 0
+            ret[s] = 0.0
+            n += 1
+    return n
 
 
 def same_cluster(la: np.ndarray | torch.Tensor, lb: np.ndarray | torch.Tensor, noise: str,
