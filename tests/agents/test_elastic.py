@@ -201,3 +201,47 @@ def test_segments_tile_the_trajectory_with_exact_returns(rule: str, max_d: int, 
     last_end = covered[-1] + 1 if covered else 0
     assert covered == list(range(last_end))  # no gap, no overlap
     assert int(seg.k[0]) == len(steps) - last_end  # the rest is the open segment
+
+
+class _NumpySegmenter:
+    """The segment bookkeeping as numpy expressions, the reference the segmenter's kernel is held to."""
+
+    def __init__(self, seg: Segmenter) -> None:
+        self.seg = seg
+        self.k = seg.k.copy()
+        self.ret = seg.ret.copy()
+
+    def advance(self, rewards, next_obs, terminated, truncated, same):
+        self.ret += np.power(self.seg.gamma, self.k) * rewards
+        self.k += 1
+        close = (same if self.seg.rule == "table" else ~same) | terminated | truncated | (self.k >= self.seg.max_d)
+        idx = np.flatnonzero(close)
+        out = (idx, self.seg.start_obs[idx].copy(), self.seg.start_act[idx].copy(), self.ret[idx].astype(np.float32),
+               np.asarray(next_obs[idx], np.float32), terminated[idx], self.k[idx].astype(np.int32))
+        self.k[idx] = 0
+        self.ret[idx] = 0.0
+        return out
+
+
+@settings(deadline=None, max_examples=40)
+@given(st.integers(1, 12), st.sampled_from(["table", "section"]), st.integers(1, 6), st.integers(0, 2**31 - 1))
+def test_advance_equals_the_numpy_expressions_bit_for_bit(seeds: int, rule: str, max_d: int, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    seg = Segmenter(seeds, obs_dim=3, feat_dim=2, gamma=float(rng.uniform(0.5, 0.999)), rule=rule, max_d=max_d)
+    ref = _NumpySegmenter(seg)
+    for _ in range(30):
+        seg.open(rng.standard_normal((seeds, 3)).astype(np.float32), rng.integers(0, 8, seeds),
+                 rng.standard_normal((seeds, 2)).astype(np.float32))
+        rewards = rng.standard_normal(seeds) * 3
+        next_obs = rng.standard_normal((seeds, 3))
+        term, trunc, same = (rng.random(seeds) < p for p in (0.1, 0.05, 0.4))
+        want = ref.advance(rewards, next_obs, term, trunc, same)
+        got = seg.advance(rewards, next_obs, term, trunc, same)
+        if len(want[0]) == 0:
+            assert got is None
+            continue
+        for g, w in zip((got.groups, got.obs, got.actions, got.rewards, got.next_obs, got.terminated, got.steps), want):
+            assert g.dtype == w.dtype or g.dtype.kind == w.dtype.kind
+            np.testing.assert_array_equal(g, w)
+        np.testing.assert_array_equal(seg.ret.view(np.int64), ref.ret.view(np.int64))
+        np.testing.assert_array_equal(seg.k, ref.k)
