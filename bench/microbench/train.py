@@ -78,7 +78,7 @@ TARGETS = {"dqn S=1": 4.0, "dqn S=10": 15.0, "elastic S=10": 10.0, "pded S=10": 
 def measure(quick: bool = False, repeats: int | None = None) -> dict[str, list[dict[str, Any]]]:
     """Interleaved repeats of every row; ``{row: [measurement, ...]}`` (SB3 absent -> no sb3 row)."""
     steps = 1000 if quick else 4000
-    repeats = repeats if repeats is not None else (1 if quick else 3)
+    repeats = repeats if repeats is not None else (1 if quick else 5)
     # Warm-up: numba kernels (compiled, or loaded from their on-disk cache), torch first calls.
     # The same short runs twice: the difference is the one-off cost (compile or cache load).
     warm = []
@@ -125,7 +125,8 @@ def page(data: dict[str, list[dict[str, Any]]], quick: bool) -> str:
         "- settings: Map 1, episodes of <= 100 steps, one torch thread, one update per env step, batch 32, MLP 64-64, "
         "Adam lr 1e-3, gamma 0.9, target copy every 500 updates, Huber loss, grad clip 10, learning from step 100 "
         "(200 for elastic and pded); elastic = Elastic DQN (HDBSCAN on a bank of 256 Q-vectors, refit every 10 "
-        "steps, uniform replay); pded = elastic + per_dpp (K = 4 x 32 candidates, fresh TD errors for all K).",
+        "steps, uniform replay); pded = elastic + per_dpp (K = 4 x 32 candidates, fresh TD errors for all K); "
+        "per-epoch diagnostics on (the defaults).",
         f"- {'QUICK run (smoke test, not for reporting)' if quick else 'full run'}: "
         f"{len(data.get('sb3 dqn', data.get('dqn S=1', [0])))} interleaved repeat(s) per row; medians.",
         "- compile time apart: numba kernels are cached on disk (cache=True) and warmed once before the rows; "
@@ -134,16 +135,22 @@ def page(data: dict[str, list[dict[str, Any]]], quick: bool) -> str:
            "and first calls, in no row." if warm else "no warm-up recorded."),
         "- command: `perdpp microbench train --out leaderboards/`",
         "",
-        "| row | env steps/s (aggregate) | x SB3 | target | met |",
-        "|---|---|---|---|---|",
+        "`x SB3` is the median row over the median SB3 run; `per repeat` the range of row / SB3 within each "
+        "interleaved repeat (how much the ratio moves with the machine's load).",
+        "",
+        "| row | env steps/s (aggregate) | x SB3 | per repeat | target | met |",
+        "|---|---|---|---|---|---|",
     ]
+    sb3_runs = [m["steps_per_s"] for m in data.get("sb3 dqn", []) if "steps_per_s" in m]
     for name, _, _ in ROWS:
         if name not in med:
             continue
         ratio = med[name] / sb3 if sb3 else None
+        per = [m["steps_per_s"] / b for m, b in zip(data[name], sb3_runs)] if name != "sb3 dqn" else []
+        spread = f"{min(per):.2f}-{max(per):.2f}" if per else ""
         tgt = targets.get(name)
         met = "" if tgt is None or ratio is None else ("yes" if ratio >= tgt else "no")
-        lines.append(f"| {name} | {med[name]:,.0f} | {'' if ratio is None else f'{ratio:.2f}'} | "
+        lines.append(f"| {name} | {med[name]:,.0f} | {'' if ratio is None else f'{ratio:.2f}'} | {spread} | "
                      f"{'' if tgt is None else f'>= {tgt:g}x'} | {met} |")
     if sb3 is None:
         lines += ["", "stable-baselines3 is not installed (`pip install stable-baselines3`, the `peers` extra): "
