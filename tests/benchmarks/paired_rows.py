@@ -1,6 +1,8 @@
 """Before/after speed of two checkouts, paired: every `perdpp microbench train` row run by both, back to back.
 
-usage: .venv/bin/python tests/benchmarks/paired_rows.py BEFORE_CHECKOUT AFTER_CHECKOUT [ROUNDS]
+usage: .venv/bin/python tests/benchmarks/paired_rows.py BEFORE_CHECKOUT AFTER_CHECKOUT [ROUNDS [ROW ...]]
+
+ROW as AGENT:SEEDS (e.g. pded:10) runs only those rows (SB3 as sb3:1); default: all of them.
 
 Each row (dqn, elastic and pded at S = 1 and 10, 4000 env steps, the microbench's settings) runs
 in a fresh process per checkout, the two one after the other, the order alternating between
@@ -47,13 +49,13 @@ def importable(checkout: Path, into: Path) -> Path:
     return into
 
 
-def main(before: Path, after: Path, rounds: int) -> None:
+def main(before: Path, after: Path, rounds: int, rows: list[tuple[str, int]] | None = None) -> None:
     with tempfile.TemporaryDirectory() as tmp:
         paths = {"before": importable(before, Path(tmp) / "before"), "after": importable(after, Path(tmp) / "after")}
         res: dict[str, dict[str, list[float]]] = {}
         for rnd in range(rounds):
             order = ("before", "after") if rnd % 2 == 0 else ("after", "before")
-            for agent, seeds in ROWS:
+            for agent, seeds in rows or ROWS:
                 for ver in order:
                     if agent == "sb3" and ver == "before":
                         continue
@@ -75,4 +77,6 @@ if __name__ == "__main__":
     if sys.argv[1] == "--row":
         run_row(sys.argv[2], int(sys.argv[3]))
     else:
-        main(Path(sys.argv[1]).resolve(), Path(sys.argv[2]).resolve(), int(sys.argv[3]) if len(sys.argv) > 3 else 3)
+        picked = [(r.split(":")[0], int(r.split(":")[1])) for r in sys.argv[4:]]
+        main(Path(sys.argv[1]).resolve(), Path(sys.argv[2]).resolve(), int(sys.argv[3]) if len(sys.argv) > 3 else 3,
+             picked or None)
