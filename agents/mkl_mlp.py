@@ -249,7 +249,7 @@ class MklMlp:
         return ok
 
     def forward(self, flat: np.ndarray, x: np.ndarray) -> tuple[torch.Tensor, list[torch.Tensor]]:
-        """``agents.qnet.forward`` of the nets in ``flat`` [S, n] on ``x`` [S, N, in]: Q [S, N, A] and the activations."""
+        """``agents.qnet.forward`` of the nets in ``flat`` [S, n] on ``x`` [S, N, in]: Q [S, N, A], activations."""
         s, n = x.shape[0], x.shape[1]
         if s > self._pv.shape[1]:
             self._pv = np.zeros((3, s), np.int64)

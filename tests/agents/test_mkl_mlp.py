@@ -24,8 +24,9 @@ def _net(seeds: int, obs_dim: int, hidden: tuple[int, ...], n_actions: int) -> t
 
 
 @SETTINGS
-@given(st.integers(1, 12), st.sampled_from([1, 2, 5, 32, 64, 128]), st.sampled_from([(64, 64), (64,), (32, 48), (16, 16, 16)]),
-       st.sampled_from([10, 4, 25]), st.integers(0, 2**31 - 1), st.booleans())
+@given(st.integers(1, 12), st.sampled_from([1, 2, 5, 32, 64, 128]),
+       st.sampled_from([(64, 64), (64,), (32, 48), (16, 16, 16)]), st.sampled_from([10, 4, 25]),
+       st.integers(0, 2**31 - 1), st.booleans())
 def test_forward_and_backward_equal_qnet(seeds: int, rows: int, hidden: tuple[int, ...], obs_dim: int, seed: int,
                                          zeros: bool) -> None:
     torch.set_num_threads(1)
@@ -47,8 +48,8 @@ def test_forward_and_backward_equal_qnet(seeds: int, rows: int, hidden: tuple[in
     got = np.full_like(flat.numpy(), np.nan)
     eng.backward(flat.numpy(), [a.numpy() for a in ref_acts], grad_q.numpy(), got)
     for (w_off, b_off, fan_in, fan_out), (dw, db) in zip(mkl_mlp.layout_of(shapes), zip(grads[0::2], grads[1::2])):
-        np.testing.assert_array_equal(got[:, w_off:w_off + fan_in * fan_out].reshape(seeds, fan_in, fan_out).view(np.int32),
-                                      dw.numpy().view(np.int32))
+        got_w = got[:, w_off:w_off + fan_in * fan_out].reshape(seeds, fan_in, fan_out)
+        np.testing.assert_array_equal(got_w.view(np.int32), dw.numpy().view(np.int32))
         np.testing.assert_array_equal(got[:, b_off:b_off + fan_out].reshape(seeds, 1, fan_out).view(np.int32),
                                       db.numpy().view(np.int32))
 
@@ -71,7 +72,8 @@ def test_small_products_are_left_to_torch() -> None:
 
 def test_outputs_are_cache_line_aligned() -> None:
     shapes, flat, _ = _net(3, 10, (64, 64), 8)
-    q, acts = mkl_mlp.MklMlp(shapes, 3).forward(flat.numpy(), np.random.default_rng(0).standard_normal((3, 7, 10)).astype(np.float32))
+    x = np.random.default_rng(0).standard_normal((3, 7, 10)).astype(np.float32)
+    q, acts = mkl_mlp.MklMlp(shapes, 3).forward(flat.numpy(), x)
     for t in (q, *acts[1:]):
         assert t.data_ptr() % 64 == 0
 
