@@ -115,23 +115,6 @@ def _td_loss_kernel(q, q_next, q_next_online, double, actions, rewards, steps, t
 _CLIP_MARGIN = 1e-6
 
 
-@njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
-def _sum_squares_any_order(grads, s):  # pragma: no cover - numba
-    """Sum of squares (float64) of seed ``s``'s gradients, in whatever order vectorises: a bound only.
-
-    Every term is exact (a float32 squared in float64), so this and the in-order sum of
-    :func:`_flatten_clip_kernel` agree to a relative ``n * 2**-53``. NaN and inf propagate
-    (no ``nnan``/``ninf`` flags), so a non-finite gradient fails the caller's comparison.
-    """
-    acc = 0.0
-    for g in grads:
-        for i in range(g.shape[1]):
-            for j in range(g.shape[2]):
-                v = np.float64(g[s, i, j])
-                acc += v * v
-    return acc
-
-
 @njit(cache=True, nogil=True)
 def _sum_squares_in_order(grads, s):  # pragma: no cover - numba
     """Sum of squares (float64) of seed ``s``'s gradients, layer by layer, row by row: the norm the clip uses."""
@@ -143,42 +126,14 @@ def _sum_squares_in_order(grads, s):  # pragma: no cover - numba
     return sq
 
 
-@njit(cache=True, nogil=True)
-def _flatten_clip_kernel(grads, max_norm, out):  # pragma: no cover - numba
-    """Copy per-layer gradients ``[S, r, c]`` into the flat ``[S, n]`` row of each seed, scaled so
-    that row's L2 norm is at most ``max_norm`` (<= 0: no clipping), as ``clip_grad_norm_`` does
-    per network (scale = max_norm / (norm + 1e-6) when below 1). O(S n).
-
-    The norm is the in-order float64 sum of squares. When a vectorised sum of the same terms
-    (:func:`_sum_squares_any_order`) shows the norm below ``max_norm`` by more than any order
-    of summation could move it, the scale is 1 whichever order is used, and the in-order sum
-    (a chain of dependent additions) is skipped: the result is the same bit for bit.
-    """
-    n_seeds = out.shape[0]
-    safe = ((max_norm - 1e-6) * (1.0 - _CLIP_MARGIN)) ** 2 if max_norm > 1e-6 else 0.0
-    for s in range(n_seeds):
-        scale = 1.0
-        if max_norm > 0.0 and not _sum_squares_any_order(grads, s) < safe:
-            scale = min(1.0, max_norm / (np.sqrt(_sum_squares_in_order(grads, s)) + 1e-6))
-        row = out[s]
-        k = 0
-        for g in grads:
-            cols = g.shape[2]
-            for i in range(g.shape[1]):
-                src = g[s, i]
-                dst = row[k:k + cols]
-                if scale == 1.0:  # float32(g * 1.0) == g: a plain copy, vectorised
-                    for j in range(cols):
-                        dst[j] = src[j]
-                else:
-                    for j in range(cols):
-                        dst[j] = np.float32(src[j] * scale)
-                k += cols
-
-
 @njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
 def _row_sum_squares_any_order(row):  # pragma: no cover - numba
-    """:func:`_sum_squares_any_order` of one flat gradient row: a bound only."""
+    """Sum of squares (float64) of one flat gradient row, in whatever order vectorises: a bound only.
+
+    Every term is exact (a float32 squared in float64), so this and the in-order sum agree
+    to a relative ``n * 2**-53``. NaN and inf propagate (no ``nnan``/``ninf`` flags), so a
+    non-finite gradient fails the caller's comparison.
+    """
     acc = 0.0
     for j in range(row.shape[0]):
         v = np.float64(row[j])
@@ -188,11 +143,14 @@ def _row_sum_squares_any_order(row):  # pragma: no cover - numba
 
 @njit(cache=True, nogil=True)
 def _clip_rows_kernel(grad, max_norm):  # pragma: no cover - numba
-    """:func:`_flatten_clip_kernel` on gradients already in the flat ``[S, n]`` layout: each row scaled in place.
+    """Scale each seed's flat gradient row ``grad [S, n]`` in place so that its L2 norm is at most ``max_norm``
+    (<= 0: no clipping), as ``clip_grad_norm_`` does per network (scale = max_norm / (norm + 1e-6) when below 1).
 
-    The flat row holds the layers in order and each layer row by row, so its in-order sum
-    of squares adds the same terms in the same order as the per-layer kernel's; the scale
-    and every scaled value are the same bit for bit.
+    The norm is the in-order float64 sum of squares (the row holds the layers in order, each
+    row by row: :func:`_sum_squares_in_order`'s order). When a vectorised sum of the same terms
+    shows the norm below ``max_norm`` by more than any order of summation could move it, the
+    scale is 1 whichever order is used, and the in-order sum (a chain of dependent additions)
+    is skipped: the result is the same bit for bit. O(S n).
     """
     n_seeds = grad.shape[0]
     safe = ((max_norm - 1e-6) * (1.0 - _CLIP_MARGIN)) ** 2 if max_norm > 1e-6 else 0.0
@@ -209,8 +167,30 @@ def _clip_rows_kernel(grad, max_norm):  # pragma: no cover - numba
 
 
 @njit(cache=True, nogil=True)
+def _flatten_kernel(grads, out):  # pragma: no cover - numba
+    """Copy per-layer gradients ``[S, r, c]`` into the flat ``[S, n]`` row of each seed (the parameters' layout)."""
+    for s in range(out.shape[0]):
+        row = out[s]
+        k = 0
+        for g in grads:
+            cols = g.shape[2]
+            for i in range(g.shape[1]):
+                src = g[s, i]
+                dst = row[k:k + cols]
+                for j in range(cols):
+                    dst[j] = src[j]
+                k += cols
+
+
+def _flatten_clip_kernel(grads: tuple[np.ndarray, ...], max_norm: float, out: np.ndarray) -> None:
+    """Per-layer gradients into the flat ``[S, n]`` rows, clipped per seed (:func:`_clip_rows_kernel`)."""
+    _flatten_kernel(grads, out)
+    _clip_rows_kernel(out, max_norm)
+
+
+@njit(cache=True, nogil=True)
 def _flatten_clip_in_order(grads, max_norm, out):  # pragma: no cover - numba
-    """Reference for :func:`_flatten_clip_kernel`: always the in-order sum of squares."""
+    """Reference for :func:`_flatten_clip_kernel`: always the in-order sum of squares, computed per layer."""
     n_seeds = out.shape[0]
     for s in range(n_seeds):
         sq = _sum_squares_in_order(grads, s)
@@ -323,23 +303,19 @@ class Learner:
             eng.backward(self._flat_np[id(self.params)], [np.ascontiguousarray(a.numpy()) for a in acts], grad_q,
                          self._grad_np)
             key = (-1, *grad_q.shape)
-            if key in self._checked:
-                _clip_rows_kernel(self._grad_np, max_norm)
-                return
-            got = self._grad_np.copy()
+            if key not in self._checked:  # qnet's gradients replace the engine's; equal, or qnet from now on
+                got = self._grad_np.copy()
+                grads = qnet.backward(self.params, acts, torch.from_numpy(grad_q))
+                _flatten_kernel(tuple(g.numpy() for g in grads), self._grad_np)
+                if np.array_equal(got.view(np.int32), self._grad_np.view(np.int32)):
+                    self._checked.add(key)
+                else:
+                    self._engine = None
+        else:
             grads = qnet.backward(self.params, acts, torch.from_numpy(grad_q))
-            _flatten_clip_in_order(tuple(g.numpy() for g in grads), 0.0, self._grad_np)  # unclipped, flat
-            if np.array_equal(got.view(np.int32), self._grad_np.view(np.int32)):
-                self._checked.add(key)
-                _clip_rows_kernel(self._grad_np, max_norm)
-                return
-            self._engine = None
-            _flatten_clip_kernel(tuple(g.numpy() for g in grads), max_norm, self._grad_np)
-            return
-        grads = qnet.backward(self.params, acts, torch.from_numpy(grad_q))
-        # One [S, n] gradient row per seed, laid out like the flat parameters, clipped per seed
-        # (as clip_grad_norm_ on each seed's own net): one numba pass instead of five torch ops.
-        _flatten_clip_kernel(tuple(g.numpy() for g in grads), max_norm, self._grad_np)
+            _flatten_kernel(tuple(g.numpy() for g in grads), self._grad_np)
+        # Each seed's [S, n] row clipped as clip_grad_norm_ on its own net.
+        _clip_rows_kernel(self._grad_np, max_norm)
 
     # -- learning -------------------------------------------------------------
     def _forward_pair(self, obs: Tensor, next_obs: Tensor) -> tuple[Tensor, Tensor, list[Tensor], np.ndarray]:

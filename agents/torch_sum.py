@@ -61,6 +61,13 @@ def _ceil_log2(x):
     return n
 
 
+@njit(inline="always")
+def _add_row(acc, row, c0, c1):  # pragma: no cover - numba
+    """``acc[c] += row[c]`` for c in [c0, c1) (float32, each column on its own)."""
+    for c in range(c0, c1):
+        acc[c] = acc[c] + row[c]
+
+
 @njit(cache=True)
 def _cascade_rows(x, s, first, stride, count, c0, c1, acc):  # pragma: no cover - numba
     """Per column c in [c0, c1): the cascade sum of ``x[s, first + i * stride, c]`` over i < count, into ``acc[0]``.
@@ -81,9 +88,7 @@ def _cascade_rows(x, s, first, stride, count, c0, c1, acc):  # pragma: no cover 
     i = 0
     while i + step <= count:
         for _ in range(step):
-            row = x[s, first + i * stride]
-            for c in range(c0, c1):
-                a0[c] = a0[c] + row[c]
+            _add_row(a0, x[s, first + i * stride], c0, c1)
             i += 1
         for lv in range(1, _LEVELS):
             hi_ = acc[lv]
@@ -94,14 +99,10 @@ def _cascade_rows(x, s, first, stride, count, c0, c1, acc):  # pragma: no cover 
             if (i & (mask << (lv * power))) != 0:
                 break
     while i < count:
-        row = x[s, first + i * stride]
-        for c in range(c0, c1):
-            a0[c] = a0[c] + row[c]
+        _add_row(a0, x[s, first + i * stride], c0, c1)
         i += 1
     for lv in range(1, _LEVELS):
-        up = acc[lv]
-        for c in range(c0, c1):
-            a0[c] = a0[c] + up[c]
+        _add_row(a0, acc[lv], c0, c1)
 
 
 @njit(cache=True)
@@ -128,9 +129,7 @@ def _column_sums(x, wide, out, acc, parts):  # pragma: no cover - numba
                     pk[c] = a0[c]
             p0 = parts[0]
             for r in range(4 * quads, n):
-                row = x[s, r]
-                for c in range(wide, cols):
-                    p0[c] = p0[c] + row[c]
+                _add_row(p0, x[s, r], wide, cols)
             for c in range(wide, cols):
                 dst[c] = zero + (((p0[c] + parts[1, c]) + parts[2, c]) + parts[3, c])
 

@@ -319,6 +319,28 @@ RADIX_HIST_SIZE = 4 << _RADIX_BITS
 _SELECT_SMALL = 48
 
 
+@njit(inline="always")
+def radix_bins(lo, hi):
+    """A radix level over the bit patterns ``[lo, hi]``: the shift that leaves at most ``2**_RADIX_BITS`` bins, and
+    the number of bins."""
+    span = hi - lo
+    shift = 0
+    while (span >> shift) >= (1 << _RADIX_BITS):
+        shift += 1
+    return shift, (span >> shift) + 1
+
+
+@njit(inline="always")
+def rank_bin(counts, rank):
+    """The bin holding the ``rank``-th entry (0-based) of a histogram, and the count below it."""
+    below = 0
+    b = 0
+    while below + counts[b] <= rank:
+        below += counts[b]
+        b += 1
+    return b, below
+
+
 @njit(cache=True)
 def _select_positive_pair(v, n, rank, zeros, buf, hist, lo, hi):
     """The ``rank``-th and ``rank + 1``-th smallest (0-based) of the positive entries of ``v[:n]``.
@@ -358,11 +380,7 @@ def _select_positive_pair(v, n, rank, zeros, buf, hist, lo, hi):
                 nxt = buf[rank + 1]
             lo = buf[rank]
             return np.array([lo]).view(np.float64)[0], np.array([nxt]).view(np.float64)[0]
-        span = hi - lo
-        shift = 0
-        while (span >> shift) >= (1 << _RADIX_BITS):
-            shift += 1
-        nbins = (span >> shift) + 1
+        shift, nbins = radix_bins(lo, hi)
         # Entries below lo (zeros) are counted into bin 0 and taken out of it afterwards. With many
         # entries per bin, four interleaved histograms: no increment waits on the one before.
         ways = 4 if cnt >= 4 * nbins else 1
@@ -388,11 +406,7 @@ def _select_positive_pair(v, n, rank, zeros, buf, hist, lo, hi):
             for b in range(nbins):
                 hist[b] += (hist[nbins + b] + hist[2 * nbins + b]) + hist[3 * nbins + b]
         hist[0] -= skip
-        below = 0
-        b = 0
-        while below + hist[b] <= rank:
-            below += hist[b]
-            b += 1
+        b, below = rank_bin(hist, rank)
         rank -= below
         last = not stepped and rank + 1 == hist[b]  # the next order statistic lies above this bin
         base = lo

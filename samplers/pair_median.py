@@ -27,8 +27,8 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from perdpp.samplers.greedy_map import (_EXACT_PAIRS_MAX_K, _RADIX_BITS, _SELECT_SMALL, _all_pair_sq_dists,
-                                        median_pairwise_distance_into)
+from perdpp.samplers.greedy_map import (_EXACT_PAIRS_MAX_K, _SELECT_SMALL, _all_pair_sq_dists,
+                                        median_pairwise_distance_into, radix_bins, rank_bin)
 
 _TABLE_BITS = 8  # hash table of 256 entries for up to 128 columns
 _EXPONENT = np.int64(0x7FF0000000000000)
@@ -94,7 +94,7 @@ def _select_weighted_pair(v, w, n, rank, zeros, keys, kw, hist, lo, hi):  # prag
     ``v`` float64 [n] finite and >= 0, ``w`` int64 [n] >= 1, both only read; ``zeros``: the
     total weight of the entries equal to 0 (skipped); ``lo``/``hi``: the smallest and
     largest bit patterns (int64) of the positive entries. The second value is inf if
-    ``rank + 1`` is not below the positive weight. Radix levels of ``_RADIX_BITS`` bits below
+    ``rank + 1`` is not below the positive weight. Radix levels of ``greedy_map._RADIX_BITS`` bits below
     the candidates' common prefix, as ``greedy_map._select_positive_pair`` with the counts
     weighted: the first level reads ``v``, the bin holding the rank is compacted into
     ``keys``/``kw`` (int64 [n]) and refined there. ``hist`` int64 [RADIX_HIST_SIZE] scratch.
@@ -120,22 +120,14 @@ def _select_weighted_pair(v, w, n, rank, zeros, keys, kw, hist, lo, hi):  # prag
                     keys[j] = x
                     kw[j] = y
                     m += 1
-            below = 0
-            i = 0
-            while below + kw[i] <= rank:
-                below += kw[i]
-                i += 1
+            i, below = rank_bin(kw, rank)
             a = keys[i]
             if rank + 1 < below + kw[i]:
                 nxt = a
             elif i + 1 < m:
                 nxt = keys[i + 1]
             return np.array([a]).view(np.float64)[0], np.array([nxt]).view(np.float64)[0]
-        span = hi - lo
-        shift = 0
-        while (span >> shift) >= (1 << _RADIX_BITS):
-            shift += 1
-        nbins = (span >> shift) + 1
+        shift, nbins = radix_bins(lo, hi)
         # Repeated distances put runs of entries into one bin: four interleaved histograms keep
         # the increments independent when there are many entries per bin.
         ways = 4 if cnt >= 4 * nbins else 1
@@ -160,11 +152,7 @@ def _select_weighted_pair(v, w, n, rank, zeros, keys, kw, hist, lo, hi):  # prag
             hist[((x0 if x0 > lo else lo) - lo) >> shift] += srcw[i]
             i += 1
         hist[0] -= skip
-        below = 0
-        b = 0
-        while below + hist[b] <= rank:
-            below += hist[b]
-            b += 1
+        b, below = rank_bin(hist, rank)
         rank -= below
         last = not stepped and rank + 1 == hist[b]
         base = lo
