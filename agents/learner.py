@@ -23,7 +23,8 @@ from torch import Tensor
 
 from perdpp.agents import mkl_mlp, qnet
 from perdpp.agents.config import AgentConfig
-from perdpp.agents.target_cache import TargetCache
+from perdpp.agents.distinct_rows import distinct_rows
+from perdpp.agents.target_cache import BLOCK, TargetCache
 
 
 def td_targets(q_next_target: Tensor, rewards: Tensor, steps: Tensor, terminated: Tensor,
@@ -207,18 +208,43 @@ def _flatten_clip_in_order(grads, max_norm, out):  # pragma: no cover - numba
 
 @njit(cache=True, nogil=True)
 def _pick_rows_kernel(srcs, rows, outs):  # pragma: no cover - numba
-    """``outs[i][s, b] = srcs[i][s, rows[s, b]]`` for every array of the tuples (float32 [S, K, C] -> [S, B, C])."""
+    """``outs[i][s, b] = srcs[i][s, rows[s, b]]`` for every array of the tuples (float32 [S, K, C] -> [S, B, C]).
+
+    One 1-D view per row and a loop over its range, which the compiler vectorises (a
+    copy indexed by computed flat positions, or a slice assignment, stays scalar).
+    """
     for i in range(len(srcs)):
         src = srcs[i]
         out = outs[i]
         for s in range(rows.shape[0]):
             for b in range(rows.shape[1]):
-                out[s, b, :] = src[s, rows[s, b], :]
+                a = src[s, rows[s, b]]
+                d = out[s, b]
+                for c in range(a.shape[0]):
+                    d[c] = a[c]
 
 
 def _t(a: np.ndarray) -> Tensor:
     """Zero-copy view of a numpy array (copies only if it is not contiguous)."""
     return torch.from_numpy(np.ascontiguousarray(a))
+
+
+#: One forward pass over a batch: online Q(obs), target Q(next_obs), online activations, online Q(next_obs)
+#: (Double DQN only, else a [1, 1, 1] placeholder).
+_Pass = tuple[Tensor, Tensor, list[Tensor], np.ndarray]
+
+
+def _pick(tensors: Sequence[Tensor], rows: np.ndarray) -> list[Tensor]:
+    """``t[s, rows[s, b]]`` of every float32 ``[S, K, C]`` tensor, as new ``[S, B, C]`` tensors."""
+    srcs = tuple(np.ascontiguousarray(t.numpy()) for t in tensors)
+    outs = tuple(np.empty((rows.shape[0], rows.shape[1], a.shape[2]), np.float32) for a in srcs)
+    _pick_rows_kernel(srcs, rows, outs)
+    return [torch.from_numpy(o) for o in outs]
+
+
+def _per_candidate(tensors: Sequence[Tensor], where: np.ndarray | None) -> list[Tensor]:
+    """Tensors over a pass's distinct rows read back per candidate (``where`` [S, K]); as they are if None."""
+    return list(tensors) if where is None else _pick(tensors, where)
 
 
 class Learner:
@@ -267,11 +293,13 @@ class Learner:
         self.updates = 0
         self.last_loss: np.ndarray = np.zeros(n, np.float32)  # per-seed loss of the last update
         self.last_td: np.ndarray = np.zeros((n, cfg.batch_size), np.float32)  # |TD| [S, B] of the last update
-        self._candidates: tuple[Tensor, Tensor, list[Tensor], np.ndarray] | None = None  # last td_errors pass
+        self._candidates: tuple[_Pass, np.ndarray | None] | None = None  # last td_errors pass, its ``where``
         self._reuse_rows: bool | None = None  # may update() take rows of it (None: not yet checked)
         # Target-net values of candidate slots between target copies, and the miss-block sizes checked.
         self._target_cache: TargetCache | None = TargetCache(n, n_actions)
         self._trusted_blocks: set[int] = set()
+        # Row counts of candidate passes over the distinct observations checked (None: such passes are off).
+        self._trusted_distinct: set[int] | None = set()
 
     # -- acting ---------------------------------------------------------------
     def q_values(self, obs: Tensor) -> tuple[Tensor, Tensor]:
@@ -318,7 +346,7 @@ class Learner:
         _clip_rows_kernel(self._grad_np, max_norm)
 
     # -- learning -------------------------------------------------------------
-    def _forward_pair(self, obs: Tensor, next_obs: Tensor) -> tuple[Tensor, Tensor, list[Tensor], np.ndarray]:
+    def _forward_pair(self, obs: Tensor, next_obs: Tensor) -> _Pass:
         """Online Q(obs), target Q(next_obs), online activations, online Q(next_obs) (Double DQN only)."""
         n = obs.shape[0]
         q_all, acts_all = self._forward(self.joint, torch.cat([obs, next_obs]))
@@ -343,27 +371,29 @@ class Learner:
 
         The forward pass is kept until the next :meth:`update`, which may take its rows from it.
         """
-        fwd = self._candidate_forward(batch)
-        self._candidates = fwd
+        fwd, where = self._candidate_forward(batch)
+        self._candidates = fwd, where
         q, q_next, _, q_next_online = fwd
         return self._fused_loss(q, q_next, q_next_online, batch)[1]
 
-    def _candidate_forward(self, batch: Any) -> tuple[Tensor, Tensor, list[Tensor], np.ndarray]:
+    def _candidate_forward(self, batch: Any) -> tuple[_Pass, np.ndarray | None]:
         """:meth:`_forward_pair` over the candidates, the target net run only on slots its cache misses.
 
-        The online net runs on all K; the target values come from ``agents.target_cache``.
-        The first pass of every miss-block size is compared with a full pass bit for bit;
-        if one differs, the cache is dropped and every later pass is a full one.
+        The online net runs on the candidates' distinct observations (:meth:`_online_candidates`;
+        ``where`` says which activation row is whose, None when they are per candidate); the
+        target values come from ``agents.target_cache``. The first pass of every miss-block
+        size is compared with a full pass bit for bit; if one differs, the cache is dropped
+        and every later pass is a full one.
         """
         obs, next_obs = _t(batch.obs), _t(batch.next_obs)
         cache = self._target_cache
         if cache is None or getattr(batch, "generations", None) is None:
-            return self._forward_pair(obs, next_obs)
+            return self._forward_pair(obs, next_obs), None
         n, k = obs.shape[0], obs.shape[1]
         indices = np.ascontiguousarray(batch.indices, np.int64)
         miss_k, n_miss, rows = cache.misses(indices, np.ascontiguousarray(batch.generations, np.int64),
                                             next_obs.numpy().reshape(n, k, -1))
-        q, acts = self._forward(self.params, obs)
+        q, acts, where = self._online_candidates(obs)
         if rows is not None:
             cache.store(self._forward(self.target, torch.from_numpy(rows))[0].numpy(), indices, miss_k, n_miss)
         q_next = torch.from_numpy(cache.read(indices))
@@ -373,27 +403,52 @@ class Learner:
         if block not in self._trusted_blocks:
             full = self._forward_pair(obs, next_obs)
             if not (torch.equal(full[0], q) and torch.equal(full[1], q_next)
-                    and all(torch.equal(a, b) for a, b in zip(full[2], acts))):
+                    and all(torch.equal(a, b) for a, b in zip(full[2], _per_candidate(acts, where)))):
                 self._target_cache = None
-                return full
+                return full, None
             self._trusted_blocks.add(block)
-        return q, q_next, acts, q_next_online
+        return (q, q_next, acts, q_next_online), where
 
-    def _rows_of(self, fwd: tuple[Tensor, Tensor, list[Tensor], np.ndarray], rows: np.ndarray
-                 ) -> tuple[Tensor, Tensor, list[Tensor], np.ndarray]:
-        """A forward pass over a candidate batch at ``rows`` [S, B] (positions along its batch axis), copied."""
-        q, q_next, acts, q_next_online = fwd
+    def _online_candidates(self, obs: Tensor) -> tuple[Tensor, list[Tensor], np.ndarray | None]:
+        """Online Q ``[S, K, A]`` of the candidates' observations, and the pass's activations.
+
+        The pass runs on the distinct observations (``agents.distinct_rows``) when there are
+        fewer than K: the activations are then over those rows and ``where`` [S, K] gives
+        candidate j's row (None: the activations are per candidate); Q is read back per
+        candidate. The first pass of every distinct-row count is compared with a pass over
+        all K rows bit for bit; on any difference every later pass runs over all K.
+        """
+        trusted = self._trusted_distinct
+        if trusted is not None:
+            rows, where = distinct_rows(np.ascontiguousarray(obs.numpy()), BLOCK)
+            m = rows.shape[1]
+            if m < obs.shape[1]:
+                q_rows, acts = self._forward(self.params, torch.from_numpy(rows))
+                q = _per_candidate([q_rows], where)[0]
+                if m in trusted:
+                    return q, acts, where
+                ref_q, ref_acts = self._forward(self.params, obs)
+                if torch.equal(q, ref_q) and all(torch.equal(a, b) for a, b in zip(_per_candidate(acts, where),
+                                                                                   ref_acts)):
+                    trusted.add(m)
+                    return q, acts, where
+                self._trusted_distinct = None
+                return ref_q, ref_acts, None
+        q, acts = self._forward(self.params, obs)
+        return q, acts, None
+
+    def _rows_of(self, kept: tuple[_Pass, np.ndarray | None], rows: np.ndarray) -> _Pass:
+        """A candidate pass (and its ``where``, see :meth:`_online_candidates`) at ``rows`` [S, B] (positions
+        along the candidates' axis), copied."""
+        (q, q_next, acts, q_next_online), where = kept
         rows = np.ascontiguousarray(rows, np.int64)
-        srcs = [np.ascontiguousarray(t.numpy()) for t in (q, q_next, *acts)]
-        if self.cfg.double:
-            srcs.append(np.ascontiguousarray(q_next_online))
-        outs = tuple(np.empty((rows.shape[0], rows.shape[1], a.shape[2]), np.float32) for a in srcs)
-        _pick_rows_kernel(tuple(srcs), rows, outs)
-        picked = [torch.from_numpy(o) for o in outs[:len(acts) + 2]]
-        return picked[0], picked[1], picked[2:], (outs[-1] if self.cfg.double else q_next_online)
+        act_rows = rows if where is None else np.take_along_axis(where, rows, axis=1)
+        values = [q, q_next] if not self.cfg.double else [q, q_next, torch.from_numpy(q_next_online)]
+        picked = _pick(values, rows)
+        return picked[0], picked[1], _pick(acts, act_rows), (picked[2].numpy() if self.cfg.double else q_next_online)
 
     def _update_forward(self, batch: Any, candidate_rows: np.ndarray | None
-                        ) -> tuple[Tensor, Tensor, list[Tensor], np.ndarray]:
+                        ) -> _Pass:
         """The update's forward pass: rows of the candidates' pass when the batch is made of them, else fresh.
 
         A row of a batched matrix product does not depend on the other rows where the BLAS

@@ -7,8 +7,9 @@ The set covers one-step, n-step, Elastic DQN and PDED; uniform, per and per_dpp 
 lockstep groups of up to 10; Double DQN, active gradient clipping, both per_dpp refresh modes and its
 quality kernel; a generated map with random starts. Four epochs of 500 steps each, learning from step 300.
 Results are bit-reproducible on one CPU model, not across models: compare files made on one machine.
-Each line on stderr says whether the learner's direct MKL passes (``agents.mkl_mlp``) were still on at
-the end of that training (off: a comparison with ``agents.qnet`` failed, or the checkout has none).
+Each line on stderr says whether the learner's direct MKL passes (``agents.mkl_mlp``) and its candidate
+passes over distinct observations (``agents.distinct_rows``) were still on at the end of that training
+(off: a bit-for-bit comparison failed, or the checkout has none).
 Not collected by pytest.
 """
 import json
@@ -69,8 +70,12 @@ def main(path: str) -> None:
                                                      "train.epoch_steps": 500, "agent.learning_starts": 300, **extra})
         results = agents.train(cfg, seeds)
         out.append({"cfg": [agent, sampler, map_name, seeds, extra], "results": [strip(r.to_dict()) for r in results]})
-        mkl = "on" if made and getattr(made[-1], "_engine", None) is not None else "off"
-        print(agent, sampler, map_name, f"{len(seeds)} seeds", f"(MKL passes {mkl} at the end)", file=sys.stderr)
+        last = made[-1] if made else None
+        mkl = "on" if getattr(last, "_engine", None) is not None else "off"
+        rows = getattr(last, "_trusted_distinct", None)
+        distinct = "off" if rows is None else f"on, row counts {sorted(rows)}"
+        print(agent, sampler, map_name, f"{len(seeds)} seeds",
+              f"(MKL passes {mkl}, distinct-row candidate passes {distinct} at the end)", file=sys.stderr)
     with open(path, "w", encoding="utf-8") as fh:
         json.dump(out, fh, sort_keys=True, default=str)
 

@@ -1,0 +1,131 @@
+"""Distinct input rows of a grouped batch, and a learner whose candidate pass runs on them equal to one that does not."""
+
+from __future__ import annotations
+
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+import torch
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from perdpp.agents import learner as learner_mod
+from perdpp.agents.config import AgentConfig
+from perdpp.agents.distinct_rows import distinct_rows
+from perdpp.agents.learner import Learner
+from perdpp.agents.target_cache import BLOCK
+
+OBS, ACTIONS = 10, 8
+
+# Values whose bit patterns differ although some compare equal (0.0 and -0.0) or never compare equal (NaN).
+_SPECIAL = np.array([0.0, -0.0, 1.0, np.nan, -np.nan, np.inf, 1e-45], np.float32)
+
+
+def _naive(x: np.ndarray) -> tuple[list[list[bytes]], np.ndarray]:
+    """Per seed, the distinct rows' bytes in order of first occurrence, and each row's position among them."""
+    where = np.empty(x.shape[:2], np.int64)
+    seen_all = []
+    for s in range(x.shape[0]):
+        seen: dict[bytes, int] = {}
+        for j in range(x.shape[1]):
+            where[s, j] = seen.setdefault(x[s, j].tobytes(), len(seen))
+        seen_all.append(list(seen))
+    return seen_all, where
+
+
+@settings(max_examples=60, deadline=None)
+@given(seeds=st.integers(1, 4), k=st.integers(1, 130), d=st.integers(1, 12), pool=st.integers(1, 40),
+       block=st.sampled_from([1, 4, 16]), special=st.booleans(), seed=st.integers(0, 2**31 - 1))
+def test_rows_and_positions_equal_a_dictionary_of_row_bytes(seeds: int, k: int, d: int, pool: int, block: int,
+                                                            special: bool, seed: int) -> None:
+    rng = np.random.default_rng(seed)
+    base = rng.standard_normal((pool, d)).astype(np.float32)
+    if special:
+        base[rng.random((pool, d)) < 0.3] = rng.choice(_SPECIAL)
+    x = np.ascontiguousarray(base[rng.integers(0, pool, (seeds, k))])
+    rows, where = distinct_rows(x, block)
+    want_rows, want_where = _naive(x)
+    most = max(len(r) for r in want_rows)
+    assert rows.shape == (seeds, max(block, -(-most // block) * block), d) and rows.dtype == np.float32
+    np.testing.assert_array_equal(where, want_where)
+    for s in range(seeds):
+        got = [rows[s, i].tobytes() for i in range(len(want_rows[s]))]
+        assert got == want_rows[s]
+        for i in range(len(want_rows[s]), rows.shape[1]):  # padding: copies of the seed's first row
+            assert rows[s, i].tobytes() == x[s, 0].tobytes()
+    # Reading back through ``where`` gives every row bit for bit.
+    back = np.take_along_axis(rows, where[:, :, None], axis=1)
+    assert back.tobytes() == x.tobytes()
+
+
+def _storage(slots: int, states: int, seed: int) -> SimpleNamespace:
+    """Slots whose observations repeat: ``states`` distinct ones, as in a small maze."""
+    rng = np.random.default_rng(seed)
+    grid = rng.random((states, OBS), dtype=np.float32)
+    return SimpleNamespace(obs=grid[rng.integers(0, states, slots)], next_obs=grid[rng.integers(0, states, slots)],
+                           actions=rng.integers(0, ACTIONS, slots), rewards=rng.normal(size=slots).astype(np.float32),
+                           steps=rng.integers(1, 4, slots).astype(np.int32), terminated=rng.random(slots) < 0.2,
+                           gen=np.zeros(slots, np.int64))
+
+
+def _candidates(store: list[SimpleNamespace], idx: np.ndarray) -> SimpleNamespace:
+    def field(name: str) -> np.ndarray:
+        return np.ascontiguousarray(np.stack([getattr(s, name)[i] for s, i in zip(store, idx)]))
+    rng = np.random.default_rng(int(idx.sum()))
+    return SimpleNamespace(indices=idx, generations=field("gen"), obs=field("obs"), next_obs=field("next_obs"),
+                           actions=field("actions"), rewards=field("rewards"), steps=field("steps"),
+                           terminated=field("terminated"), weights=rng.random(idx.shape, dtype=np.float32))
+
+
+def _rows_of(cand: SimpleNamespace, rows: np.ndarray) -> SimpleNamespace:
+    return SimpleNamespace(**{k: np.ascontiguousarray(np.take_along_axis(
+        v, rows.reshape(rows.shape + (1,) * (v.ndim - 2)), axis=1)) for k, v in vars(cand).items()})
+
+
+def _train_pair(first: Learner, second: Learner, steps: int, states: int) -> None:
+    """TD passes and updates on the same candidates; every result equal bit for bit."""
+    s, k, b, slots = len(first.seeds), 128, 32, 200
+    store = [_storage(slots, states, seed) for seed in range(s)]
+    rng = np.random.default_rng(5)
+    for _ in range(steps):
+        cand = _candidates(store, rng.integers(0, slots, (s, k)))
+        assert np.array_equal(first.td_errors(cand), second.td_errors(cand))
+        rows = np.stack([rng.choice(k, size=b, replace=False) for _ in range(s)])
+        chosen = _rows_of(cand, rows)
+        assert np.array_equal(first.update(chosen, rows), second.update(chosen, rows))
+    assert torch.equal(first.both, second.both) and np.array_equal(first.last_loss, second.last_loss)
+
+
+@pytest.mark.parametrize("double", [False, True])
+@pytest.mark.parametrize("states", [6, 30, 90])
+def test_a_learner_with_distinct_row_passes_equals_one_without(double: bool, states: int) -> None:
+    cfg = AgentConfig(double=double, target_period=4)
+    fast, plain = Learner(cfg, [0, 1, 2], OBS, ACTIONS), Learner(cfg, [0, 1, 2], OBS, ACTIONS)
+    plain._trusted_distinct = None
+    _train_pair(fast, plain, 10, states)
+    # The passes stay on where this machine's BLAS computes a row the same way whatever the row count
+    # (the target cache relies on the same and checks it the same way).
+    assert fast._trusted_distinct or fast._target_cache is None
+
+
+def test_a_distinct_row_pass_that_differs_turns_them_off(monkeypatch: pytest.MonkeyPatch) -> None:
+    fast, plain = Learner(AgentConfig(), [0, 1], OBS, ACTIONS), Learner(AgentConfig(), [0, 1], OBS, ACTIONS)
+    plain._trusted_distinct = None
+    real = distinct_rows
+
+    def one_ulp_off(x: np.ndarray, block: int) -> tuple[np.ndarray, np.ndarray]:  # rows that are not the inputs
+        rows, where = real(x, block)
+        return np.nextafter(rows, np.float32(np.inf)), where
+
+    monkeypatch.setattr(learner_mod, "distinct_rows", one_ulp_off)
+    _train_pair(fast, plain, 3, 6)
+    assert fast._trusted_distinct is None
+
+
+def test_distinct_rows_are_a_multiple_of_the_target_cache_block() -> None:
+    x = np.zeros((2, 128, OBS), np.float32)
+    x[1, 5] = 1.0
+    rows, where = distinct_rows(x, BLOCK)
+    assert rows.shape == (2, BLOCK, OBS)
+    assert where[0].tolist() == [0] * 128 and where[1, 5] == 1 and where[1].sum() == 1
