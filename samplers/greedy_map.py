@@ -204,7 +204,7 @@ def greedy_map_t(xt, quality, m, bandwidth, eps, out):
         quality: float64 [K], ``q >= 0``.
         m: number of items to select, ``1 <= m <= K``.
         bandwidth: ``h > 0``.
-        eps: stop the DPP stage when the best gain ``d^2 < eps``.
+        eps: stop the DPP stage when the best gain ``d^2 < eps`` (or ``d^2 <= 0``, which ``eps = 0`` admits).
         out: int64 [m], receives the selected indices in selection order.
 
     Once the best gain falls below ``eps`` (duplicates or a degenerate set) the
@@ -230,7 +230,7 @@ def greedy_map_t(xt, quality, m, bandwidth, eps, out):
     best = _argmax_first(d2, lanes)
     filled = 0
     for i in range(m):
-        if not d2[best] >= eps:
+        if not (d2[best] >= eps and d2[best] > 0.0):
             filled = m - i
             for f in range(i, m):
                 pick = -1

@@ -37,11 +37,12 @@ GROUPED_BELOW = 0.85
 
 
 @njit(cache=True)
-def column_groups(xt, rep, weight):  # pragma: no cover - numba
+def column_groups(xt, rep, weight, group):  # pragma: no cover - numba
     """Groups of bitwise-equal columns of ``xt`` [F, K] float64; returns their count U, or -1 if an entry is not finite.
 
-    Writes ``rep[:U]`` (the first column of each group, ascending) and ``weight[:U]`` (its
-    members). ``K <= 2**_TABLE_BITS / 2``. O(F K).
+    Writes ``rep[:U]`` (the first column of each group, ascending), ``weight[:U]`` (its
+    members) and ``group[:K]`` (the group of each column; not written when -1 is
+    returned). ``K <= 2**_TABLE_BITS / 2``. O(F K).
     """
     f, k = xt.shape
     bits = xt.view(np.int64) if xt.flags.c_contiguous else np.ascontiguousarray(xt).view(np.int64)
@@ -70,6 +71,7 @@ def column_groups(xt, rep, weight):  # pragma: no cover - numba
                 table[pos] = u
                 rep[u] = j
                 weight[u] = 1
+                group[j] = u
                 u += 1
                 break
             r = rep[g]
@@ -81,6 +83,7 @@ def column_groups(xt, rep, weight):  # pragma: no cover - numba
                         break
             if same:
                 weight[g] += 1
+                group[j] = g
                 break
             pos = (pos + np.uint64(1)) & mask
     return u
@@ -197,13 +200,21 @@ def _select_weighted_pair(v, w, n, rank, zeros, keys, kw, hist, lo, hi):  # prag
 
 
 @njit(cache=True)
-def _grouped_median(xt, u, rep, weight, sq, pw, keys, kw, hist):  # pragma: no cover - numba
-    """The median over the U groups' representatives with multiplicities; see the module docstring."""
-    f, k = xt.shape
+def representatives(xt, u, rep):  # pragma: no cover - numba
+    """The first column of each of the U groups of ``xt`` [F, K] (``rep`` of :func:`column_groups`): [F, U]."""
+    f = xt.shape[0]
     xu = np.empty((f, u), np.float64)
     for c in range(f):
         for a in range(u):
             xu[c, a] = xt[c, rep[a]]
+    return xu
+
+
+@njit(cache=True)
+def _grouped_median(xu, k, weight, sq, pw, keys, kw, hist):  # pragma: no cover - numba
+    """The median over the U groups' representatives ``xu`` [F, U] with multiplicities (K columns in all); see the
+    module docstring."""
+    u = xu.shape[1]
     n = u * (u - 1) // 2
     _all_pair_sq_dists(xu, sq[:n])
     zeros = 0
@@ -237,16 +248,25 @@ def _grouped_median(xt, u, rep, weight, sq, pw, keys, kw, hist):  # pragma: no c
 
 
 @njit(cache=True)
-def median_pairwise_distance_dedup(xt, sq, pw, keys, kw, hist, rep, weight):  # pragma: no cover - numba
+def median_of_groups(xt, u, xu, weight, sq, pw, keys, kw, hist):  # pragma: no cover - numba
+    """The median pairwise distance of ``xt`` [F, K] given its :func:`column_groups` (``u`` their count, -1 for
+    none) and their :func:`representatives` ``xu`` (read only when ``u >= 0``): over the groups where they
+    are few enough, else over every pair. Scratch as :func:`median_pairwise_distance_dedup`."""
+    k = xt.shape[1]
+    if u >= 0 and 2 <= k <= _EXACT_PAIRS_MAX_K and u * (u - 1) < GROUPED_BELOW * (k * (k - 1)):
+        return _grouped_median(xu, k, weight, sq, pw, keys, kw, hist)
+    return median_pairwise_distance_into(xt, sq, keys, hist)
+
+
+@njit(cache=True)
+def median_pairwise_distance_dedup(xt, sq, pw, keys, kw, hist, rep, weight, group):  # pragma: no cover - numba
     """:func:`samplers.greedy_map.median_pairwise_distance_into`, computed over distinct columns where that is cheaper.
 
     Scratch: ``sq`` float64, ``pw``, ``keys`` and ``kw`` int64 of at least
-    ``min(K(K-1)/2, 8192)`` entries, ``hist`` int64 [greedy_map.RADIX_HIST_SIZE], ``rep`` and ``weight`` int64
-    [>= K]. Same value bit for bit.
+    ``min(K(K-1)/2, 8192)`` entries, ``hist`` int64 [greedy_map.RADIX_HIST_SIZE], ``rep``, ``weight`` and
+    ``group`` int64 [>= K]. Same value bit for bit.
     """
     k = xt.shape[1]
-    if 2 <= k <= _EXACT_PAIRS_MAX_K:
-        u = column_groups(xt, rep, weight)
-        if u >= 0 and u * (u - 1) < GROUPED_BELOW * (k * (k - 1)):
-            return _grouped_median(xt, u, rep, weight, sq, pw, keys, kw, hist)
-    return median_pairwise_distance_into(xt, sq, keys, hist)
+    u = column_groups(xt, rep, weight, group) if 2 <= k <= _EXACT_PAIRS_MAX_K else -1
+    xu = representatives(xt, max(u, 0), rep)
+    return median_of_groups(xt, u, xu, weight, sq, pw, keys, kw, hist)

@@ -17,7 +17,8 @@ from perdpp.samplers.batch import Batch
 from perdpp.samplers.dpp import check_bandwidth
 from perdpp.samplers.features import batch_features_t
 from perdpp.samplers.greedy_map import _EXACT_PAIRS_MAX_K, _SAMPLED_PAIRS, RADIX_HIST_SIZE, greedy_map_t
-from perdpp.samplers.pair_median import median_pairwise_distance_dedup
+from perdpp.samplers.grouped_map import greedy_map_grouped_t
+from perdpp.samplers.pair_median import column_groups, median_of_groups, representatives
 from perdpp.samplers.per import PERParams, PERSampler
 from perdpp.samplers.registry import param, register
 from perdpp.samplers.storage import RingStorage
@@ -59,7 +60,9 @@ def _choose_kernel(obs, next_obs, rewards, actions, cand, drawn_prio, leaves, us
     ``actions`` [S, K] (:func:`samplers.features.batch_features_t`, equal to the
     storage's :func:`~samplers.features.storage_features_t`); bandwidth the median pairwise
     distance when ``bandwidth`` is 0 (over the distinct feature columns with their
-    multiplicities, :mod:`samplers.pair_median`); then :func:`samplers.greedy_map.greedy_map_t`.
+    multiplicities, :mod:`samplers.pair_median`); then :func:`samplers.greedy_map.greedy_map_t`
+    (with the diversity kernel and repeated columns, its equal over the column groups,
+    :mod:`samplers.grouped_map`).
     Writes ``chosen[s, :m]`` (slots in selection order), ``prio[s, :m]`` (their
     ``drawn_prio`` at the first draw), ``positions[s, :m]`` (that first draw's
     position in ``cand[s]``), ``n_distinct[s]``, adds the quality fills to
@@ -75,6 +78,7 @@ def _choose_kernel(obs, next_obs, rewards, actions, cand, drawn_prio, leaves, us
     hist = np.empty(RADIX_HIST_SIZE, dtype=np.int64)
     rep = np.empty(k, dtype=np.int64)
     weight = np.empty(k, dtype=np.int64)
+    group = np.empty(k, dtype=np.int64)
     uniq = np.empty(k, dtype=np.int64)
     first = np.empty(k, dtype=np.int64)
     quality = np.empty(k, dtype=np.float64)
@@ -102,10 +106,15 @@ def _choose_kernel(obs, next_obs, rewards, actions, cand, drawn_prio, leaves, us
         else:
             q[:] = 1.0
         xt = batch_features_t(obs, next_obs, rewards, actions, s, first[:u])
-        h = bandwidth if bandwidth > 0.0 else median_pairwise_distance_dedup(xt, sq, pw, keys, kw, hist, rep, weight)
+        n_groups = column_groups(xt, rep, weight, group) if 2 <= u <= _EXACT_PAIRS_MAX_K else -1
+        xu = representatives(xt, n_groups if 0 < n_groups < u else 0, rep)  # used only where columns repeat
+        h = bandwidth if bandwidth > 0.0 else median_of_groups(xt, n_groups, xu, weight, sq, pw, keys, kw, hist)
         m = min(batch_size, u)
         pos = out[:m]
-        map_filled[s] += greedy_map_t(xt, q, m, h, eps, pos)
+        if 0 < n_groups < u and not use_quality:
+            map_filled[s] += greedy_map_grouped_t(xu, weight, group[:u], m, h, eps, pos)
+        else:
+            map_filled[s] += greedy_map_t(xt, q, m, h, eps, pos)
         for t in range(m):
             chosen[s, t] = slots[pos[t]]
             positions[s, t] = first[pos[t]]

@@ -22,7 +22,7 @@ def _dedup(xt: np.ndarray) -> float:
     ints = [np.empty(n, np.int64) for _ in range(3)]
     return median_pairwise_distance_dedup(np.ascontiguousarray(xt), np.empty(n), *ints,
                                           np.empty(greedy_map.RADIX_HIST_SIZE, np.int64),
-                                          np.empty(k, np.int64), np.empty(k, np.int64))
+                                          np.empty(k, np.int64), np.empty(k, np.int64), np.empty(k, np.int64))
 
 
 def _same(a: float, b: float) -> bool:
@@ -68,13 +68,14 @@ def test_grouped_way_taken_and_groups_exact() -> None:
     base = rng.standard_normal((9, 20))
     idx = rng.integers(0, 20, 128)
     xt = np.ascontiguousarray(base[:, idx])
-    rep, weight = np.empty(128, np.int64), np.empty(128, np.int64)
-    u = column_groups(xt, rep, weight)
+    rep, weight, group = np.empty(128, np.int64), np.empty(128, np.int64), np.empty(128, np.int64)
+    u = column_groups(xt, rep, weight, group)
     assert u == len(np.unique(idx))
     assert sorted(rep[:u].tolist()) == rep[:u].tolist()  # first member of each, in column order
     for a in range(u):
         members = np.flatnonzero((xt == xt[:, [rep[a]]]).all(axis=0))
         assert members[0] == rep[a] and len(members) == weight[a]
+        assert np.all(group[members] == a)
     assert _same(_dedup(xt), greedy_map.median_pairwise_distance_t(xt))
 
 
@@ -83,7 +84,7 @@ def test_columns_equal_but_for_one_bit_are_distinct() -> None:
     xt[1, 1] = np.nextafter(0.0, 1.0)  # the smallest subnormal: a different column
     xt[2, 3] = -0.0  # another bit pattern of zero: a group of its own, at distance 0
     rep, weight = np.empty(4, np.int64), np.empty(4, np.int64)
-    assert column_groups(xt, rep, weight) == 3
+    assert column_groups(xt, rep, weight, np.empty(4, np.int64)) == 3
     assert _same(_dedup(xt), greedy_map.median_pairwise_distance_t(xt))
 
 
@@ -91,7 +92,7 @@ def test_non_finite_features_take_the_full_way() -> None:
     xt = np.ones((2, 6))
     xt[0, 2] = np.inf
     rep, weight = np.empty(6, np.int64), np.empty(6, np.int64)
-    assert column_groups(xt, rep, weight) == -1
+    assert column_groups(xt, rep, weight, np.empty(6, np.int64)) == -1
 
 
 @pytest.mark.parametrize("seed", range(20))
