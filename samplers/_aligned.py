@@ -24,10 +24,13 @@ def aligned_full(shape: tuple[int, ...], fill: float | int, dtype: np.dtype | ty
     dtype = np.dtype(dtype)
     count = int(np.prod(shape, dtype=np.int64))
     nbytes = max(count, 1) * dtype.itemsize
-    raw = np.empty(nbytes + CACHE_LINE, dtype=np.uint8)
+    zero = np.array(fill, dtype=dtype).tobytes() == bytes(dtype.itemsize)
+    # A zero fill comes from calloc: the pages are mapped zeroed and touched only when first written.
+    raw = (np.zeros if zero else np.empty)(nbytes + CACHE_LINE, dtype=np.uint8)
     start = (-raw.ctypes.data) % CACHE_LINE
     arr = raw[start : start + count * dtype.itemsize].view(dtype).reshape(shape)
-    arr[...] = fill
+    if not zero:
+        arr[...] = fill
     return arr
 
 

@@ -125,14 +125,19 @@ def _choose_kernel(obs, next_obs, rewards, actions, cand, drawn_prio, leaves, us
 def _take_rows_kernel(positions, idx, obs, act, rew, nobs, term, steps, gen, o_idx, o_obs, o_act, o_rew, o_nobs,
                       o_term, o_steps, o_gen):  # pragma: no cover - numba
     """Row ``positions[s, b]`` of every field of a grouped batch ``[S, K, ...]`` into ``[S, B, ...]`` outputs."""
+    d = obs.shape[2]
     for s in range(positions.shape[0]):
         for b in range(positions.shape[1]):
             j = positions[s, b]
             o_idx[s, b] = idx[s, j]
-            o_obs[s, b, :] = obs[s, j, :]
+            src, dst = obs[s, j], o_obs[s, b]  # 1-D views and a loop over their range: vectorised copies
+            for c in range(d):
+                dst[c] = src[c]
             o_act[s, b] = act[s, j]
             o_rew[s, b] = rew[s, j]
-            o_nobs[s, b, :] = nobs[s, j, :]
+            src, dst = nobs[s, j], o_nobs[s, b]
+            for c in range(d):
+                dst[c] = src[c]
             o_term[s, b] = term[s, j]
             o_steps[s, b] = steps[s, j]
             o_gen[s, b] = gen[s, j]

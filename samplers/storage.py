@@ -98,37 +98,27 @@ def gather_rows(rec, meta, d, indices, out_obs, out_act, out_rew, out_nobs, out_
     """Copy the slots ``indices`` int64 [S, B] (slot of group s) into the outputs.
 
     Output shapes: ``out_obs``/``out_nobs`` float32 [S, B, D]; the others
-    [S, B]; all C-contiguous. Indexing goes through flat 1-D views because
-    numba's 3-D index arithmetic made this copy ~40% slower. O(S B D).
+    [S, B]; all C-contiguous. Each row is copied through 1-D views with loops
+    over their range, which the compiler vectorises (indexing by computed flat
+    positions keeps a copy scalar). O(S B D).
     """
     num_groups, b = indices.shape
-    cap = rec.shape[1]
-    w = rec.shape[2]
-    rf = rec.reshape(-1)
-    mf = meta.reshape(-1)
-    oo = out_obs.reshape(-1)
-    on = out_nobs.reshape(-1)
-    oa = out_act.reshape(-1)
-    orw = out_rew.reshape(-1)
-    ot = out_term.reshape(-1)
-    ost = out_steps.reshape(-1)
-    og = out_gen.reshape(-1)
     for s in range(num_groups):
         for k in range(b):
             slot = indices[s, k]
-            base = (s * cap + slot) * w
-            q = s * b + k
-            o = q * d
+            row = rec[s, slot]
+            src, dst = row[:d], out_obs[s, k]
             for j in range(d):
-                oo[o + j] = rf[base + j]
+                dst[j] = src[j]
+            src, dst = row[d:2 * d], out_nobs[s, k]
             for j in range(d):
-                on[o + j] = rf[base + d + j]
-            orw[q] = rf[base + 2 * d]
-            mb = (s * cap + slot) * _META_WIDTH
-            oa[q] = mf[mb + ACTION]
-            ost[q] = mf[mb + STEPS]
-            ot[q] = mf[mb + TERMINATED] != 0
-            og[q] = mf[mb + GENERATION]
+                dst[j] = src[j]
+            out_rew[s, k] = row[2 * d]
+            m = meta[s, slot]
+            out_act[s, k] = m[ACTION]
+            out_steps[s, k] = m[STEPS]
+            out_term[s, k] = m[TERMINATED] != 0
+            out_gen[s, k] = m[GENERATION]
 
 
 @njit(cache=True)
