@@ -14,7 +14,7 @@ from perdpp.samplers._aligned import CACHE_LINE, aligned_full
 def test_aligned_and_filled(shape: tuple[int, ...], fill: float, dtype: type) -> None:
     a = aligned_full(shape, fill, dtype)
     assert a.shape == shape and a.dtype == np.dtype(dtype) and a.flags.c_contiguous
-    assert a.ctypes.data % CACHE_LINE == 0
+    assert a.size == 0 or a.ctypes.data % CACHE_LINE == 0  # (an empty view has no meaningful address)
     want = np.full(shape, fill, dtype)
     assert a.tobytes() == want.tobytes()  # bit for bit: -0.0 stays -0.0
     a[...] = 1  # writable
