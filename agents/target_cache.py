@@ -58,8 +58,9 @@ def _rows(next_obs, miss_k, n_miss, out):  # pragma: no cover - numba
         n = n_miss[s]
         for i in range(rows):
             j = miss_k[s, i] if i < n else (miss_k[s, 0] if n > 0 else 0)
+            src, dst = next_obs[s, j], out[s, i]  # 1-D views: loops over their range vectorise
             for c in range(d):
-                out[s, i, c] = next_obs[s, j, c]
+                dst[c] = src[c]
 
 
 @njit(cache=True)
@@ -68,9 +69,9 @@ def _store(q_new, indices, miss_k, n_miss, values):  # pragma: no cover - numba
     a = q_new.shape[2]
     for s in range(q_new.shape[0]):
         for i in range(n_miss[s]):
-            slot = indices[s, miss_k[s, i]]
+            src, dst = q_new[s, i], values[s, indices[s, miss_k[s, i]]]
             for c in range(a):
-                values[s, slot, c] = q_new[s, i, c]
+                dst[c] = src[c]
 
 
 @njit(cache=True)
@@ -79,9 +80,9 @@ def _read(values, indices, out):  # pragma: no cover - numba
     a = out.shape[2]
     for s in range(indices.shape[0]):
         for j in range(indices.shape[1]):
-            slot = indices[s, j]
+            src, dst = values[s, indices[s, j]], out[s, j]
             for c in range(a):
-                out[s, j, c] = values[s, slot, c]
+                dst[c] = src[c]
 
 
 class TargetCache:

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from perdpp.samplers.base import GroupTdFn, check_choice, check_int, check_real, check_td
+from perdpp.samplers.base import GroupTdFn, check_choice, check_int, check_real
 from perdpp.samplers.batch import Batch
 from perdpp.samplers.dpp import check_bandwidth
 from perdpp.samplers.features import batch_features_t
@@ -192,7 +192,7 @@ class PERDPPSampler(PERSampler):
             td = np.asarray(td_fn(cand), dtype=np.float64)
             if td.shape != cand.indices.shape:
                 raise ValueError(f"td_fn must return shape {cand.indices.shape}, got {td.shape}")
-            check_td(td)
+            # update_priorities rejects a NaN, infinite or negative td (check_td's error) before it writes.
             self.update_priorities(cand.indices, cand.generations, np.ascontiguousarray(td))
             self.refreshed += td.size
         chosen = np.empty((num_groups, batch_size), dtype=np.int64)
@@ -207,8 +207,9 @@ class PERDPPSampler(PERSampler):
                        float(p.bandwidth or 0.0), float(p.map_eps), chosen, prio, positions, n_distinct,
                        self.map_filled)
         # Every chosen row is a candidate unless a shortfall fill adds transitions that were not drawn.
-        self.candidate_rows = positions if p.refresh == "candidates" and n_distinct.min() >= batch_size else None
-        for s in np.flatnonzero(n_distinct < batch_size):
+        all_distinct = int(n_distinct.min()) >= batch_size
+        self.candidate_rows = positions if p.refresh == "candidates" and all_distinct else None
+        for s in ([] if all_distinct else np.flatnonzero(n_distinct < batch_size)):
             m = int(n_distinct[s])
             extra = self._top_priority_excluding(s, np.unique(cand.indices[s]), batch_size - m)
             chosen[s, m:] = extra
@@ -218,7 +219,7 @@ class PERDPPSampler(PERSampler):
             p_min = np.minimum(drawn_min, prio.min(axis=1))[:, None]
         else:
             p_min = prio.min(axis=1, keepdims=True)
-        out = self._take_candidates(cand, positions) if n_distinct.min() >= batch_size else st.gather(chosen)
+        out = self._take_candidates(cand, positions) if all_distinct else st.gather(chosen)
         out.weights[...] = (prio / p_min) ** (-beta)
         return out
 
