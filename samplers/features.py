@@ -47,27 +47,103 @@ def _action_codes(actions):
 
 
 @njit(cache=True)
+def _finish_row(xt, r, total, sq_total, k):  # pragma: no cover - numba
+    """Row ``r`` of ``xt`` to zero mean, unit std given its sum and, about the mean, its sum of squares."""
+    mean = total / k
+    std = np.sqrt(sq_total / k)
+    # Relative guard: a row constant up to float32 storage noise is constant.
+    if std <= 1e-12 * max(1.0, abs(mean)):
+        for j in range(k):
+            xt[r, j] = 0.0
+    else:
+        inv = 1.0 / std
+        for j in range(k):
+            xt[r, j] = (xt[r, j] - mean) * inv
+
+
+@njit(cache=True)
+def _sum_rows(xt, r, total):  # pragma: no cover - numba
+    """``total[r + i]`` = the left-to-right sum of row ``r + i`` of ``xt``, i < 4 (four chains at once)."""
+    a0 = a1 = a2 = a3 = 0.0
+    x0, x1, x2, x3 = xt[r], xt[r + 1], xt[r + 2], xt[r + 3]
+    for j in range(xt.shape[1]):
+        a0 += x0[j]
+        a1 += x1[j]
+        a2 += x2[j]
+        a3 += x3[j]
+    total[r], total[r + 1], total[r + 2], total[r + 3] = a0, a1, a2, a3
+
+
+@njit(cache=True)
+def _sum_sq_rows(xt, r, mean, out):  # pragma: no cover - numba
+    """``out[r + i]`` = the left-to-right sum of ``(x - mean[r + i])^2`` over row ``r + i``, i < 4."""
+    a0 = a1 = a2 = a3 = 0.0
+    m0, m1, m2, m3 = mean[r], mean[r + 1], mean[r + 2], mean[r + 3]
+    x0, x1, x2, x3 = xt[r], xt[r + 1], xt[r + 2], xt[r + 3]
+    for j in range(xt.shape[1]):
+        d0 = x0[j] - m0
+        d1 = x1[j] - m1
+        d2 = x2[j] - m2
+        d3 = x3[j] - m3
+        a0 += d0 * d0
+        a1 += d1 * d1
+        a2 += d2 * d2
+        a3 += d3 * d3
+    out[r], out[r + 1], out[r + 2], out[r + 3] = a0, a1, a2, a3
+
+
+@njit(cache=True)
 def standardise_rows(xt):
-    """In place: each row of ``xt`` [F, K] to zero mean, unit std (std 0 -> row of zeros). O(F K)."""
+    """In place: each row of ``xt`` [F, K] to zero mean, unit std (std 0 -> row of zeros). O(F K).
+
+    Each row's mean and variance are left-to-right sums over its K entries (the order
+    fixes the rounding); four rows are summed at once, so four independent addition
+    chains are in flight instead of one.
+    """
+    f, k = xt.shape
+    total = np.empty(f)
+    for r in range(0, f - f % 4, 4):
+        _sum_rows(xt, r, total)
+    for r in range(f - f % 4, f):
+        acc = 0.0
+        for j in range(k):
+            acc += xt[r, j]
+        total[r] = acc
+    mean = np.empty(f)
+    for r in range(f):
+        mean[r] = total[r] / k
+    sq = np.empty(f)
+    for r in range(0, f - f % 4, 4):
+        _sum_sq_rows(xt, r, mean, sq)
+    for r in range(f - f % 4, f):
+        acc = 0.0
+        m = mean[r]
+        for j in range(k):
+            dv = xt[r, j] - m
+            acc += dv * dv
+        sq[r] = acc
+    for r in range(f):
+        _finish_row(xt, r, total[r], sq[r], k)
+
+
+def _standardise_rows_reference(xt: np.ndarray) -> None:
+    """One row at a time, as :func:`standardise_rows` defines it (the test reference)."""
     f, k = xt.shape
     for r in range(f):
         mean = 0.0
         for j in range(k):
-            mean += xt[r, j]
+            mean += float(xt[r, j])
         mean /= k
         var = 0.0
         for j in range(k):
-            dv = xt[r, j] - mean
+            dv = float(xt[r, j]) - mean
             var += dv * dv
         std = np.sqrt(var / k)
-        # Relative guard: a row constant up to float32 storage noise is constant.
         if std <= 1e-12 * max(1.0, abs(mean)):
-            for j in range(k):
-                xt[r, j] = 0.0
+            xt[r, :] = 0.0
         else:
             inv = 1.0 / std
-            for j in range(k):
-                xt[r, j] = (xt[r, j] - mean) * inv
+            xt[r, :] = (xt[r, :] - mean) * inv
 
 
 @njit(cache=True)

@@ -83,8 +83,15 @@ def _choose_kernel(obs, next_obs, rewards, actions, cand, drawn_prio, leaves, us
     first = np.empty(k, dtype=np.int64)
     quality = np.empty(k, dtype=np.float64)
     out = np.empty(batch_size, dtype=np.int64)
+    ascending = np.arange(k)
     for s in range(num_groups):
-        order = np.argsort(cand[s], kind="mergesort")
+        row = cand[s]
+        ordered = True  # stratified draws come in slot order: then the stable sort is the identity
+        for t in range(1, k):
+            if row[t] < row[t - 1]:
+                ordered = False
+                break
+        order = ascending if ordered else np.argsort(row, kind="mergesort")
         u = 0
         for t in range(k):
             j = order[t]

@@ -195,3 +195,29 @@ def test_no_candidate_rows_for_the_chosen_refresh_or_a_shortfall():
     short.update_priorities(np.arange(20), td)
     short.sample(4, td_fn=lambda c: np.where(c.indices == 3, 1e6, 1e-3))
     assert short.stats()["shortfall_filled"] > 0 and short.sampler.candidate_rows is None
+
+
+def test_stage_two_chooses_the_same_slots_from_candidates_in_any_order():
+    """Stratified draws arrive in slot order (the kernel then skips its stable sort); shuffled candidates
+    take the sort and must choose the same slots with the same first-draw priorities."""
+    from perdpp.samplers.per_dpp import _choose_kernel
+
+    buf = clustered_buffer("uniform", n=80)
+    rng = np.random.default_rng(3)
+    idx = np.sort(rng.integers(0, 80, 64)).astype(np.int64)[None]  # repeats, ascending
+    leaves = np.ones((1, 128))
+
+    def choose(cand: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        b = buf.storage.gather(cand)
+        chosen, prio, pos = (np.empty((1, 16), dt) for dt in (np.int64, np.float64, np.int64))
+        prio_drawn = (cand + 1.0) / 100.0  # a priority per slot, whatever its position
+        _choose_kernel(b.obs.reshape(1, 64, -1), b.next_obs.reshape(1, 64, -1), b.rewards, b.actions, cand,
+                       prio_drawn, leaves, False, 16, 0.0, 1e-10, chosen, prio, pos, np.empty(1, np.int64),
+                       np.zeros(1, np.int64))
+        assert np.array_equal(cand[0, pos[0]], chosen[0])
+        return chosen, prio
+
+    shuffled = idx[:, rng.permutation(64)]
+    a, pa = choose(idx)
+    b, pb = choose(shuffled)
+    assert a.tolist() == b.tolist() and pa.tobytes() == pb.tobytes()
