@@ -208,7 +208,8 @@ def _flatten_clip_in_order(grads, max_norm, out):  # pragma: no cover - numba
 
 @njit(cache=True, nogil=True)
 def _pick_rows_kernel(srcs, rows, outs):  # pragma: no cover - numba
-    """``outs[i][s, b] = srcs[i][s, rows[s, b]]`` for every array of the tuples (float32 [S, K, C] -> [S, B, C]).
+    """``outs[i][s, b] = srcs[i][s, rows[i][s, b]]`` for every array of the tuples (float32 [S, K, C] -> [S, B, C];
+    ``rows[i]`` int64 [S, B]).
 
     One 1-D view per row and a loop over its range, which the compiler vectorises (a
     copy indexed by computed flat positions, or a slice assignment, stays scalar).
@@ -216,9 +217,10 @@ def _pick_rows_kernel(srcs, rows, outs):  # pragma: no cover - numba
     for i in range(len(srcs)):
         src = srcs[i]
         out = outs[i]
-        for s in range(rows.shape[0]):
-            for b in range(rows.shape[1]):
-                a = src[s, rows[s, b]]
+        at = rows[i]
+        for s in range(at.shape[0]):
+            for b in range(at.shape[1]):
+                a = src[s, at[s, b]]
                 d = out[s, b]
                 for c in range(a.shape[0]):
                     d[c] = a[c]
@@ -234,17 +236,18 @@ def _t(a: np.ndarray) -> Tensor:
 _Pass = tuple[Tensor, Tensor, list[Tensor], np.ndarray]
 
 
-def _pick(tensors: Sequence[Tensor], rows: np.ndarray) -> list[Tensor]:
-    """``t[s, rows[s, b]]`` of every float32 ``[S, K, C]`` tensor, as new ``[S, B, C]`` tensors."""
-    srcs = tuple(np.ascontiguousarray(t.numpy()) for t in tensors)
-    outs = tuple(np.empty((rows.shape[0], rows.shape[1], a.shape[2]), np.float32) for a in srcs)
-    _pick_rows_kernel(srcs, rows, outs)
+def _pick(tensors: Sequence[Tensor], rows: Sequence[np.ndarray]) -> list[Tensor]:
+    """``t[s, r[s, b]]`` of every float32 ``[S, K, C]`` tensor ``t`` with its rows ``r`` int64 ``[S, B]``, as new
+    ``[S, B, C]`` tensors (one kernel call for them all)."""
+    srcs = tuple([np.ascontiguousarray(t.numpy()) for t in tensors])
+    outs = tuple([np.empty((r.shape[0], r.shape[1], a.shape[2]), np.float32) for a, r in zip(srcs, rows)])
+    _pick_rows_kernel(srcs, tuple(rows), outs)
     return [torch.from_numpy(o) for o in outs]
 
 
 def _per_candidate(tensors: Sequence[Tensor], where: np.ndarray | None) -> list[Tensor]:
     """Tensors over a pass's distinct rows read back per candidate (``where`` [S, K]); as they are if None."""
-    return list(tensors) if where is None else _pick(tensors, where)
+    return list(tensors) if where is None else _pick(tensors, [where] * len(tensors))
 
 
 class Learner:
@@ -442,10 +445,12 @@ class Learner:
         along the candidates' axis), copied."""
         (q, q_next, acts, q_next_online), where = kept
         rows = np.ascontiguousarray(rows, np.int64)
-        act_rows = rows if where is None else np.take_along_axis(where, rows, axis=1)
+        act_rows = rows if where is None else where[np.arange(rows.shape[0])[:, None], rows]
         values = [q, q_next] if not self.cfg.double else [q, q_next, torch.from_numpy(q_next_online)]
-        picked = _pick(values, rows)
-        return picked[0], picked[1], _pick(acts, act_rows), (picked[2].numpy() if self.cfg.double else q_next_online)
+        picked = _pick([*acts, *values], [act_rows] * len(acts) + [rows] * len(values))
+        n = len(acts)
+        return (picked[n], picked[n + 1], picked[:n],
+                picked[n + 2].numpy() if self.cfg.double else q_next_online)
 
     def _update_forward(self, batch: Any, candidate_rows: np.ndarray | None
                         ) -> _Pass:
