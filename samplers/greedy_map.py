@@ -534,14 +534,15 @@ def median_pairwise_distance_into(xt, sq, buf, hist):
         _sampled_pair_sq_dists(xt, sq[:n])
     keys = sq[:n].view(np.int64)
     zeros = 0
-    lo = np.int64(0x7FF0000000000000)  # above every finite positive pattern
+    for p in range(n):  # zero distances (duplicates): a positive float's pattern is > 0, +0.0's is 0
+        zeros += 1 if keys[p] == 0 else 0
+    top = np.int64(0x7FF0000000000000)  # above every finite positive pattern
+    lo = top
     hi = np.int64(0)
-    for p in range(n):  # zero distances (duplicates) and the positive patterns' range, read only
+    for p in range(n):  # the positive patterns' range, read only (integer min/max: the loop vectorises)
         x = keys[p]
-        zeros += 1 if x == 0 else 0  # a positive float's pattern is > 0, +0.0's is 0
-        y = x if x > 0 else lo
-        lo = y if y < lo else lo
-        hi = x if x > hi else hi
+        lo = min(lo, x if x > 0 else top)
+        hi = max(hi, x)
     if zeros == n:
         return 1.0
     return _median_positive_sq(sq, n, zeros, buf, hist, lo, hi)

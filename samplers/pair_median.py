@@ -222,20 +222,24 @@ def _grouped_median(xu, k, weight, sq, pw, keys, kw, hist):  # pragma: no cover 
     for a in range(u - 1):  # pair weights, i-major as the distances
         wa = weight[a]
         zeros += wa * (wa - 1) // 2
-        for b in range(a + 1, u):
-            pw[p + b - a - 1] = wa * weight[b]
-        p += u - 1 - a
+        m = u - 1 - a
+        seg = pw[p:p + m]  # 1-D views and a loop over their range: vectorised
+        later = weight[a + 1:u]
+        for t in range(m):
+            seg[t] = wa * later[t]
+        p += m
     zeros += weight[u - 1] * (weight[u - 1] - 1) // 2
     inner = zeros  # zero distances within groups: not among the n entries
     bits = sq[:n].view(np.int64)
-    lo = np.int64(0x7FF0000000000000)
+    for p in range(n):  # zero distances between groups (weighted)
+        zeros += pw[p] if bits[p] == 0 else 0
+    top = np.int64(0x7FF0000000000000)
+    lo = top
     hi = np.int64(0)
-    for p in range(n):  # zero distances between groups (weighted) and the positive patterns' range
+    for p in range(n):  # the positive patterns' range (integer min/max: the loop vectorises)
         x = bits[p]
-        zeros += pw[p] if x == 0 else 0
-        y = x if x > 0 else lo
-        lo = y if y < lo else lo
-        hi = x if x > hi else hi
+        lo = min(lo, x if x > 0 else top)
+        hi = max(hi, x)
     count = k * (k - 1) // 2 - zeros
     if count == 0:
         return 1.0
