@@ -259,8 +259,9 @@ class Learner:
     gradient are one numba pass; the backward pass is hand-written (``agents.qnet``); Adam
     is PyTorch's fused kernel on the flat online row. No tensor requires grad, so autograd
     records nothing (no ``no_grad`` context is needed on the hot path). A candidate pass
-    (``td_errors``) runs the target nets only on slots whose values it has not held since
-    the last target copy (``agents.target_cache``).
+    (``td_errors``) runs the online nets on the candidates' distinct observations
+    (``agents.distinct_rows``) and the target nets only on slots whose values it has not
+    held since the last target copy (``agents.target_cache``).
 
     Where torch runs on MKL, the forward and backward passes make torch's MKL calls
     directly (``agents.mkl_mlp``: one dispatch per pass). The first pass of every network
