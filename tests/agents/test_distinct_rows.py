@@ -1,4 +1,4 @@
-"""Distinct input rows of a grouped batch, and a learner whose candidate pass runs on them equal to one that does not."""
+"""Distinct input rows of a grouped batch; a learner whose candidate pass runs on them equals one that does not."""
 
 from __future__ import annotations
 
