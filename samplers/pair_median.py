@@ -272,5 +272,5 @@ def median_pairwise_distance_dedup(xt, sq, pw, keys, kw, hist, rep, weight, grou
     """
     k = xt.shape[1]
     u = column_groups(xt, rep, weight, group) if 2 <= k <= _EXACT_PAIRS_MAX_K else -1
-    xu = representatives(xt, max(u, 0), rep)
+    xu = representatives(xt, u if 0 < u < k else 0, rep)  # the grouped way needs repeats (U < K)
     return median_of_groups(xt, u, xu, weight, sq, pw, keys, kw, hist)

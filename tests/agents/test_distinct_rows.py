@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-from types import SimpleNamespace
-
 import numpy as np
 import pytest
 import torch
+from candidate_batches import ACTIONS, OBS, candidates, rows_of, storage
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -15,8 +14,6 @@ from perdpp.agents.config import AgentConfig
 from perdpp.agents.distinct_rows import distinct_rows
 from perdpp.agents.learner import Learner
 from perdpp.agents.target_cache import BLOCK
-
-OBS, ACTIONS = 10, 8
 
 # Values whose bit patterns differ although some compare equal (0.0 and -0.0) or never compare equal (NaN).
 _SPECIAL = np.array([0.0, -0.0, 1.0, np.nan, -np.nan, np.inf, 1e-45], np.float32)
@@ -59,40 +56,16 @@ def test_rows_and_positions_equal_a_dictionary_of_row_bytes(seeds: int, k: int, 
     assert back.tobytes() == x.tobytes()
 
 
-def _storage(slots: int, states: int, seed: int) -> SimpleNamespace:
-    """Slots whose observations repeat: ``states`` distinct ones, as in a small maze."""
-    rng = np.random.default_rng(seed)
-    grid = rng.random((states, OBS), dtype=np.float32)
-    return SimpleNamespace(obs=grid[rng.integers(0, states, slots)], next_obs=grid[rng.integers(0, states, slots)],
-                           actions=rng.integers(0, ACTIONS, slots), rewards=rng.normal(size=slots).astype(np.float32),
-                           steps=rng.integers(1, 4, slots).astype(np.int32), terminated=rng.random(slots) < 0.2,
-                           gen=np.zeros(slots, np.int64))
-
-
-def _candidates(store: list[SimpleNamespace], idx: np.ndarray) -> SimpleNamespace:
-    def field(name: str) -> np.ndarray:
-        return np.ascontiguousarray(np.stack([getattr(s, name)[i] for s, i in zip(store, idx)]))
-    rng = np.random.default_rng(int(idx.sum()))
-    return SimpleNamespace(indices=idx, generations=field("gen"), obs=field("obs"), next_obs=field("next_obs"),
-                           actions=field("actions"), rewards=field("rewards"), steps=field("steps"),
-                           terminated=field("terminated"), weights=rng.random(idx.shape, dtype=np.float32))
-
-
-def _rows_of(cand: SimpleNamespace, rows: np.ndarray) -> SimpleNamespace:
-    return SimpleNamespace(**{k: np.ascontiguousarray(np.take_along_axis(
-        v, rows.reshape(rows.shape + (1,) * (v.ndim - 2)), axis=1)) for k, v in vars(cand).items()})
-
-
 def _train_pair(first: Learner, second: Learner, steps: int, states: int) -> None:
     """TD passes and updates on the same candidates; every result equal bit for bit."""
     s, k, b, slots = len(first.seeds), 128, 32, 200
-    store = [_storage(slots, states, seed) for seed in range(s)]
+    store = [storage(slots, seed, states) for seed in range(s)]
     rng = np.random.default_rng(5)
     for _ in range(steps):
-        cand = _candidates(store, rng.integers(0, slots, (s, k)))
+        cand = candidates(store, rng.integers(0, slots, (s, k)))
         assert np.array_equal(first.td_errors(cand), second.td_errors(cand))
         rows = np.stack([rng.choice(k, size=b, replace=False) for _ in range(s)])
-        chosen = _rows_of(cand, rows)
+        chosen = rows_of(cand, rows)
         assert np.array_equal(first.update(chosen, rows), second.update(chosen, rows))
     assert torch.equal(first.both, second.both) and np.array_equal(first.last_loss, second.last_loss)
 

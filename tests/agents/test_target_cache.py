@@ -2,18 +2,15 @@
 
 from __future__ import annotations
 
-from types import SimpleNamespace
-
 import numpy as np
 import pytest
 import torch
+from candidate_batches import ACTIONS, OBS, candidates, rows_of, storage
 
 from perdpp.agents import qnet
 from perdpp.agents.config import AgentConfig
 from perdpp.agents.learner import Learner
 from perdpp.agents.target_cache import BLOCK, TargetCache
-
-OBS, ACTIONS = 10, 8
 
 
 def test_misses_listed_once_and_held_until_the_version_or_the_generation_changes() -> None:
@@ -53,25 +50,6 @@ def test_growth_keeps_the_held_values() -> None:
     assert np.all(cache.read(np.array([[2]])) == 7.0)
 
 
-def _storage(slots: int, seed: int) -> SimpleNamespace:
-    rng = np.random.default_rng(seed)
-    return SimpleNamespace(obs=rng.random((slots, OBS), dtype=np.float32),
-                           next_obs=rng.random((slots, OBS), dtype=np.float32),
-                           actions=rng.integers(0, ACTIONS, slots), rewards=rng.normal(size=slots).astype(np.float32),
-                           steps=rng.integers(1, 4, slots).astype(np.int32), terminated=rng.random(slots) < 0.2,
-                           gen=np.zeros(slots, np.int64))
-
-
-def _candidates(store: list[SimpleNamespace], idx: np.ndarray) -> SimpleNamespace:
-    """A grouped candidate batch ``[S, K]`` of slots ``idx`` of each seed's storage, as a sampler returns it."""
-    def field(name: str) -> np.ndarray:
-        return np.ascontiguousarray(np.stack([getattr(st, name)[i] for st, i in zip(store, idx)]))
-    rng = np.random.default_rng(int(idx.sum()))
-    return SimpleNamespace(indices=idx, generations=field("gen"), obs=field("obs"), next_obs=field("next_obs"),
-                           actions=field("actions"), rewards=field("rewards"), steps=field("steps"),
-                           terminated=field("terminated"), weights=rng.random(idx.shape, dtype=np.float32))
-
-
 @pytest.mark.parametrize("double", [False, True])
 def test_a_learner_with_the_cache_equals_one_without(double: bool) -> None:
     """TD passes over duplicate-heavy candidates, updates (target copies every 3) and overwritten slots:
@@ -80,15 +58,14 @@ def test_a_learner_with_the_cache_equals_one_without(double: bool) -> None:
     cfg = AgentConfig(double=double, target_period=3)
     cached, plain = Learner(cfg, [0, 1, 2], OBS, ACTIONS), Learner(cfg, [0, 1, 2], OBS, ACTIONS)
     plain._target_cache = None
-    store = [_storage(SLOTS, seed) for seed in range(S)]
+    store = [storage(SLOTS, seed) for seed in range(S)]
     rng = np.random.default_rng(9)
     for step in range(14):
         idx = rng.integers(0, SLOTS if step > 4 else 12, (S, K))  # few distinct slots early on
-        cand = _candidates(store, idx)
+        cand = candidates(store, idx)
         assert np.array_equal(cached.td_errors(cand), plain.td_errors(cand))
         rows = np.stack([rng.choice(K, size=B, replace=False) for _ in range(S)])
-        chosen = SimpleNamespace(**{k: np.ascontiguousarray(np.take_along_axis(
-            v, rows.reshape(rows.shape + (1,) * (v.ndim - 2)), axis=1)) for k, v in vars(cand).items()})
+        chosen = rows_of(cand, rows)
         assert np.array_equal(cached.update(chosen, rows), plain.update(chosen, rows))
         for st in store:  # a few slots overwritten: new transitions, new generation
             hit = rng.integers(0, SLOTS, 3)
@@ -109,8 +86,8 @@ def _rows_independent_of_count() -> bool:
 def test_a_pass_that_differs_from_the_full_one_drops_the_cache(monkeypatch: pytest.MonkeyPatch) -> None:
     learner, plain = Learner(AgentConfig(), [0, 1], OBS, ACTIONS), Learner(AgentConfig(), [0, 1], OBS, ACTIONS)
     plain._target_cache = None
-    store = [_storage(40, seed) for seed in range(2)]
-    cand = _candidates(store, np.random.default_rng(1).integers(0, 40, (2, 32)))
+    store = [storage(40, seed) for seed in range(2)]
+    cand = candidates(store, np.random.default_rng(1).integers(0, 40, (2, 32)))
     real = qnet.forward
 
     def off_by_one_ulp(params, x):  # a BLAS whose rows depend on the row count: the misses' pass is off

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from feature_columns import candidates
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from perdpp.samplers.features import standardise_rows
 from perdpp.samplers.greedy_map import _kernel_row, _project, greedy_map_t, median_pairwise_distance_t
 from perdpp.samplers.grouped_map import greedy_map_grouped_t
 from perdpp.samplers.pair_median import column_groups, representatives
@@ -27,30 +27,8 @@ def _both(xt: np.ndarray, m: int, h: float, eps: float) -> tuple[np.ndarray, int
     return got, got_filled, want, want_filled
 
 
-@st.composite
-def repeated_columns(draw: st.DrawFn) -> np.ndarray:
-    """Columns [F, K] drawn from a few distinct ones: random, small integers (tied gains), maze-like, standardised."""
-    k = draw(st.integers(2, 128))
-    f = draw(st.integers(1, 40))
-    rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
-    distinct = draw(st.integers(1, k))
-    kind = draw(st.sampled_from(["normal", "integers", "maze"]))
-    if kind == "normal":
-        base = rng.standard_normal((f, distinct))
-    elif kind == "integers":
-        base = rng.integers(0, 3, (f, distinct)).astype(np.float64)
-    else:
-        base = np.zeros((f, distinct))
-        base[: f // 2] = rng.integers(0, 16, (f // 2, distinct)) / 15.0
-        base[f // 2:] = rng.integers(0, 2, (f - f // 2, distinct))
-    xt = np.ascontiguousarray(base[:, rng.integers(0, distinct, k)])
-    if draw(st.booleans()):
-        standardise_rows(xt)
-    return xt
-
-
 @SETTINGS
-@given(repeated_columns(), st.data())
+@given(candidates(), st.data())
 def test_grouped_selection_equals_per_column(xt: np.ndarray, data: st.DataObject) -> None:
     k = xt.shape[1]
     m = data.draw(st.integers(1, k))
