@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Protocol
 import numpy as np
 import torch
 
+from perdpp.agents.discount import gamma_powers
 from perdpp.agents.elastic import ClusterBank, Segmenter, Segments, same_cluster
 
 if TYPE_CHECKING:
@@ -98,6 +99,7 @@ class NStep:
 
     def __init__(self, streams: int, n: int, gamma: float) -> None:
         self.n, self.gamma = int(n), float(gamma)
+        self._gamma_pow = gamma_powers(self.gamma, self.n)
         self.windows: list[deque[tuple[np.ndarray, int, float]]] = [deque() for _ in range(streams)]
         self.clustering_s = 0.0
         self.noise_share: np.ndarray | None = None
@@ -121,7 +123,7 @@ class NStep:
                 continue
             # Emit the oldest (full window), or every pending start at an episode end.
             while win and (ended or len(win) == self.n):
-                ret = sum(self.gamma ** i * r for i, (_, _, r) in enumerate(win))
+                ret = sum(self._gamma_pow[i] * r for i, (_, _, r) in enumerate(win))
                 o, a, _ = win[0]
                 rows.append((s, o, a, ret, next_obs[s], bool(terminated[s]), len(win)))
                 win.popleft()

@@ -3,14 +3,13 @@
 A candidate batch of K prioritised draws repeats observations: a maze has a few hundred
 states and the draws favour some of them, so 128 candidates of one seed often hold only
 25-40 distinct observations. A network's output for one input row depends on that row
-alone wherever the matrix products compute each output row the same way whatever the row
-count (``agents.target_cache`` states when that holds and how the learner checks it). So
-the online net's candidate pass can run on the distinct observations and be read back per
+alone (``agents.mlp`` computes every row the same way whatever the row count), so the
+online net's candidate pass can run on the distinct observations and be read back per
 candidate.
 
 :func:`distinct_rows` groups the rows of ``x [S, K, D]`` that are equal bit for bit (a hash
 table per seed, every hit confirmed word for word), and returns them as ``[S, M, D]`` with
-``M`` the largest per-seed count rounded up to a multiple of ``BLOCK`` rows (a seed's
+``M`` the largest per-seed count rounded up to a multiple of ``block`` rows (a seed's
 unused rows are copies of its first row), plus ``where [S, K]``: the position of each input
 row among its seed's distinct rows. Bitwise-equal rows give bitwise-equal outputs, so
 reading the outputs back through ``where`` gives every row's own value.

@@ -32,6 +32,7 @@ import numpy as np
 import torch
 from numba import njit
 
+from perdpp.agents.discount import gamma_powers
 from perdpp.agents.hdbscan import (check_params, core_distances_stack, distance_rows_stack, hdbscan_labels_stack,
                                    labels_from_distances, update_core_distances)
 from perdpp.agents.nearest import nearest_labels, transposed
@@ -68,8 +69,8 @@ class Segmenter:
         self.start_obs = np.zeros((num_seeds, obs_dim), np.float32)
         self.start_act = np.zeros(num_seeds, np.int64)
         self.start_feat = np.zeros((num_seeds, feat_dim), np.float32)
-        # gamma ** k for k = 0..max_d by the same numpy power as gamma ** k of the int32 counts.
-        self._gamma_pow = np.power(self.gamma, np.arange(self.max_d + 1, dtype=np.int32))
+        # gamma ** k for k = 0..max_d as repeated products (agents.discount: the same on every CPU).
+        self._gamma_pow = gamma_powers(self.gamma, self.max_d + 1)
 
     def open(self, obs: np.ndarray, actions: np.ndarray, feats: np.ndarray) -> None:
         """Start a segment at ``obs`` (state s_t, its action, its feature vector) for seeds with none open."""

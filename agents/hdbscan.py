@@ -13,10 +13,11 @@ included, by following scikit-learn's path step by step (version ``SKLEARN_VERSI
    the point itself counted (``NearestNeighbors.kneighbors``);
 2. Prim's tree of mutual-reachability distances ``max(core_i, core_j, d_ij)`` from
    node 0 with sklearn's strict comparisons (``mst_from_data_matrix``);
-3. the tree's edges ordered by ``np.argsort`` of their weights, the very call
-   sklearn makes (an unstable sort whose tie order depends on the machine's SIMD
-   path; tied edges decide which side of a tied split keeps a label, so the
-   order must come from numpy itself, not from a re-implementation);
+3. the tree's edges ordered by weight, ties by the order Prim's scan added them
+   (a stable sort). sklearn calls numpy's default ``argsort``, an unstable sort
+   whose tie order depends on the machine's SIMD path (numpy has AVX2 and
+   AVX-512 sorts), so on tied weights sklearn's labels differ between CPUs; this
+   port's do not, and equal sklearn's wherever no two edge weights tie;
 4. single linkage, the condensed tree in sklearn's breadth-first row order, the
    stabilities summed in that order, excess-of-mass selection and the labelling
    union-find with sklearn's union-by-rank.
@@ -24,7 +25,7 @@ included, by following scikit-learn's path step by step (version ``SKLEARN_VERSI
 Distances are ``sqrt(sum_c (x_ic - x_jc)^2)`` summed in feature order without
 fused multiply-adds, as sklearn's ``euclidean_dist``; every comparison is made on
 those rooted values. Steps 1-2 and 4 are numba kernels over a stack of banks, step
-3 is one ``np.argsort`` per bank between them. A caller that refits a slowly changing
+3 is one stable ``np.argsort`` over the banks between them. A caller that refits a slowly changing
 bank keeps the distance matrix (:func:`distance_rows` for the points that changed) and
 the core distances (:func:`update_core_distances`) and calls :func:`labels_from_distances`;
 :func:`hdbscan_labels` computes everything.
@@ -531,10 +532,8 @@ def labels_from_distances(dist: np.ndarray, n: int, min_cluster_size: int,
     dst = np.empty((n_banks, n - 1), dtype=np.int64)
     weight = np.empty((n_banks, n - 1), dtype=np.float64)
     _spanning_trees(dist, n, core, src, dst, weight)
-    # Step 3 in numpy, one call per bank exactly as sklearn's _process_mst makes it.
-    order = np.empty((n_banks, n - 1), dtype=np.int64)
-    for s in range(n_banks):
-        order[s] = np.argsort(weight[s])
+    # Step 3: a stable order (ties in the order the edges were added), the same on every CPU.
+    order = np.argsort(weight, axis=1, kind="stable")
     labels = np.empty((n_banks, n), dtype=np.int64)
     _labels_from_trees(src, dst, weight, order, int(min_cluster_size), labels)
     return labels

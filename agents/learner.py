@@ -21,10 +21,11 @@ import torch
 from numba import njit
 from torch import Tensor
 
-from perdpp.agents import mkl_mlp, qnet
+from perdpp.agents import mlp, qnet
+from perdpp.agents.discount import gamma_powers
 from perdpp.agents.config import AgentConfig
 from perdpp.agents.distinct_rows import distinct_rows
-from perdpp.agents.target_cache import BLOCK, TargetCache
+from perdpp.agents.target_cache import TargetCache
 
 
 def td_targets(q_next_target: Tensor, rewards: Tensor, steps: Tensor, terminated: Tensor,
@@ -226,144 +227,108 @@ def _pick_rows_kernel(srcs, rows, outs):  # pragma: no cover - numba
                     d[c] = a[c]
 
 
-def _t(a: np.ndarray) -> Tensor:
-    """Zero-copy view of a numpy array (copies only if it is not contiguous)."""
-    return torch.from_numpy(np.ascontiguousarray(a))
-
-
 #: One forward pass over a batch: online Q(obs), target Q(next_obs), online activations, online Q(next_obs)
-#: (Double DQN only, else a [1, 1, 1] placeholder).
-_Pass = tuple[Tensor, Tensor, list[Tensor], np.ndarray]
+#: (Double DQN only, else a [1, 1, 1] placeholder); float32 arrays.
+_Pass = tuple[np.ndarray, np.ndarray, list[np.ndarray], np.ndarray]
 
 
-def _pick(tensors: Sequence[Tensor], rows: Sequence[np.ndarray]) -> list[Tensor]:
-    """``t[s, r[s, b]]`` of every float32 ``[S, K, C]`` tensor ``t`` with its rows ``r`` int64 ``[S, B]``, as new
-    ``[S, B, C]`` tensors (one kernel call for them all)."""
-    srcs = tuple([np.ascontiguousarray(t.numpy()) for t in tensors])
+def _pick(arrays: Sequence[np.ndarray], rows: Sequence[np.ndarray]) -> list[np.ndarray]:
+    """``a[s, r[s, b]]`` of every float32 ``[S, K, C]`` array ``a`` with its rows ``r`` int64 ``[S, B]``, as new
+    ``[S, B, C]`` arrays (one kernel call for them all)."""
+    srcs = tuple([np.ascontiguousarray(a) for a in arrays])
     outs = tuple([np.empty((r.shape[0], r.shape[1], a.shape[2]), np.float32) for a, r in zip(srcs, rows)])
     _pick_rows_kernel(srcs, tuple(rows), outs)
-    return [torch.from_numpy(o) for o in outs]
+    return list(outs)
 
 
-def _per_candidate(tensors: Sequence[Tensor], where: np.ndarray | None) -> list[Tensor]:
-    """Tensors over a pass's distinct rows read back per candidate (``where`` [S, K]); as they are if None."""
-    return list(tensors) if where is None else _pick(tensors, [where] * len(tensors))
+def _per_candidate(arrays: Sequence[np.ndarray], where: np.ndarray | None) -> list[np.ndarray]:
+    """Arrays over a pass's distinct rows read back per candidate (``where`` [S, K]); as they are if None."""
+    return list(arrays) if where is None else _pick(arrays, [where] * len(arrays))
+
+
+def _np(x: np.ndarray | Tensor) -> np.ndarray:
+    """A C-ordered float32 array of an array or a CPU tensor (no copy when it already is one)."""
+    return np.ascontiguousarray(x.numpy() if isinstance(x, Tensor) else x, np.float32)
 
 
 class Learner:
     """Online and target networks plus Adam state for S seeds; acts and updates in lockstep.
 
-    Parameters live in one ``[2, S, n]`` buffer: row 0 the online nets, row 1 the target
-    nets. Viewed as ``[2S, ...]`` layers, one batched forward evaluates the online nets on
-    ``obs`` and the target nets on ``next_obs`` together; the TD target, loss and its
-    gradient are one numba pass; the backward pass is hand-written (``agents.qnet``); Adam
-    is PyTorch's fused kernel on the flat online row. No tensor requires grad, so autograd
-    records nothing (no ``no_grad`` context is needed on the hot path). A candidate pass
-    (``td_errors``) runs the online nets on the candidates' distinct observations
-    (``agents.distinct_rows``) and the target nets only on slots whose values it has not
-    held since the last target copy (``agents.target_cache``).
+    Parameters live in one float32 ``[2, S, n]`` buffer: row 0 the online nets, row 1 the
+    target nets (``params`` and ``target`` are torch views of it, per layer, in
+    ``agents.qnet``'s layout). Viewed as ``[2S, n]``, one forward pass evaluates the online
+    nets on ``obs`` and the target nets on ``next_obs`` together. The arithmetic is
+    ``agents.mlp``'s fixed-order kernels (forward, backward, Adam), the TD target, loss and
+    its gradient one numba pass, gradient clipping another: a seed's numbers are the same
+    on every x86-64 CPU and in any lockstep group.
 
-    Where torch runs on MKL, the forward and backward passes make torch's MKL calls
-    directly (``agents.mkl_mlp``: one dispatch per pass). The first pass of every network
-    and input shape, and the first backward pass of every batch shape, is also run by
-    ``agents.qnet`` and compared bit for bit; on any difference qnet does every pass of
-    the run from then on.
+    Because a row of a pass depends only on its own input row, the learner computes each
+    distinct value once: the candidate pass (``td_errors``) runs the online nets on the
+    candidates' distinct observations (``agents.distinct_rows``) and the target nets only
+    on slots whose values it has not held since the last target copy
+    (``agents.target_cache``); an update made of candidates takes its rows of that pass.
+    ``shortcuts=False`` computes every pass in full instead (the reference the tests hold
+    the shortcuts to, bit for bit).
     """
 
-    def __init__(self, cfg: AgentConfig, seeds: Sequence[int], obs_dim: int, n_actions: int) -> None:
+    def __init__(self, cfg: AgentConfig, seeds: Sequence[int], obs_dim: int, n_actions: int,
+                 shortcuts: bool = True) -> None:
         self.cfg = cfg
+        self.shortcuts = shortcuts
         self.seeds = list(seeds)
         self.n_actions = n_actions
         n = len(self.seeds)
         self.shapes = qnet.param_shapes(obs_dim, cfg.hidden, n_actions)
-        online = qnet.init_flat(self.seeds, obs_dim, cfg.hidden, n_actions)
-        self.both = torch.stack([online, online.clone()]).contiguous()  # [2, S, n]
+        online = qnet.init_flat(self.seeds, obs_dim, cfg.hidden, n_actions).numpy()
+        self._both = np.ascontiguousarray(np.stack([online, online]))  # [2, S, n]
+        self._online, self._target_np = self._both[0], self._both[1]
+        self._joint = self._both.reshape(2 * n, -1)
+        self.both = torch.from_numpy(self._both)
         self.flat, self.target_flat = self.both[0], self.both[1]
         self.params = qnet.views(self.flat, self.shapes)
         self.target = qnet.views(self.target_flat, self.shapes)
-        self.joint = qnet.views(self.both.view(2 * n, -1), self.shapes)  # [2S, ...]: online then target
-        both_np = self.both.numpy()
-        self._flat_np = {id(self.params): both_np[0], id(self.target): both_np[1],
-                         id(self.joint): both_np.reshape(2 * n, -1)}
-        self._engine = mkl_mlp.MklMlp(self.shapes, 2 * n) if mkl_mlp.available() else None
-        self._checked: set[tuple[int, ...]] = set()  # pass shapes compared with qnet
-        self.opt = qnet.FlatAdam(self.flat, cfg.lr, eps=cfg.adam_eps)
-        self._grad = torch.zeros_like(self.flat)  # flat [S, n] gradient, rewritten every update
-        self._grad_np = self._grad.numpy()
-        # gamma ** k by lookup (k = stored steps).
-        self._gamma_pow = torch.pow(torch.tensor(cfg.gamma, dtype=torch.float64), torch.arange(1025)).float()
-        self._gamma_np = self._gamma_pow.numpy()
+        self.net = mlp.Mlp(self.shapes)
+        self.opt = mlp.Adam(self._online, cfg.lr, eps=cfg.adam_eps)
+        self._grad = np.zeros_like(online)  # flat [S, n] gradient, rewritten every update
+        self._gamma_np = gamma_powers(cfg.gamma, 1025).astype(np.float32)  # gamma ** k by lookup (k = stored steps)
         self._huber = cfg.loss == "huber"
         self.updates = 0
         self.last_loss: np.ndarray = np.zeros(n, np.float32)  # per-seed loss of the last update
         self.last_td: np.ndarray = np.zeros((n, cfg.batch_size), np.float32)  # |TD| [S, B] of the last update
         self._candidates: tuple[_Pass, np.ndarray | None] | None = None  # last td_errors pass, its ``where``
-        self._reuse_rows: bool | None = None  # may update() take rows of it (None: not yet checked)
-        # Target-net values of candidate slots between target copies, and the miss-block sizes checked.
-        self._target_cache: TargetCache | None = TargetCache(n, n_actions)
-        self._trusted_blocks: set[int] = set()
-        # Row counts of candidate passes over the distinct observations checked (None: such passes are off).
-        self._trusted_distinct: set[int] | None = set()
+        self._target_cache = TargetCache(n, n_actions)
 
     # -- acting ---------------------------------------------------------------
-    def q_values(self, obs: Tensor) -> tuple[Tensor, Tensor]:
-        """Online Q ``[S, N, A]`` and penultimate features ``[S, N, H]`` of ``obs [S, N, obs_dim]``."""
-        q, acts = self._forward(self.params, obs)
+    def q_values(self, obs: np.ndarray | Tensor) -> tuple[np.ndarray, np.ndarray]:
+        """Online Q ``[S, N, A]`` and penultimate features ``[S, N, H]`` of ``obs [S, N, obs_dim]`` (float32 arrays)."""
+        q, acts = self.net.forward(self._online, _np(obs))
         return q, acts[-1]
 
-    def _forward(self, params: list[Tensor], x: Tensor) -> tuple[Tensor, list[Tensor]]:
-        """``qnet.forward(params, x)`` (``params`` one of the learner's three views), through MKL where it can."""
-        eng = self._engine
-        if eng is None or not eng.handles(x.shape[1]):
-            return qnet.forward(params, x)
-        xn = np.ascontiguousarray(x.numpy())
-        q, acts = eng.forward(self._flat_np[id(params)], xn)
-        key = (id(params), *x.shape)
-        if key not in self._checked:
-            ref_q, ref_acts = qnet.forward(params, x)
-            if not (torch.equal(q, ref_q) and all(torch.equal(a, b) for a, b in zip(acts, ref_acts))):
-                self._engine = None
-                return ref_q, ref_acts
-            self._checked.add(key)
-        return q, acts
+    def target_q_values(self, obs: np.ndarray | Tensor) -> np.ndarray:
+        """Target-net Q ``[S, N, A]`` of ``obs [S, N, obs_dim]``."""
+        return self.net.forward(self._target_np, _np(obs))[0]
 
-    def _backward(self, acts: list[Tensor], grad_q: np.ndarray) -> None:
-        """The gradients of ``qnet.backward`` into the flat gradient buffer, clipped (``agent.max_grad_norm``)."""
-        eng = self._engine
-        max_norm = float(self.cfg.max_grad_norm)
-        if eng is not None and eng.handles(grad_q.shape[1]):
-            eng.backward(self._flat_np[id(self.params)], [np.ascontiguousarray(a.numpy()) for a in acts], grad_q,
-                         self._grad_np)
-            key = (-1, *grad_q.shape)
-            if key not in self._checked:  # qnet's gradients replace the engine's; equal, or qnet from now on
-                got = self._grad_np.copy()
-                grads = qnet.backward(self.params, acts, torch.from_numpy(grad_q))
-                _flatten_kernel(tuple(g.numpy() for g in grads), self._grad_np)
-                if np.array_equal(got.view(np.int32), self._grad_np.view(np.int32)):
-                    self._checked.add(key)
-                else:
-                    self._engine = None
-        else:
-            grads = qnet.backward(self.params, acts, torch.from_numpy(grad_q))
-            _flatten_kernel(tuple(g.numpy() for g in grads), self._grad_np)
+    def _backward(self, acts: list[np.ndarray], grad_q: np.ndarray) -> None:
+        """Every parameter's gradient into the flat gradient buffer, clipped (``agent.max_grad_norm``)."""
+        self.net.backward(self._online, acts, grad_q, self._grad)
         # Each seed's [S, n] row clipped as clip_grad_norm_ on its own net.
-        _clip_rows_kernel(self._grad_np, max_norm)
+        _clip_rows_kernel(self._grad, float(self.cfg.max_grad_norm))
 
     # -- learning -------------------------------------------------------------
-    def _forward_pair(self, obs: Tensor, next_obs: Tensor) -> _Pass:
+    def _forward_pair(self, obs: np.ndarray, next_obs: np.ndarray) -> _Pass:
         """Online Q(obs), target Q(next_obs), online activations, online Q(next_obs) (Double DQN only)."""
         n = obs.shape[0]
-        q_all, acts_all = self._forward(self.joint, torch.cat([obs, next_obs]))
-        q_next_online = (self._forward(self.params, next_obs)[0].numpy() if self.cfg.double
+        q_all, acts_all = self.net.forward(self._joint, np.concatenate([obs, next_obs]))
+        q_next_online = (self.net.forward(self._online, next_obs)[0] if self.cfg.double
                          else np.empty((1, 1, 1), np.float32))
         return q_all[:n], q_all[n:], [a[:n] for a in acts_all], q_next_online
 
-    def _fused_loss(self, q: Tensor, q_next: Tensor, q_next_online: np.ndarray, batch: Any
+    def _fused_loss(self, q: np.ndarray, q_next: np.ndarray, q_next_online: np.ndarray, batch: Any
                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         grad_q = np.empty(q.shape, np.float32)
         td_abs = np.empty(q.shape[:2], np.float32)
         loss = np.empty(q.shape[0], np.float32)
-        _td_loss_kernel(q.numpy(), q_next.numpy(), q_next_online, self.cfg.double,
+        _td_loss_kernel(np.ascontiguousarray(q), np.ascontiguousarray(q_next), q_next_online, self.cfg.double,
                         np.ascontiguousarray(batch.actions, np.int64), np.ascontiguousarray(batch.rewards, np.float32),
                         np.ascontiguousarray(batch.steps, np.int32), np.ascontiguousarray(batch.terminated, np.bool_),
                         np.ascontiguousarray(batch.weights, np.float32), self._gamma_np, self._huber, grad_q, td_abs,
@@ -381,64 +346,42 @@ class Learner:
         return self._fused_loss(q, q_next, q_next_online, batch)[1]
 
     def _candidate_forward(self, batch: Any) -> tuple[_Pass, np.ndarray | None]:
-        """:meth:`_forward_pair` over the candidates, the target net run only on slots its cache misses.
+        """:meth:`_forward_pair` over the candidates, each distinct value computed once.
 
         The online net runs on the candidates' distinct observations (:meth:`_online_candidates`;
         ``where`` says which activation row is whose, None when they are per candidate); the
-        target values come from ``agents.target_cache``. The first pass of every miss-block
-        size is compared with a full pass bit for bit; if one differs, the cache is dropped
-        and every later pass is a full one.
+        target values come from ``agents.target_cache`` where the batch carries slot
+        generations, the target net running on the slots it misses.
         """
-        obs, next_obs = _t(batch.obs), _t(batch.next_obs)
-        cache = self._target_cache
-        if cache is None or getattr(batch, "generations", None) is None:
+        obs, next_obs = _np(batch.obs), _np(batch.next_obs)
+        if not self.shortcuts or getattr(batch, "generations", None) is None:
             return self._forward_pair(obs, next_obs), None
+        cache = self._target_cache
         n, k = obs.shape[0], obs.shape[1]
         indices = np.ascontiguousarray(batch.indices, np.int64)
         miss_k, n_miss, rows = cache.misses(indices, np.ascontiguousarray(batch.generations, np.int64),
-                                            next_obs.numpy().reshape(n, k, -1))
+                                            next_obs.reshape(n, k, -1))
         q, acts, where = self._online_candidates(obs)
         if rows is not None:
-            cache.store(self._forward(self.target, torch.from_numpy(rows))[0].numpy(), indices, miss_k, n_miss)
-        q_next = torch.from_numpy(cache.read(indices))
-        q_next_online = (self._forward(self.params, next_obs)[0].numpy() if self.cfg.double
+            cache.store(self.net.forward(self._target_np, rows)[0], indices, miss_k, n_miss)
+        q_next = cache.read(indices)
+        q_next_online = (self.net.forward(self._online, next_obs)[0] if self.cfg.double
                          else np.empty((1, 1, 1), np.float32))
-        block = 0 if rows is None else rows.shape[1]
-        if block not in self._trusted_blocks:
-            full = self._forward_pair(obs, next_obs)
-            if not (torch.equal(full[0], q) and torch.equal(full[1], q_next)
-                    and all(torch.equal(a, b) for a, b in zip(full[2], _per_candidate(acts, where)))):
-                self._target_cache = None
-                return full, None
-            self._trusted_blocks.add(block)
         return (q, q_next, acts, q_next_online), where
 
-    def _online_candidates(self, obs: Tensor) -> tuple[Tensor, list[Tensor], np.ndarray | None]:
+    def _online_candidates(self, obs: np.ndarray) -> tuple[np.ndarray, list[np.ndarray], np.ndarray | None]:
         """Online Q ``[S, K, A]`` of the candidates' observations, and the pass's activations.
 
         The pass runs on the distinct observations (``agents.distinct_rows``) when there are
         fewer than K: the activations are then over those rows and ``where`` [S, K] gives
         candidate j's row (None: the activations are per candidate); Q is read back per
-        candidate. The first pass of every distinct-row count is compared with a pass over
-        all K rows bit for bit; on any difference every later pass runs over all K.
+        candidate.
         """
-        trusted = self._trusted_distinct
-        if trusted is not None:
-            rows, where = distinct_rows(np.ascontiguousarray(obs.numpy()), BLOCK)
-            m = rows.shape[1]
-            if m < obs.shape[1]:
-                q_rows, acts = self._forward(self.params, torch.from_numpy(rows))
-                q = _per_candidate([q_rows], where)[0]
-                if m in trusted:
-                    return q, acts, where
-                ref_q, ref_acts = self._forward(self.params, obs)
-                if torch.equal(q, ref_q) and all(torch.equal(a, b) for a, b in zip(_per_candidate(acts, where),
-                                                                                   ref_acts)):
-                    trusted.add(m)
-                    return q, acts, where
-                self._trusted_distinct = None
-                return ref_q, ref_acts, None
-        q, acts = self._forward(self.params, obs)
+        rows, where = distinct_rows(obs, 1)
+        if rows.shape[1] < obs.shape[1]:
+            q_rows, acts = self.net.forward(self._online, rows)
+            return _per_candidate([q_rows], where)[0], acts, where
+        q, acts = self.net.forward(self._online, obs)
         return q, acts, None
 
     def _rows_of(self, kept: tuple[_Pass, np.ndarray | None], rows: np.ndarray) -> _Pass:
@@ -447,32 +390,21 @@ class Learner:
         (q, q_next, acts, q_next_online), where = kept
         rows = np.ascontiguousarray(rows, np.int64)
         act_rows = rows if where is None else where[np.arange(rows.shape[0])[:, None], rows]
-        values = [q, q_next] if not self.cfg.double else [q, q_next, torch.from_numpy(q_next_online)]
+        values = [q, q_next] if not self.cfg.double else [q, q_next, q_next_online]
         picked = _pick([*acts, *values], [act_rows] * len(acts) + [rows] * len(values))
         n = len(acts)
-        return (picked[n], picked[n + 1], picked[:n],
-                picked[n + 2].numpy() if self.cfg.double else q_next_online)
+        return picked[n], picked[n + 1], picked[:n], picked[n + 2] if self.cfg.double else q_next_online
 
-    def _update_forward(self, batch: Any, candidate_rows: np.ndarray | None
-                        ) -> _Pass:
+    def _update_forward(self, batch: Any, candidate_rows: np.ndarray | None) -> _Pass:
         """The update's forward pass: rows of the candidates' pass when the batch is made of them, else fresh.
 
-        A row of a batched matrix product does not depend on the other rows where the BLAS
-        kernel sums each row the same way whatever the row count; that is checked, not
-        assumed: the first time, both are computed and compared bit for bit, and rows are only
-        reused from then on if they were equal (the shapes never change within a run).
+        Exact, not an approximation: a row of a pass depends only on its input row
+        (``agents.mlp``), and the networks have not changed since the candidates' pass.
         """
         kept, self._candidates = self._candidates, None
-        if candidate_rows is None or kept is None or self._reuse_rows is False:
-            return self._forward_pair(_t(batch.obs), _t(batch.next_obs))
-        rows = self._rows_of(kept, candidate_rows)
-        if self._reuse_rows is None:
-            fresh = self._forward_pair(_t(batch.obs), _t(batch.next_obs))
-            self._reuse_rows = (all(torch.equal(a, b) for a, b in zip(rows[:2], fresh[:2]))
-                                and all(torch.equal(a, b) for a, b in zip(rows[2], fresh[2]))
-                                and (not self.cfg.double or np.array_equal(rows[3], fresh[3])))
-            return fresh
-        return rows
+        if candidate_rows is None or kept is None or not self.shortcuts:
+            return self._forward_pair(_np(batch.obs), _np(batch.next_obs))
+        return self._rows_of(kept, candidate_rows)
 
     def update(self, batch: Any, candidate_rows: np.ndarray | None = None) -> np.ndarray:
         """One gradient step per seed on ``batch`` (fields ``[S, B, ...]``); returns ``|TD|`` ``[S, B]``.
@@ -488,9 +420,8 @@ class Learner:
         self.opt.step(self._grad)
         self.updates += 1
         if self.updates % self.cfg.target_period == 0:
-            self.target_flat.copy_(self.flat)
-            if self._target_cache is not None:
-                self._target_cache.version += 1
+            self._target_np[...] = self._online
+            self._target_cache.version += 1
         self.last_loss = loss
         self.last_td = td_abs
         return td_abs

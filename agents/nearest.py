@@ -1,13 +1,10 @@
 """Nearest fitted point of each query, per seed: the label an elastic state takes between HDBSCAN refits.
 
 ``nearest_labels`` is one numba pass over ``S`` seeds; ``nearest_labels_torch`` is the
-batched torch expression it replaces and is tested against. Both compute the float32
-squared distance ``sum_c (q_c - p_c)^2`` and take the lowest index on ties, and they
-agree bit for bit: the kernel adds the squares in the order torch's CPU ``sum`` over a
-contiguous last axis uses (32 running lanes, one per position mod 32, filled chunk by
-chunk; lanes ``l``, ``l + 8``, ``l + 16``, ``l + 24`` folded in that order; the 8 sums
-added left to right). That order is matched for feature widths ``D <= 32`` and
-multiples of 32; other widths take the torch expression (``nearest_labels`` decides).
+batched torch expression it is tested against. The kernel computes the float32 squared
+distance ``sum_c (q_c - p_c)^2`` added left to right over the features (one IEEE rounding
+per operation, no fused multiply-add, so the same on every CPU) and takes the lowest
+index on ties.
 """
 
 from __future__ import annotations
@@ -15,11 +12,6 @@ from __future__ import annotations
 import numpy as np
 import torch
 from numba import njit
-
-
-def kernel_handles(dim: int) -> bool:
-    """Whether :func:`nearest_labels` computes feature width ``dim`` itself (else it calls the torch form)."""
-    return 1 <= dim <= 32 or dim % 32 == 0
 
 
 @njit(cache=True)
@@ -32,37 +24,17 @@ def _nearest_kernel(queries, points_t, labels, out_label, out_index):  # pragma:
     n_seeds, n_queries, d = queries.shape
     n = points_t.shape[2]
     acc = np.empty(n, np.float32)
-    lanes = np.zeros((32, n), np.float32) if d > 8 else np.zeros((1, n), np.float32)
     for s in range(n_seeds):
         for i in range(n_queries):
             q = queries[s, i]
-            if d <= 8:  # one lane per feature, the others zero: a left-to-right sum
+            for j in range(n):
+                acc[j] = 0.0
+            for c in range(d):
+                qc = q[c]
+                row = points_t[s, c]
                 for j in range(n):
-                    acc[j] = 0.0
-                for c in range(d):
-                    qc = q[c]
-                    row = points_t[s, c]
-                    for j in range(n):
-                        u = qc - row[j]
-                        acc[j] = acc[j] + u * u
-            else:
-                lanes[:, :] = 0.0
-                for c in range(d):
-                    qc = q[c]
-                    row = points_t[s, c]
-                    lane = lanes[c & 31]
-                    for j in range(n):
-                        u = qc - row[j]
-                        lane[j] = lane[j] + u * u
-                for j in range(n):
-                    acc[j] = 0.0
-                for l8 in range(8):
-                    r0 = lanes[l8]
-                    r1 = lanes[l8 + 8]
-                    r2 = lanes[l8 + 16]
-                    r3 = lanes[l8 + 24]
-                    for j in range(n):
-                        acc[j] = acc[j] + (((r0[j] + r1[j]) + r2[j]) + r3[j])
+                    u = qc - row[j]
+                    acc[j] = acc[j] + u * u
             best = acc[0]
             arg = 0
             for j in range(1, n):
@@ -90,12 +62,10 @@ def transposed(points: torch.Tensor) -> np.ndarray:
 def nearest_labels(queries: torch.Tensor, points: torch.Tensor, labels: torch.Tensor,
                    points_t: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Labels int64 ``[S, Q]`` of the nearest of ``points`` float32 ``[S, n >= 1, D]`` to each of ``queries``
-    float32 ``[S, Q, D]``, and that point's index; equal to :func:`nearest_labels_torch`.
+    float32 ``[S, Q, D]``, and that point's index (:func:`nearest_labels_torch` up to float32 rounding).
 
     ``points_t``: :func:`transposed` of ``points``, where the caller keeps it between calls.
     """
-    if not kernel_handles(points.shape[2]):
-        return nearest_labels_torch(queries, points, labels)
     s, q = queries.shape[0], queries.shape[1]
     out_label = np.empty((s, q), np.int64)
     out_index = np.empty((s, q), np.int64)

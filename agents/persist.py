@@ -20,7 +20,7 @@ import torch
 from gymnasium.vector import AutoresetMode
 
 from perdpp import envs
-from perdpp.agents import qnet
+from perdpp.agents import mlp, qnet
 from perdpp.agents.config import ExperimentConfig, config_hash, from_flat
 from perdpp.agents.result import RunResult
 from perdpp.agents.seeds import STREAM_EVAL, stream_seed
@@ -184,7 +184,7 @@ def evaluate_networks(cfg: ExperimentConfig, nets: Networks, map: str | None = N
                                       for s in nets.seeds]
     for ep in range(episodes):
         # Every trained seed sees the same start cell in episode ep.
-        rollouts = greedy_rollouts(lambda x: qnet.forward(nets.params, x), env, reset_seed=[base + ep] * num)
+        rollouts = greedy_rollouts(lambda x: mlp.forward_params(nets.params, x), env, reset_seed=[base + ep] * num)
         for rec, g in zip(per_seed, rollouts):
             if rec["path"] is None:
                 rec["path"] = g["path"]

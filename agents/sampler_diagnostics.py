@@ -64,6 +64,7 @@ from numba import njit
 from perdpp.envs.multi.observation import ID_START
 from perdpp.samplers.batch import Batch
 from perdpp.samplers.fast_exp import exp_nonpositive_scalar
+from perdpp.samplers.ieee_math import log_scalar
 from perdpp.samplers.greedy_map import median_pairwise_distance_t
 from perdpp.samplers.storage import ACTION, GENERATION, RingStorage
 
@@ -173,7 +174,7 @@ def batch_diversity(obs, next_obs, rewards, actions, mean, scale, bandwidth, jit
                 ld = np.nan
                 break
             dj = np.sqrt(v)
-            ld += 2.0 * np.log(dj)
+            ld += 2.0 * log_scalar(dj)
             inv = 1.0 / dj
             for c in range(j + 1, b):
                 lk[j, c] *= inv
@@ -236,7 +237,8 @@ def gini(counts: np.ndarray) -> float | None:
         return None
     x = np.sort(counts.astype(np.float64))
     ranks = np.arange(1, n + 1, dtype=np.float64)
-    return float(2.0 * np.dot(ranks, x) / (n * total) - (n + 1.0) / n)
+    weighted = float(np.cumsum(ranks * x)[-1])  # in order: a BLAS dot sums in a per-CPU order
+    return float(2.0 * weighted / (n * total) - (n + 1.0) / n)
 
 
 def top_share(counts: np.ndarray, share: float = TOP_SHARE) -> float | None:

@@ -7,11 +7,9 @@ same for every candidate pass until then, or until its slot is overwritten. A
 target version) it was computed for; a candidate pass computes the target net only on
 the slots it misses and reads the rest.
 
-This changes no result where a row of a batched matrix product does not depend on how
-many rows the product has. That holds for the BLAS kernel from some row count on (on
-one AMD EPYC, from 4 rows): misses are computed in blocks padded to a multiple of
-``BLOCK`` rows, and the learner compares the first pass of every block size with a full
-forward pass before it trusts it (``agents.learner.Learner.td_errors``).
+This changes no result: a row of a forward pass (``agents.mlp``) depends only on its own
+input row and the weights, not on the other rows or on how many there are, so a value
+computed in one pass equals the value a full pass would give, bit for bit.
 
 Memory: per seed and slot up to the highest slot drawn, the A float32 values and two
 int64 stamps (48 bytes with the maze's 8 actions).
@@ -21,10 +19,6 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
-
-#: Misses are computed ``BLOCK``-row aligned: at least ``BLOCK`` rows, so no product runs on the few-row paths.
-BLOCK = 16
-
 
 @njit(cache=True)
 def _plan(indices, generations, stamp_gen, stamp_ver, version, miss_k, n_miss):  # pragma: no cover - numba
@@ -107,17 +101,14 @@ class TargetCache:
         self._alloc(max(top + 1, 2 * have, 1024))
         self.values[:, :have], self.stamp_gen[:, :have], self.stamp_ver[:, :have] = old
 
-    def clear(self) -> None:
-        """Forget every value (a pass that computed them was not trusted)."""
-        self.stamp_ver[:] = -1
-
     def misses(self, indices: np.ndarray, generations: np.ndarray, next_obs: np.ndarray
                ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
         """Plan a pass over candidates ``indices``/``generations`` int64 ``[S, K]`` with ``next_obs`` float32 ``[S, K, D]``.
 
         Returns ``(miss_k, n_miss, rows)``: the missed positions per seed, their counts, and
         the next observations to put through the target net, ``[S, R, D]`` with R the
-        largest count rounded up to a multiple of :data:`BLOCK` (None when nothing is missed).
+        largest count (None when nothing is missed); a seed with fewer misses is padded
+        with copies of a row, whose values are not stored.
         The missed slots are stamped as held: :meth:`store` must follow.
         """
         self._fit(int(indices.max()))
@@ -127,7 +118,7 @@ class TargetCache:
         most = _plan(indices, generations, self.stamp_gen, self.stamp_ver, self.version, miss_k, n_miss)
         if most == 0:
             return miss_k, n_miss, None
-        rows = np.empty((s, -(-most // BLOCK) * BLOCK, next_obs.shape[2]), np.float32)
+        rows = np.empty((s, most, next_obs.shape[2]), np.float32)
         _rows(next_obs, miss_k, n_miss, rows)
         return miss_k, n_miss, rows
 

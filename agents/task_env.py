@@ -15,7 +15,6 @@ from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
-import torch
 from gymnasium.vector import AutoresetMode
 
 from perdpp import envs
@@ -141,7 +140,7 @@ def task_rewards(cfg: ExperimentConfig) -> envs.Rewards:
     return envs.Rewards()
 
 
-def greedy_rollouts(q_values: Callable[[torch.Tensor], tuple[torch.Tensor, Any]], env: envs.MazeVectorEnv,
+def greedy_rollouts(q_values: Callable[[np.ndarray], tuple[np.ndarray, Any]], env: envs.MazeVectorEnv,
                     reset_seed: list[int] | None = None) -> list[dict[str, Any]]:
     """One greedy episode per seed: success, moves (``length``), turns, path (cells) and ``cycle``.
 
@@ -150,7 +149,7 @@ def greedy_rollouts(q_values: Callable[[torch.Tensor], tuple[torch.Tensor, Any]]
     leaves (a move into a wall that keeps the agent in place is a loop of length 1).
 
     ``q_values(obs [S, 1, obs_dim]) -> (q [S, 1, actions], _)`` is the batched Q-network
-    (``Learner.q_values`` during training, ``qnet.forward`` over saved parameters in
+    (``Learner.q_values`` during training, ``agents.mlp.forward_params`` over saved parameters in
     :func:`agents.evaluate`); ``env`` has one env per seed and no autoreset, and is
     reset with ``reset_seed`` (the map's start unless it draws random starts).
     """
@@ -160,18 +159,17 @@ def greedy_rollouts(q_values: Callable[[torch.Tensor], tuple[torch.Tensor, Any]]
     acts: list[list[int]] = [[] for _ in range(s)]
     done = np.zeros(s, bool)
     success = np.zeros(s, bool)
-    with torch.no_grad():
-        for _ in range(env.max_episode_steps):
-            q, _ = q_values(torch.from_numpy(obs).unsqueeze(1))
-            a = q[:, 0].argmax(dim=1).numpy()
-            obs, _, term, trunc, info = env.step(a)
-            for i in np.flatnonzero(~done):
-                paths[i].append([int(info["position"][i, 0]), int(info["position"][i, 1])])
-                acts[i].append(int(a[i]))
-            success |= ~done & info["success"]
-            done |= term | trunc
-            if done.all():
-                break
+    for _ in range(env.max_episode_steps):
+        q, _ = q_values(np.ascontiguousarray(obs, np.float32)[:, None])
+        a = np.asarray(q)[:, 0].argmax(axis=1)
+        obs, _, term, trunc, info = env.step(a)
+        for i in np.flatnonzero(~done):
+            paths[i].append([int(info["position"][i, 0]), int(info["position"][i, 1])])
+            acts[i].append(int(a[i]))
+        success |= ~done & info["success"]
+        done |= term | trunc
+        if done.all():
+            break
     return [{"success": bool(success[i]), "length": len(acts[i]), "turns": envs.count_turns(acts[i]),
              "path": paths[i], "cycle": not success[i] and len({tuple(c) for c in paths[i]}) < len(paths[i])}
             for i in range(s)]

@@ -177,7 +177,7 @@ def _train_group(cfg: ExperimentConfig, seeds: list[int], progress: Callable[[in
     ready = False
     obs = task.reset(seeds)
     t = time.perf_counter()
-    q, h = learner.q_values(torch.from_numpy(obs))
+    q, h = map(torch.from_numpy, learner.q_values(obs))
     clock.add(learner_s=time.perf_counter() - t)
 
     for step in range(total_steps):
@@ -189,7 +189,7 @@ def _train_group(cfg: ExperimentConfig, seeds: list[int], progress: Callable[[in
         t1 = time.perf_counter()
 
         # -- Q of the state reached: acts at the next step, labels s_{t+d+1} (elastic) ---
-        next_q, next_h = learner.q_values(torch.from_numpy(st.state))
+        next_q, next_h = map(torch.from_numpy, learner.q_values(st.state))
         t2 = time.perf_counter()
 
         # -- store: the acting agents' transitions into their seed's buffer -------------

@@ -19,9 +19,7 @@ itself, such as a loop of rewarded moves bootstrapped through truncation.
 from __future__ import annotations
 
 import numpy as np
-import torch
 
-from perdpp.agents import qnet
 from perdpp.agents.learner import Learner
 
 KEYS = ("q_mean_abs", "q_max_abs", "target_gap")
@@ -47,19 +45,18 @@ class ValueProbe:
         self.n = 0
         if n == 0:
             return [dict.fromkeys(KEYS) for _ in range(s)]
-        x = torch.from_numpy(np.ascontiguousarray(self.obs[:n].transpose(1, 0, 2, 3).reshape(s, -1, self.obs.shape[3])))
-        mask = torch.from_numpy(np.ascontiguousarray(self.acting[:n].transpose(1, 0, 2).reshape(s, -1)))
-        with torch.no_grad():
-            q = qnet.forward(learner.params, x)[0]
-            qt = qnet.forward(learner.target, x)[0]
+        x = np.ascontiguousarray(self.obs[:n].transpose(1, 0, 2, 3).reshape(s, -1, self.obs.shape[3]))
+        mask = np.ascontiguousarray(self.acting[:n].transpose(1, 0, 2).reshape(s, -1))
+        q = learner.q_values(x)[0]
+        qt = learner.target_q_values(x)
         out = []
         for i in range(s):
             m = mask[i]
-            if not bool(m.any()):
+            if not m.any():
                 out.append(dict.fromkeys(KEYS))
                 continue
             qi, ti = q[i][m], qt[i][m]
-            a = qi.abs()
+            a = np.abs(qi)
             out.append({"q_mean_abs": float(a.mean()), "q_max_abs": float(a.max()),
-                        "target_gap": float((qi - ti).abs().mean())})
+                        "target_gap": float(np.abs(qi - ti).mean())})
         return out

@@ -97,7 +97,7 @@ def _sq4(xt, xi, c, j):
     return (u0 * u0 + u1 * u1) + (u2 * u2 + u3 * u3)
 
 
-@njit(cache=True, fastmath={"contract"})
+@njit(cache=True)
 def _kernel_row(xt, xi, scale, row):
     """``row[j] = exp(scale * ||x_j - x_i||^2)`` for all j; ``xt`` [D, K], ``xi`` [D] = x_i, ``row`` [K].
 
@@ -135,13 +135,13 @@ def _kernel_row(xt, xi, scale, row):
         row[j] = exp_nonpositive_scalar(scale * row[j])
 
 
-@njit(cache=True, fastmath={"contract"})
+@njit(cache=True)
 def _project(cis, a, i, row):
     """``row -= a[:i] @ cis[:i]`` (the ``<c_i, c_j>`` of every j); ``cis`` [m, K], ``a`` [m], ``row`` [K].
 
     O(i K), vectorised over K; bound by reading the factor from L2. Eight
-    factor rows per pass, one FMA each (a chain per element: fewer
-    instructions than a sum tree), then one pass each for a remaining 4, 2
+    factor rows per pass, a multiply and a subtraction each in row order (a
+    chain per element), then one pass each for a remaining 4, 2
     and 1, so ``row`` is loaded and stored about i/8 + 3 times.
     """
     k = row.shape[0]
@@ -194,8 +194,7 @@ def _project(cis, a, i, row):
             row[j] -= a0 * r0[j]
 
 
-# fastmath "contract" = fused multiply-adds only (no reassociation, NaN/inf kept).
-@njit(cache=True, fastmath={"contract"})
+@njit(cache=True)
 def greedy_map_t(xt, quality, m, bandwidth, eps, out):
     """Greedy MAP on transposed features; returns the number of slots filled by quality.
 

@@ -31,7 +31,7 @@ from numba import njit
 from perdpp.samplers.greedy_map import _finish_step, _first_equal, _kernel_row, _max_value, _project
 
 
-@njit(cache=True, fastmath={"contract"})
+@njit(cache=True)
 def greedy_map_grouped_t(xu, weight, group, m, bandwidth, eps, out):  # pragma: no cover - numba
     """:func:`samplers.greedy_map.greedy_map_t` with every quality 1 on columns ``xt`` [F, K], from their groups.
 

@@ -26,6 +26,7 @@ import numpy as np
 from perdpp.samplers.base import check_td
 from perdpp.samplers.dpp import DPPParams
 from perdpp.samplers.greedy_map import greedy_map_stats
+from perdpp.samplers.ieee_math import power_of
 from perdpp.samplers.per import PERParams, annealed_beta, draw_kernel, on_add_kernel, update_kernel
 from perdpp.samplers.per_dpp import PERDPPParams
 from perdpp.samplers.sum_tree import SumTree
@@ -104,7 +105,7 @@ class PERIndexSampler:
         if td.shape != idx.shape:
             raise ValueError(f"td_errors must have {idx.shape[1]} entries (one per slot), got {td.shape[1]}")
         p = self.params
-        prio = np.power(np.abs(td) + p.eps, p.alpha)
+        prio = power_of(np.abs(td) + p.eps, p.alpha)
         t = self.tree
         code, info = update_kernel(t.sums, t.mins, t.offsets, t.depth, _NO_META, self.size, False, idx, idx,
                                    td, prio, self.max_prio)
@@ -250,7 +251,7 @@ class PERDPPIndexSampler(PERIndexSampler):
             prio[m:] = self.tree.leaves(0)[extra]
             self.shortfall_filled += b - m
         p_min = min(drawn_min, float(prio.min())) if p.weight_norm == "buffer" else float(prio.min())
-        return chosen, ((prio / p_min) ** (-beta)).astype(np.float32)
+        return chosen, power_of(prio / p_min, -beta, np.float32)
 
     def _top_priority_excluding(self, exclude: np.ndarray, count: int) -> np.ndarray:
         """``count`` filled slots with the highest priority, not in ``exclude`` (ties: lowest slot)."""

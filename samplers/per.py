@@ -15,6 +15,7 @@ from numba import njit
 
 from perdpp.samplers.base import GroupTdFn, Sampler, check_choice, check_int, check_real, check_td
 from perdpp.samplers.batch import Batch
+from perdpp.samplers.ieee_math import pow_scalar, power_of
 from perdpp.samplers.registry import param, register
 from perdpp.samplers.storage import GENERATION, RingStorage, gather_rows, touch_rows
 from perdpp.samplers.sum_tree import SumTree, propagate, set_leaf, set_leaves, walk
@@ -66,9 +67,8 @@ def draw_kernel(sums, mins, offsets, depth, u, beta, norm, out_idx, out_p, out_w
     [S, B]: ``out_idx`` int64 the drawn leaves, ``out_p`` float64 their
     priorities, ``out_w`` float32 their IS weights ``(p_j / p_min) ** -beta``
     (see :meth:`PERSampler.is_weights`; ``p_min`` is the min-tree root for
-    ``norm == 0``, the batch minimum for ``norm == 1``). The power is taken in
-    float32 (the weights' own precision), about twice as fast as a float64
-    pow. Returns the first group whose total priority is not positive, or -1,
+    ``norm == 0``, the batch minimum for ``norm == 1``). The power is
+    ``samplers.ieee_math``'s, in float64, rounded once to float32. Returns the first group whose total priority is not positive, or -1,
     and the walk's touch sum. O(S B 8 depth), no allocation but the targets.
     """
     num_groups, b = u.shape
@@ -82,7 +82,7 @@ def draw_kernel(sums, mins, offsets, depth, u, beta, norm, out_idx, out_p, out_w
             targets[s, k] = (k + u[s, k]) * seg
     touch = walk(sums, offsets, depth, targets, out_idx)
     leaf_off = offsets[depth]
-    neg_beta = np.float32(-beta)
+    neg_beta = -beta
     for s in range(num_groups):
         p_min = mins[s, 0] if norm == 0 else np.inf
         for k in range(b):
@@ -92,7 +92,7 @@ def draw_kernel(sums, mins, offsets, depth, u, beta, norm, out_idx, out_p, out_w
                 p_min = p
         inv = 1.0 / p_min
         for k in range(b):
-            out_w[s, k] = np.float32(out_p[s, k] * inv) ** neg_beta
+            out_w[s, k] = np.float32(pow_scalar(out_p[s, k] * inv, neg_beta))
     return -1, touch
 
 
@@ -117,8 +117,7 @@ def _sample_kernel(sums, mins, offsets, depth, u, beta, norm, rec, meta, d, out_
 @njit(cache=True)
 def update_kernel(sums, mins, offsets, depth, meta, size, check_gen, indices, generations, td,
                    prio, max_prio):
-    """Set priorities ``prio = (td + eps) ** alpha`` (computed by the caller,
-    where numpy's SIMD pow is ~4x faster than a scalar pow here) of ``indices``
+    """Set priorities ``prio = (td + eps) ** alpha`` (computed by the caller) of ``indices``
     [S, B] and propagate.
 
     Validates everything first (returns ``(1, flat_pos)`` for a NaN/inf/negative
@@ -201,7 +200,8 @@ class PERSampler(Sampler):
         gens = generations if check_gen else indices
         # abs() only keeps numpy quiet on bad input: the kernel rejects any
         # negative/NaN/inf td (checking td itself) before it writes anything.
-        prio = np.power(np.abs(td_errors) + self.params.eps, self.params.alpha)
+        base = np.abs(td_errors) + self.params.eps
+        prio = power_of(base, self.params.alpha, base.dtype)
         if prio.size and not prio.max() <= self._max_prio_allowed and np.isfinite(td_errors).all():
             worst = np.unravel_index(int(np.argmax(prio)), prio.shape)
             raise ValueError(f"update_priorities: td {td_errors[worst]!r} gives priority {prio[worst]:.3g}, which "
@@ -242,7 +242,7 @@ class PERSampler(Sampler):
             p_min = self.tree.mins[:, :1]
         else:
             p_min = prio.min(axis=1, keepdims=True)
-        return np.power(prio / p_min, -beta).astype(np.float32)
+        return power_of(prio / p_min, -beta, np.float32)
 
     def _draw(self, count: int, beta: float) -> tuple[Batch, np.ndarray]:
         """``count`` stratified PER draws per group, gathered, with IS weights; and their priorities."""

@@ -18,6 +18,7 @@ from perdpp.samplers.dpp import check_bandwidth
 from perdpp.samplers.features import batch_features_t
 from perdpp.samplers.greedy_map import _EXACT_PAIRS_MAX_K, _SAMPLED_PAIRS, RADIX_HIST_SIZE, greedy_map_t
 from perdpp.samplers.grouped_map import greedy_map_grouped_t
+from perdpp.samplers.ieee_math import power_of
 from perdpp.samplers.pair_median import column_groups, median_of_groups, representatives
 from perdpp.samplers.per import PERParams, PERSampler
 from perdpp.samplers.registry import param, register
@@ -227,7 +228,7 @@ class PERDPPSampler(PERSampler):
         else:
             p_min = prio.min(axis=1, keepdims=True)
         out = self._take_candidates(cand, positions) if all_distinct else st.gather(chosen)
-        out.weights[...] = (prio / p_min) ** (-beta)
+        out.weights[...] = power_of(prio / p_min, -beta, np.float32)
         return out
 
     def _take_candidates(self, cand: Batch, positions: np.ndarray) -> Batch:

@@ -9,7 +9,7 @@ import numpy as np
 import torch
 
 from perdpp import envs
-from perdpp.agents import qnet
+from perdpp.agents import mlp
 from perdpp.agents.learner import Learner
 from perdpp.envs.multi import MultiMazeEnv
 
@@ -59,8 +59,7 @@ def greedy_episode(learner: Learner, slot: int, env: MultiMazeEnv) -> dict[str, 
     }
 
 
-@torch.no_grad()
 def seed_q(params: Sequence[torch.Tensor], obs: np.ndarray) -> np.ndarray:
     """Q-values ``[k, A]`` of one seed's network (parameters with a leading axis of 1) on ``obs [k, D]``."""
-    q, _ = qnet.forward(params, torch.from_numpy(obs).unsqueeze(0))
-    return q[0].numpy()
+    q, _ = mlp.forward_params(params, np.ascontiguousarray(obs, np.float32)[None])
+    return q[0]

@@ -13,7 +13,6 @@ from perdpp.agents import learner as learner_mod
 from perdpp.agents.config import AgentConfig
 from perdpp.agents.distinct_rows import distinct_rows
 from perdpp.agents.learner import Learner
-from perdpp.agents.target_cache import BLOCK
 
 # Values whose bit patterns differ although some compare equal (0.0 and -0.0) or never compare equal (NaN).
 _SPECIAL = np.array([0.0, -0.0, 1.0, np.nan, -np.nan, np.inf, 1e-45], np.float32)
@@ -74,31 +73,21 @@ def _train_pair(first: Learner, second: Learner, steps: int, states: int) -> Non
 @pytest.mark.parametrize("states", [6, 30, 90])
 def test_a_learner_with_distinct_row_passes_equals_one_without(double: bool, states: int) -> None:
     cfg = AgentConfig(double=double, target_period=4)
-    fast, plain = Learner(cfg, [0, 1, 2], OBS, ACTIONS), Learner(cfg, [0, 1, 2], OBS, ACTIONS)
-    plain._trusted_distinct = None
+    fast, plain = Learner(cfg, [0, 1, 2], OBS, ACTIONS), Learner(cfg, [0, 1, 2], OBS, ACTIONS, shortcuts=False)
     _train_pair(fast, plain, 10, states)
-    # The passes stay on where this machine's BLAS computes a row the same way whatever the row count
-    # (the target cache relies on the same and checks it the same way).
-    assert fast._trusted_distinct or fast._target_cache is None
 
 
-def test_a_distinct_row_pass_that_differs_turns_them_off(monkeypatch: pytest.MonkeyPatch) -> None:
-    fast, plain = Learner(AgentConfig(), [0, 1], OBS, ACTIONS), Learner(AgentConfig(), [0, 1], OBS, ACTIONS)
-    plain._trusted_distinct = None
-    real = distinct_rows
+def test_the_candidate_pass_runs_on_the_distinct_observations(monkeypatch: pytest.MonkeyPatch) -> None:
+    seen: list[int] = []
+    real = learner_mod.distinct_rows
 
-    def one_ulp_off(x: np.ndarray, block: int) -> tuple[np.ndarray, np.ndarray]:  # rows that are not the inputs
+    def spy(x: np.ndarray, block: int) -> tuple[np.ndarray, np.ndarray]:
         rows, where = real(x, block)
-        return np.nextafter(rows, np.float32(np.inf)), where
+        seen.append(rows.shape[1])
+        return rows, where
 
-    monkeypatch.setattr(learner_mod, "distinct_rows", one_ulp_off)
+    monkeypatch.setattr(learner_mod, "distinct_rows", spy)
+    fast, plain = Learner(AgentConfig(), [0, 1], OBS, ACTIONS), Learner(AgentConfig(), [0, 1], OBS, ACTIONS,
+                                                                         shortcuts=False)
     _train_pair(fast, plain, 3, 6)
-    assert fast._trusted_distinct is None
-
-
-def test_distinct_rows_are_a_multiple_of_the_target_cache_block() -> None:
-    x = np.zeros((2, 128, OBS), np.float32)
-    x[1, 5] = 1.0
-    rows, where = distinct_rows(x, BLOCK)
-    assert rows.shape == (2, BLOCK, OBS)
-    assert where[0].tolist() == [0] * 128 and where[1, 5] == 1 and where[1].sum() == 1
+    assert seen and max(seen) <= 6  # six states: at most six distinct observations per seed

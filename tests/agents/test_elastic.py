@@ -8,6 +8,9 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from sklearn_stable import sklearn_labels
+
+from perdpp.agents.discount import gamma_powers
 from perdpp.agents.elastic import ClusterBank, Segmenter, same_cluster
 
 G = 0.9
@@ -127,8 +130,7 @@ def test_cluster_bank_refit_schedule_and_ring() -> None:
 
 
 def test_cluster_bank_labels_equal_plain_hdbscan() -> None:
-    """A refit labels exactly as a plain HDBSCAN fit_predict of the bank."""
-    from sklearn.cluster import HDBSCAN
+    """A refit labels exactly as a plain HDBSCAN fit_predict of the bank (its edge sort stable)."""
 
     rng = np.random.default_rng(3)
     bank = ClusterBank(3, 8, bank_size=128, min_cluster_size=5, refit_every=128)
@@ -136,7 +138,7 @@ def test_cluster_bank_labels_equal_plain_hdbscan() -> None:
         centre = (t % 3) * 2.0
         bank.push(torch.tensor(rng.normal(loc=centre, scale=0.5, size=(3, 8)), dtype=torch.float32))
     for s in range(3):
-        ref = HDBSCAN(min_cluster_size=5, copy=False).fit_predict(bank.fit_points[s].numpy().astype(np.float64))
+        ref = sklearn_labels(bank.fit_points[s].numpy().astype(np.float64), 5, None)
         assert np.array_equal(bank.fit_labels[s].numpy(), ref)
 
 
@@ -144,10 +146,6 @@ def test_training_refits_label_as_sklearn(monkeypatch: pytest.MonkeyPatch) -> No
     """Inside a short pded run (duplicate-heavy banks before and after learning starts, PER-DPP
     replay), every refit's labels equal sklearn's HDBSCAN on the same banks, the fits of the full
     bank from core distances updated between fits."""
-    import warnings
-
-    from sklearn.cluster import HDBSCAN
-
     from perdpp import agents
     from perdpp.agents import elastic
 
@@ -158,10 +156,7 @@ def test_training_refits_label_as_sklearn(monkeypatch: pytest.MonkeyPatch) -> No
                 dist: np.ndarray | None = None, core: np.ndarray | None = None) -> np.ndarray:
         assert dist is not None and core is not None  # the bank's kept distances and core distances
         got = port(banks, min_cluster_size, min_samples, dist, core)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            ref = np.stack([HDBSCAN(min_cluster_size=min_cluster_size, min_samples=min_samples,
-                                    copy=False).fit_predict(b) for b in banks])
+        ref = np.stack([sklearn_labels(b, min_cluster_size, min_samples) for b in banks])
         np.testing.assert_array_equal(got, ref)
         fits.append(banks.shape[1])
         return got
@@ -212,7 +207,7 @@ class _NumpySegmenter:
         self.ret = seg.ret.copy()
 
     def advance(self, rewards, next_obs, terminated, truncated, same):
-        self.ret += np.power(self.seg.gamma, self.k) * rewards
+        self.ret += gamma_powers(self.seg.gamma, self.seg.max_d + 1)[self.k] * rewards
         self.k += 1
         close = (same if self.seg.rule == "table" else ~same) | terminated | truncated | (self.k >= self.seg.max_d)
         idx = np.flatnonzero(close)

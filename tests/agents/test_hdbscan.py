@@ -1,13 +1,13 @@
 """The numba HDBSCAN port against ``sklearn.cluster.HDBSCAN``, in the same process on the same machine.
 
-Labels must be equal, ids included (not only up to renaming): ties in the tree's edge
-weights are decided by the same ``np.argsort`` sklearn calls, so duplicate-heavy banks
-(identical Q-vectors before learning starts) are the cases that matter most.
+Labels must be equal, ids included (not only up to renaming), to sklearn's with its edge
+sort made stable (``sklearn_stable``): ties in the tree's edge weights decide labels, so
+duplicate-heavy banks (identical Q-vectors before learning starts) are the cases that
+matter most.
 """
 
 from __future__ import annotations
 
-import warnings
 
 import numpy as np
 import pytest
@@ -16,15 +16,11 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from sklearn.cluster import HDBSCAN
 
+from sklearn_stable import sklearn_labels
+
 from perdpp.agents.hdbscan import SKLEARN_VERSION, hdbscan_labels, hdbscan_labels_stack
 
 SETTINGS = settings(deadline=None, max_examples=150, suppress_health_check=[HealthCheck.too_slow])
-
-
-def sklearn_labels(x: np.ndarray, min_cluster_size: int, min_samples: int | None) -> np.ndarray:
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")  # duplicate points, NaN stabilities of all-equal banks
-        return HDBSCAN(min_cluster_size=min_cluster_size, min_samples=min_samples, copy=False).fit_predict(x)
 
 
 def check(x: np.ndarray, min_cluster_size: int, min_samples: int | None) -> None:

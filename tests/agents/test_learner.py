@@ -212,7 +212,7 @@ def test_an_update_from_candidate_rows_equals_a_fresh_forward_pass(double: bool)
     forward pass from the candidates' gives the same networks and TD errors, bit for bit."""
     K, B, S = 128, 32, 3
     reuse, fresh = Learner(AgentConfig(double=double), [0, 1, 2], 10, 8), Learner(AgentConfig(double=double),
-                                                                                    [0, 1, 2], 10, 8)
+                                                                                    [0, 1, 2], 10, 8, shortcuts=False)
     rng = np.random.default_rng(4)
     for i in range(6):
         cand = _batch(S, K, seed=10 + i)
@@ -222,8 +222,6 @@ def test_an_update_from_candidate_rows_equals_a_fresh_forward_pass(double: bool)
         assert np.array_equal(reuse.td_errors(cand), fresh.td_errors(cand))
         assert np.array_equal(reuse.update(chosen, rows), fresh.update(chosen))
     assert torch.equal(reuse.both, fresh.both) and np.array_equal(reuse.last_loss, fresh.last_loss)
-    # The first update compared both passes: on this machine rows are reused from then on, or never.
-    assert reuse._reuse_rows in (True, False)
 
 
 def test_candidate_rows_are_ignored_without_a_candidate_pass() -> None:

@@ -1,4 +1,4 @@
-"""The nearest-fitted-point kernel against the batched torch expression, bit for bit, in this process."""
+"""The nearest-fitted-point kernel against a plain numpy reference of its order (bit for bit) and against torch."""
 
 from __future__ import annotations
 
@@ -8,15 +8,26 @@ import torch
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from perdpp.agents.nearest import kernel_handles, nearest_labels, nearest_labels_torch
+from perdpp.agents.nearest import nearest_labels, nearest_labels_torch
 
 SETTINGS = settings(deadline=None, max_examples=120, suppress_health_check=[HealthCheck.too_slow])
+
+
+def _reference(queries: np.ndarray, points: np.ndarray, labels: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Squared distances added feature by feature in float32 (numpy's elementwise ops round as IEEE), the first
+    minimum (a NaN distance counting as the smallest, as ``torch.argmin``)."""
+    d2 = np.zeros((queries.shape[0], queries.shape[1], points.shape[1]), np.float32)
+    for c in range(points.shape[2]):
+        u = queries[:, :, None, c] - points[:, None, :, c]
+        d2 = d2 + u * u
+    index = np.where(np.isnan(d2).any(axis=2), np.isnan(d2).argmax(axis=2), d2.argmin(axis=2))
+    return np.take_along_axis(labels, index, axis=1), index
 
 
 def _pair(queries: np.ndarray, points: np.ndarray, labels: np.ndarray) -> None:
     q, p, lab = torch.from_numpy(queries), torch.from_numpy(points), torch.from_numpy(labels)
     got_label, got_index = nearest_labels(q, p, lab)
-    ref_label, ref_index = nearest_labels_torch(q, p, lab)
+    ref_label, ref_index = _reference(queries, points, labels)
     np.testing.assert_array_equal(got_index, ref_index)
     np.testing.assert_array_equal(got_label, ref_label)
 
@@ -49,12 +60,12 @@ def banks(draw: st.DrawFn) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 @SETTINGS
 @given(banks())
-def test_kernel_equals_torch(case: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+def test_kernel_equals_the_reference(case: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
     _pair(*case)
 
 
 @pytest.mark.parametrize("d", [8, 64])
-def test_kernel_equals_torch_at_training_sizes(d: int) -> None:
+def test_kernel_equals_the_reference_at_training_sizes(d: int) -> None:
     # The elastic bank: S = 10 seeds, 2 queries each, 256 points of 8 Q-values or 64 hidden features.
     rng = np.random.default_rng(d)
     for _ in range(20):
@@ -63,7 +74,7 @@ def test_kernel_equals_torch_at_training_sizes(d: int) -> None:
         _pair(queries, pts, rng.integers(-1, 9, (10, 256)).astype(np.int64))
 
 
-def test_nan_distance_counts_as_smallest_as_torch_argmin() -> None:
+def test_nan_distance_counts_as_smallest() -> None:
     pts = np.zeros((1, 4, 8), np.float32)
     pts[0, 1] = 5.0
     pts[0, 2, 3] = np.nan
@@ -71,9 +82,12 @@ def test_nan_distance_counts_as_smallest_as_torch_argmin() -> None:
     _pair(queries, pts, np.arange(4, dtype=np.int64)[None])
 
 
-def test_widths_outside_the_matched_order_use_the_torch_expression() -> None:
-    assert kernel_handles(8) and kernel_handles(32) and kernel_handles(64)
-    assert not kernel_handles(48) and not kernel_handles(40)
+def test_kernel_agrees_with_torch_where_no_two_distances_are_close() -> None:
     rng = np.random.default_rng(0)
-    pts = rng.standard_normal((2, 30, 48)).astype(np.float32)
-    _pair(pts[:, :2].copy(), pts, rng.integers(-1, 3, (2, 30)).astype(np.int64))
+    for d in (8, 48, 64):
+        pts = rng.standard_normal((2, 30, d)).astype(np.float32)
+        queries = rng.standard_normal((2, 2, d)).astype(np.float32)
+        lab = rng.integers(-1, 3, (2, 30)).astype(np.int64)
+        got = nearest_labels(torch.from_numpy(queries), torch.from_numpy(pts), torch.from_numpy(lab))
+        ref = nearest_labels_torch(torch.from_numpy(queries), torch.from_numpy(pts), torch.from_numpy(lab))
+        np.testing.assert_array_equal(got[1], ref[1])

@@ -7,10 +7,9 @@ import pytest
 import torch
 from candidate_batches import ACTIONS, OBS, candidates, rows_of, storage
 
-from perdpp.agents import qnet
 from perdpp.agents.config import AgentConfig
 from perdpp.agents.learner import Learner
-from perdpp.agents.target_cache import BLOCK, TargetCache
+from perdpp.agents.target_cache import TargetCache
 
 
 def test_misses_listed_once_and_held_until_the_version_or_the_generation_changes() -> None:
@@ -21,10 +20,10 @@ def test_misses_listed_once_and_held_until_the_version_or_the_generation_changes
     miss_k, n_miss, rows = cache.misses(idx, gen, nobs)
     assert n_miss.tolist() == [3, 2]
     assert miss_k[0, :3].tolist() == [0, 1, 3] and miss_k[1, :2].tolist() == [0, 3]
-    assert rows.shape == (2, BLOCK, OBS)
+    assert rows.shape == (2, 3, OBS)  # the most misses of a seed
     np.testing.assert_array_equal(rows[0, :3], nobs[0, [0, 1, 3]])
-    np.testing.assert_array_equal(rows[1, 2:], np.broadcast_to(nobs[1, 0], (BLOCK - 2, OBS)))  # padding
-    q_new = np.random.default_rng(0).random((2, BLOCK, ACTIONS), dtype=np.float32)
+    np.testing.assert_array_equal(rows[1, 2:], nobs[1, :1])  # padding: a copy of the seed's first miss
+    q_new = np.random.default_rng(0).random((2, 3, ACTIONS), dtype=np.float32)
     cache.store(q_new, idx, miss_k, n_miss)
     got = cache.read(idx)
     np.testing.assert_array_equal(got[0], q_new[0, [0, 1, 0, 2]])
@@ -43,7 +42,7 @@ def test_growth_keeps_the_held_values() -> None:
     cache = TargetCache(1, ACTIONS)
     idx, gen = np.array([[2]]), np.zeros((1, 1), np.int64)
     miss_k, n_miss, _ = cache.misses(idx, gen, np.ones((1, 1, OBS), np.float32))
-    cache.store(np.full((1, BLOCK, ACTIONS), 7.0, np.float32), idx, miss_k, n_miss)
+    cache.store(np.full((1, 1, ACTIONS), 7.0, np.float32), idx, miss_k, n_miss)
     far = np.array([[5000, 2]])
     _, n_miss, _ = cache.misses(far, np.zeros((1, 2), np.int64), np.ones((1, 2, OBS), np.float32))
     assert n_miss.tolist() == [1] and cache.values.shape[1] > 5000
@@ -56,8 +55,7 @@ def test_a_learner_with_the_cache_equals_one_without(double: bool) -> None:
     TD errors, networks and losses equal bit for bit with and without the cache."""
     S, K, B, SLOTS = 3, 64, 16, 80
     cfg = AgentConfig(double=double, target_period=3)
-    cached, plain = Learner(cfg, [0, 1, 2], OBS, ACTIONS), Learner(cfg, [0, 1, 2], OBS, ACTIONS)
-    plain._target_cache = None
+    cached, plain = Learner(cfg, [0, 1, 2], OBS, ACTIONS), Learner(cfg, [0, 1, 2], OBS, ACTIONS, shortcuts=False)
     store = [storage(SLOTS, seed) for seed in range(S)]
     rng = np.random.default_rng(9)
     for step in range(14):
@@ -72,28 +70,3 @@ def test_a_learner_with_the_cache_equals_one_without(double: bool) -> None:
             st.next_obs[hit] = rng.random((3, OBS), dtype=np.float32)
             st.gen[hit] += 1
     assert torch.equal(cached.both, plain.both) and np.array_equal(cached.last_loss, plain.last_loss)
-    # Where this machine's BLAS gives row results independent of the row count, the check keeps the cache.
-    assert cached._target_cache is not None or not _rows_independent_of_count()
-
-
-def _rows_independent_of_count() -> bool:
-    params = qnet.views(qnet.init_flat([0, 1, 2], OBS, (64, 64), ACTIONS), qnet.param_shapes(OBS, (64, 64), ACTIONS))
-    x = torch.from_numpy(np.random.default_rng(0).random((3, 64, OBS), dtype=np.float32))
-    full = qnet.forward(params, x)[0]
-    return all(torch.equal(qnet.forward(params, x[:, :m].contiguous())[0], full[:, :m]) for m in (BLOCK, 2 * BLOCK))
-
-
-def test_a_pass_that_differs_from_the_full_one_drops_the_cache(monkeypatch: pytest.MonkeyPatch) -> None:
-    learner, plain = Learner(AgentConfig(), [0, 1], OBS, ACTIONS), Learner(AgentConfig(), [0, 1], OBS, ACTIONS)
-    plain._target_cache = None
-    store = [storage(40, seed) for seed in range(2)]
-    cand = candidates(store, np.random.default_rng(1).integers(0, 40, (2, 32)))
-    real = qnet.forward
-
-    def off_by_one_ulp(params, x):  # a BLAS whose rows depend on the row count: the misses' pass is off
-        q, acts = real(params, x)
-        return (torch.nextafter(q, torch.full_like(q, np.inf)) if params is learner.target else q), acts
-
-    monkeypatch.setattr(qnet, "forward", off_by_one_ulp)
-    assert np.array_equal(learner.td_errors(cand), plain.td_errors(cand))
-    assert learner._target_cache is None

@@ -6,11 +6,8 @@ usage: .venv/bin/python tests/benchmarks/bit_identity_capture.py OUT.json
 The set covers one-step, n-step, Elastic DQN and PDED; uniform, per and per_dpp replay; one seed and
 lockstep groups of up to 10; Double DQN, active gradient clipping, both per_dpp refresh modes and its
 quality kernel; a generated map with random starts. Four epochs of 500 steps each, learning from step 300.
-Results are bit-reproducible on one CPU model, not across models: compare files made on one machine.
-Each line on stderr says whether the learner's direct MKL passes (``agents.mkl_mlp``) and its candidate
-passes over distinct observations (``agents.distinct_rows``) were still on at the end of that training
-(off: a bit-for-bit comparison failed, or the checkout has none).
-Not collected by pytest.
+Results are the same on every x86-64 CPU (``tests/golden`` checks that), so files made on different
+machines compare too. Not collected by pytest.
 """
 import json
 import sys
@@ -47,35 +44,14 @@ def strip(x):
     return x
 
 
-def _learners() -> list:
-    """Every Learner built from now on (to report, on stderr, whether its MKL passes stayed on)."""
-    from perdpp.agents import learner
-
-    made: list = []
-    init = learner.Learner.__init__
-
-    def record(self, *args, **kwargs):
-        init(self, *args, **kwargs)
-        made.append(self)
-
-    learner.Learner.__init__ = record
-    return made
-
-
 def main(path: str) -> None:
     out = []
-    made = _learners()
     for agent, sampler, map_name, seeds, extra in CONFIGS:
         cfg = agents.build(agent, sampler, overrides={"env.map": map_name, "train.epochs": 4,
                                                      "train.epoch_steps": 500, "agent.learning_starts": 300, **extra})
         results = agents.train(cfg, seeds)
         out.append({"cfg": [agent, sampler, map_name, seeds, extra], "results": [strip(r.to_dict()) for r in results]})
-        last = made[-1] if made else None
-        mkl = "on" if getattr(last, "_engine", None) is not None else "off"
-        rows = getattr(last, "_trusted_distinct", None)
-        distinct = "off" if rows is None else f"on, row counts {sorted(rows)}"
-        print(agent, sampler, map_name, f"{len(seeds)} seeds",
-              f"(MKL passes {mkl}, distinct-row candidate passes {distinct} at the end)", file=sys.stderr)
+        print(agent, sampler, map_name, f"{len(seeds)} seeds", file=sys.stderr)
     with open(path, "w", encoding="utf-8") as fh:
         json.dump(out, fh, sort_keys=True, default=str)
 
