@@ -25,13 +25,15 @@ has weights ``W [fan_in, fan_out]`` row-major and bias ``b [fan_out]``):
   rounded, then the sum); hidden layers ``h_j = +0 if z_j <= 0 else z_j`` (a NaN stays
   NaN). Terms are not skipped, so a NaN or inf input propagates.
 - backward, from ``g = dLoss/dz [B, fan_out]``: ``db_j = sum_i g_ij`` over the batch rows
-  i = 0, 1, ...; ``dW_kj = sum_i h_ik * g_ij`` over i in order, leaving out the rows where
-  ``h_ik == 0`` (a ReLU's zeros; the term is ``+-0`` there); the layer's input gradient
+  i = 0, 1, ...; ``dW_kj = sum_i h_ik * g_ij`` over i in order; the layer's input gradient
   ``gh_ik = sum_j g_ij * W_kj`` over j in order, then ``gh_ik = 0`` unless ``h_ik > 0``
-  (the ReLU mask of the layer below). Every sum starts from ``+0``. Leaving out the
-  zero activations halves the weight gradients' work in a ReLU layer and changes no
-  finite sum (one that starts at ``+0`` does not turn ``-0`` by adding ``+-0``); only an
-  infinite or NaN gradient, a diverged run, would see it.
+  (the ReLU mask of the layer below). Every sum starts from ``+0``, and terms with a
+  zero factor are left out: ``h_ik == 0`` in ``dW`` where fan-out >= fan-in, else
+  ``g_ij == 0``; ``g_ij == 0`` in ``gh``. That changes no finite sum (a sum that starts
+  at ``+0`` is never ``-0``, and adding ``+-0`` leaves it as it is); only an infinite or
+  NaN gradient, a diverged run, could see which terms were left out. It is what makes
+  the pass cheap: half a ReLU layer's activations are zero, and the output layer's
+  gradient has one nonzero entry per row (the taken action).
 - Adam (Kingma and Ba, with bias correction, as ``torch.optim.Adam``): per element
   ``m = b1 m + (1 - b1) g``, ``v = b2 v + (1 - b2) (g g)``,
   ``p = p - a (m / (sqrt(v) / c2 + eps))`` in float32, with ``a = lr / (1 - b1^t)`` and
@@ -62,25 +64,55 @@ def layout_of(shapes: Sequence[tuple[int, int]]) -> np.ndarray:
     return np.array(rows, np.int64)
 
 
+@njit(inline="always")
+def _dense_rows(p, w_off, bias, x0, x1, x2, x3, y0, y1, y2, y3, fan_in, fan_out):  # pragma: no cover - numba
+    """Four rows of one layer at once (``y_r = b + sum_k x_r[k] W[k]`` in k order, row by row the same
+    operations as alone): each weight row is loaded once for the four, and the four independent
+    chains hide the latency of the additions."""
+    for j in range(fan_out):
+        b = bias[j]
+        y0[j] = b
+        y1[j] = b
+        y2[j] = b
+        y3[j] = b
+    for k in range(fan_in):
+        a0 = x0[k]
+        a1 = x1[k]
+        a2 = x2[k]
+        a3 = x3[k]
+        w = p[w_off + k * fan_out:w_off + (k + 1) * fan_out]
+        for j in range(fan_out):
+            wj = w[j]
+            y0[j] = y0[j] + a0 * wj
+            y1[j] = y1[j] + a1 * wj
+            y2[j] = y2[j] + a2 * wj
+            y3[j] = y3[j] + a3 * wj
+
+
 @njit(cache=True, nogil=True)
 def _forward_kernel(flat, layout, bufs):  # pragma: no cover - numba
     """``bufs[l + 1] = layer_l(bufs[l])`` for every layer: bufs[0] the input [S, N, in], bufs[-1] the Q-values.
 
     flat float32 [S, n] (C order); bufs a tuple of C-ordered float32 [S, N, width] arrays.
-    O(S N sum_l in_l out_l); the order of the module docstring.
+    O(S N sum_l in_l out_l); the order of the module docstring. Rows go four at a time,
+    the last one to three alone: each row's numbers are its own either way.
     """
     n_layers = layout.shape[0]
     n_seeds = flat.shape[0]
+    zero = np.float32(0.0)
     for layer in range(n_layers):
         w_off, b_off, fan_in, fan_out = layout[layer, 0], layout[layer, 1], layout[layer, 2], layout[layer, 3]
-        relu = layer < n_layers - 1
         src = bufs[layer]
         dst = bufs[layer + 1]
         n_rows = src.shape[1]
         for s in range(n_seeds):
             p = flat[s]
             bias = p[b_off:b_off + fan_out]
-            for i in range(n_rows):
+            full = n_rows - n_rows % 4
+            for i in range(0, full, 4):
+                _dense_rows(p, w_off, bias, src[s, i], src[s, i + 1], src[s, i + 2], src[s, i + 3],
+                            dst[s, i], dst[s, i + 1], dst[s, i + 2], dst[s, i + 3], fan_in, fan_out)
+            for i in range(full, n_rows):
                 x = src[s, i]
                 y = dst[s, i]
                 for j in range(fan_out):
@@ -90,11 +122,22 @@ def _forward_kernel(flat, layout, bufs):  # pragma: no cover - numba
                     w = p[w_off + k * fan_out:w_off + (k + 1) * fan_out]
                     for j in range(fan_out):
                         y[j] = y[j] + xk * w[j]
-                if relu:
-                    zero = np.float32(0.0)
+            if layer < n_layers - 1:
+                for i in range(n_rows):
+                    y = dst[s, i]
                     for j in range(fan_out):
                         v = y[j]
                         y[j] = zero if v <= zero else v
+
+
+@njit(inline="always")
+def _nonzero(v, out):  # pragma: no cover - numba
+    """The positions of the nonzero entries of ``v`` into ``out``, in order; their count (no branch to mispredict)."""
+    n = 0
+    for k in range(v.shape[0]):
+        out[n] = k
+        n += v[k] != 0
+    return n
 
 
 @njit(cache=True, nogil=True)
@@ -103,11 +146,17 @@ def _backward_kernel(flat, layout, acts, grad_out, grad, scratch):  # pragma: no
 
     acts: the forward pass's inputs of each layer (acts[0] the observations), C-ordered
     float32 [S, B, in_l]; scratch: float32 [2, B * max width + max in * out] (the
-    gradient flowing down and the transposed weights). O(S B sum_l in_l out_l) at most.
+    gradient flowing down, and the transposed weights or weight gradient). O(S B sum_l in_l out_l) at most.
+
+    A layer's weight gradient is summed over the batch rows in order either way round:
+    by weight rows (vectorised over the fan-out) where the fan-out is at least the
+    fan-in, else by weight columns into a transposed buffer (vectorised over the fan-in:
+    the output layer, whose gradient has one nonzero entry per row).
     """
     n_layers = layout.shape[0]
     n_seeds, batch = grad_out.shape[0], grad_out.shape[1]
     zero = np.float32(0.0)
+    nz = np.empty(scratch.shape[1], np.int64)
     for s in range(n_seeds):
         p = flat[s]
         gr = grad[s]
@@ -116,27 +165,48 @@ def _backward_kernel(flat, layout, acts, grad_out, grad, scratch):  # pragma: no
         for layer in range(n_layers - 1, -1, -1):
             w_off, b_off, fan_in, fan_out = layout[layer, 0], layout[layer, 1], layout[layer, 2], layout[layer, 3]
             h = acts[layer][s]
+            area = scratch[buf]
             dw = gr[w_off:w_off + fan_in * fan_out]
             db = gr[b_off:b_off + fan_out]
             for j in range(fan_out):
                 db[j] = zero
-            for j in range(fan_in * fan_out):
-                dw[j] = zero
             for i in range(batch):
                 gi = g[i * fan_out:(i + 1) * fan_out]
                 for j in range(fan_out):
                     db[j] = db[j] + gi[j]
-                hi = h[i]
-                for k in range(fan_in):
-                    hv = hi[k]
-                    if hv != zero:
+            if fan_out >= fan_in:
+                for j in range(fan_in * fan_out):
+                    dw[j] = zero
+                for i in range(batch):
+                    gi = g[i * fan_out:(i + 1) * fan_out]
+                    n_nz = _nonzero(h[i], nz)
+                    for t in range(n_nz):
+                        k = nz[t]
+                        hv = h[i, k]
                         d = dw[k * fan_out:(k + 1) * fan_out]
                         for j in range(fan_out):
                             d[j] = d[j] + hv * gi[j]
+            else:
+                dwt = area[batch * fan_in:batch * fan_in + fan_out * fan_in]  # [out, in]
+                for j in range(fan_in * fan_out):
+                    dwt[j] = zero
+                for i in range(batch):
+                    hi = h[i]
+                    gi = g[i * fan_out:(i + 1) * fan_out]
+                    n_nz = _nonzero(gi, nz)
+                    for t in range(n_nz):
+                        j = nz[t]
+                        gv = gi[j]
+                        d = dwt[j * fan_in:(j + 1) * fan_in]
+                        for k in range(fan_in):
+                            d[k] = d[k] + gv * hi[k]
+                for k in range(fan_in):
+                    row = dw[k * fan_out:(k + 1) * fan_out]
+                    for j in range(fan_out):
+                        row[j] = dwt[j * fan_in + k]
             if layer == 0:
                 break
             # The gradient of the layer's input, through the ReLU of the layer below.
-            area = scratch[buf]
             wt = area[batch * fan_in:batch * fan_in + fan_out * fan_in]  # W transposed: [out, in]
             for k in range(fan_in):
                 row = p[w_off + k * fan_out:w_off + (k + 1) * fan_out]
@@ -147,8 +217,11 @@ def _backward_kernel(flat, layout, acts, grad_out, grad, scratch):  # pragma: no
                 r = down[i * fan_in:(i + 1) * fan_in]
                 for k in range(fan_in):
                     r[k] = zero
-                for j in range(fan_out):
-                    gv = g[i * fan_out + j]
+                gi = g[i * fan_out:(i + 1) * fan_out]
+                n_nz = _nonzero(gi, nz)
+                for t in range(n_nz):
+                    j = nz[t]
+                    gv = gi[j]
                     col = wt[j * fan_in:(j + 1) * fan_in]
                     for k in range(fan_in):
                         r[k] = r[k] + gv * col[k]
@@ -159,7 +232,9 @@ def _backward_kernel(flat, layout, acts, grad_out, grad, scratch):  # pragma: no
             buf = 1 - buf
 
 
-@njit(cache=True, nogil=True)
+# error_model="numpy": a float division by zero gives inf/NaN as IEEE says, with no check that would keep
+# the loop from vectorising.
+@njit(cache=True, nogil=True, error_model="numpy")
 def _adam_kernel(p, g, m, v, b1, b2, one_minus_b1, one_minus_b2, step, c2, eps):  # pragma: no cover - numba
     """One Adam step over flat float32 rows (any equal 2-D shapes), the update of the module docstring. O(size)."""
     for s in range(p.shape[0]):
