@@ -266,7 +266,8 @@ class Learner:
     distinct value once: the candidate pass (``td_errors``) runs the online nets on the
     candidates' distinct observations (``agents.distinct_rows``) and the target nets only
     on slots whose values it has not held since the last target copy
-    (``agents.target_cache``); an update made of candidates takes its rows of that pass.
+    (``agents.target_cache``); an update made of candidates takes its rows of that pass, and
+    any other update takes its target values from the same cache.
     ``shortcuts=False`` computes every pass in full instead (the reference the tests hold
     the shortcuts to, bit for bit).
     """
@@ -354,20 +355,29 @@ class Learner:
         generations, the target net running on the slots it misses.
         """
         obs, next_obs = _np(batch.obs), _np(batch.next_obs)
-        if not self.shortcuts or getattr(batch, "generations", None) is None:
+        if not self._cached(batch):
             return self._forward_pair(obs, next_obs), None
-        cache = self._target_cache
-        n, k = obs.shape[0], obs.shape[1]
-        indices = np.ascontiguousarray(batch.indices, np.int64)
-        miss_k, n_miss, rows = cache.misses(indices, np.ascontiguousarray(batch.generations, np.int64),
-                                            next_obs.reshape(n, k, -1))
         q, acts, where = self._online_candidates(obs)
-        if rows is not None:
-            cache.store(self.net.forward(self._target_np, rows)[0], indices, miss_k, n_miss)
-        q_next = cache.read(indices)
+        q_next = self._target_values(batch, next_obs)
         q_next_online = (self.net.forward(self._online, next_obs)[0] if self.cfg.double
                          else np.empty((1, 1, 1), np.float32))
         return (q, q_next, acts, q_next_online), where
+
+    def _cached(self, batch: Any) -> bool:
+        """Whether the target values of ``batch`` may come from the cache (it carries slots and generations)."""
+        return self.shortcuts and getattr(batch, "generations", None) is not None
+
+    def _target_values(self, batch: Any, next_obs: np.ndarray) -> np.ndarray:
+        """Target-net Q ``[S, K, A]`` of ``next_obs``: held values of the batch's slots, the target net run on the
+        slots the cache misses (``agents.target_cache``)."""
+        cache = self._target_cache
+        n, k = next_obs.shape[0], next_obs.shape[1]
+        indices = np.ascontiguousarray(batch.indices, np.int64)
+        miss_k, n_miss, rows = cache.misses(indices, np.ascontiguousarray(batch.generations, np.int64),
+                                            next_obs.reshape(n, k, -1))
+        if rows is not None:
+            cache.store(self.net.forward(self._target_np, rows)[0], indices, miss_k, n_miss)
+        return cache.read(indices)
 
     def _online_candidates(self, obs: np.ndarray) -> tuple[np.ndarray, list[np.ndarray], np.ndarray | None]:
         """Online Q ``[S, K, A]`` of the candidates' observations, and the pass's activations.
@@ -396,15 +406,22 @@ class Learner:
         return picked[n], picked[n + 1], picked[:n], picked[n + 2] if self.cfg.double else q_next_online
 
     def _update_forward(self, batch: Any, candidate_rows: np.ndarray | None) -> _Pass:
-        """The update's forward pass: rows of the candidates' pass when the batch is made of them, else fresh.
+        """The update's forward pass: rows of the candidates' pass when the batch is made of them, else the
+        online net on the batch and the target values from the cache (:meth:`_target_values`).
 
         Exact, not an approximation: a row of a pass depends only on its input row
         (``agents.mlp``), and the networks have not changed since the candidates' pass.
         """
         kept, self._candidates = self._candidates, None
-        if candidate_rows is None or kept is None or not self.shortcuts:
-            return self._forward_pair(_np(batch.obs), _np(batch.next_obs))
-        return self._rows_of(kept, candidate_rows)
+        obs, next_obs = _np(batch.obs), _np(batch.next_obs)
+        if not self._cached(batch):
+            return self._forward_pair(obs, next_obs)
+        if candidate_rows is not None and kept is not None:
+            return self._rows_of(kept, candidate_rows)
+        q, acts = self.net.forward(self._online, obs)
+        q_next_online = (self.net.forward(self._online, next_obs)[0] if self.cfg.double
+                         else np.empty((1, 1, 1), np.float32))
+        return q, self._target_values(batch, next_obs), acts, q_next_online
 
     def update(self, batch: Any, candidate_rows: np.ndarray | None = None) -> np.ndarray:
         """One gradient step per seed on ``batch`` (fields ``[S, B, ...]``); returns ``|TD|`` ``[S, B]``.

@@ -179,10 +179,26 @@ def _backward_kernel(flat, layout, acts, grad_out, grad, scratch):  # pragma: no
                     dw[j] = zero
                 for i in range(batch):
                     gi = g[i * fan_out:(i + 1) * fan_out]
-                    n_nz = _nonzero(h[i], nz)
-                    for t in range(n_nz):
+                    hi = h[i]
+                    n_nz = _nonzero(hi, nz)
+                    t = 0
+                    while t + 4 <= n_nz:  # four weight rows per pass over g's row (four different outputs)
+                        k0, k1, k2, k3 = nz[t], nz[t + 1], nz[t + 2], nz[t + 3]
+                        h0, h1, h2, h3 = hi[k0], hi[k1], hi[k2], hi[k3]
+                        d0 = dw[k0 * fan_out:(k0 + 1) * fan_out]
+                        d1 = dw[k1 * fan_out:(k1 + 1) * fan_out]
+                        d2 = dw[k2 * fan_out:(k2 + 1) * fan_out]
+                        d3 = dw[k3 * fan_out:(k3 + 1) * fan_out]
+                        for j in range(fan_out):
+                            gj = gi[j]
+                            d0[j] = d0[j] + h0 * gj
+                            d1[j] = d1[j] + h1 * gj
+                            d2[j] = d2[j] + h2 * gj
+                            d3[j] = d3[j] + h3 * gj
+                        t += 4
+                    for t in range(t, n_nz):
                         k = nz[t]
-                        hv = h[i, k]
+                        hv = hi[k]
                         d = dw[k * fan_out:(k + 1) * fan_out]
                         for j in range(fan_out):
                             d[j] = d[j] + hv * gi[j]
@@ -219,7 +235,21 @@ def _backward_kernel(flat, layout, acts, grad_out, grad, scratch):  # pragma: no
                     r[k] = zero
                 gi = g[i * fan_out:(i + 1) * fan_out]
                 n_nz = _nonzero(gi, nz)
-                for t in range(n_nz):
+                t = 0
+                while t + 4 <= n_nz:  # four terms per pass over the row, added one after another as alone
+                    j0, j1, j2, j3 = nz[t], nz[t + 1], nz[t + 2], nz[t + 3]
+                    g0, g1, g2, g3 = gi[j0], gi[j1], gi[j2], gi[j3]
+                    c0 = wt[j0 * fan_in:(j0 + 1) * fan_in]
+                    c1 = wt[j1 * fan_in:(j1 + 1) * fan_in]
+                    c2 = wt[j2 * fan_in:(j2 + 1) * fan_in]
+                    c3 = wt[j3 * fan_in:(j3 + 1) * fan_in]
+                    for k in range(fan_in):
+                        v = r[k] + g0 * c0[k]
+                        v = v + g1 * c1[k]
+                        v = v + g2 * c2[k]
+                        r[k] = v + g3 * c3[k]
+                    t += 4
+                for t in range(t, n_nz):
                     j = nz[t]
                     gv = gi[j]
                     col = wt[j * fan_in:(j + 1) * fan_in]

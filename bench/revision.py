@@ -17,7 +17,10 @@ their hashes and their cells.
 from __future__ import annotations
 
 #: The results revision of this code.
-RESULTS_REVISION = 2
+RESULTS_REVISION = 3
+
+#: The first revision whose results are the same on every x86-64 CPU (the project's own fixed-order arithmetic).
+PORTABLE_FROM = 3
 
 #: Why each revision exists, one line each (the results of revision N differ from
 #: revision N-1's for the reason given).
@@ -27,5 +30,8 @@ CHANGELOG: dict[int, str] = {
        "buffer surely holds a batch), no longer when the slowest seed of the lockstep group fills its buffer: "
        "elastic and pded seeds are the same alone or in any group; results move only where learning_starts "
        "is below that bound (never at the defaults); dqn and nstep results do not move",
+    3: "every number of a training from the project's own fixed-order kernels (networks, Adam, exp/log/pow, "
+       "discount powers, a stable HDBSCAN edge order, no fused multiply-adds): the same results on every x86-64 "
+       "CPU, other results than revision 2's, which depended on the CPU's vector unit and BLAS branch",
 }
 

@@ -91,23 +91,17 @@ def exp_scalar(x):
 
 @njit(inline="always")
 def log_scalar(x):
-    """Natural log of a float64 ``x > 0`` (``-inf`` at 0, NaN below 0 or for NaN, ``inf`` at ``inf``)."""
-    if not x > 0.0 or x == np.inf:
-        if x == 0.0:
-            return -np.inf
-        return x if x == np.inf else np.nan
-    k = 0
-    if x < 2.2250738585072014e-308:  # subnormal: scale into the normal range
-        x = x * _TWO54
-        k = -54
-    bits = np.float64(x).view(np.int64)
-    k += ((bits >> 52) & 0x7FF) - 1023
+    """Natural log of a float64 ``x > 0`` (``-inf`` at 0, NaN below 0 or for NaN, ``inf`` at ``inf``).
+
+    Written with selects rather than branches, so that loops calling it vectorise.
+    """
+    sub = x < 2.2250738585072014e-308  # a subnormal is scaled into the normal range first
+    xs = x * _TWO54 if sub else x
+    bits = np.float64(xs).view(np.int64)
     mant = bits & _MANT_MASK
-    if mant > _SQRT2_M_BITS:  # m in [sqrt(2), 2): use m / 2 and k + 1
-        m = np.int64(mant | _HALF_BITS).view(np.float64)
-        k += 1
-    else:
-        m = np.int64(mant | _ONE_BITS).view(np.float64)
+    big = mant > _SQRT2_M_BITS  # m in [sqrt(2), 2): use m / 2 and k + 1
+    k = ((bits >> 52) & 0x7FF) - 1023 + (1 if big else 0) - (54 if sub else 0)
+    m = np.int64(mant | (_HALF_BITS if big else _ONE_BITS)).view(np.float64)
     f = m - 1.0
     s = f / (2.0 + f)
     z = s * s
@@ -117,7 +111,9 @@ def log_scalar(x):
     r = t2 + t1
     hfsq = 0.5 * f * f
     dk = np.float64(k)
-    return dk * _LN2_HI - ((hfsq - (s * (hfsq + r) + dk * _LN2_LO)) - f)
+    out = dk * _LN2_HI - ((hfsq - (s * (hfsq + r) + dk * _LN2_LO)) - f)
+    special = -np.inf if x == 0.0 else (x if x == np.inf else np.nan)
+    return out if (x > 0.0 and x < np.inf) else special
 
 
 @njit(inline="always")
@@ -128,7 +124,8 @@ def pow_scalar(x, a):
     return exp_scalar(a * log_scalar(x))
 
 
-@njit(cache=True)
+# error_model="numpy": no division-by-zero check (there is no zero divisor), which would keep the loop scalar.
+@njit(cache=True, error_model="numpy")
 def power(x, a, out):
     """``out[...] = x[...] ** a`` elementwise (:func:`pow_scalar`) for float ``x >= 0``; ``out`` any float dtype,
     the shape of ``x`` (C order both). O(size)."""
@@ -146,7 +143,7 @@ def power_of(x: np.ndarray, a: float, dtype: type = np.float64) -> np.ndarray:
     return out
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def log_into(x, out):
     """``out[j] = log(x[j])`` (:func:`log_scalar`) for 1-D float64 arrays. O(n)."""
     for j in range(x.shape[0]):

@@ -58,7 +58,9 @@ def on_add_kernel(sums, mins, offsets, depth, groups, slots, max_prio):
     propagate(sums, mins, offsets, depth, groups, slots, n)
 
 
-@njit(cache=True)
+# error_model="numpy" here and in _sample_kernel: no zero-divisor check inside the weights' pow (the divisors
+# are positive), so that loop vectorises.
+@njit(cache=True, error_model="numpy")
 def draw_kernel(sums, mins, offsets, depth, u, beta, norm, out_idx, out_p, out_w):
     """Stratified PER draw over the trees alone (no storage): slots, priorities, IS weights.
 
@@ -96,7 +98,7 @@ def draw_kernel(sums, mins, offsets, depth, u, beta, norm, out_idx, out_p, out_w
     return -1, touch
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def _sample_kernel(sums, mins, offsets, depth, u, beta, norm, rec, meta, d, out_idx, out_p, out_w,
                    out_obs, out_act, out_rew, out_nobs, out_term, out_steps, out_gen):
     """:func:`draw_kernel` with the data gather fused in.

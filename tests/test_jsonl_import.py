@@ -16,6 +16,7 @@ from pathlib import Path
 import pytest
 
 from perdpp.bench.cli import main
+from perdpp.bench.revision import RESULTS_REVISION
 from perdpp.bench.store import Store
 
 TINY = [
@@ -79,7 +80,7 @@ def test_export_holds_every_done_cell_with_its_curve(trained: tuple[Path, Path])
     for c in cells:
         run_ = stored[c["cell_key"]]
         assert c["result"] == run_["result"] and c["config"] == run_["config"]
-        assert c["cell_key"].endswith("@r2") and c["revision"] == 2
+        assert c["cell_key"].endswith(f"@r{RESULTS_REVISION}") and c["revision"] == RESULTS_REVISION
         assert len(c["result"]["curve"]) == 2 and "wall_s" in c["result"]
         assert c["experiments"] == [{"name": "tiny", "label": run_["label"], "variant": "", "index": cells.index(c)}]
     with gzip.open(export, "rb") as fh:
@@ -169,7 +170,7 @@ def _broken(recs: list[dict], case: str) -> tuple[list[dict] | bytes, int, str]:
         return recs, 3, "field 'seed'"
     if case == "revision":
         cell["revision"] = 99
-        cell["cell_key"] = cell["cell_key"].replace("@r2", "@r99")
+        cell["cell_key"] = cell["cell_key"].replace(f"@r{RESULTS_REVISION}", "@r99")
         return recs, 3, "results revision 99 is unknown"
     if case == "key":
         cell["seed"] = cell["result"]["seed"] = 7
@@ -297,13 +298,13 @@ def test_an_older_results_revision_is_imported_and_said(trained: tuple[Path, Pat
     recs = lines(export)
     old = json.loads(json.dumps(recs[1]))
     old["revision"] = 1
-    old["cell_key"] = old["cell_key"].removesuffix("@r2")
+    old["cell_key"] = old["cell_key"].removesuffix(f"@r{RESULTS_REVISION}")
     old["experiments"] = []
     f = write(tmp_path / "old.jsonl.gz", [recs[0], old])
     b = tmp_path / "b.db"
     code, out, err = run(capsys, "import", str(f), "--store", str(b))
     assert code == 0, err
-    assert "1 cells imported" in out and "1 of an older results revision than this code's 2" in out
+    assert "1 cells imported" in out and f"1 of an older results revision than this code's {RESULTS_REVISION}" in out
     with Store(b, create=False) as st:
         assert st.count_runs(old["cell_key"]) == 1
 

@@ -70,3 +70,23 @@ def test_a_learner_with_the_cache_equals_one_without(double: bool) -> None:
             st.next_obs[hit] = rng.random((3, OBS), dtype=np.float32)
             st.gen[hit] += 1
     assert torch.equal(cached.both, plain.both) and np.array_equal(cached.last_loss, plain.last_loss)
+
+
+@pytest.mark.parametrize("double", [False, True])
+def test_updates_without_a_candidate_pass_take_target_values_from_the_cache(double: bool) -> None:
+    """Plain updates (uniform or PER replay: no TD pass before them) on batches that repeat slots, with
+    overwritten slots and target copies every 4 updates: networks, losses and TD errors equal to full passes."""
+    S, B, SLOTS = 2, 16, 30
+    cfg = AgentConfig(double=double, target_period=4)
+    cached, plain = Learner(cfg, [0, 1], OBS, ACTIONS), Learner(cfg, [0, 1], OBS, ACTIONS, shortcuts=False)
+    store = [storage(SLOTS, seed) for seed in range(S)]
+    rng = np.random.default_rng(3)
+    for _ in range(12):
+        batch = candidates(store, rng.integers(0, SLOTS, (S, B)))
+        assert np.array_equal(cached.update(batch), plain.update(batch))
+        for st in store:
+            hit = rng.integers(0, SLOTS, 2)
+            st.next_obs[hit] = rng.random((2, OBS), dtype=np.float32)
+            st.gen[hit] += 1
+    assert cached._target_cache.values.shape[1] > 0  # the cache was used
+    assert torch.equal(cached.both, plain.both) and np.array_equal(cached.last_loss, plain.last_loss)

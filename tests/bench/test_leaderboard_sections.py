@@ -311,3 +311,18 @@ def test_the_index_keeps_pages_made_from_another_store(tmp_path: Path) -> None:
     index = (out / "index.md").read_text()
     assert "| [older](older.md) | an older grid | 9/9 | `abcdef12` |" in index and "gone.md" not in index
     assert "[empty](empty.md)" in index
+
+
+def test_one_cell_line_says_any_cpu_only_where_every_run_is_of_a_portable_revision(figs: FigureDir) -> None:
+    from perdpp.bench.revision import PORTABLE_FROM
+
+    def one_cell(page: object) -> str:
+        text = "\n".join(sections.get("header")(page, figs))
+        return next(x for x in text.splitlines() if x.startswith("- **One cell alone:**"))
+
+    page = small_page(multi=False)
+    for r in page.all_runs:
+        r["revision"] = PORTABLE_FROM
+    assert one_cell(page).endswith("(the same numbers on any x86-64 CPU)")
+    page.all_runs[0]["revision"] = PORTABLE_FROM - 1
+    assert "the same CPU model only" in one_cell(page)

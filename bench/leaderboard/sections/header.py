@@ -117,8 +117,12 @@ def command_lines(page: Page) -> list[str]:
              f"`perdpp leaderboard --experiment {page.name} --out leaderboards/`"]
     one = cell_command(page.all_runs[0]) if page.all_runs else None
     if one:
-        lines.append(f"- **One cell alone:** `{one}` (the same numbers on the same CPU model; between CPU "
-                     "models runs differ, as their floating-point kernels do)")
+        if all(int(r["revision"]) >= revision.PORTABLE_FROM for r in page.all_runs):
+            lines.append(f"- **One cell alone:** `{one}` (the same numbers on any x86-64 CPU)")
+        else:
+            lines.append(f"- **One cell alone:** `{one}` (runs of results revision below "
+                         f"{revision.PORTABLE_FROM}: the same numbers on the same CPU model only, and not on the "
+                         "current code, which gives the same numbers on every x86-64 CPU)")
     return lines
 
 
