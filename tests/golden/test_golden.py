@@ -4,7 +4,8 @@ settings that imitate other CPUs, and a seed's run does not depend on its lockst
 The fingerprints were made on one machine (``golden_cells.json`` names its CPU); a run on
 any x86-64 CPU must give them bit for bit. The child processes change what would pick
 another code path on another machine: ATen's vector capability, numba's target CPU (with
-an empty cache, so every kernel is compiled for it), MKL's code branch, thread counts.
+an empty cache, so every kernel is compiled for it), numpy's SIMD dispatch, MKL's code
+branch, thread counts.
 """
 
 from __future__ import annotations
@@ -49,6 +50,15 @@ def _check_in_child(env: dict[str, str]) -> None:
 ], ids=["aten-scalar", "mkl-avx2", "two-threads"])
 def test_cells_equal_under_other_library_code_paths(env: dict[str, str]) -> None:
     _check_in_child(env)
+
+
+def test_cells_equal_with_numpy_held_to_its_baseline_simd() -> None:
+    from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+
+    targets = [t for t in __cpu_dispatch__ if __cpu_features__.get(t)]  # what this CPU would dispatch to
+    if not targets:
+        pytest.skip("numpy dispatches to nothing above its baseline on this CPU")
+    _check_in_child({"NPY_DISABLE_CPU_FEATURES": " ".join(targets)})
 
 
 def test_cells_equal_with_numba_compiled_for_a_generic_x86_64(tmp_path: Path) -> None:
