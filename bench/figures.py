@@ -2,7 +2,8 @@
 profiles, and greedy paths drawn on the maze.
 
 Figures are drawn on a bare matplotlib ``Figure`` (the Agg canvas): no pyplot
-state, no display, safe in worker processes and CI.
+state, no display, safe in worker processes and CI. They are written as 8-bit
+palette PNGs (:func:`save_png`), a third to a fifth of the size of RGBA ones.
 """
 
 from __future__ import annotations
@@ -27,6 +28,13 @@ class Band:
     point: list[float]
     low: list[float]
     high: list[float]
+
+
+def save_png(fig: object, file: str | os.PathLike[str]) -> None:
+    """``fig`` as an optimised palette PNG (``envs.render.save_palette_png``)."""
+    from perdpp.envs.render import save_palette_png
+
+    save_palette_png(fig, file)
 
 
 def _figure(width: float = 7.0, height: float = 4.2):  # noqa: ANN202 - matplotlib types are heavy to import
@@ -62,7 +70,7 @@ def curves_png(
     if note:
         fig.text(0.01, 0.01, note, fontsize=7, color="0.35")
     fig.tight_layout()
-    fig.savefig(file)
+    save_png(fig, file)
 
 
 def profile_png(file: str | os.PathLike[str], profiles: Mapping[str, Profile], *, title: str,
@@ -80,7 +88,7 @@ def profile_png(file: str | os.PathLike[str], profiles: Mapping[str, Profile], *
     ax.grid(alpha=0.3)
     ax.legend(loc="upper right", fontsize=8)
     fig.tight_layout()
-    fig.savefig(file)
+    save_png(fig, file)
 
 
 def paths_png(maze: object, file: str | os.PathLike[str], paths: Mapping[str, Sequence[Sequence[int]]],
@@ -111,4 +119,4 @@ def d_hist_png(file: str | os.PathLike[str], hists: Mapping[str, Sequence[float]
     ax.grid(alpha=0.3, axis="y")
     ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(file)
+    save_png(fig, file)

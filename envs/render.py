@@ -120,4 +120,28 @@ def draw_png(
     ax.set_title(title if title is not None else maze.name)
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
     fig.tight_layout()
-    fig.savefig(file, format="png", dpi=100, bbox_inches="tight")  # keep the outside legend
+    save_palette_png(fig, file, dpi=100, bbox_inches="tight")  # keep the outside legend
+
+
+#: Colours of a figure's palette: the grid, paths, text and their anti-aliased edges fit in it.
+PALETTE_COLOURS = 64
+
+
+def save_palette_png(fig: object, file: str | os.PathLike[str] | IO[bytes], **savefig: object) -> None:
+    """Write a matplotlib figure as an optimised 8-bit palette PNG (``savefig``'s keywords apply).
+
+    Plots and maps use a few dozen colours, so a palette keeps them as they look at a
+    third to a fifth of the size of 32-bit RGBA; PNGs committed with pages and remade
+    with them stay small. No time stamp: the same figure gives the same bytes.
+    """
+    import io
+
+    from PIL import Image
+
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", **savefig)  # type: ignore[attr-defined]
+    buf.seek(0)
+    with Image.open(buf) as im:
+        pal = im.convert("RGB").quantize(colors=PALETTE_COLOURS, method=Image.Quantize.MEDIANCUT,
+                                         dither=Image.Dither.NONE)
+    pal.save(file, format="PNG", optimize=True)

@@ -9,6 +9,7 @@ from __future__ import annotations
 import gzip
 import hashlib
 import json
+import lzma
 import re
 import shutil
 from pathlib import Path
@@ -16,6 +17,7 @@ from pathlib import Path
 import pytest
 
 from perdpp.bench.cli import main
+from perdpp.bench.commands.export import JSONL_FORMAT, JSONL_SUFFIX, unpack_curve
 from perdpp.bench.revision import RESULTS_REVISION
 from perdpp.bench.store import Store
 
@@ -36,19 +38,33 @@ def run(capsys: pytest.CaptureFixture[str], *args: str) -> tuple[int, str, str]:
 def trained(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path]:
     """The trained store and its export (never modified by the tests: copy them)."""
     d = tmp_path_factory.mktemp("trained")
-    store, export = d / "a.db", d / "a.jsonl.gz"
+    store, export = d / "a.db", d / f"a{JSONL_SUFFIX}"
     assert main(["bench", *GRID, "--store", str(store), "--quiet"]) == 0
     assert main(["export", "--store", str(store), "--jsonl", str(export)]) == 0
     return store, export
 
 
+def _open(path: Path, mode: str):  # noqa: ANN202 - a text file object
+    return (lzma.open if path.name.endswith(".xz") else gzip.open)(path, mode, encoding="utf-8")
+
+
+def raw_lines(path: Path) -> list[str]:
+    """The file's lines as written (curves in columns)."""
+    with _open(path, "rt") as fh:
+        return fh.read().splitlines()
+
+
 def lines(path: Path) -> list[dict]:
-    with gzip.open(path, "rt", encoding="utf-8") as fh:
-        return [json.loads(line) for line in fh]
+    """The file's records with their curves as lists of epochs (what the store holds)."""
+    recs = [json.loads(line) for line in raw_lines(path)]
+    for r in recs:
+        if r["kind"] == "cell":
+            r["result"]["curve"] = unpack_curve(r["result"]["curve"])
+    return recs
 
 
 def write(path: Path, records: list[dict]) -> Path:
-    with gzip.open(path, "wt", encoding="utf-8") as fh:
+    with _open(path, "wt") as fh:
         for r in records:
             fh.write(json.dumps(r, sort_keys=True) + "\n")
     return path
@@ -83,10 +99,27 @@ def test_export_holds_every_done_cell_with_its_curve(trained: tuple[Path, Path])
         assert c["cell_key"].endswith(f"@r{RESULTS_REVISION}") and c["revision"] == RESULTS_REVISION
         assert len(c["result"]["curve"]) == 2 and "wall_s" in c["result"]
         assert c["experiments"] == [{"name": "tiny", "label": run_["label"], "variant": "", "index": cells.index(c)}]
-    with gzip.open(export, "rb") as fh:
-        assert fh.read() == b"".join(json.dumps(r, sort_keys=True, separators=(",", ":")).encode() + b"\n"
-                                     for r in recs)
-    assert export.read_bytes()[4:8] == b"\0\0\0\0"  # gzip mtime 0
+    for text in raw_lines(export):  # compact JSON, sorted keys, this format; curves as columns
+        obj = json.loads(text)
+        assert text == json.dumps(obj, sort_keys=True, separators=(",", ":")) and obj["format"] == JSONL_FORMAT
+        if obj["kind"] == "cell":
+            assert set(obj["result"]["curve"]) == {"epochs", "columns"} and obj["result"]["curve"]["epochs"] == 2
+
+
+def test_a_format_1_file_imports_to_the_same_store(trained: tuple[Path, Path], tmp_path: Path,
+                                                   capsys: pytest.CaptureFixture[str]) -> None:
+    """The older line format (gzip, one object per epoch), as the committed archives before format 2 hold it."""
+    _, export = trained
+    old = [{**r, "format": 1} for r in lines(export)]
+    v1 = write(tmp_path / "v1.jsonl.gz", old)
+    a, b = tmp_path / "a.db", tmp_path / "b.db"
+    assert run(capsys, "import", str(export), "--store", str(a))[0] == 0
+    code, _, err = run(capsys, "import", str(v1), "--store", str(b))
+    assert code == 0, err
+    out_a, out_b = tmp_path / f"a{JSONL_SUFFIX}", tmp_path / f"b{JSONL_SUFFIX}"
+    for st, out in ((a, out_a), (b, out_b)):
+        assert run(capsys, "export", "--store", str(st), "--jsonl", str(out))[0] == 0
+    assert out_a.read_bytes() == out_b.read_bytes() == export.read_bytes()
 
 
 def test_round_trip_gives_the_same_store(trained: tuple[Path, Path], tmp_path: Path,
@@ -96,7 +129,7 @@ def test_round_trip_gives_the_same_store(trained: tuple[Path, Path], tmp_path: P
     code, out, err = run(capsys, "import", str(export), "--store", str(b))
     assert code == 0, err
     assert out == f"perdpp import: 4 cells imported, 0 already present, from 1 file into {b}\n"
-    again = tmp_path / "b.jsonl.gz"
+    again = tmp_path / f"b{JSONL_SUFFIX}"
     assert run(capsys, "export", "--store", str(b), "--jsonl", str(again))[0] == 0
     assert again.read_bytes() == export.read_bytes()
     # The CSV tables (the store's own creation time aside) and the pages are the same.
@@ -182,11 +215,14 @@ def _broken(recs: list[dict], case: str) -> tuple[list[dict] | bytes, int, str]:
         cell["experiments"][0]["name"] = "nowhere"
         return recs, 3, "experiment 'nowhere'"
     if case == "format":
-        cell["format"] = 2
-        return recs, 3, "format 2"
+        cell["format"] = 3
+        return recs, 3, "format 3"
     if case == "curve":
         cell["result"]["curve"][1] = 5
         return recs, 3, "curve is not a list of epoch objects"
+    if case == "columns":
+        cell["result"]["curve"] = {"epochs": 2, "columns": {"epoch": [1, 2], "success_rate": [0.5]}}
+        return recs, 3, "not all 2 values long"
     raw = b"".join(json.dumps(r, sort_keys=True).encode() + b"\n" for r in recs)
     if case == "json":
         lines_ = raw.split(b"\n")
@@ -196,7 +232,7 @@ def _broken(recs: list[dict], case: str) -> tuple[list[dict] | bytes, int, str]:
 
 
 @pytest.mark.parametrize("case", ["json", "missing", "type", "revision", "key", "map", "experiment", "format",
-                                  "curve"])
+                                  "curve", "columns"])
 def test_a_bad_line_is_one_line_naming_it_and_nothing_is_imported(case: str, trained: tuple[Path, Path],
                                                                   tmp_path: Path,
                                                                   capsys: pytest.CaptureFixture[str]) -> None:
@@ -230,15 +266,15 @@ def test_one_cell_twice_with_other_results_leaves_no_store(trained: tuple[Path, 
 def test_a_damaged_file_is_one_line(case: str, trained: tuple[Path, Path], tmp_path: Path,
                                     capsys: pytest.CaptureFixture[str]) -> None:
     _, export = trained
-    bad = tmp_path / "bad.jsonl.gz"
+    bad = tmp_path / f"bad{JSONL_SUFFIX}"
     data = export.read_bytes()
-    bad.write_bytes(gzip.decompress(data) if case == "plain" else data[: len(data) // 2])
+    bad.write_bytes(lzma.decompress(data) if case == "plain" else data[: len(data) // 2])
     b = tmp_path / "b.db"
     shutil.copy(trained[0], b)
     before = digest(b)
     code, _, err = run(capsys, "import", str(bad), "--store", str(b))
     assert code == 2 and err.count("\n") == 1 and str(bad) in err
-    assert ("not a gzip file" if case == "plain" else "cut-off") in err
+    assert ("not an xz file" if case == "plain" else "cut-off") in err
     assert digest(b) == before
 
 
@@ -251,7 +287,7 @@ def test_export_selects_experiments(trained: tuple[Path, Path], tmp_path: Path,
     code, _, err = run(capsys, "bench", "--runs", "dqn:uniform", "--maps", "map1", "--seeds", "0",
                        "--experiment", "one", *TINY, "--store", str(a), "--quiet")
     assert code == 0 and "(0 run now, 1 already done)" in err, err
-    out = tmp_path / "one.jsonl.gz"
+    out = tmp_path / f"one{JSONL_SUFFIX}"
     assert run(capsys, "export", "--store", str(a), "--jsonl", str(out), "--experiment", "one")[0] == 0
     recs = lines(out)
     assert [r["kind"] for r in recs] == ["experiment", "cell"] and recs[0]["name"] == "one"
@@ -261,7 +297,7 @@ def test_export_selects_experiments(trained: tuple[Path, Path], tmp_path: Path,
     code, _, err = run(capsys, "export", "--store", str(a), "--jsonl", str(out), "--experiment", "nope")
     assert code == 2 and "'nope': not in the store" in err
     code, _, err = run(capsys, "export", "--store", str(a), "--jsonl", str(tmp_path / "x.jsonl"))
-    assert code == 2 and "must end .jsonl.gz" in err
+    assert code == 2 and f"must end {JSONL_SUFFIX}" in err
 
 
 def test_a_grid_run_in_pieces(trained: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
@@ -276,7 +312,7 @@ def test_a_grid_run_in_pieces(trained: tuple[Path, Path], tmp_path: Path, capsys
     with Store(b, create=False) as st:
         runs_b = st.runs("tiny")
     assert [r["cell_key"] for r in runs_b] == [r["cell_key"] for r in recs[1:]]  # grid order
-    piece = tmp_path / "piece.jsonl.gz"
+    piece = tmp_path / f"piece{JSONL_SUFFIX}"
     assert run(capsys, "export", "--store", str(b), "--jsonl", str(piece))[0] == 0
     # Back on a store that holds only the first piece: its cells are there, the new ones go in.
     c = tmp_path / "c.db"

@@ -15,19 +15,24 @@ JSON, where an algorithm is a grid row (label and variant), a task a map and a
 run a seed. Load it with
 ``scores = {k: np.array(v) for k, v in json.load(open(FILE))["scores"].items()}``.
 
---jsonl FILE.jsonl.gz writes the finished cells themselves, everything the store
-holds for them, as gzip-compressed JSON lines that ``perdpp import`` turns back
+--jsonl FILE.jsonl.xz writes the finished cells themselves, everything the store
+holds for them, as xz-compressed JSON lines that ``perdpp import`` turns back
 into a store: first one line per experiment (``"kind": "experiment"``: its name,
 source, description, protocol, spec and times), then one line per done cell
 (``"kind": "cell"``): its key, the id of its run in the store, config hash, seed, results revision, agent, sampler,
 map and map digest, the flat ``config``, the whole ``result`` (every final metric,
-the per-epoch ``curve``, the timings), ``run`` (code version, commit, packages,
+the per-epoch ``curve`` as columns, the timings), ``run`` (code version, commit, packages,
 machine, worker, group seeds, finish time), ``claim`` (the cell row's owner,
 attempts, progress and time) and ``experiments`` (each membership's label, variant
 and place among that experiment's done cells). Runs superseded by ``--fresh`` and
 cells not yet done are not written. The bytes depend on the store's content only
-(sorted keys, the store's order, gzip time 0), so the same store exports to the
+(sorted keys, the store's order, no time stamp), so the same store exports to the
 same file, and so does a store rebuilt from that file.
+
+Line format 2 (this one): a curve whose epochs all have the same keys is written as
+``{"epochs": n, "columns": {key: [value of epoch 1, ...]}}`` (else as its list of
+epoch objects), and the file is xz-compressed: a third of the size of format 1
+(gzip, one object per epoch), whose files ``perdpp import`` still reads.
 
 --experiment selects (repeatable; default every experiment); with --jsonl its
 cells and those experiments only.
@@ -37,8 +42,8 @@ from __future__ import annotations
 
 import argparse
 import csv
-import gzip
 import json
+import lzma
 import os
 import shutil
 import tempfile
@@ -56,9 +61,35 @@ DIAGNOSTIC_COLUMNS = (
     "clusters", "greedy_cycle", "batch_spread", "batch_logdet", "reuse_top1", "reuse_gini", "start_cells",
 )
 
-#: The layout of a ``--jsonl`` line; ``perdpp import`` reads this one only.
-JSONL_FORMAT = 1
-JSONL_SUFFIX = ".jsonl.gz"
+#: The layout of a ``--jsonl`` line this perdpp writes (see the module docstring).
+JSONL_FORMAT = 2
+JSONL_SUFFIX = ".jsonl.xz"
+#: Every line format ``perdpp import`` reads, with the name ending its files were written with.
+JSONL_FORMATS = {1: ".jsonl.gz", 2: ".jsonl.xz"}
+
+
+def pack_curve(curve: Any) -> Any:
+    """A run's per-epoch curve as format 2 writes it: columns where every epoch has the same keys, else as it is."""
+    if not isinstance(curve, list) or not curve or not all(isinstance(e, dict) for e in curve):
+        return curve
+    keys = list(curve[0])
+    if any(list(e) != keys for e in curve):
+        return curve
+    return {"epochs": len(curve), "columns": {k: [e[k] for e in curve] for k in keys}}
+
+
+def unpack_curve(curve: Any) -> Any:
+    """The list of epoch objects of a curve :func:`pack_curve` wrote (a list is returned as it is); raises
+    ValueError on columns that do not make one."""
+    if not isinstance(curve, dict):
+        return curve
+    n, columns = curve.get("epochs"), curve.get("columns")
+    if set(curve) != {"epochs", "columns"} or not isinstance(n, int) or isinstance(n, bool) or n < 1 \
+            or not isinstance(columns, dict) or not columns:
+        raise ValueError("result curve columns are not {\"epochs\": n, \"columns\": {key: [n values]}}")
+    if not all(isinstance(v, list) and len(v) == n for v in columns.values()):
+        raise ValueError(f"result curve columns are not all {n} values long")
+    return [{k: v[i] for k, v in columns.items()} for i in range(n)]
 #: The experiment row fields a ``--jsonl`` experiment line carries.
 EXPERIMENT_FIELDS = ("name", "source", "description", "protocol", "spec_json", "created_at", "updated_at")
 
@@ -79,7 +110,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--store", default=DEFAULT_STORE, metavar="FILE", help=f"results store (default {DEFAULT_STORE})")
     p.add_argument("--csv", metavar="DIR", help="folder for the CSV files (created)")
     p.add_argument("--rliable", metavar="FILE", help="write one experiment's scores for rliable as JSON")
-    p.add_argument("--jsonl", metavar="FILE", help=f"write the done cells, per-epoch curves included, as gzip JSON "
+    p.add_argument("--jsonl", metavar="FILE", help=f"write the done cells, per-epoch curves included, as xz JSON "
                                                    f"lines for perdpp import (name ends {JSONL_SUFFIX})")
     p.add_argument("--experiment", action="append", default=[], metavar="NAME",
                    help="only this experiment (repeatable; with --rliable one, needed when the store holds several)")
@@ -166,7 +197,9 @@ def jsonl_records(store: Store, experiments: list[str] | None = None) -> list[di
         if chosen is None or e["name"] in chosen:
             lines.append({"kind": "experiment", "format": JSONL_FORMAT, **{k: e[k] for k in EXPERIMENT_FIELDS}})
     for cell in store.done_cells(experiments):
-        lines.append({"kind": "cell", "format": JSONL_FORMAT, **cell})
+        result = {**cell["result"], "curve": pack_curve(cell["result"]["curve"])} if "curve" in cell["result"] \
+            else cell["result"]
+        lines.append({"kind": "cell", "format": JSONL_FORMAT, **cell, "result": result})
     return lines
 
 
@@ -176,7 +209,7 @@ def jsonl_line(record: dict[str, Any]) -> bytes:
 
 
 def export_jsonl(store: Store, out: Path, experiments: list[str] | None = None) -> dict[str, int]:
-    """Write ``out`` (gzip JSON lines, written beside and moved into place whole); returns line counts."""
+    """Write ``out`` (xz JSON lines, written beside and moved into place whole); returns line counts."""
     if not out.name.endswith(JSONL_SUFFIX):
         raise UserError(f"--jsonl {out}: the file name must end {JSONL_SUFFIX} "
                         f"(e.g. leaderboards/data/quick{JSONL_SUFFIX})")
@@ -184,9 +217,9 @@ def export_jsonl(store: Store, out: Path, experiments: list[str] | None = None) 
     out.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", dir=out.parent)
     try:
-        with os.fdopen(fd, "wb") as raw, gzip.GzipFile(filename="", mode="wb", fileobj=raw, mtime=0) as gz:
+        with os.fdopen(fd, "wb") as raw, lzma.LZMAFile(raw, "wb", preset=6) as xz:
             for record in records:
-                gz.write(jsonl_line(record))
+                xz.write(jsonl_line(record))
         os.chmod(tmp, 0o644)  # a file to commit, not a private temporary
         os.replace(tmp, out)
     finally:
@@ -239,7 +272,7 @@ def rliable_scores(store: Store, experiment: str | None, metric: str | None = No
 
 def handle(args: argparse.Namespace) -> int:
     if not args.csv and not args.rliable and not args.jsonl:
-        raise UserError("export: give --csv DIR, --rliable FILE and/or --jsonl FILE.jsonl.gz")
+        raise UserError(f"export: give --csv DIR, --rliable FILE and/or --jsonl FILE{JSONL_SUFFIX}")
     if args.rliable and len(args.experiment) > 1:
         raise UserError("--rliable: give one --experiment (the scores are one experiment's)")
     store = open_existing(args.store)

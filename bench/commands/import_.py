@@ -13,7 +13,8 @@ those cells again at this code's revision), a cell key that matches its config
 hash, seed and revision, and a map that still reads as the map the cell was
 trained on (the digest ``perdpp bench`` compares before it reuses a cell). The
 first problem is one line naming ``file:line`` and exit code 2, with the store
-as it was. Then all files go in one transaction: every cell or none.
+as it was. Files of every line format are read (``JSONL_FORMATS``: format 2's
+``.jsonl.xz``, the older format 1's ``.jsonl.gz``, or either uncompressed). Then all files go in one transaction: every cell or none.
 
 A cell already done in the store with the same content (config, map digest,
 result, run provenance) is skipped and counted as present, so importing twice
@@ -29,13 +30,14 @@ from __future__ import annotations
 import argparse
 import gzip
 import json
+import lzma
 import zlib
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
 from perdpp.bench import revision as _revision
-from perdpp.bench.commands.export import EXPERIMENT_FIELDS, JSONL_FORMAT, JSONL_SUFFIX
+from perdpp.bench.commands.export import EXPERIMENT_FIELDS, JSONL_FORMATS, JSONL_SUFFIX, unpack_curve
 from perdpp.bench.errors import UserError
 from perdpp.bench.store import DEFAULT_STORE, Store, cell_key
 
@@ -63,7 +65,8 @@ assert tuple(_EXPERIMENT_TYPES) == EXPERIMENT_FIELDS
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("import", help="rebuild a results store from perdpp export --jsonl files",
                        description=__doc__.splitlines()[0].replace("``", ""))
-    p.add_argument("files", nargs="+", metavar="FILE", help=f"files written by perdpp export --jsonl ({JSONL_SUFFIX})")
+    p.add_argument("files", nargs="+", metavar="FILE",
+                   help=f"files written by perdpp export --jsonl ({', '.join(JSONL_FORMATS.values())})")
     p.add_argument("--store", default=DEFAULT_STORE, metavar="FILE",
                    help=f"results store to add the cells to (default {DEFAULT_STORE}; created if missing)")
     p.add_argument("--replace", action="store_true",
@@ -78,8 +81,8 @@ class ImportFileError(UserError):
 
 
 def _lines(path: Path) -> Iterator[tuple[int, str]]:
-    """(line number, text) of a ``.jsonl.gz`` (or plain ``.jsonl``) file; a bad file is one line."""
-    opener = gzip.open if path.name.endswith(".gz") else open
+    """(line number, text) of a ``.jsonl.xz``, ``.jsonl.gz`` or plain ``.jsonl`` file; a bad file is one line."""
+    opener = lzma.open if path.name.endswith(".xz") else gzip.open if path.name.endswith(".gz") else open
     try:
         with opener(path, "rb") as fh:
             for n, raw in enumerate(fh, 1):
@@ -93,8 +96,11 @@ def _lines(path: Path) -> Iterator[tuple[int, str]]:
         raise ImportFileError(f"{path}: is a folder (give files written by perdpp export --jsonl)") from None
     except gzip.BadGzipFile:
         raise ImportFileError(f"{path}: not a gzip file (perdpp export --jsonl writes {JSONL_SUFFIX})") from None
-    except (EOFError, zlib.error) as exc:
-        raise ImportFileError(f"{path}: damaged or cut-off gzip data ({exc}); export it again") from None
+    except (EOFError, zlib.error, lzma.LZMAError) as exc:
+        packing = "xz" if path.name.endswith(".xz") else "gzip"
+        if isinstance(exc, lzma.LZMAError) and "format" in str(exc).lower():
+            raise ImportFileError(f"{path}: not an xz file (perdpp export --jsonl writes {JSONL_SUFFIX})") from None
+        raise ImportFileError(f"{path}: damaged or cut-off {packing} data ({exc}); export it again") from None
     except OSError as exc:
         raise ImportFileError(f"{path}: cannot read ({exc.strerror or exc})") from None
 
@@ -159,9 +165,9 @@ def read_file(path: Path) -> tuple[list[dict[str, Any]], list[tuple[str, dict[st
             raise ImportFileError(f"{where}: not JSON ({exc.msg} at column {exc.colno})") from None
         if not isinstance(obj, dict):
             raise ImportFileError(f"{where}: a line is one JSON object, this one is a {type(obj).__name__}")
-        if obj.get("format") != JSONL_FORMAT:
-            raise ImportFileError(f"{where}: line format {obj.get('format')!r} is not the one this perdpp reads "
-                                  f"({JSONL_FORMAT}); export it with perdpp export --jsonl")
+        if obj.get("format") not in JSONL_FORMATS or isinstance(obj.get("format"), bool):
+            raise ImportFileError(f"{where}: line format {obj.get('format')!r} is not one this perdpp reads "
+                                  f"({', '.join(map(str, JSONL_FORMATS))}); export it with perdpp export --jsonl")
         kind = obj.get("kind")
         if kind == "experiment":
             _check_fields(where, "experiment", obj, _EXPERIMENT_TYPES)
@@ -174,6 +180,12 @@ def read_file(path: Path) -> tuple[list[dict[str, Any]], list[tuple[str, dict[st
             experiments.append({k: obj[k] for k in EXPERIMENT_FIELDS})
             names.add(obj["name"])
         elif kind == "cell":
+            result = obj.get("result")
+            if isinstance(result, dict) and "curve" in result:
+                try:
+                    obj["result"] = {**result, "curve": unpack_curve(result["curve"])}
+                except ValueError as exc:
+                    raise ImportFileError(f"{where}: {exc}") from None
             _check_cell(where, obj)
             for m in obj["experiments"]:
                 if m["name"] not in names:

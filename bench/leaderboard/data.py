@@ -1,17 +1,16 @@
-"""A page's per-run data beside it: ``data/<page>.csv`` (one row per run) and ``data/<page>-curves.csv.gz``.
+"""A page's per-run data beside it: ``data/<page>.csv``, one row per run.
 
-The columns are ``perdpp export --csv``'s ``results.csv`` and ``curves.csv`` ones (the run's
-identity, its final metrics; per epoch the store's epoch columns), plus the configuration
-keys a page names and, in the curves, every other numeric per-epoch key the runs record
-(diagnostics), so a page's tables can be recomputed from its data alone. The gzip header
-carries no time stamp: the same runs give the same bytes.
+The columns are ``perdpp export --csv``'s ``results.csv`` ones (the run's identity and
+final metrics) plus the configuration keys a page names. The per-epoch curves have one
+copy, with everything else of every run: the experiment's ``perdpp export --jsonl``
+file under ``archive/``, which ``perdpp import`` reads back into a store (``perdpp
+export --csv`` then writes them as ``curves.csv``). A ``data/<page>-curves.csv.gz`` of
+an older layout is removed when its page is written.
 """
 
 from __future__ import annotations
 
 import csv
-import gzip
-import io
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -20,14 +19,13 @@ from perdpp.bench.commands.export import RESULT_COLUMNS, RESULT_ID_COLUMNS
 from perdpp.bench.commands.export import _cell as cell  # the export's spelling of a value
 from perdpp.bench.leaderboard.format import slug
 from perdpp.bench.leaderboard.model import Page
-from perdpp.bench.store import EPOCH_COLUMNS
 
 #: Where under a page folder its data goes.
 DATA_DIR = "data"
 
 
 def write_data(page: Page, out: Path, config_keys: Sequence[str] = ()) -> list[Path]:
-    """Write the page's runs' CSV and curves under ``out/data/``; returns the two files."""
+    """Write the page's runs' CSV under ``out/data/``; returns the file."""
     folder = out / DATA_DIR
     folder.mkdir(parents=True, exist_ok=True)
     runs = page.all_runs
@@ -47,17 +45,5 @@ def write_data(page: Page, out: Path, config_keys: Sequence[str] = ()) -> list[P
         w.writerow([*ids, *config_keys, *RESULT_COLUMNS])
         for r in runs:
             w.writerow([*id_cells(r), *config_cells(r), *[cell(r["result"].get(c)) for c in RESULT_COLUMNS]])
-    base = ("epoch", *EPOCH_COLUMNS)
-    extra = sorted({k for r in runs for e in r["result"].get("curve") or [] for k, v in e.items()
-                    if k not in base and isinstance(v, (int, float, bool))})
-    buf = io.StringIO()
-    w = csv.writer(buf)
-    w.writerow([*ids, *config_keys, *base, *extra])
-    for r in runs:
-        head = [*id_cells(r), *config_cells(r)]
-        for e in r["result"].get("curve") or []:
-            w.writerow([*head, *[cell(e.get(c)) for c in (*base, *extra)]])
-    cur_path = folder / f"{slug(page.name)}-curves.csv.gz"
-    with open(cur_path, "wb") as raw, gzip.GzipFile(fileobj=raw, mode="wb", mtime=0, filename="") as gz:
-        gz.write(buf.getvalue().encode("utf-8"))
-    return [res_path, cur_path]
+    (folder / f"{slug(page.name)}-curves.csv.gz").unlink(missing_ok=True)
+    return [res_path]

@@ -239,6 +239,6 @@ def test_a_store_with_the_paper_experiment_gets_the_claims_page(tmp_path: Path) 
         commit_cells(st, cells, results, frozenset())
         files = write_leaderboards(st, tmp_path / "lb", reps=REPS, store_label="s.db")
     text = (tmp_path / "lb" / "paper.md").read_text()
-    assert [f.name for f in files] == ["paper.md", "paper.csv", "paper-curves.csv.gz", "index.md"]
+    assert [f.name for f in files] == ["paper.md", "paper.csv", "index.md"]
     assert "- **Made by:** `perdpp bench --preset paper`" in text and "Grid wall time: " in text
     assert "### Claims" in text and "## Paper vs this suite" not in text

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import csv
-import gzip
 from pathlib import Path
 from typing import Any
 
@@ -201,7 +200,7 @@ def test_the_store_default_is_the_rules_choice(elastic_store: Path) -> None:
 def test_the_page_states_its_rules_before_its_results(elastic_store: Path, tmp_path: Path) -> None:
     with Store(elastic_store) as store:
         files = write_leaderboards(store, tmp_path, experiments=["elastic"], reps=REPS)
-    assert {f.name for f in files} >= {"elastic.md", "elastic.csv", "elastic-curves.csv.gz", "index.md"}
+    assert {f.name for f in files} >= {"elastic.md", "elastic.csv", "index.md"}
     page = (tmp_path / "elastic.md").read_text(encoding="utf-8")
     order = [page.index(h) for h in ("# Leaderboard: elastic", "## Pre-registered test", "## Rule that chooses",
                                      "## Outcome", "## Per configuration and map", "## Diagnostics over training")]
@@ -226,7 +225,7 @@ def test_the_page_states_its_rules_before_its_results(elastic_store: Path, tmp_p
     assert "| map1 | mean abs TD error | – |" in page
 
 
-def test_the_page_data_has_every_run_and_epoch(elastic_store: Path, tmp_path: Path) -> None:
+def test_the_page_data_has_every_run(elastic_store: Path, tmp_path: Path) -> None:
     with Store(elastic_store) as store:
         write_leaderboards(store, tmp_path, experiments=["elastic"], reps=REPS)
     with open(tmp_path / "data" / "elastic.csv", encoding="utf-8") as fh:
@@ -235,13 +234,13 @@ def test_the_page_data_has_every_run_and_epoch(elastic_store: Path, tmp_path: Pa
     assert {r["experiment"] for r in rows} == {"elastic", "elastic-pded", "elastic-pded-chosen"}
     assert {(r["elastic.rule"], r["elastic.max_d"]) for r in rows if r["sampler"] == "per_dpp"} == {
         ("table", "4"), ("table", "8")}
-    first = (tmp_path / "data" / "elastic-curves.csv.gz").read_bytes()
-    with gzip.open(tmp_path / "data" / "elastic-curves.csv.gz", "rt", encoding="utf-8") as fh:
-        curves = list(csv.DictReader(fh))
-    assert len(curves) == len(rows) * EPOCHS and "cap_share" in curves[0] and "greedy_cycle" in curves[0]
+    first = (tmp_path / "data" / "elastic.csv").read_bytes()
+    stale = tmp_path / "data" / "elastic-curves.csv.gz"  # the older layout's second copy of the curves
+    stale.write_bytes(b"old")
     with Store(elastic_store) as store:
         write_leaderboards(store, tmp_path, experiments=["elastic"], reps=REPS)
-    assert (tmp_path / "data" / "elastic-curves.csv.gz").read_bytes() == first  # same runs, same bytes
+    assert (tmp_path / "data" / "elastic.csv").read_bytes() == first  # same runs, same bytes
+    assert not stale.exists()
 
 
 def test_buckets_cut_the_epochs_in_tenths() -> None:

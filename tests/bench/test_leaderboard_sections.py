@@ -253,8 +253,7 @@ def test_pages_of_the_synthetic_store_match_their_snapshots(tmp_path: Path, monk
     pages = [f for f in files if f.suffix == ".md"]
     assert sorted(f.name for f in pages) == ["empty.md", "index.md", "paperlike.md", "sweepy.md"]
     data = sorted(f.name for f in files if f.suffix != ".md")
-    assert data == ["empty-curves.csv.gz", "empty.csv", "paperlike-curves.csv.gz", "paperlike.csv",
-                    "sweepy-curves.csv.gz", "sweepy.csv"]
+    assert data == ["empty.csv", "paperlike.csv", "sweepy.csv"]
     for f in pages:
         assert _masked(f.read_text()) == (SNAPSHOTS / f.name).read_text(), f.name
     figures = sorted(p.name for p in (tmp_path / "lb" / "paperlike_figures").iterdir())

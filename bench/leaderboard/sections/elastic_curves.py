@@ -42,8 +42,8 @@ def section(page: Page, figs: FigureDir) -> list[str]:
              f"Per configuration and map: each quantity's mean over seeds of a seed's mean over each tenth of the "
              "epochs. The stored length and the share at the cap leave out epochs that stored nothing; the greedy "
              "loop row is the share of seeds whose greedy rollout from the start loops (curve key `greedy_cycle`). "
-             f"{MISSING}: the runs' curves do not record it (every epoch's values: "
-             f"`data/{page.name}-curves.csv.gz` beside this page).", ""]
+             f"{MISSING}: the runs' curves do not record it (every epoch's values: `perdpp export --csv`'s "
+             "curves.csv, from a store holding the runs).", ""]
     for key in groups:
         setting, sampler = key
         by_map = groups[key]
