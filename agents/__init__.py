@@ -13,17 +13,38 @@ Quick use::
 - ``agents.train(cfg, seeds, progress)`` -> ``list[RunResult]``; ``agents.train_group`` also
   returns the networks; ``agents.save_run`` / ``agents.evaluate`` persist and evaluate them.
 - ``agents.parse_seeds("0-9,12")``: seed lists as typed on the command line.
+
+The configuration and the registry load without torch; the training names (``train``,
+``train_group``, ``make``, ``evaluate``...) import the training code when first used.
 """
 
 from __future__ import annotations
 
+import importlib
+from typing import Any
+
 from perdpp.agents import config
 from perdpp.agents.config import ExperimentConfig, build, config_hash
-from perdpp.agents.persist import evaluate, load_run, save_run
-from perdpp.agents.registry import Agent, AgentSpec, available, default_sampler, make, register
-from perdpp.agents.result import RunResult
+from perdpp.agents.registry import AgentSpec, available, default_sampler, register
 from perdpp.agents.seeds import parse_seeds
-from perdpp.agents.train import Networks, TrainedGroup, train, train_group
+
+#: Names served on first use from the module that defines them (these load torch).
+_LAZY = {
+    "Agent": "perdpp.agents.agent", "make": "perdpp.agents.agent",
+    "evaluate": "perdpp.agents.persist", "load_run": "perdpp.agents.persist", "save_run": "perdpp.agents.persist",
+    "RunResult": "perdpp.agents.result",
+    "Networks": "perdpp.agents.loop", "TrainedGroup": "perdpp.agents.loop", "train": "perdpp.agents.loop",
+    "train_group": "perdpp.agents.loop",
+}
+
+
+def __getattr__(name: str) -> Any:
+    if name in _LAZY:
+        value = getattr(importlib.import_module(_LAZY[name]), name)
+        globals()[name] = value
+        return value
+    raise AttributeError(f"module 'perdpp.agents' has no attribute {name!r}")
+
 
 __all__ = [
     "Agent",

@@ -26,6 +26,7 @@ import torch
 
 from perdpp.agents.discount import gamma_powers
 from perdpp.agents.elastic import ClusterBank, Segmenter, Segments, same_cluster
+from perdpp.agents.mechanisms import LEARNERS
 
 if TYPE_CHECKING:
     from perdpp.agents.config import ExperimentConfig
@@ -276,6 +277,10 @@ STEP_MECHANISMS: dict[str, StepMechanism] = {
     "elastic": StepMechanism(_elastic, lambda cfg: cfg.elastic.max_d,
                              lambda cfg, k, n: n * cfg.elastic.max_d + k * (cfg.elastic.max_d - 1)),
 }
+
+
+if tuple(STEP_MECHANISMS) != LEARNERS:  # pragma: no cover - a learner named without a collector, or the reverse
+    raise ImportError(f"agents.collect has step mechanisms {tuple(STEP_MECHANISMS)}, agents.mechanisms names {LEARNERS}")
 
 
 def make_collector(cfg: ExperimentConfig, num_seeds: int, k: int, obs_dim: int) -> Collector:

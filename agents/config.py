@@ -22,7 +22,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
-from perdpp.agents.collect import STEP_MECHANISMS
+from perdpp.agents.mechanisms import LEARNERS
 
 # ---------------------------------------------------------------------------
 # Field helper: the documentation and validity rule live next to the default.
@@ -37,8 +37,7 @@ def _f(default: Any, doc: str, *, choices: tuple[str, ...] | None = None, lo: fl
 class AgentConfig:
     """The learner: Q-network, DQN update, exploration."""
 
-    name: str = _f("dqn", f"learner: {' | '.join(STEP_MECHANISMS)} (pded = elastic + per_dpp)",
-                   choices=tuple(STEP_MECHANISMS))
+    name: str = _f("dqn", f"learner: {' | '.join(LEARNERS)} (pded = elastic + per_dpp)", choices=LEARNERS)
     hidden: tuple[int, ...] = _f((64, 64), "hidden layer sizes of the MLP Q-network, comma-separated")
     lr: float = _f(1e-3, "Adam learning rate", lo=0.0, lo_open=True)
     adam_eps: float = _f(1e-8, "Adam epsilon", lo=0.0, lo_open=True)

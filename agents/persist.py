@@ -25,7 +25,7 @@ from perdpp.agents.config import ExperimentConfig, config_hash, from_flat
 from perdpp.agents.result import RunResult
 from perdpp.agents.seeds import STREAM_EVAL, stream_seed
 from perdpp.agents.task_env import greedy_rollouts
-from perdpp.agents.train import Networks
+from perdpp.agents.loop import Networks
 from perdpp.envs.dynamics import ACTIONS, OBS_SIZE
 
 

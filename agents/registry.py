@@ -5,23 +5,18 @@ An agent is a learner (``dqn``, ``nstep``, ``elastic``: the training code in
 named combination: the ``elastic`` learner with the ``per_dpp`` sampler, so ``pded`` and
 ``elastic`` + ``per_dpp`` build the same config (same hash). Every agent runs with every
 sampler. Third-party packages add combinations through the entry-point group
-``perdpp.agents``; each entry point loads an ``AgentSpec``.
+``perdpp.agents``; each entry point loads an ``AgentSpec``. The registry imports nothing
+of the training code (``agents.agent`` makes an agent from a spec): the configuration
+reads it while it builds a config.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from importlib.metadata import entry_points
-from typing import TYPE_CHECKING, Callable
 
-from perdpp.agents.collect import STEP_MECHANISMS
-
-if TYPE_CHECKING:
-    from perdpp.agents.config import ExperimentConfig
-    from perdpp.agents.result import RunResult
-
-LEARNERS = tuple(STEP_MECHANISMS)  # a learner is a step mechanism (agents.collect) over the one DQN update
+from perdpp.agents.mechanisms import LEARNERS
 
 
 @dataclass(frozen=True)
@@ -87,30 +82,3 @@ def spec(name: str) -> AgentSpec:
 def default_sampler(name: str) -> str:
     """The documented default sampler of an agent (``dqn``/``nstep``/``elastic``: uniform; ``pded``: per_dpp)."""
     return spec(name).default_sampler
-
-
-@dataclass(frozen=True)
-class Agent:
-    """A configured agent, ready to train a lockstep group of seeds."""
-
-    name: str
-    config: ExperimentConfig
-
-    def train(self, seeds: Sequence[int], progress: Callable[[int, int], None] | None = None) -> list[RunResult]:
-        """Train ``seeds`` in lockstep; see ``agents.train``."""
-        from perdpp.agents.train import train
-
-        return train(self.config, seeds, progress=progress)
-
-
-def make(name: str, sampler: str | None = None, overrides: Mapping[str, object] | None = None,
-         **keys: object) -> Agent:
-    """A configured ``Agent``: ``make("pded", overrides={"agent.lr": 3e-4})``.
-
-    Keyword arguments are keys with ``__`` for the dot (``agent__lr=3e-4``) for convenience.
-    """
-    from perdpp.agents.config import build
-
-    merged = dict(overrides or {})
-    merged.update({k.replace("__", "."): v for k, v in keys.items()})
-    return Agent(name, build(name, sampler, merged))

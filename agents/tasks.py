@@ -2,8 +2,6 @@
 
 ``TASK_KINDS[kind]`` is a :class:`TaskKind` with a stable API:
 
-- ``trainer``: ``trainer(cfg, seeds, progress, *, threads, on_epoch) -> TrainedGroup``
-  (the one training loop, ``agents.train.train_group``);
 - ``result_type``: the dataclass of one seed's result (``to_dict``/``from_dict``);
 - ``primary_metric``: the result field a leaderboard ranks by and a tuner maximises;
 - ``sections``: the names of the leaderboard sections that show this kind's cells, in page
@@ -14,7 +12,8 @@
 - ``load_map(cfg)``: the map a configuration trains on (for digests and checks);
 - ``tunable`` (``perdpp tune`` can tune it) and ``heldout_eval`` (held-out maps apply).
 
-``task_kind(cfg)`` looks a configuration's kind up; a kind is one entry here.
+``task_kind(cfg)`` looks a configuration's kind up; a kind is one entry here. Every kind
+trains through the one loop (``agents.loop.train_group``), which dispatches on this table.
 """
 
 from __future__ import annotations
@@ -29,13 +28,6 @@ from perdpp.agents.result import RunResult
 if TYPE_CHECKING:
     from perdpp.agents.config import ExperimentConfig
     from perdpp.agents.task_env import TaskEnv
-    from perdpp.agents.train import TrainedGroup
-
-
-def _train_group(cfg: ExperimentConfig, seeds: Any, progress: Any = None, **kw: Any) -> TrainedGroup:
-    from perdpp.agents.train import train_group
-
-    return train_group(cfg, seeds, progress, **kw)
 
 
 def _maze_env(cfg: ExperimentConfig, num_seeds: int) -> TaskEnv:
@@ -75,7 +67,6 @@ class TaskKind:
     load_map: Callable[[ExperimentConfig], Any]
     tunable: bool
     heldout_eval: bool
-    trainer: Callable[..., TrainedGroup] = _train_group
 
 
 TASK_KINDS: dict[str, TaskKind] = {

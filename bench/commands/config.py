@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import shutil
+import textwrap
 
 from perdpp.bench.commands.train import AGENT_HELP, build_config
 from perdpp.bench.errors import UserError
@@ -40,8 +42,21 @@ def _run(args: argparse.Namespace) -> int:
         print(json.dumps([{"key": k.key, "default": k.default, "type": k.type, "doc": k.doc,
                            "choices": list(k.choices) if k.choices else None} for k in KEYS]))
         return 0
-    width = max(len(k.key) for k in KEYS)
-    for k in KEYS:
-        default = json.dumps(k.default)
-        print(f"{k.key:<{width}}  {default:<12} {k.type:<9} {k.doc}")
+    for line in key_lines(shutil.get_terminal_size((100, 24)).columns):
+        print(line)
     return 0
+
+
+def key_lines(columns: int) -> list[str]:
+    """``--list``'s text: per key a line of key, default and type, its meaning wrapped below it to
+    ``columns`` characters (at least 40), indented."""
+    from perdpp.agents.config import KEYS
+
+    width = max(len(k.key) for k in KEYS)
+    wrap = textwrap.TextWrapper(width=max(40, columns), initial_indent="    ", subsequent_indent="    ",
+                                break_on_hyphens=False)
+    lines: list[str] = []
+    for k in KEYS:
+        lines.append(f"{k.key:<{width}}  {json.dumps(k.default):<12} {k.type}")
+        lines += wrap.wrap(k.doc)
+    return lines

@@ -19,7 +19,7 @@ from perdpp.bench.refs import resolve_ref
 
 if TYPE_CHECKING:
     from perdpp.agents.config import ExperimentConfig
-    from perdpp.agents.train import TrainedGroup
+    from perdpp.agents.loop import TrainedGroup
 
 Progress = Callable[[float], None]
 Runner = Callable[["GroupTask", Progress], list[dict[str, Any]]]
@@ -91,7 +91,9 @@ def train_group(task: GroupTask, progress: Progress = _no_progress) -> list[dict
     def steps(done: int, total: int) -> None:
         progress(done / total if total else 1.0)
 
-    trained = kind.trainer(cfg, list(task.seeds), progress=steps)
+    from perdpp.agents.loop import train_group
+
+    trained = train_group(cfg, list(task.seeds), progress=steps)
     results = [r.to_dict() for r in trained.results]
     if task.eval_maps:
         _evaluate_heldout(cfg, trained, results, task.eval_maps)

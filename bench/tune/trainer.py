@@ -21,7 +21,7 @@ from perdpp.bench.refs import import_module
 from perdpp.bench.tune.defaults import DEFAULT_TRAINER  # re-exported
 
 if TYPE_CHECKING:  # the hook type lives with the training loop; the tuner imports torch only to train
-    from perdpp.agents.train import EpochHook
+    from perdpp.agents.loop import EpochHook
 
 
 @dataclass(frozen=True)
@@ -77,6 +77,7 @@ class AgentsTrainer:
 
     def check(self, agent: str, overrides: Mapping[str, object]) -> None:
         from perdpp.agents.config import build
+        from perdpp.agents.loop import train_group
         from perdpp.agents.tasks import task_kind
         from perdpp.bench.limits import check_config
 
@@ -107,11 +108,12 @@ class AgentsTrainer:
     def train(self, agent: str, overrides: Mapping[str, object], seeds: Sequence[int],
               on_epoch: EpochHook) -> TrainOutcome:
         from perdpp.agents.config import build
+        from perdpp.agents.loop import train_group
         from perdpp.agents.tasks import task_kind
 
         cfg = build(agent, None, dict(overrides))
         kind = task_kind(cfg)
-        dicts = [r.to_dict() for r in kind.trainer(cfg, list(seeds), on_epoch=on_epoch).results]
+        dicts = [r.to_dict() for r in train_group(cfg, list(seeds), on_epoch=on_epoch).results]
         success = np.array([[float(e["success_rate"]) for e in d["curve"]] for d in dicts], dtype=np.float64)
         final = np.array([float(d[kind.primary_metric]) for d in dicts], dtype=np.float64)
         return TrainOutcome(success=success, final_success=final)

@@ -40,7 +40,7 @@ def test_nstep_truncation_flushes_bootstrapped() -> None:
 
 
 def test_step_mechanism_table_covers_every_learner_with_its_longest_transition() -> None:
-    assert set(STEP_MECHANISMS) == set(agents.registry.LEARNERS)
+    assert tuple(STEP_MECHANISMS) == agents.registry.LEARNERS
     assert max_stored_steps(agents.build("dqn")) == 1
     assert max_stored_steps(agents.build("nstep", overrides={"agent.n_step": 5})) == 5
     assert max_stored_steps(agents.build("pded", overrides={"elastic.max_d": 7})) == 7

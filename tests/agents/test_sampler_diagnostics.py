@@ -238,7 +238,7 @@ def test_curves_carry_the_keys_and_training_is_unchanged(agent: str, sampler: st
 
 def test_updater_close_epoch_before_any_update_is_none(small_map: str) -> None:
     from perdpp.agents.learner import Learner
-    from perdpp.agents.train import make_buffer
+    from perdpp.agents.loop import make_buffer
 
     cfg = agents.build("dqn", overrides={**TINY, "env.map": small_map})
     buf = make_buffer(cfg, [0, 1], 10)

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from perdpp import agents
-from perdpp.agents.train import train_group
+from perdpp.agents.loop import train_group
 
 # A small budget on the 6x6 maze: 8 epochs of 300 steps, episodes of at most 30 steps.
 SMALL = {"env.max_episode_steps": 30, "train.epochs": 8, "train.epoch_steps": 300, "agent.learning_starts": 300,

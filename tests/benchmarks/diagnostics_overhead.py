@@ -12,7 +12,7 @@ import time
 from perdpp.agents import sampler_diagnostics as sd
 from perdpp.agents.config import build
 from perdpp.agents.seeds import parse_seeds
-from perdpp.agents.train import train
+from perdpp.agents.loop import train
 
 agent, seeds, epochs = sys.argv[1], parse_seeds(sys.argv[2]), int(sys.argv[3])
 pairs = int(sys.argv[4]) if len(sys.argv) > 4 else 2

@@ -61,7 +61,7 @@ def test_agents_trainer_reports_every_epoch_through_the_hook(monkeypatch: pytest
     from perdpp import agents  # noqa: F401 - loads the module agents.train (the package attribute is the function)
     from perdpp.bench.tune.trainer import AgentsTrainer
 
-    agents_train = sys.modules["perdpp.agents.train"]
+    agents_train = sys.modules["perdpp.agents.loop"]
 
     seen: list[tuple[int, list[float]]] = []
 

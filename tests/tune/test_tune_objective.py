@@ -15,7 +15,7 @@ from perdpp.bench.tune.space import build_space
 from perdpp.bench.tune.trainer import TrainOutcome
 
 if TYPE_CHECKING:
-    from perdpp.agents.train import EpochHook
+    from perdpp.agents.loop import EpochHook
 
 
 def test_auc_is_the_mean_success_rate_over_epochs() -> None:

@@ -19,7 +19,7 @@ import numpy as np
 from perdpp.bench.tune.trainer import TrainOutcome
 
 if TYPE_CHECKING:
-    from perdpp.agents.train import EpochHook
+    from perdpp.agents.loop import EpochHook
 
 KEYS: dict[str, str] = {
     "sampler.candidate_multiple": "int",
