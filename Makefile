@@ -4,38 +4,56 @@ PYTHON ?= python3
 VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
+TEST_STAMP := $(VENV)/.installed-test
+# torch first, pinned: a looser spec would pull a multi-GB CUDA build. On Linux, PyTorch's own
+# CPU index gives the CPU build: `make bench TORCH_INDEX=https://download.pytorch.org/whl/cpu`.
+TORCH ?= torch==2.13.0
+TORCH_INDEX ?=
 
-.PHONY: setup bench paper test test-all microbench clean
+.PHONY: setup setup-test bench paper test test-all lint microbench clean
 
 setup: $(STAMP)
 
+setup-test: $(TEST_STAMP)
+
+# What the main job needs, and no test extras.
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install -q --upgrade pip
-	# The CPU build of torch first: a looser spec would pull a multi-GB CUDA build.
-	$(BIN)/pip install -q torch==2.13.0
-	$(BIN)/pip install -q -e '.[test]'
+	$(BIN)/pip install -q $(TORCH) $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))
+	$(BIN)/pip install -q -e .
 	touch $(STAMP)
 
-# The main job: a two-minute benchmark grid into results/perdpp.db, then its
-# leaderboard pages under results/leaderboards/ (the committed leaderboards/
-# are only written by an explicit --out leaderboards/).
+$(TEST_STAMP): $(STAMP) pyproject.toml
+	$(BIN)/pip install -q -e '.[test]'
+	touch $(TEST_STAMP)
+
+# The main job: a small benchmark grid into results/perdpp.db (about 10 s, 45 s
+# while numba compiles its kernels the first time), then its leaderboard page under
+# results/leaderboards/ (the committed leaderboards/ are only written by an
+# explicit --out leaderboards/).
 bench: setup
 	$(BIN)/perdpp bench --preset quick --workers 2
 	$(BIN)/perdpp leaderboard --experiment quick
 
-# The paper's experiment (3 maps x 3 agents x 10 seeds), resumable: rerun to continue.
+# The paper's experiment (3 maps x 3 agents x 20 seeds, 0-19), resumable: rerun to continue.
 paper: setup
 	$(BIN)/perdpp bench --preset paper --workers 2
 	$(BIN)/perdpp leaderboard --experiment paper --out leaderboards/
 
-test: setup
+test: setup-test
 	$(BIN)/python -m pytest -q -m "not slow" --benchmark-disable
 
-test-all: setup
+test-all: setup-test
 	$(BIN)/python -m pytest -q --benchmark-disable
 
-microbench: setup
+# ruff, at the version the lint extra pins: the rules and settings are pyproject.toml's [tool.ruff].
+lint: setup
+	$(BIN)/pip install -q -e '.[lint]'
+	$(BIN)/ruff check .
+	$(BIN)/ruff format --check .
+
+microbench: setup-test
 	$(BIN)/python -m pytest -q tests/benchmarks --benchmark-only
 
 # Also the numba caches (*.nbi/*.nbc beside each kernel's module): stale after a kernel edit.

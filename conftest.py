@@ -17,8 +17,10 @@ LEGACY = ("envs", "samplers", "agents", "bench", "integrations")
 class _RefuseLegacyNames(importlib.abc.MetaPathFinder):
     def find_spec(self, fullname, path=None, target=None):  # noqa: ANN001, ANN201 - importlib protocol
         if fullname.split(".", 1)[0] in LEGACY:
-            raise ImportError(f"{fullname!r}: import the suite as perdpp.{fullname} (the bare name is the "
-                              f"repository folder, not the installed package)")
+            raise ImportError(
+                f"{fullname!r}: import the suite as perdpp.{fullname} (the bare name is the "
+                f"repository folder, not the installed package)"
+            )
         return None
 
 

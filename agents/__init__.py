@@ -30,10 +30,15 @@ from perdpp.agents.seeds import parse_seeds
 
 #: Names served on first use from the module that defines them (these load torch).
 _LAZY = {
-    "Agent": "perdpp.agents.agent", "make": "perdpp.agents.agent",
-    "evaluate": "perdpp.agents.persist", "load_run": "perdpp.agents.persist", "save_run": "perdpp.agents.persist",
+    "Agent": "perdpp.agents.agent",
+    "make": "perdpp.agents.agent",
+    "evaluate": "perdpp.agents.persist",
+    "load_run": "perdpp.agents.persist",
+    "save_run": "perdpp.agents.persist",
     "RunResult": "perdpp.agents.result",
-    "Networks": "perdpp.agents.loop", "TrainedGroup": "perdpp.agents.loop", "train": "perdpp.agents.loop",
+    "Networks": "perdpp.agents.loop",
+    "TrainedGroup": "perdpp.agents.loop",
+    "train": "perdpp.agents.loop",
     "train_group": "perdpp.agents.loop",
 }
 

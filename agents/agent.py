@@ -23,8 +23,7 @@ class Agent:
         return train(self.config, seeds, progress=progress)
 
 
-def make(name: str, sampler: str | None = None, overrides: Mapping[str, object] | None = None,
-         **keys: object) -> Agent:
+def make(name: str, sampler: str | None = None, overrides: Mapping[str, object] | None = None, **keys: object) -> Agent:
     """A configured ``Agent``: ``make("pded", overrides={"agent.lr": 3e-4})``.
 
     Keyword arguments are keys with ``__`` for the dot (``agent__lr=3e-4``) for convenience.

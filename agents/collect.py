@@ -48,8 +48,9 @@ def _keep(rows: Segments | None, active: np.ndarray) -> Segments | None:
         return rows
     if not keep.any():
         return None
-    return Segments(*(getattr(rows, f)[keep] for f in ("groups", "obs", "actions", "rewards", "next_obs",
-                                                      "terminated", "steps")))
+    return Segments(
+        *(getattr(rows, f)[keep] for f in ("groups", "obs", "actions", "rewards", "next_obs", "terminated", "steps"))
+    )
 
 
 class Collector(Protocol):
@@ -67,9 +68,18 @@ class Collector(Protocol):
         """Elastic: per seed, the number of HDBSCAN clusters in the last fit; None otherwise."""
         ...
 
-    def step(self, active: np.ndarray, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray,
-             next_obs: np.ndarray, terminated: np.ndarray, truncated: np.ndarray, feat: torch.Tensor,
-             next_feat: torch.Tensor) -> Segments | None:
+    def step(
+        self,
+        active: np.ndarray,
+        obs: np.ndarray,
+        actions: np.ndarray,
+        rewards: np.ndarray,
+        next_obs: np.ndarray,
+        terminated: np.ndarray,
+        truncated: np.ndarray,
+        feat: torch.Tensor,
+        next_feat: torch.Tensor,
+    ) -> Segments | None:
         """The rows this env step stores (None: nothing)."""
         ...
 
@@ -84,9 +94,18 @@ class OneStep:
         self.noise_share: np.ndarray | None = None
         self.clusters: np.ndarray | None = None
 
-    def step(self, active: np.ndarray, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray,
-             next_obs: np.ndarray, terminated: np.ndarray, truncated: np.ndarray, feat: torch.Tensor,
-             next_feat: torch.Tensor) -> Segments | None:
+    def step(
+        self,
+        active: np.ndarray,
+        obs: np.ndarray,
+        actions: np.ndarray,
+        rewards: np.ndarray,
+        next_obs: np.ndarray,
+        terminated: np.ndarray,
+        truncated: np.ndarray,
+        feat: torch.Tensor,
+        next_feat: torch.Tensor,
+    ) -> Segments | None:
         rows = Segments(self.ids, obs, actions, rewards.astype(np.float32), next_obs, terminated, self.ones)
         return rows if active.all() else _keep(rows, active)
 
@@ -106,16 +125,32 @@ class NStep:
         self.noise_share: np.ndarray | None = None
         self.clusters: np.ndarray | None = None
 
-    def step(self, active: np.ndarray, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray,
-             next_obs: np.ndarray, terminated: np.ndarray, truncated: np.ndarray, feat: torch.Tensor,
-             next_feat: torch.Tensor) -> Segments | None:
+    def step(
+        self,
+        active: np.ndarray,
+        obs: np.ndarray,
+        actions: np.ndarray,
+        rewards: np.ndarray,
+        next_obs: np.ndarray,
+        terminated: np.ndarray,
+        truncated: np.ndarray,
+        feat: torch.Tensor,
+        next_feat: torch.Tensor,
+    ) -> Segments | None:
         rows = self._windows(obs, actions, rewards, next_obs, terminated & active, truncated & active)
         for i in np.flatnonzero(~active):
             self.windows[i].clear()
         return _keep(rows, active)
 
-    def _windows(self, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, next_obs: np.ndarray,
-                 terminated: np.ndarray, truncated: np.ndarray) -> Segments | None:
+    def _windows(
+        self,
+        obs: np.ndarray,
+        actions: np.ndarray,
+        rewards: np.ndarray,
+        next_obs: np.ndarray,
+        terminated: np.ndarray,
+        truncated: np.ndarray,
+    ) -> Segments | None:
         rows: list[tuple[int, np.ndarray, int, float, np.ndarray, bool, int]] = []
         for s, win in enumerate(self.windows):
             win.append((obs[s].copy(), int(actions[s]), float(rewards[s])))
@@ -158,13 +193,18 @@ class Elastic:
         self.segmenter = Segmenter(num_seeds * self.k, obs_dim, feat_dim, gamma, cfg.rule, cfg.max_d)
         self.clustering_s = 0.0
         if self.k == 1:
-            self.bank = ClusterBank(num_seeds, feat_dim, cfg.bank_size, cfg.min_cluster_size, cfg.min_samples,
-                                    cfg.refit_every)
+            self.bank = ClusterBank(
+                num_seeds, feat_dim, cfg.bank_size, cfg.min_cluster_size, cfg.min_samples, cfg.refit_every
+            )
             self.banks: list[ClusterBank] = []
         else:
             shared = replace(cfg, refit_every=cfg.refit_every * self.k)
-            self.banks = [ClusterBank(1, feat_dim, shared.bank_size, shared.min_cluster_size, shared.min_samples,
-                                      shared.refit_every) for _ in range(num_seeds)]
+            self.banks = [
+                ClusterBank(
+                    1, feat_dim, shared.bank_size, shared.min_cluster_size, shared.min_samples, shared.refit_every
+                )
+                for _ in range(num_seeds)
+            ]
 
     @property
     def noise_share(self) -> np.ndarray:
@@ -185,9 +225,18 @@ class Elastic:
         """HDBSCAN fits so far, over all seeds."""
         return self.bank.fits if self.k == 1 else sum(b.fits for b in self.banks)
 
-    def step(self, active: np.ndarray, obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray,
-             next_obs: np.ndarray, terminated: np.ndarray, truncated: np.ndarray, feat: torch.Tensor,
-             next_feat: torch.Tensor) -> Segments | None:
+    def step(
+        self,
+        active: np.ndarray,
+        obs: np.ndarray,
+        actions: np.ndarray,
+        rewards: np.ndarray,
+        next_obs: np.ndarray,
+        terminated: np.ndarray,
+        truncated: np.ndarray,
+        feat: torch.Tensor,
+        next_feat: torch.Tensor,
+    ) -> Segments | None:
         """``feat``/``next_feat`` ``[M, D]``: features of ``obs`` (visited now) and of the state reached."""
         seg = self.segmenter
         seg.open(obs, actions, feat.numpy())
@@ -199,8 +248,9 @@ class Elastic:
         self.clustering_s += time.perf_counter() - t0
         if active.all():  # single-agent tasks: every stream acts at every step
             return seg.advance(rewards, next_obs, terminated, truncated, same)
-        rows = seg.advance(np.where(active, rewards, 0.0), next_obs, terminated & active, truncated & active,
-                           same & active)
+        rows = seg.advance(
+            np.where(active, rewards, 0.0), next_obs, terminated & active, truncated & active, same & active
+        )
         idle = ~active
         seg.k[idle] = 0
         seg.ret[idle] = 0.0
@@ -271,16 +321,22 @@ STEP_MECHANISMS: dict[str, StepMechanism] = {
     # One transition per acting agent-step.
     "dqn": StepMechanism(lambda cfg, s, k, d: OneStep(s * k), lambda cfg: 1, lambda cfg, k, n: n),
     # One transition per agent-step once n rewards follow it (an episode end flushes the rest).
-    "nstep": StepMechanism(lambda cfg, s, k, d: NStep(s * k, cfg.agent.n_step, cfg.agent.gamma),
-                           lambda cfg: cfg.agent.n_step, lambda cfg, k, n: n + k * (cfg.agent.n_step - 1)),
+    "nstep": StepMechanism(
+        lambda cfg, s, k, d: NStep(s * k, cfg.agent.n_step, cfg.agent.gamma),
+        lambda cfg: cfg.agent.n_step,
+        lambda cfg, k, n: n + k * (cfg.agent.n_step - 1),
+    ),
     # One segment per at most max_d agent-steps.
-    "elastic": StepMechanism(_elastic, lambda cfg: cfg.elastic.max_d,
-                             lambda cfg, k, n: n * cfg.elastic.max_d + k * (cfg.elastic.max_d - 1)),
+    "elastic": StepMechanism(
+        _elastic, lambda cfg: cfg.elastic.max_d, lambda cfg, k, n: n * cfg.elastic.max_d + k * (cfg.elastic.max_d - 1)
+    ),
 }
 
 
 if tuple(STEP_MECHANISMS) != LEARNERS:  # pragma: no cover - a learner named without a collector, or the reverse
-    raise ImportError(f"agents.collect has step mechanisms {tuple(STEP_MECHANISMS)}, agents.mechanisms names {LEARNERS}")
+    raise ImportError(
+        f"agents.collect has step mechanisms {tuple(STEP_MECHANISMS)}, agents.mechanisms names {LEARNERS}"
+    )
 
 
 def make_collector(cfg: ExperimentConfig, num_seeds: int, k: int, obs_dim: int) -> Collector:

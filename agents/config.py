@@ -28,8 +28,15 @@ from perdpp.agents.mechanisms import LEARNERS
 # Field helper: the documentation and validity rule live next to the default.
 
 
-def _f(default: Any, doc: str, *, choices: tuple[str, ...] | None = None, lo: float | None = None,
-       hi: float | None = None, lo_open: bool = False) -> Any:
+def _f(
+    default: Any,
+    doc: str,
+    *,
+    choices: tuple[str, ...] | None = None,
+    lo: float | None = None,
+    hi: float | None = None,
+    lo_open: bool = False,
+) -> Any:
     return field(default=default, metadata={"doc": doc, "choices": choices, "lo": lo, "hi": hi, "lo_open": lo_open})
 
 
@@ -41,7 +48,14 @@ class AgentConfig:
     hidden: tuple[int, ...] = _f((64, 64), "hidden layer sizes of the MLP Q-network, comma-separated")
     lr: float = _f(1e-3, "Adam learning rate", lo=0.0, lo_open=True)
     adam_eps: float = _f(1e-8, "Adam epsilon", lo=0.0, lo_open=True)
-    gamma: float = _f(0.9, "discount factor per env step (the paper reward pays +100 per closer step, so with gamma >~ 0.95 a closer-closer-closer-farther loop outvalues the goal)", lo=0.0, hi=1.0, lo_open=True)
+    gamma: float = _f(
+        0.9,
+        "discount factor per env step (the paper reward pays +100 per closer step, so with gamma >~ 0.95 a "
+        "closer-closer-closer-farther loop outvalues the goal)",
+        lo=0.0,
+        hi=1.0,
+        lo_open=True,
+    )
     batch_size: int = _f(32, "transitions per seed per gradient update", lo=1)
     learning_starts: int = _f(1000, "env steps per seed before the first update", lo=0)
     train_freq: int = _f(1, "env steps between gradient updates (1 = one update per env step)", lo=1)
@@ -49,12 +63,20 @@ class AgentConfig:
     eps_start: float = _f(1.0, "epsilon-greedy: initial exploration probability", lo=0.0, hi=1.0)
     eps_end: float = _f(0.05, "epsilon-greedy: final exploration probability", lo=0.0, hi=1.0)
     eps_decay_steps: int = _f(20000, "env steps over which epsilon decays linearly from eps_start to eps_end", lo=1)
-    loss: str = _f("huber", "TD loss: huber (smooth L1, delta 1) | mse; weighted by the sampler's IS weights",
-                   choices=("huber", "mse"))
+    loss: str = _f(
+        "huber",
+        "TD loss: huber (smooth L1, delta 1) | mse; weighted by the sampler's IS weights",
+        choices=("huber", "mse"),
+    )
     double: bool = _f(False, "Double-DQN target (online net picks a', target net values it)")
     n_step: int = _f(3, "nstep only: fixed number of rewards per transition (Eq. 3.1)", lo=1)
-    reward_scale: float = _f(0.01, "rewards are multiplied by this before storage (paper rewards are +-100..500); "
-                             "reported returns stay in paper units", lo=0.0, lo_open=True)
+    reward_scale: float = _f(
+        0.01,
+        "rewards are multiplied by this before storage (paper rewards are +-100..500); "
+        "reported returns stay in paper units",
+        lo=0.0,
+        lo_open=True,
+    )
     max_grad_norm: float = _f(10.0, "clip each seed's gradient to this global L2 norm (0 = no clipping)", lo=0.0)
 
 
@@ -62,24 +84,40 @@ class AgentConfig:
 class ElasticConfig:
     """The elastic step (Table 3.1 / section 2.4): memory bank, HDBSCAN, segment rule."""
 
-    rule: str = _f("section", "section: section 2.4 / Elastic Step DQN (same label -> extend, different -> store) | "
-                   "table: Table 3.1 as written (same label -> store, different -> extend). The default is the "
-                   "elastic study's choice (leaderboards/elastic.md, rule fixed before its runs: the configuration "
-                   "whose mean step d+1 is large early and decreases on all three maps, as section 3.4 observed; "
-                   "ties: table, smallest cap, noise different). No table configuration passed; section, "
-                   "noise different, cap 4 did", choices=("table", "section"))
+    rule: str = _f(
+        "section",
+        "section: section 2.4 / Elastic Step DQN (same label -> extend, different -> store) | "
+        "table: Table 3.1 as written (same label -> store, different -> extend). The default is the "
+        "elastic study's choice (leaderboards/elastic.md, rule fixed before its runs: the configuration "
+        "whose mean step d+1 is large early and decreases on all three maps, as section 3.4 observed; "
+        "ties: table, smallest cap, noise different). No table configuration passed; section, "
+        "noise different, cap 4 did",
+        choices=("table", "section"),
+    )
     bank_size: int = _f(256, "memory bank: most recent visited-state feature vectors clustered by HDBSCAN", lo=8)
     min_cluster_size: int = _f(5, "HDBSCAN min_cluster_size", lo=2)
     min_samples: int = _f(0, "HDBSCAN min_samples (0 = min_cluster_size, scikit-learn's default)", lo=0)
-    refit_every: int = _f(10, "refit HDBSCAN every k env steps; in between, a state takes the label of its "
-                          "nearest neighbour in the last fitted bank", lo=1)
-    noise: str = _f("different", "how HDBSCAN's noise label -1 compares: different (noise never matches) | "
-                    "same (noise matches noise) | own-cluster (each noise point is its own cluster)",
-                    choices=("different", "same", "own-cluster"))
-    max_d: int = _f(4, "cap on a segment's length in env steps (the buffer's steps = d+1); a full segment is stored. "
-                    "4: the smallest of the elastic study's caps (4, 8, 16) that passed its step-length test", lo=1)
-    features: str = _f("q", "what is clustered: q (Q-value vectors, the paper) | hidden (penultimate layer)",
-                       choices=("q", "hidden"))
+    refit_every: int = _f(
+        10,
+        "refit HDBSCAN every k env steps; in between, a state takes the label of its "
+        "nearest neighbour in the last fitted bank",
+        lo=1,
+    )
+    noise: str = _f(
+        "different",
+        "how HDBSCAN's noise label -1 compares: different (noise never matches) | "
+        "same (noise matches noise) | own-cluster (each noise point is its own cluster)",
+        choices=("different", "same", "own-cluster"),
+    )
+    max_d: int = _f(
+        4,
+        "cap on a segment's length in env steps (the buffer's steps = d+1); a full segment is stored. "
+        "4: the smallest of the elastic study's caps (4, 8, 16) that passed its step-length test",
+        lo=1,
+    )
+    features: str = _f(
+        "q", "what is clustered: q (Q-value vectors, the paper) | hidden (penultimate layer)", choices=("q", "hidden")
+    )
 
 
 def _sampler_config() -> type:
@@ -97,9 +135,20 @@ def _sampler_config() -> type:
     ]
     for name, (f, _) in config_fields().items():
         md = f.metadata
-        fields.append((name, f.type, _f(f.default, md.get("doc", f"sampler parameter {name}"),
-                                        choices=md.get("choices"), lo=md.get("lo"), hi=md.get("hi"),
-                                        lo_open=md.get("lo_open", False))))
+        fields.append(
+            (
+                name,
+                f.type,
+                _f(
+                    f.default,
+                    md.get("doc", f"sampler parameter {name}"),
+                    choices=md.get("choices"),
+                    lo=md.get("lo"),
+                    hi=md.get("hi"),
+                    lo_open=md.get("lo_open", False),
+                ),
+            )
+        )
     cls = dataclasses.make_dataclass("SamplerConfig", fields, frozen=True)
     cls.__module__ = __name__
     cls.__doc__ = "The replay sampler (samplers package); parameters a sampler does not use are ignored by it."
@@ -116,18 +165,24 @@ class EnvConfig:
     map: str = _f("map1", "map1..map3, <family>@<seed> (e.g. sparse16@3), or a map file path")
     max_episode_steps: int = _f(100, "episode truncation (a truncated episode is a failure)", lo=1)
     random_start: bool = _f(False, "start training episodes from random free cells instead of the map's start")
-    reward: str = _f("paper", "paper: eq. 3.2 (+100 closer, -100 farther; a loop of closer moves earns almost as much "
-                     "as the goal) | potential: goal, obstacle and stationary rewards plus potential-based shaping "
-                     "gamma*phi(s') - phi(s), phi = -100 * distance to the goal, at agent.gamma (in discounted return a loop "
-                     "earns nothing from it; it did not stop the Table 3.1 reading's loops: leaderboards/elastic.md)",
-                     choices=("paper", "potential"))
-    kind: str = _f("single", "single: the paper's maze, one agent | multi: the PettingZoo multi-agent maze, "
-                   "parameter-shared agents (agents.multi; env.map may be a letters map such as multi_cross)",
-                   choices=("single", "multi"))
-    agents: int = _f(0, "multi only: number of agents; 0 = every agent of a letters map, or 3 placed on a "
-                     "single-agent map", lo=0)
-    placement_seed: int = _f(0, "multi only: seed that places the agents' starts and goals on a single-agent map",
-                             lo=0)
+    reward: str = _f(
+        "paper",
+        "paper: eq. 3.2 (+100 closer, -100 farther; a loop of closer moves earns almost as much "
+        "as the goal) | potential: goal, obstacle and stationary rewards plus potential-based shaping "
+        "gamma*phi(s') - phi(s), phi = -100 * distance to the goal, at agent.gamma (in discounted return a loop "
+        "earns nothing from it; it did not stop the Table 3.1 reading's loops: leaderboards/elastic.md)",
+        choices=("paper", "potential"),
+    )
+    kind: str = _f(
+        "single",
+        "single: the paper's maze, one agent | multi: the PettingZoo multi-agent maze, "
+        "parameter-shared agents (agents.multi; env.map may be a letters map such as multi_cross)",
+        choices=("single", "multi"),
+    )
+    agents: int = _f(
+        0, "multi only: number of agents; 0 = every agent of a letters map, or 3 placed on a single-agent map", lo=0
+    )
+    placement_seed: int = _f(0, "multi only: seed that places the agents' starts and goals on a single-agent map", lo=0)
 
 
 @dataclass(frozen=True)
@@ -136,7 +191,9 @@ class TrainConfig:
 
     epochs: int = _f(100, "number of epochs", lo=1)
     epoch_steps: int = _f(500, "env steps per seed per epoch (must be >= env.max_episode_steps)", lo=1)
-    final_window: int = _f(10, "final convergence success = mean success rate of the last N epochs (all if fewer)", lo=1)
+    final_window: int = _f(
+        10, "final convergence success = mean success rate of the last N epochs (all if fewer)", lo=1
+    )
 
 
 SECTIONS: dict[str, type] = {
@@ -209,9 +266,15 @@ def _type_name(f: dataclasses.Field) -> str:
 
 
 KEYS: tuple[KeySpec, ...] = tuple(
-    KeySpec(f"{s}.{f.name}", list(f.default) if isinstance(f.default, tuple) else f.default, _type_name(f),
-            f.metadata["doc"], f.metadata["choices"])
-    for s in SECTIONS for f in _FIELDS[s].values()
+    KeySpec(
+        f"{s}.{f.name}",
+        list(f.default) if isinstance(f.default, tuple) else f.default,
+        _type_name(f),
+        f.metadata["doc"],
+        f.metadata["choices"],
+    )
+    for s in SECTIONS
+    for f in _FIELDS[s].values()
 )
 KEY_NAMES: tuple[str, ...] = tuple(k.key for k in KEYS)
 
@@ -318,11 +381,14 @@ def validate(cfg: ExperimentConfig) -> None:
     if cfg.sampler.name not in names:
         raise ValueError(f"config key sampler.name: unknown sampler {cfg.sampler.name!r} (valid: {', '.join(names)})")
     if cfg.train.epoch_steps < cfg.env.max_episode_steps:
-        raise ValueError(f"config key train.epoch_steps: {cfg.train.epoch_steps} is below env.max_episode_steps "
-                         f"{cfg.env.max_episode_steps} (every epoch must be able to end an episode)")
+        raise ValueError(
+            f"config key train.epoch_steps: {cfg.train.epoch_steps} is below env.max_episode_steps "
+            f"{cfg.env.max_episode_steps} (every epoch must be able to end an episode)"
+        )
     if cfg.sampler.capacity < cfg.agent.batch_size:
-        raise ValueError(f"config key sampler.capacity: {cfg.sampler.capacity} is below agent.batch_size "
-                         f"{cfg.agent.batch_size}")
+        raise ValueError(
+            f"config key sampler.capacity: {cfg.sampler.capacity} is below agent.batch_size {cfg.agent.batch_size}"
+        )
     if cfg.agent.eps_end > cfg.agent.eps_start:
         raise ValueError("config key agent.eps_end: must not exceed agent.eps_start")
     if cfg.env.kind == "single" and (cfg.env.agents or cfg.env.placement_seed):
@@ -346,7 +412,7 @@ def build(agent: str, sampler: str | None = None, overrides: Mapping[str, object
 
     sp = spec(agent)
     overrides = dict(overrides or {})
-    for key, given, what in (("agent.name", sp.learner, "agent"), ("sampler.name", sampler, "sampler")):
+    for key, given in (("agent.name", sp.learner), ("sampler.name", sampler)):
         if key in overrides and given is not None and str(overrides[key]).strip() != given:
             if key == "agent.name":
                 raise ValueError(f"config key agent.name: {overrides[key]!r} contradicts agent {agent!r}")
@@ -367,17 +433,53 @@ def from_flat(flat: Mapping[str, object]) -> ExperimentConfig:
 #: always so that those hashes (and the stores keyed by them) stay as they were. Never
 #: add to this set: any other key enters the hash only when it differs from its
 #: default, so adding a key never invalidates a store.
-_HASHED_ALWAYS = frozenset({
-    "agent.name", "agent.hidden", "agent.lr", "agent.adam_eps", "agent.gamma", "agent.batch_size",
-    "agent.learning_starts", "agent.train_freq", "agent.target_period", "agent.eps_start", "agent.eps_end",
-    "agent.eps_decay_steps", "agent.loss", "agent.double", "agent.n_step", "agent.reward_scale",
-    "agent.max_grad_norm", "elastic.rule", "elastic.bank_size", "elastic.min_cluster_size", "elastic.min_samples",
-    "elastic.refit_every", "elastic.noise", "elastic.max_d", "elastic.features", "sampler.name",
-    "sampler.capacity", "sampler.alpha", "sampler.beta0", "sampler.beta_steps", "sampler.eps",
-    "sampler.weight_norm", "sampler.candidate_multiple", "sampler.refresh", "sampler.kernel",
-    "sampler.bandwidth", "sampler.map_eps", "env.map", "env.max_episode_steps", "env.random_start",
-    "train.epochs", "train.epoch_steps", "train.final_window",
-})
+_HASHED_ALWAYS = frozenset(
+    {
+        "agent.name",
+        "agent.hidden",
+        "agent.lr",
+        "agent.adam_eps",
+        "agent.gamma",
+        "agent.batch_size",
+        "agent.learning_starts",
+        "agent.train_freq",
+        "agent.target_period",
+        "agent.eps_start",
+        "agent.eps_end",
+        "agent.eps_decay_steps",
+        "agent.loss",
+        "agent.double",
+        "agent.n_step",
+        "agent.reward_scale",
+        "agent.max_grad_norm",
+        "elastic.rule",
+        "elastic.bank_size",
+        "elastic.min_cluster_size",
+        "elastic.min_samples",
+        "elastic.refit_every",
+        "elastic.noise",
+        "elastic.max_d",
+        "elastic.features",
+        "sampler.name",
+        "sampler.capacity",
+        "sampler.alpha",
+        "sampler.beta0",
+        "sampler.beta_steps",
+        "sampler.eps",
+        "sampler.weight_norm",
+        "sampler.candidate_multiple",
+        "sampler.refresh",
+        "sampler.kernel",
+        "sampler.bandwidth",
+        "sampler.map_eps",
+        "env.map",
+        "env.max_episode_steps",
+        "env.random_start",
+        "train.epochs",
+        "train.epoch_steps",
+        "train.final_window",
+    }
+)
 
 _DEFAULTS: dict[str, object] = {k.key: k.default for k in KEYS}
 
@@ -388,7 +490,10 @@ def config_hash(cfg: ExperimentConfig) -> str:
     A key outside ``_HASHED_ALWAYS`` (the multi-agent keys, plugin samplers' keys, every
     key added since) enters it only when it differs from its default.
     """
-    flat = {k: v for k, v in cfg.flat().items()
-            if k != "seed" and (k in _HASHED_ALWAYS or k not in _DEFAULTS or v != _DEFAULTS[k])}
+    flat = {
+        k: v
+        for k, v in cfg.flat().items()
+        if k != "seed" and (k in _HASHED_ALWAYS or k not in _DEFAULTS or v != _DEFAULTS[k])
+    }
     blob = json.dumps(flat, sort_keys=True, separators=(",", ":"), allow_nan=False)
     return hashlib.sha256(blob.encode()).hexdigest()

@@ -33,8 +33,14 @@ import torch
 from numba import njit
 
 from perdpp.agents.discount import gamma_powers
-from perdpp.agents.hdbscan import (check_params, core_distances_stack, distance_rows_stack, hdbscan_labels_stack,
-                                   labels_from_distances, update_core_distances)
+from perdpp.agents.hdbscan import (
+    check_params,
+    core_distances_stack,
+    distance_rows_stack,
+    hdbscan_labels_stack,
+    labels_from_distances,
+    update_core_distances,
+)
 from perdpp.agents.nearest import nearest_labels, transposed
 
 RULES = ("table", "section")
@@ -57,8 +63,9 @@ class Segments:
 class Segmenter:
     """Open elastic segments of S seeds; see the module docstring for the rules."""
 
-    def __init__(self, num_seeds: int, obs_dim: int, feat_dim: int, gamma: float, rule: str = "table",
-                 max_d: int = 16) -> None:
+    def __init__(
+        self, num_seeds: int, obs_dim: int, feat_dim: int, gamma: float, rule: str = "table", max_d: int = 16
+    ) -> None:
         if rule not in RULES:
             raise ValueError(f"elastic.rule: unknown rule {rule!r} (valid: {', '.join(RULES)})")
         if max_d < 1:
@@ -84,8 +91,9 @@ class Segmenter:
             self.start_act[idle] = actions[idle]
             self.start_feat[idle] = feats[idle]
 
-    def advance(self, rewards: np.ndarray, next_obs: np.ndarray, terminated: np.ndarray, truncated: np.ndarray,
-                same: np.ndarray) -> Segments | None:
+    def advance(
+        self, rewards: np.ndarray, next_obs: np.ndarray, terminated: np.ndarray, truncated: np.ndarray, same: np.ndarray
+    ) -> Segments | None:
         """Add this step's rewards ``[S]`` and close segments by the rule.
 
         ``same[s]``: labels of the segment's first state and of ``next_obs[s]`` (the
@@ -94,26 +102,67 @@ class Segmenter:
         Returns the closed segments (None if none closed).
         """
         m = self.k.shape[0]
-        out = Segments(groups=np.empty(m, np.int64), obs=np.empty_like(self.start_obs),
-                       actions=np.empty(m, np.int64), rewards=np.empty(m, np.float32),
-                       next_obs=np.empty((m, self.start_obs.shape[1]), np.float32), terminated=np.empty(m, np.bool_),
-                       steps=np.empty(m, np.int32))
-        n = _advance_kernel(self.ret, self.k, self._gamma_pow, np.ascontiguousarray(rewards, np.float64),
-                            np.ascontiguousarray(terminated, np.bool_), np.ascontiguousarray(truncated, np.bool_),
-                            np.ascontiguousarray(same, np.bool_), self.rule == "table", self.max_d, self.start_obs,
-                            self.start_act, np.ascontiguousarray(next_obs), out.groups, out.obs, out.actions,
-                            out.rewards, out.next_obs, out.terminated, out.steps)
+        out = Segments(
+            groups=np.empty(m, np.int64),
+            obs=np.empty_like(self.start_obs),
+            actions=np.empty(m, np.int64),
+            rewards=np.empty(m, np.float32),
+            next_obs=np.empty((m, self.start_obs.shape[1]), np.float32),
+            terminated=np.empty(m, np.bool_),
+            steps=np.empty(m, np.int32),
+        )
+        n = _advance_kernel(
+            self.ret,
+            self.k,
+            self._gamma_pow,
+            np.ascontiguousarray(rewards, np.float64),
+            np.ascontiguousarray(terminated, np.bool_),
+            np.ascontiguousarray(truncated, np.bool_),
+            np.ascontiguousarray(same, np.bool_),
+            self.rule == "table",
+            self.max_d,
+            self.start_obs,
+            self.start_act,
+            np.ascontiguousarray(next_obs),
+            out.groups,
+            out.obs,
+            out.actions,
+            out.rewards,
+            out.next_obs,
+            out.terminated,
+            out.steps,
+        )
         if n == 0:
             return None
         if n == m:
             return out
-        return Segments(*(getattr(out, f)[:n] for f in ("groups", "obs", "actions", "rewards", "next_obs",
-                                                        "terminated", "steps")))
+        return Segments(
+            *(getattr(out, f)[:n] for f in ("groups", "obs", "actions", "rewards", "next_obs", "terminated", "steps"))
+        )
 
 
 @njit(cache=True)
-def _advance_kernel(ret, k, gamma_pow, rewards, terminated, truncated, same, table_rule, max_d, start_obs, start_act,
-                    next_obs, o_groups, o_obs, o_act, o_rew, o_nobs, o_term, o_steps):  # pragma: no cover - numba
+def _advance_kernel(
+    ret,
+    k,
+    gamma_pow,
+    rewards,
+    terminated,
+    truncated,
+    same,
+    table_rule,
+    max_d,
+    start_obs,
+    start_act,
+    next_obs,
+    o_groups,
+    o_obs,
+    o_act,
+    o_rew,
+    o_nobs,
+    o_term,
+    o_steps,
+):  # pragma: no cover - numba
     """:meth:`Segmenter.advance` for every seed in one pass; the closed segments go to the outputs in seed order.
 
     ``ret += gamma_pow[k] * rewards`` (float64), ``k += 1``; a segment closes where the rule
@@ -140,9 +189,13 @@ def _advance_kernel(ret, k, gamma_pow, rewards, terminated, truncated, same, tab
     return n
 
 
-def same_cluster(la: np.ndarray | torch.Tensor, lb: np.ndarray | torch.Tensor, noise: str,
-                 na: np.ndarray | torch.Tensor | None = None,
-                 nb: np.ndarray | torch.Tensor | None = None) -> np.ndarray:
+def same_cluster(
+    la: np.ndarray | torch.Tensor,
+    lb: np.ndarray | torch.Tensor,
+    noise: str,
+    na: np.ndarray | torch.Tensor | None = None,
+    nb: np.ndarray | torch.Tensor | None = None,
+) -> np.ndarray:
     """Whether label pairs ``la[s], lb[s]`` count as the same cluster under the noise rule.
 
     ``na``/``nb`` are the indices of the bank points the labels came from (needed by
@@ -164,8 +217,13 @@ def same_cluster(la: np.ndarray | torch.Tensor, lb: np.ndarray | torch.Tensor, n
     raise ValueError(f"elastic.noise: unknown rule {noise!r} (valid: {', '.join(NOISE_RULES)})")
 
 
-def cluster_labels(banks: np.ndarray, min_cluster_size: int, min_samples: int | None,
-                   dist: np.ndarray | None = None, core: np.ndarray | None = None) -> np.ndarray:
+def cluster_labels(
+    banks: np.ndarray,
+    min_cluster_size: int,
+    min_samples: int | None,
+    dist: np.ndarray | None = None,
+    core: np.ndarray | None = None,
+) -> np.ndarray:
     """HDBSCAN labels int64 ``[S, n]`` of the banks float64 ``[S, n, D]`` (what every refit calls).
 
     ``dist``: the banks' pairwise distances ``[S, >= n, >= n]`` when the caller keeps
@@ -180,8 +238,15 @@ def cluster_labels(banks: np.ndarray, min_cluster_size: int, min_samples: int | 
 class ClusterBank:
     """Per-seed memory banks of feature vectors, HDBSCAN refits and nearest-neighbour labels."""
 
-    def __init__(self, num_seeds: int, feat_dim: int, bank_size: int = 256, min_cluster_size: int = 5,
-                 min_samples: int = 0, refit_every: int = 10) -> None:
+    def __init__(
+        self,
+        num_seeds: int,
+        feat_dim: int,
+        bank_size: int = 256,
+        min_cluster_size: int = 5,
+        min_samples: int = 0,
+        refit_every: int = 10,
+    ) -> None:
         self.S, self.D, self.size = num_seeds, feat_dim, int(bank_size)
         self.min_cluster_size = int(min_cluster_size)
         self.min_samples = int(min_samples) or None
@@ -223,7 +288,7 @@ class ClusterBank:
         """
         n = self.count
         pts = self.bank[:, :n].clone()
-        rows = np.unique(np.array(self._written[-self.size:], dtype=np.int64))
+        rows = np.unique(np.array(self._written[-self.size :], dtype=np.int64))
         keep_core = self._core is not None and self._core.shape[1] == n
         old_cols = np.ascontiguousarray(self._dist[:, :n][:, :, rows]) if keep_core else None
         distance_rows_stack(pts.numpy(), rows, self._dist)
@@ -234,8 +299,9 @@ class ClusterBank:
         else:
             self._core = np.empty((self.S, n), dtype=np.float64)
             core_distances_stack(self._dist, n, k, self._core)
-        labels = cluster_labels(pts.numpy().astype(np.float64), self.min_cluster_size, self.min_samples, self._dist,
-                                self._core)
+        labels = cluster_labels(
+            pts.numpy().astype(np.float64), self.min_cluster_size, self.min_samples, self._dist, self._core
+        )
         self.fit_points = pts
         self._fit_points_t = transposed(pts)
         self.fit_labels = torch.from_numpy(labels)

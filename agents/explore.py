@@ -28,8 +28,9 @@ class Exploration:
     the task kind (``agents.tasks``), and changing it changes every run.
     """
 
-    def __init__(self, seeds: Sequence[int], k: int, block: int, eps_start: float, eps_end: float,
-                 decay_steps: int) -> None:
+    def __init__(
+        self, seeds: Sequence[int], k: int, block: int, eps_start: float, eps_end: float, decay_steps: int
+    ) -> None:
         self.rngs = [stream_rng(s, STREAM_EXPLORE) for s in seeds]
         self.k, self.block = int(k), int(block)
         self.eps_start, self.eps_end, self.decay = eps_start, eps_end, decay_steps
@@ -49,6 +50,12 @@ class Exploration:
                 self.coins[s] = rng.random((self.block, self.k))
                 self.random_actions[s] = rng.integers(0, N_ACTIONS, (self.block, self.k))
         out = np.empty((len(self.rngs), self.k), np.int64)
-        _choose_kernel(self.coins, self.random_actions, j, self.epsilon(step),
-                       np.ascontiguousarray(greedy, dtype=np.int64).reshape(out.shape), out)
+        _choose_kernel(
+            self.coins,
+            self.random_actions,
+            j,
+            self.epsilon(step),
+            np.ascontiguousarray(greedy, dtype=np.int64).reshape(out.shape),
+            out,
+        )
         return out

@@ -369,18 +369,22 @@ def _condense(left, right, value, size, min_cluster_size, c_parent, c_child, c_v
             c_size[rows] = rcount
             rows += 1
         elif lcount < min_cluster_size and rcount < min_cluster_size:
-            rows = _shed(left, right, n, lft, relabel[node], lam, ignore, queue, c_parent, c_child, c_value,
-                         c_size, rows)
-            rows = _shed(left, right, n, rgt, relabel[node], lam, ignore, queue, c_parent, c_child, c_value,
-                         c_size, rows)
+            rows = _shed(
+                left, right, n, lft, relabel[node], lam, ignore, queue, c_parent, c_child, c_value, c_size, rows
+            )
+            rows = _shed(
+                left, right, n, rgt, relabel[node], lam, ignore, queue, c_parent, c_child, c_value, c_size, rows
+            )
         elif lcount < min_cluster_size:
             relabel[rgt] = relabel[node]
-            rows = _shed(left, right, n, lft, relabel[node], lam, ignore, queue, c_parent, c_child, c_value,
-                         c_size, rows)
+            rows = _shed(
+                left, right, n, lft, relabel[node], lam, ignore, queue, c_parent, c_child, c_value, c_size, rows
+            )
         else:
             relabel[lft] = relabel[node]
-            rows = _shed(left, right, n, rgt, relabel[node], lam, ignore, queue, c_parent, c_child, c_value,
-                         c_size, rows)
+            rows = _shed(
+                left, right, n, rgt, relabel[node], lam, ignore, queue, c_parent, c_child, c_value, c_size, rows
+            )
     return rows
 
 
@@ -515,8 +519,9 @@ def check_params(n_points: int, min_cluster_size: int, min_samples: int | None) 
     return k
 
 
-def labels_from_distances(dist: np.ndarray, n: int, min_cluster_size: int,
-                          min_samples: int | None = None, core: np.ndarray | None = None) -> np.ndarray:
+def labels_from_distances(
+    dist: np.ndarray, n: int, min_cluster_size: int, min_samples: int | None = None, core: np.ndarray | None = None
+) -> np.ndarray:
     """Labels int64 ``[S, n]`` of ``S`` banks given their distances ``dist`` float64 ``[S, >= n, >= n]``.
 
     ``dist[s, :n, :n]`` must hold :func:`distance_rows` of bank s's first ``n`` points

@@ -22,14 +22,20 @@ from numba import njit
 from torch import Tensor
 
 from perdpp.agents import mlp, qnet
-from perdpp.agents.discount import gamma_powers
 from perdpp.agents.config import AgentConfig
+from perdpp.agents.discount import gamma_powers
 from perdpp.agents.distinct_rows import distinct_rows
 from perdpp.agents.target_cache import TargetCache
 
 
-def td_targets(q_next_target: Tensor, rewards: Tensor, steps: Tensor, terminated: Tensor,
-               gamma: float | Tensor, q_next_online: Tensor | None = None) -> Tensor:
+def td_targets(
+    q_next_target: Tensor,
+    rewards: Tensor,
+    steps: Tensor,
+    terminated: Tensor,
+    gamma: float | Tensor,
+    q_next_online: Tensor | None = None,
+) -> Tensor:
     """Bootstrapped targets ``[S, B]``.
 
     q_next_target: ``[S, B, A]`` target-net Q(s'); q_next_online: ``[S, B, A]`` online-net
@@ -65,8 +71,22 @@ def loss_and_grad(q_sa: Tensor, target: Tensor, weights: Tensor, kind: str) -> t
 
 
 @njit(cache=True, nogil=True)
-def _td_loss_kernel(q, q_next, q_next_online, double, actions, rewards, steps, terminated, weights, gamma_pow,
-                    huber, grad_q, td_abs, loss):  # pragma: no cover - numba
+def _td_loss_kernel(
+    q,
+    q_next,
+    q_next_online,
+    double,
+    actions,
+    rewards,
+    steps,
+    terminated,
+    weights,
+    gamma_pow,
+    huber,
+    grad_q,
+    td_abs,
+    loss,
+):  # pragma: no cover - numba
     """Targets, TD errors, IS-weighted loss and dLoss/dQ for S seeds in one pass. O(S B A).
 
     The fused form of ``td_targets`` + ``loss_and_grad`` (its reference in the tests):
@@ -178,7 +198,7 @@ def _flatten_kernel(grads, out):  # pragma: no cover - numba
             cols = g.shape[2]
             for i in range(g.shape[1]):
                 src = g[s, i]
-                dst = row[k:k + cols]
+                dst = row[k : k + cols]
                 for j in range(cols):
                     dst[j] = src[j]
                 k += cols
@@ -272,8 +292,9 @@ class Learner:
     the shortcuts to, bit for bit).
     """
 
-    def __init__(self, cfg: AgentConfig, seeds: Sequence[int], obs_dim: int, n_actions: int,
-                 shortcuts: bool = True) -> None:
+    def __init__(
+        self, cfg: AgentConfig, seeds: Sequence[int], obs_dim: int, n_actions: int, shortcuts: bool = True
+    ) -> None:
         self.cfg = cfg
         self.shortcuts = shortcuts
         self.seeds = list(seeds)
@@ -320,20 +341,33 @@ class Learner:
         """Online Q(obs), target Q(next_obs), online activations, online Q(next_obs) (Double DQN only)."""
         n = obs.shape[0]
         q_all, acts_all = self.net.forward(self._joint, np.concatenate([obs, next_obs]))
-        q_next_online = (self.net.forward(self._online, next_obs)[0] if self.cfg.double
-                         else np.empty((1, 1, 1), np.float32))
+        q_next_online = (
+            self.net.forward(self._online, next_obs)[0] if self.cfg.double else np.empty((1, 1, 1), np.float32)
+        )
         return q_all[:n], q_all[n:], [a[:n] for a in acts_all], q_next_online
 
-    def _fused_loss(self, q: np.ndarray, q_next: np.ndarray, q_next_online: np.ndarray, batch: Any
-                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    def _fused_loss(
+        self, q: np.ndarray, q_next: np.ndarray, q_next_online: np.ndarray, batch: Any
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         grad_q = np.empty(q.shape, np.float32)
         td_abs = np.empty(q.shape[:2], np.float32)
         loss = np.empty(q.shape[0], np.float32)
-        _td_loss_kernel(np.ascontiguousarray(q), np.ascontiguousarray(q_next), q_next_online, self.cfg.double,
-                        np.ascontiguousarray(batch.actions, np.int64), np.ascontiguousarray(batch.rewards, np.float32),
-                        np.ascontiguousarray(batch.steps, np.int32), np.ascontiguousarray(batch.terminated, np.bool_),
-                        np.ascontiguousarray(batch.weights, np.float32), self._gamma_np, self._huber, grad_q, td_abs,
-                        loss)
+        _td_loss_kernel(
+            np.ascontiguousarray(q),
+            np.ascontiguousarray(q_next),
+            q_next_online,
+            self.cfg.double,
+            np.ascontiguousarray(batch.actions, np.int64),
+            np.ascontiguousarray(batch.rewards, np.float32),
+            np.ascontiguousarray(batch.steps, np.int32),
+            np.ascontiguousarray(batch.terminated, np.bool_),
+            np.ascontiguousarray(batch.weights, np.float32),
+            self._gamma_np,
+            self._huber,
+            grad_q,
+            td_abs,
+            loss,
+        )
         return grad_q, td_abs, loss
 
     def td_errors(self, batch: Any) -> np.ndarray:
@@ -359,8 +393,9 @@ class Learner:
             return self._forward_pair(obs, next_obs), None
         q, acts, where = self._online_candidates(obs)
         q_next = self._target_values(batch, next_obs)
-        q_next_online = (self.net.forward(self._online, next_obs)[0] if self.cfg.double
-                         else np.empty((1, 1, 1), np.float32))
+        q_next_online = (
+            self.net.forward(self._online, next_obs)[0] if self.cfg.double else np.empty((1, 1, 1), np.float32)
+        )
         return (q, q_next, acts, q_next_online), where
 
     def _cached(self, batch: Any) -> bool:
@@ -373,8 +408,9 @@ class Learner:
         cache = self._target_cache
         n, k = next_obs.shape[0], next_obs.shape[1]
         indices = np.ascontiguousarray(batch.indices, np.int64)
-        miss_k, n_miss, rows = cache.misses(indices, np.ascontiguousarray(batch.generations, np.int64),
-                                            next_obs.reshape(n, k, -1))
+        miss_k, n_miss, rows = cache.misses(
+            indices, np.ascontiguousarray(batch.generations, np.int64), next_obs.reshape(n, k, -1)
+        )
         if rows is not None:
             cache.store(self.net.forward(self._target_np, rows)[0], indices, miss_k, n_miss)
         return cache.read(indices)
@@ -419,8 +455,9 @@ class Learner:
         if candidate_rows is not None and kept is not None:
             return self._rows_of(kept, candidate_rows)
         q, acts = self.net.forward(self._online, obs)
-        q_next_online = (self.net.forward(self._online, next_obs)[0] if self.cfg.double
-                         else np.empty((1, 1, 1), np.float32))
+        q_next_online = (
+            self.net.forward(self._online, next_obs)[0] if self.cfg.double else np.empty((1, 1, 1), np.float32)
+        )
         return q, self._target_values(batch, next_obs), acts, q_next_online
 
     def update(self, batch: Any, candidate_rows: np.ndarray | None = None) -> np.ndarray:
@@ -445,6 +482,11 @@ class Learner:
 
     # -- persistence ----------------------------------------------------------
     def state_dict(self) -> dict[str, object]:
-        return {"params": [p.clone() for p in self.params], "target": [p.clone() for p in self.target],
-                "seeds": list(self.seeds), "hidden": list(self.cfg.hidden), "updates": self.updates,
-                "adam_t": self.opt.t}
+        return {
+            "params": [p.clone() for p in self.params],
+            "target": [p.clone() for p in self.target],
+            "seeds": list(self.seeds),
+            "hidden": list(self.cfg.hidden),
+            "updates": self.updates,
+            "adam_t": self.opt.t,
+        }

@@ -21,11 +21,12 @@ epoch's updates; None before the first), ``q_mean_abs``, ``q_max_abs`` and
 ``target_gap`` (``agents.value_probe``: the nets at the epoch's end on the states visited
 in it), ``batch_spread``, ``batch_logdet``, ``reuse_top1``, ``reuse_gini`` and
 ``start_cells`` (``agents.sampler_diagnostics``: how diverse the minibatches were and how
-concentrated the draws; None before the first update), ``wall_s``, ``clustering_s``, ``noise_share`` and ``clusters`` (elastic: share of
-HDBSCAN noise labels and number of clusters in the last fit; None otherwise), the
-end-of-epoch greedy rollout from the start (``greedy_success``, ``greedy_length``,
-``greedy_turns``, summed over agents, lengths None on failure; ``greedy_cycle``: it
-failed after entering a cell twice, so it loops forever), and the task env's own fields
+concentrated the draws; None before the first update), ``wall_s``, ``clustering_s``,
+``noise_share`` and ``clusters`` (elastic: share of HDBSCAN noise labels and number of
+clusters in the last fit; None otherwise), the end-of-epoch greedy rollout from the start
+(``greedy_success``, ``greedy_length``, ``greedy_turns``, summed over agents, lengths None
+on failure; ``greedy_cycle``: it failed after entering a cell twice, so it loops forever),
+and the task env's own fields
 (multi-agent: ``agents.multi.result.MultiRunResult``).
 
 One env step, top to bottom: act epsilon-greedily on the online Q-values -> step the
@@ -35,8 +36,8 @@ step mechanism (``agents.collect.STEP_MECHANISMS``) turns the acting agents' ste
 stored transitions (one-step, n-step window, or elastic segments) -> ``sampler.add`` ->
 from the first update step on (``agents.collect.first_update_step``: ``agent.learning_starts``,
 or later where a step mechanism might not yet have stored a batch; a step that depends on
-the configuration alone, so a seed is itself in any group), every ``train_freq`` steps: ``sample`` (per_dpp asks for fresh TD
-errors of its candidates) -> ``Learner.update`` -> ``update_priorities``.
+the configuration alone, so a seed is itself in any group), every ``train_freq`` steps:
+``sample`` (per_dpp asks for fresh TD errors of its candidates) -> ``Learner.update`` -> ``update_priorities``.
 """
 
 from __future__ import annotations
@@ -64,8 +65,16 @@ from perdpp.agents.update import Updater
 from perdpp.agents.value_probe import ValueProbe
 from perdpp.samplers.group import GroupedReplay
 
-__all__ = ["EpochHook", "Networks", "TrainedGroup", "flushed_denormals", "greedy_rollouts", "make_buffer", "train",
-           "train_group"]
+__all__ = [
+    "EpochHook",
+    "Networks",
+    "TrainedGroup",
+    "flushed_denormals",
+    "greedy_rollouts",
+    "make_buffer",
+    "train",
+    "train_group",
+]
 
 
 @dataclass
@@ -96,15 +105,29 @@ EpochHook = Callable[[int, np.ndarray], None]
 
 
 def make_buffer(cfg: ExperimentConfig, seeds: Sequence[int], obs_dim: int) -> GroupedReplay:
-    """The grouped sampler of a lockstep group: one buffer and generator per seed, with the rule's ``sampler.*`` keys."""
+    """The grouped sampler of a lockstep group: one buffer and generator per seed, with the rule's ``sampler.*``
+    keys."""
     sc = cfg.sampler
     params = {k: getattr(sc, k) for k in samplers.param_defaults(sc.name)}
-    return samplers.make_group(sc.name, len(seeds), sc.capacity, (obs_dim,),
-                               seeds=[stream_seed(s, STREAM_SAMPLER) for s in seeds], num_actions=N_ACTIONS, **params)
+    return samplers.make_group(
+        sc.name,
+        len(seeds),
+        sc.capacity,
+        (obs_dim,),
+        seeds=[stream_seed(s, STREAM_SAMPLER) for s in seeds],
+        num_actions=N_ACTIONS,
+        **params,
+    )
 
 
-def train(cfg: ExperimentConfig, seeds: Sequence[int], progress: Callable[[int, int], None] | None = None,
-          *, threads: int | None = 1, on_epoch: EpochHook | None = None) -> list[Any]:
+def train(
+    cfg: ExperimentConfig,
+    seeds: Sequence[int],
+    progress: Callable[[int, int], None] | None = None,
+    *,
+    threads: int | None = 1,
+    on_epoch: EpochHook | None = None,
+) -> list[Any]:
     """Train ``seeds`` of ``cfg`` in one lockstep group; one result per seed, in order.
 
     The result type is the task kind's (``agents.tasks``): ``RunResult`` for the maze,
@@ -116,8 +139,14 @@ def train(cfg: ExperimentConfig, seeds: Sequence[int], progress: Callable[[int, 
     return train_group(cfg, seeds, progress, threads=threads, on_epoch=on_epoch).results
 
 
-def train_group(cfg: ExperimentConfig, seeds: Sequence[int], progress: Callable[[int, int], None] | None = None,
-                *, threads: int | None = 1, on_epoch: EpochHook | None = None) -> TrainedGroup:
+def train_group(
+    cfg: ExperimentConfig,
+    seeds: Sequence[int],
+    progress: Callable[[int, int], None] | None = None,
+    *,
+    threads: int | None = 1,
+    on_epoch: EpochHook | None = None,
+) -> TrainedGroup:
     """``train`` that also returns the trained networks (for ``agents.save_run``)."""
     seeds = [int(s) for s in seeds]
     if not seeds or len(set(seeds)) != len(seeds):
@@ -145,8 +174,9 @@ def flushed_denormals() -> Iterator[None]:
         torch.set_flush_denormal(False)
 
 
-def _train_group(cfg: ExperimentConfig, seeds: list[int], progress: Callable[[int, int], None] | None,
-                 on_epoch: EpochHook | None) -> TrainedGroup:
+def _train_group(
+    cfg: ExperimentConfig, seeds: list[int], progress: Callable[[int, int], None] | None, on_epoch: EpochHook | None
+) -> TrainedGroup:
     a, tc = cfg.agent, cfg.train
     kind = task_kind(cfg)
     num = len(seeds)
@@ -194,10 +224,17 @@ def _train_group(cfg: ExperimentConfig, seeds: list[int], progress: Callable[[in
 
         # -- store: the acting agents' transitions into their seed's buffer -------------
         feat, next_feat = (h, next_h) if hidden_features else (q, next_q)
-        rows = collector.step(st.acting.reshape(streams), obs.reshape(streams, obs_dim), actions.reshape(streams),
-                              (st.reward * a.reward_scale).reshape(streams), st.real_next.reshape(streams, obs_dim),
-                              st.terminated.reshape(streams), st.truncated.reshape(streams),
-                              feat.reshape(streams, -1), next_feat.reshape(streams, -1))
+        rows = collector.step(
+            st.acting.reshape(streams),
+            obs.reshape(streams, obs_dim),
+            actions.reshape(streams),
+            (st.reward * a.reward_scale).reshape(streams),
+            st.real_next.reshape(streams, obs_dim),
+            st.terminated.reshape(streams),
+            st.truncated.reshape(streams),
+            feat.reshape(streams, -1),
+            next_feat.reshape(streams, -1),
+        )
         t3 = time.perf_counter()
         if rows is not None:
             groups = seed_slots(rows.groups, k)
@@ -210,8 +247,10 @@ def _train_group(cfg: ExperimentConfig, seeds: list[int], progress: Callable[[in
         if not ready and step >= first_update:
             ready = True
             if int(np.min(buffer.sizes())) < a.batch_size:  # the bound of agents.collect.first_update_step
-                raise RuntimeError(f"step {step}: a buffer holds {int(np.min(buffer.sizes()))} transitions, "
-                                   f"fewer than agent.batch_size {a.batch_size}")
+                raise RuntimeError(
+                    f"step {step}: a buffer holds {int(np.min(buffer.sizes()))} transitions, "
+                    f"fewer than agent.batch_size {a.batch_size}"
+                )
         if ready and step % a.train_freq == 0:
             learn_s, sampler_s = updater.step()
             log.loss(learner.last_loss, learner.last_td)
@@ -232,14 +271,25 @@ def _train_group(cfg: ExperimentConfig, seeds: list[int], progress: Callable[[in
             extras = task.close_epoch(episodes)
             for i, row in enumerate(rows_of_epoch):
                 g = greedy[i]
-                curves[i].append({
-                    "epoch": len(curves[i]) + 1, "env_steps": step + 1, **row, **extras[i],
-                    "epsilon": explore.epsilon(step), "wall_s": now - epoch_start,
-                    "clustering_s": clustering_now - clustering_mark, "noise_share": None if noise is None else float(noise[i]),
-                    "clusters": None if clusters is None else int(clusters[i]), **values[i],
-                    "greedy_success": g["success"], "greedy_length": g["length"] if g["success"] else None,
-                    "greedy_turns": g["turns"] if g["success"] else None, "greedy_cycle": g.get("cycle"), **g["curve"],
-                })
+                curves[i].append(
+                    {
+                        "epoch": len(curves[i]) + 1,
+                        "env_steps": step + 1,
+                        **row,
+                        **extras[i],
+                        "epsilon": explore.epsilon(step),
+                        "wall_s": now - epoch_start,
+                        "clustering_s": clustering_now - clustering_mark,
+                        "noise_share": None if noise is None else float(noise[i]),
+                        "clusters": None if clusters is None else int(clusters[i]),
+                        **values[i],
+                        "greedy_success": g["success"],
+                        "greedy_length": g["length"] if g["success"] else None,
+                        "greedy_turns": g["turns"] if g["success"] else None,
+                        "greedy_cycle": g.get("cycle"),
+                        **g["curve"],
+                    }
+                )
                 b = best[i]
                 if g["success"] and (b is None or (g["length"], g["turns"]) < (b["length"], b["turns"])):
                     best[i] = {**g, "epoch": len(curves[i])}
@@ -258,10 +308,22 @@ def _train_group(cfg: ExperimentConfig, seeds: list[int], progress: Callable[[in
     for i, seed in enumerate(seeds):
         rates = [e["success_rate"] for e in curves[i]]
         fin = final_success(rates, tc.final_window)
-        common = dict(agent=cfg.label, sampler=cfg.sampler.name, seed=seed, config=flat, config_hash=chash,
-                      final_success=fin, convergence_epoch=convergence_epoch(rates, fin), env_steps=total_steps,
-                      updates=learner.updates, wall_s=wall, steps_per_s=total_steps / wall,
-                      timing=dict(clock.split), d_hist=[int(x) for x in log.total_hist[i]], curve=curves[i],
-                      group_seeds=list(seeds))
+        common = dict(
+            agent=cfg.label,
+            sampler=cfg.sampler.name,
+            seed=seed,
+            config=flat,
+            config_hash=chash,
+            final_success=fin,
+            convergence_epoch=convergence_epoch(rates, fin),
+            env_steps=total_steps,
+            updates=learner.updates,
+            wall_s=wall,
+            steps_per_s=total_steps / wall,
+            timing=dict(clock.split),
+            d_hist=[int(x) for x in log.total_hist[i]],
+            curve=curves[i],
+            group_seeds=list(seeds),
+        )
         results.append(task.result(i, common, last_greedy[i], best[i], curves[i], tc.final_window))
     return TrainedGroup(results, Networks(list(seeds), list(a.hidden), [p.clone() for p in learner.params]))

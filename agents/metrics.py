@@ -76,8 +76,10 @@ class EpochLog:
         """Count stored transitions ``groups[i]`` of length ``steps[i]``."""
         bad = _count_lengths(self._flat, groups, steps, self.max_len)
         if bad >= 0:
-            raise ValueError(f"stored row {bad}: group {groups[bad]} / length {steps[bad]} outside "
-                             f"{len(self.count)} seeds x lengths 1..{self.max_len}")
+            raise ValueError(
+                f"stored row {bad}: group {groups[bad]} / length {steps[bad]} outside "
+                f"{len(self.count)} seeds x lengths 1..{self.max_len}"
+            )
 
     def loss(self, loss: np.ndarray, td_abs: np.ndarray) -> None:
         """Add one update's per-seed loss ``[S]`` and its TD errors ``|TD|`` ``[S, B]`` (kept, not copied:
@@ -105,17 +107,19 @@ class EpochLog:
         rows = []
         for i in range(len(self.count)):
             n, stored = int(self.count[i]), int(self.hist[i].sum())
-            rows.append({
-                "episodes": n,
-                "success_rate": float(self.success[i] / n) if n else 0.0,
-                "mean_return": float(self.return_sum[i] / n) if n else 0.0,
-                "mean_steps": float((self.hist[i] * lengths).sum() / stored) if stored else 0.0,
-                "steps_hist": [int(x) for x in self.hist[i]],
-                "stored": stored,
-                "cap_share": float(self.hist[i, -1] / stored) if stored else None,
-                "loss": float(loss_sum[i] / loss_n) if loss_n else 0.0,
-                "td_mean_abs": float(td_sum[i] / loss_n) if loss_n else None,
-            })
+            rows.append(
+                {
+                    "episodes": n,
+                    "success_rate": float(self.success[i] / n) if n else 0.0,
+                    "mean_return": float(self.return_sum[i] / n) if n else 0.0,
+                    "mean_steps": float((self.hist[i] * lengths).sum() / stored) if stored else 0.0,
+                    "steps_hist": [int(x) for x in self.hist[i]],
+                    "stored": stored,
+                    "cap_share": float(self.hist[i, -1] / stored) if stored else None,
+                    "loss": float(loss_sum[i] / loss_n) if loss_n else 0.0,
+                    "td_mean_abs": float(td_sum[i] / loss_n) if loss_n else None,
+                }
+            )
         self.total_hist += self.hist
         self.hist[:] = 0
         self.count[:] = 0

@@ -80,7 +80,7 @@ def _dense_rows(p, w_off, bias, x0, x1, x2, x3, y0, y1, y2, y3, fan_in, fan_out)
         a1 = x1[k]
         a2 = x2[k]
         a3 = x3[k]
-        w = p[w_off + k * fan_out:w_off + (k + 1) * fan_out]
+        w = p[w_off + k * fan_out : w_off + (k + 1) * fan_out]
         for j in range(fan_out):
             wj = w[j]
             y0[j] = y0[j] + a0 * wj
@@ -107,11 +107,24 @@ def _forward_kernel(flat, layout, bufs):  # pragma: no cover - numba
         n_rows = src.shape[1]
         for s in range(n_seeds):
             p = flat[s]
-            bias = p[b_off:b_off + fan_out]
+            bias = p[b_off : b_off + fan_out]
             full = n_rows - n_rows % 4
             for i in range(0, full, 4):
-                _dense_rows(p, w_off, bias, src[s, i], src[s, i + 1], src[s, i + 2], src[s, i + 3],
-                            dst[s, i], dst[s, i + 1], dst[s, i + 2], dst[s, i + 3], fan_in, fan_out)
+                _dense_rows(
+                    p,
+                    w_off,
+                    bias,
+                    src[s, i],
+                    src[s, i + 1],
+                    src[s, i + 2],
+                    src[s, i + 3],
+                    dst[s, i],
+                    dst[s, i + 1],
+                    dst[s, i + 2],
+                    dst[s, i + 3],
+                    fan_in,
+                    fan_out,
+                )
             for i in range(full, n_rows):
                 x = src[s, i]
                 y = dst[s, i]
@@ -119,7 +132,7 @@ def _forward_kernel(flat, layout, bufs):  # pragma: no cover - numba
                     y[j] = bias[j]
                 for k in range(fan_in):
                     xk = x[k]
-                    w = p[w_off + k * fan_out:w_off + (k + 1) * fan_out]
+                    w = p[w_off + k * fan_out : w_off + (k + 1) * fan_out]
                     for j in range(fan_out):
                         y[j] = y[j] + xk * w[j]
             if layer < n_layers - 1:
@@ -166,29 +179,29 @@ def _backward_kernel(flat, layout, acts, grad_out, grad, scratch):  # pragma: no
             w_off, b_off, fan_in, fan_out = layout[layer, 0], layout[layer, 1], layout[layer, 2], layout[layer, 3]
             h = acts[layer][s]
             area = scratch[buf]
-            dw = gr[w_off:w_off + fan_in * fan_out]
-            db = gr[b_off:b_off + fan_out]
+            dw = gr[w_off : w_off + fan_in * fan_out]
+            db = gr[b_off : b_off + fan_out]
             for j in range(fan_out):
                 db[j] = zero
             for i in range(batch):
-                gi = g[i * fan_out:(i + 1) * fan_out]
+                gi = g[i * fan_out : (i + 1) * fan_out]
                 for j in range(fan_out):
                     db[j] = db[j] + gi[j]
             if fan_out >= fan_in:
                 for j in range(fan_in * fan_out):
                     dw[j] = zero
                 for i in range(batch):
-                    gi = g[i * fan_out:(i + 1) * fan_out]
+                    gi = g[i * fan_out : (i + 1) * fan_out]
                     hi = h[i]
                     n_nz = _nonzero(hi, nz)
                     t = 0
                     while t + 4 <= n_nz:  # four weight rows per pass over g's row (four different outputs)
                         k0, k1, k2, k3 = nz[t], nz[t + 1], nz[t + 2], nz[t + 3]
                         h0, h1, h2, h3 = hi[k0], hi[k1], hi[k2], hi[k3]
-                        d0 = dw[k0 * fan_out:(k0 + 1) * fan_out]
-                        d1 = dw[k1 * fan_out:(k1 + 1) * fan_out]
-                        d2 = dw[k2 * fan_out:(k2 + 1) * fan_out]
-                        d3 = dw[k3 * fan_out:(k3 + 1) * fan_out]
+                        d0 = dw[k0 * fan_out : (k0 + 1) * fan_out]
+                        d1 = dw[k1 * fan_out : (k1 + 1) * fan_out]
+                        d2 = dw[k2 * fan_out : (k2 + 1) * fan_out]
+                        d3 = dw[k3 * fan_out : (k3 + 1) * fan_out]
                         for j in range(fan_out):
                             gj = gi[j]
                             d0[j] = d0[j] + h0 * gj
@@ -196,63 +209,63 @@ def _backward_kernel(flat, layout, acts, grad_out, grad, scratch):  # pragma: no
                             d2[j] = d2[j] + h2 * gj
                             d3[j] = d3[j] + h3 * gj
                         t += 4
-                    for t in range(t, n_nz):
-                        k = nz[t]
+                    for u in range(t, n_nz):
+                        k = nz[u]
                         hv = hi[k]
-                        d = dw[k * fan_out:(k + 1) * fan_out]
+                        d = dw[k * fan_out : (k + 1) * fan_out]
                         for j in range(fan_out):
                             d[j] = d[j] + hv * gi[j]
             else:
-                dwt = area[batch * fan_in:batch * fan_in + fan_out * fan_in]  # [out, in]
+                dwt = area[batch * fan_in : batch * fan_in + fan_out * fan_in]  # [out, in]
                 for j in range(fan_in * fan_out):
                     dwt[j] = zero
                 for i in range(batch):
                     hi = h[i]
-                    gi = g[i * fan_out:(i + 1) * fan_out]
+                    gi = g[i * fan_out : (i + 1) * fan_out]
                     n_nz = _nonzero(gi, nz)
                     for t in range(n_nz):
                         j = nz[t]
                         gv = gi[j]
-                        d = dwt[j * fan_in:(j + 1) * fan_in]
+                        d = dwt[j * fan_in : (j + 1) * fan_in]
                         for k in range(fan_in):
                             d[k] = d[k] + gv * hi[k]
                 for k in range(fan_in):
-                    row = dw[k * fan_out:(k + 1) * fan_out]
+                    row = dw[k * fan_out : (k + 1) * fan_out]
                     for j in range(fan_out):
                         row[j] = dwt[j * fan_in + k]
             if layer == 0:
                 break
             # The gradient of the layer's input, through the ReLU of the layer below.
-            wt = area[batch * fan_in:batch * fan_in + fan_out * fan_in]  # W transposed: [out, in]
+            wt = area[batch * fan_in : batch * fan_in + fan_out * fan_in]  # W transposed: [out, in]
             for k in range(fan_in):
-                row = p[w_off + k * fan_out:w_off + (k + 1) * fan_out]
+                row = p[w_off + k * fan_out : w_off + (k + 1) * fan_out]
                 for j in range(fan_out):
                     wt[j * fan_in + k] = row[j]
-            down = area[:batch * fan_in]
+            down = area[: batch * fan_in]
             for i in range(batch):
-                r = down[i * fan_in:(i + 1) * fan_in]
+                r = down[i * fan_in : (i + 1) * fan_in]
                 for k in range(fan_in):
                     r[k] = zero
-                gi = g[i * fan_out:(i + 1) * fan_out]
+                gi = g[i * fan_out : (i + 1) * fan_out]
                 n_nz = _nonzero(gi, nz)
                 t = 0
                 while t + 4 <= n_nz:  # four terms per pass over the row, added one after another as alone
                     j0, j1, j2, j3 = nz[t], nz[t + 1], nz[t + 2], nz[t + 3]
                     g0, g1, g2, g3 = gi[j0], gi[j1], gi[j2], gi[j3]
-                    c0 = wt[j0 * fan_in:(j0 + 1) * fan_in]
-                    c1 = wt[j1 * fan_in:(j1 + 1) * fan_in]
-                    c2 = wt[j2 * fan_in:(j2 + 1) * fan_in]
-                    c3 = wt[j3 * fan_in:(j3 + 1) * fan_in]
+                    c0 = wt[j0 * fan_in : (j0 + 1) * fan_in]
+                    c1 = wt[j1 * fan_in : (j1 + 1) * fan_in]
+                    c2 = wt[j2 * fan_in : (j2 + 1) * fan_in]
+                    c3 = wt[j3 * fan_in : (j3 + 1) * fan_in]
                     for k in range(fan_in):
                         v = r[k] + g0 * c0[k]
                         v = v + g1 * c1[k]
                         v = v + g2 * c2[k]
                         r[k] = v + g3 * c3[k]
                     t += 4
-                for t in range(t, n_nz):
-                    j = nz[t]
+                for u in range(t, n_nz):
+                    j = nz[u]
                     gv = gi[j]
-                    col = wt[j * fan_in:(j + 1) * fan_in]
+                    col = wt[j * fan_in : (j + 1) * fan_in]
                     for k in range(fan_in):
                         r[k] = r[k] + gv * col[k]
                 hi = h[i]
@@ -301,15 +314,22 @@ class Mlp:
         need = batch * max(self.widths) + max(int(i) * int(o) for _, _, i, o in self.layout)
         if self._scratch.shape[1] < need:
             self._scratch = np.zeros((2, need), np.float32)
-        _backward_kernel(flat, self.layout, tuple(np.ascontiguousarray(a, np.float32) for a in acts),
-                         np.ascontiguousarray(grad_out, np.float32), grad, self._scratch)
+        _backward_kernel(
+            flat,
+            self.layout,
+            tuple(np.ascontiguousarray(a, np.float32) for a in acts),
+            np.ascontiguousarray(grad_out, np.float32),
+            grad,
+            self._scratch,
+        )
 
 
 class Adam:
     """Adam on a flat float32 parameter buffer ``[S, n]``: elementwise, so row s is seed s's own optimiser."""
 
-    def __init__(self, flat: np.ndarray, lr: float, betas: tuple[float, float] = (0.9, 0.999),
-                 eps: float = 1e-8) -> None:
+    def __init__(
+        self, flat: np.ndarray, lr: float, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8
+    ) -> None:
         self.flat = flat
         self.lr, self.b1, self.b2, self.eps = float(lr), float(betas[0]), float(betas[1]), float(eps)
         self.m = np.zeros_like(flat)
@@ -324,8 +344,19 @@ class Adam:
         self._b1_t *= self.b1
         self._b2_t *= self.b2
         f = np.float32
-        _adam_kernel(self.flat, grad, self.m, self.v, f(self.b1), f(self.b2), f(1.0 - self.b1), f(1.0 - self.b2),
-                     f(self.lr / (1.0 - self._b1_t)), f(np.sqrt(1.0 - self._b2_t)), f(self.eps))
+        _adam_kernel(
+            self.flat,
+            grad,
+            self.m,
+            self.v,
+            f(self.b1),
+            f(self.b2),
+            f(1.0 - self.b1),
+            f(1.0 - self.b2),
+            f(self.lr / (1.0 - self._b1_t)),
+            f(np.sqrt(1.0 - self._b2_t)),
+            f(self.eps),
+        )
 
     def state(self) -> dict[str, object]:
         """What resumes the optimiser: the moments, the step count and the kept powers."""

@@ -46,8 +46,9 @@ def _nearest_kernel(queries, points_t, labels, out_label, out_index):  # pragma:
             out_label[s, i] = labels[s, arg]
 
 
-def nearest_labels_torch(queries: torch.Tensor, points: torch.Tensor, labels: torch.Tensor
-                         ) -> tuple[np.ndarray, np.ndarray]:
+def nearest_labels_torch(
+    queries: torch.Tensor, points: torch.Tensor, labels: torch.Tensor
+) -> tuple[np.ndarray, np.ndarray]:
     """Reference: labels ``[S, Q]`` and indices of the nearest of ``points [S, n, D]`` to ``queries [S, Q, D]``."""
     d2 = (queries.unsqueeze(2) - points.unsqueeze(1)).square_().sum(dim=3)
     nearest = d2.argmin(dim=2)
@@ -59,8 +60,9 @@ def transposed(points: torch.Tensor) -> np.ndarray:
     return np.ascontiguousarray(points.numpy().transpose(0, 2, 1))
 
 
-def nearest_labels(queries: torch.Tensor, points: torch.Tensor, labels: torch.Tensor,
-                   points_t: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+def nearest_labels(
+    queries: torch.Tensor, points: torch.Tensor, labels: torch.Tensor, points_t: np.ndarray | None = None
+) -> tuple[np.ndarray, np.ndarray]:
     """Labels int64 ``[S, Q]`` of the nearest of ``points`` float32 ``[S, n >= 1, D]`` to each of ``queries``
     float32 ``[S, Q, D]``, and that point's index (:func:`nearest_labels_torch` up to float32 rounding).
 
@@ -69,6 +71,11 @@ def nearest_labels(queries: torch.Tensor, points: torch.Tensor, labels: torch.Te
     s, q = queries.shape[0], queries.shape[1]
     out_label = np.empty((s, q), np.int64)
     out_index = np.empty((s, q), np.int64)
-    _nearest_kernel(np.ascontiguousarray(queries.numpy()), transposed(points) if points_t is None else points_t,
-                    np.ascontiguousarray(labels.numpy()), out_label, out_index)
+    _nearest_kernel(
+        np.ascontiguousarray(queries.numpy()),
+        transposed(points) if points_t is None else points_t,
+        np.ascontiguousarray(labels.numpy()),
+        out_label,
+        out_index,
+    )
     return out_label, out_index

@@ -22,10 +22,10 @@ from gymnasium.vector import AutoresetMode
 from perdpp import envs
 from perdpp.agents import mlp, qnet
 from perdpp.agents.config import ExperimentConfig, config_hash, from_flat
+from perdpp.agents.loop import Networks
 from perdpp.agents.result import RunResult
 from perdpp.agents.seeds import STREAM_EVAL, stream_seed
 from perdpp.agents.task_env import greedy_rollouts
-from perdpp.agents.loop import Networks
 from perdpp.envs.dynamics import ACTIONS, OBS_SIZE
 
 
@@ -49,18 +49,26 @@ def check_save_target(directory: str | os.PathLike[str]) -> None:
             return
 
 
-def save_run(directory: str | os.PathLike[str], cfg: ExperimentConfig, results: Sequence[RunResult],
-             networks: Networks) -> Path:
+def save_run(
+    directory: str | os.PathLike[str], cfg: ExperimentConfig, results: Sequence[RunResult], networks: Networks
+) -> Path:
     """Write ``config.json``, ``results.jsonl`` and ``networks.pt`` into ``directory`` (created)."""
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
-    (d / "config.json").write_text(json.dumps(
-        {"agent": cfg.label, "config": cfg.flat(), "config_hash": config_hash(cfg)}, indent=2) + "\n")
+    (d / "config.json").write_text(
+        json.dumps({"agent": cfg.label, "config": cfg.flat(), "config_hash": config_hash(cfg)}, indent=2) + "\n"
+    )
     with open(d / "results.jsonl", "w") as fh:
         for r in results:
             fh.write(json.dumps(r.to_dict()) + "\n")
-    torch.save({"seeds": list(networks.seeds), "hidden": list(networks.hidden),
-                "params": [p.detach().clone() for p in networks.params]}, d / "networks.pt")
+    torch.save(
+        {
+            "seeds": list(networks.seeds),
+            "hidden": list(networks.hidden),
+            "params": [p.detach().clone() for p in networks.params],
+        },
+        d / "networks.pt",
+    )
     return d
 
 
@@ -82,8 +90,10 @@ def load_run(directory: str | os.PathLike[str]) -> tuple[ExperimentConfig, list[
     nets = _check_networks(d / "networks.pt", blob, cfg)
     seeds = [r.seed for r in results]
     if nets.seeds != seeds:
-        raise ValueError(f"{d}: networks.pt holds seeds {nets.seeds} but results.jsonl seeds {seeds}; "
-                         f"the files come from different runs")
+        raise ValueError(
+            f"{d}: networks.pt holds seeds {nets.seeds} but results.jsonl seeds {seeds}; "
+            f"the files come from different runs"
+        )
     return cfg, results, nets
 
 
@@ -93,8 +103,9 @@ def _read_config(path: Path) -> ExperimentConfig:
     except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise ValueError(f"{path}: unreadable ({type(exc).__name__}: {exc})") from None
     if not isinstance(meta, dict) or not isinstance(meta.get("config"), dict):
-        raise ValueError(f"{path}: config.json is not a saved run's config (expected an object with a "
-                         f"\"config\" object)")
+        raise ValueError(
+            f'{path}: config.json is not a saved run\'s config (expected an object with a "config" object)'
+        )
     try:
         return from_flat(meta["config"])
     except (ValueError, TypeError, KeyError) as exc:
@@ -144,15 +155,22 @@ def _check_networks(path: Path, blob: object, cfg: ExperimentConfig) -> Networks
         if p.dtype != torch.float32:
             raise ValueError(f"{path}: params[{i}] is {p.dtype}, expected torch.float32")
         if tuple(p.shape) != want:
-            raise ValueError(f"{path}: params[{i}] has shape {tuple(p.shape)}, expected {want} "
-                             f"({len(seeds)} seeds, hidden {list(hidden)})")
+            raise ValueError(
+                f"{path}: params[{i}] has shape {tuple(p.shape)}, expected {want} "
+                f"({len(seeds)} seeds, hidden {list(hidden)})"
+            )
         if not bool(torch.isfinite(p).all()):
             raise ValueError(f"{path}: params[{i}] holds NaN or infinite weights (a diverged or damaged run)")
     return Networks(list(seeds), list(hidden), list(params))
 
 
-def evaluate(directory: str | os.PathLike[str], map: str | None = None, episodes: int = 1,  # noqa: A002
-             random_starts: bool = False, seed: int = 0) -> dict[str, Any]:
+def evaluate(
+    directory: str | os.PathLike[str],
+    map: str | None = None,
+    episodes: int = 1,  # noqa: A002
+    random_starts: bool = False,
+    seed: int = 0,
+) -> dict[str, Any]:
     """Greedy evaluation of every seed of a saved run.
 
     ``map``: evaluate on another map (default: the training map). With
@@ -168,8 +186,14 @@ def evaluate(directory: str | os.PathLike[str], map: str | None = None, episodes
     return evaluate_networks(cfg, nets, map, episodes, random_starts, seed)
 
 
-def evaluate_networks(cfg: ExperimentConfig, nets: Networks, map: str | None = None,  # noqa: A002
-                      episodes: int = 1, random_starts: bool = False, seed: int = 0) -> dict[str, Any]:
+def evaluate_networks(
+    cfg: ExperimentConfig,
+    nets: Networks,
+    map: str | None = None,  # noqa: A002
+    episodes: int = 1,
+    random_starts: bool = False,
+    seed: int = 0,
+) -> dict[str, Any]:
     """:func:`evaluate` of trained networks in memory (``cfg`` is the configuration they trained with)."""
     if episodes < 1:
         raise ValueError("episodes must be >= 1")
@@ -177,11 +201,17 @@ def evaluate_networks(cfg: ExperimentConfig, nets: Networks, map: str | None = N
     maze = envs.load_map(map_spec)
     oracle = envs.solve(maze)
     num = len(nets.seeds)
-    env = envs.MazeVectorEnv(num, map=maze, max_episode_steps=cfg.env.max_episode_steps,
-                             random_start=random_starts, autoreset_mode=AutoresetMode.DISABLED)
+    env = envs.MazeVectorEnv(
+        num,
+        map=maze,
+        max_episode_steps=cfg.env.max_episode_steps,
+        random_start=random_starts,
+        autoreset_mode=AutoresetMode.DISABLED,
+    )
     base = stream_seed(seed, STREAM_EVAL) % (2**31)
-    per_seed: list[dict[str, Any]] = [{"seed": s, "successes": 0, "lengths": [], "turns": [], "path": None}
-                                      for s in nets.seeds]
+    per_seed: list[dict[str, Any]] = [
+        {"seed": s, "successes": 0, "lengths": [], "turns": [], "path": None} for s in nets.seeds
+    ]
     for ep in range(episodes):
         # Every trained seed sees the same start cell in episode ep.
         rollouts = greedy_rollouts(lambda x: mlp.forward_params(nets.params, x), env, reset_seed=[base + ep] * num)
@@ -195,8 +225,21 @@ def evaluate_networks(cfg: ExperimentConfig, nets: Networks, map: str | None = N
     out = []
     for rec in per_seed:
         n_ok = rec["successes"]
-        out.append({"seed": rec["seed"], "success_rate": n_ok / episodes,
-                    "mean_length": float(np.mean(rec["lengths"])) if n_ok else None,
-                    "mean_turns": float(np.mean(rec["turns"])) if n_ok else None, "path": rec["path"]})
-    return {"map": str(map_spec), "map_digest": maze.digest(), "episodes": episodes, "random_starts": random_starts,
-            "optimal_length": int(oracle.length), "optimal_turns": int(oracle.turns), "seeds": out}
+        out.append(
+            {
+                "seed": rec["seed"],
+                "success_rate": n_ok / episodes,
+                "mean_length": float(np.mean(rec["lengths"])) if n_ok else None,
+                "mean_turns": float(np.mean(rec["turns"])) if n_ok else None,
+                "path": rec["path"],
+            }
+        )
+    return {
+        "map": str(map_spec),
+        "map_digest": maze.digest(),
+        "episodes": episodes,
+        "random_starts": random_starts,
+        "optimal_length": int(oracle.length),
+        "optimal_turns": int(oracle.turns),
+        "seeds": out,
+    }

@@ -59,7 +59,7 @@ def init_flat(seeds: Sequence[int], in_dim: int, hidden: Sequence[int], out_dim:
         for i, (r, c) in enumerate(shapes):
             fan_in = shapes[i - (i % 2)][0]  # a bias takes its weight's fan-in
             bound = 1.0 / math.sqrt(fan_in)
-            parts.append(((torch.rand(r * c, generator=g, dtype=torch.float32) * 2.0 - 1.0) * bound))
+            parts.append((torch.rand(r * c, generator=g, dtype=torch.float32) * 2.0 - 1.0) * bound)
         rows.append(torch.cat(parts))
     return torch.stack(rows).contiguous()
 
@@ -105,8 +105,14 @@ class FlatAdam:
     ``torch.optim.Adam``: ``p -= lr * m_hat / (sqrt(v_hat) + eps)``.
     """
 
-    def __init__(self, flat: Tensor, lr: float, betas: tuple[float, float] = (0.9, 0.999), eps: float = 1e-8,
-                 fused: bool | None = None) -> None:
+    def __init__(
+        self,
+        flat: Tensor,
+        lr: float,
+        betas: tuple[float, float] = (0.9, 0.999),
+        eps: float = 1e-8,
+        fused: bool | None = None,
+    ) -> None:
         self.flat = flat
         self.lr, self.b1, self.b2, self.eps = float(lr), betas[0], betas[1], float(eps)
         self.m = torch.zeros_like(flat)
@@ -120,14 +126,26 @@ class FlatAdam:
         self.t += 1
         if self.fused:
             self._step_t.fill_(self.t)
-            torch._fused_adam_([self.flat], [grad], [self.m], [self.v], [], [self._step_t], lr=self.lr,
-                               beta1=self.b1, beta2=self.b2, weight_decay=0.0, eps=self.eps, amsgrad=False,
-                               maximize=False)
+            torch._fused_adam_(
+                [self.flat],
+                [grad],
+                [self.m],
+                [self.v],
+                [],
+                [self._step_t],
+                lr=self.lr,
+                beta1=self.b1,
+                beta2=self.b2,
+                weight_decay=0.0,
+                eps=self.eps,
+                amsgrad=False,
+                maximize=False,
+            )
             return
         self.m.lerp_(grad, 1.0 - self.b1)
         self.v.mul_(self.b2).addcmul_(grad, grad, value=1.0 - self.b2)
-        bc1 = 1.0 - self.b1 ** self.t
-        bc2 = 1.0 - self.b2 ** self.t
+        bc1 = 1.0 - self.b1**self.t
+        bc2 = 1.0 - self.b2**self.t
         denom = self.v.sqrt().div_(math.sqrt(bc2)).add_(self.eps)
         self.flat.addcdiv_(self.m, denom, value=-self.lr / bc1)
 
@@ -135,8 +153,21 @@ class FlatAdam:
 def _probe_fused() -> bool:
     try:
         p, g = torch.zeros(2), torch.ones(2)
-        torch._fused_adam_([p], [g], [torch.zeros(2)], [torch.zeros(2)], [], [torch.ones(())], lr=0.1, beta1=0.9,
-                           beta2=0.999, weight_decay=0.0, eps=1e-8, amsgrad=False, maximize=False)
+        torch._fused_adam_(
+            [p],
+            [g],
+            [torch.zeros(2)],
+            [torch.zeros(2)],
+            [],
+            [torch.ones(())],
+            lr=0.1,
+            beta1=0.9,
+            beta2=0.999,
+            weight_decay=0.0,
+            eps=1e-8,
+            amsgrad=False,
+            maximize=False,
+        )
         return bool(torch.all(p < 0))
     except (AttributeError, RuntimeError, TypeError):
         return False

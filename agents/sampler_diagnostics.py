@@ -64,8 +64,8 @@ from numba import njit
 from perdpp.envs.multi.observation import ID_START
 from perdpp.samplers.batch import Batch
 from perdpp.samplers.fast_exp import exp_nonpositive_scalar
-from perdpp.samplers.ieee_math import log_scalar
 from perdpp.samplers.greedy_map import median_pairwise_distance_t
+from perdpp.samplers.ieee_math import log_scalar
 from perdpp.samplers.storage import ACTION, GENERATION, RingStorage
 
 KEYS = ("batch_spread", "batch_logdet", "reuse_top1", "reuse_gini", "start_cells")
@@ -82,8 +82,9 @@ DIVERSITY_EVERY = 8
 TOP_SHARE = 0.01
 
 
-def reference_scale(rec: np.ndarray, meta: np.ndarray, d: int, n: int,
-                    n_actions: int) -> tuple[np.ndarray, np.ndarray, float]:
+def reference_scale(
+    rec: np.ndarray, meta: np.ndarray, d: int, n: int, n_actions: int
+) -> tuple[np.ndarray, np.ndarray, float]:
     """``(mean, scale, bandwidth)`` of the reference kernel from one buffer's first ``n`` slots.
 
     ``rec`` float32 [C, W], ``meta`` int64 [C, 4] of one group (``RingStorage`` layout).
@@ -111,8 +112,9 @@ def _raw_features(rows: np.ndarray, actions: np.ndarray, n_actions: int) -> np.n
 
 
 @njit(cache=True)
-def batch_diversity(obs, next_obs, rewards, actions, mean, scale, bandwidth, jitter, spread,
-                    logdet):  # pragma: no cover - numba
+def batch_diversity(
+    obs, next_obs, rewards, actions, mean, scale, bandwidth, jitter, spread, logdet
+):  # pragma: no cover - numba
     """Per group s: ``spread[s]`` mean pairwise distance, ``logdet[s]`` of ``L + jitter I``.
 
     ``obs``/``next_obs`` float32 [S, B, D], ``rewards`` float32 [S, B], ``actions``
@@ -248,7 +250,7 @@ def top_share(counts: np.ndarray, share: float = TOP_SHARE) -> float | None:
     if n == 0 or total <= 0.0:
         return None
     top = max(1, math.ceil(share * n))
-    return float(np.partition(counts, n - top)[n - top:].sum() / total)
+    return float(np.partition(counts, n - top)[n - top :].sum() / total)
 
 
 def _mean_finite(values: np.ndarray) -> float | None:
@@ -289,8 +291,7 @@ class SamplerDiagnostics:
         n_act = self.num_actions
         if n_act is None:  # a buffer that takes any action: the ones held at the first update
             n_act = int(max(st.meta[s, : sizes[s], ACTION].max() for s in range(st.num_groups))) + 1
-        self.reference = [reference_scale(st.rec[s], st.meta[s], d, int(sizes[s]), n_act)
-                          for s in range(st.num_groups)]
+        self.reference = [reference_scale(st.rec[s], st.meta[s], d, int(sizes[s]), n_act) for s in range(st.num_groups)]
         self._mean = np.stack([r[0] for r in self.reference])
         self._scale = np.stack([r[1] for r in self.reference])
         self._bandwidth = np.array([r[2] for r in self.reference])
@@ -320,8 +321,18 @@ class SamplerDiagnostics:
             if m >= self._spread.shape[0]:
                 self._spread = self._grown(self._spread, m + 1, (num,))
                 self._logdet = self._grown(self._logdet, m + 1, (num,))
-            batch_diversity(batch.obs, batch.next_obs, batch.rewards, batch.actions, self._mean, self._scale,
-                            self._bandwidth, LOGDET_JITTER, self._spread[m], self._logdet[m])
+            batch_diversity(
+                batch.obs,
+                batch.next_obs,
+                batch.rewards,
+                batch.actions,
+                self._mean,
+                self._scale,
+                self._bandwidth,
+                LOGDET_JITTER,
+                self._spread[m],
+                self._logdet[m],
+            )
             self._measured = m + 1
         self.updates += 1
         self._epoch_updates = u + 1
@@ -337,13 +348,15 @@ class SamplerDiagnostics:
                 continue
             n = int(st.size[s])
             held = self.draws[s, :n, 0] * (self.draws[s, :n, 1] == st.meta[s, :n, GENERATION])
-            out.append({
-                "batch_spread": _mean_finite(self._spread[:m, s]),
-                "batch_logdet": _mean_finite(self._logdet[:m, s]),
-                "reuse_top1": top_share(held),
-                "reuse_gini": gini(held),
-                "start_cells": float(np.unique(self._keys[:u, s]).shape[0]),
-            })
+            out.append(
+                {
+                    "batch_spread": _mean_finite(self._spread[:m, s]),
+                    "batch_logdet": _mean_finite(self._logdet[:m, s]),
+                    "reuse_top1": top_share(held),
+                    "reuse_gini": gini(held),
+                    "start_cells": float(np.unique(self._keys[:u, s]).shape[0]),
+                }
+            )
         self.draws[:, : int(st.size.max()), 0] = 0  # slots past every buffer's size were never drawn
         self._epoch_updates = 0
         self._measured = 0

@@ -20,6 +20,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
+
 @njit(cache=True)
 def _plan(indices, generations, stamp_gen, stamp_ver, version, miss_k, n_miss):  # pragma: no cover - numba
     """Per seed, the candidate positions ``k`` whose slot has no value for this target version: ``miss_k[s, :n]``.
@@ -101,9 +102,11 @@ class TargetCache:
         self._alloc(max(top + 1, 2 * have, 1024))
         self.values[:, :have], self.stamp_gen[:, :have], self.stamp_ver[:, :have] = old
 
-    def misses(self, indices: np.ndarray, generations: np.ndarray, next_obs: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
-        """Plan a pass over candidates ``indices``/``generations`` int64 ``[S, K]`` with ``next_obs`` float32 ``[S, K, D]``.
+    def misses(
+        self, indices: np.ndarray, generations: np.ndarray, next_obs: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+        """Plan a pass over candidates ``indices``/``generations`` int64 ``[S, K]`` with ``next_obs`` float32
+        ``[S, K, D]``.
 
         Returns ``(miss_k, n_miss, rows)``: the missed positions per seed, their counts, and
         the next observations to put through the target net, ``[S, R, D]`` with R the

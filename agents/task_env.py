@@ -72,8 +72,15 @@ class TaskEnv(Protocol):
         """This epoch's task-specific curve fields per seed (``episodes [S]`` ended in it); resets them."""
         ...
 
-    def result(self, i: int, common: dict[str, Any], greedy: dict[str, Any], best: dict[str, Any] | None,
-               curve: list[dict[str, Any]], final_window: int) -> Any:
+    def result(
+        self,
+        i: int,
+        common: dict[str, Any],
+        greedy: dict[str, Any],
+        best: dict[str, Any] | None,
+        curve: list[dict[str, Any]],
+        final_window: int,
+    ) -> Any:
         """Seed slot ``i``'s result from the fields every task has (``common``) and its own."""
         ...
 
@@ -88,11 +95,17 @@ class MazeTask:
         self.maze = envs.load_map(cfg.env.map)
         self.oracle = envs.solve(self.maze)
         self.num_seeds = num_seeds
-        self.env = envs.MazeVectorEnv(num_seeds, map=self.maze, max_episode_steps=cfg.env.max_episode_steps,
-                                      random_start=cfg.env.random_start, autoreset_mode=AutoresetMode.SAME_STEP,
-                                      rewards=task_rewards(cfg))
-        self.eval_env = envs.MazeVectorEnv(num_seeds, map=self.maze, max_episode_steps=cfg.env.max_episode_steps,
-                                           autoreset_mode=AutoresetMode.DISABLED)
+        self.env = envs.MazeVectorEnv(
+            num_seeds,
+            map=self.maze,
+            max_episode_steps=cfg.env.max_episode_steps,
+            random_start=cfg.env.random_start,
+            autoreset_mode=AutoresetMode.SAME_STEP,
+            rewards=task_rewards(cfg),
+        )
+        self.eval_env = envs.MazeVectorEnv(
+            num_seeds, map=self.maze, max_episode_steps=cfg.env.max_episode_steps, autoreset_mode=AutoresetMode.DISABLED
+        )
         self.obs_dim = int(self.env.single_observation_space.shape[0])
         self._acting = np.ones((num_seeds, 1), bool)
 
@@ -108,9 +121,17 @@ class MazeTask:
         if done.any():  # SAME_STEP autoreset: next_obs holds the new episode's start
             real_next = next_obs.copy()
             real_next[done] = info["final_obs"][done]
-        return EnvStep(next_obs.reshape(s, 1, d), real_next.reshape(s, 1, d), reward.reshape(s, 1),
-                       terminated.reshape(s, 1), truncated.reshape(s, 1), self._acting, reward, done,
-                       info["final_info"]["success"] if done.any() else None)
+        return EnvStep(
+            next_obs.reshape(s, 1, d),
+            real_next.reshape(s, 1, d),
+            reward.reshape(s, 1),
+            terminated.reshape(s, 1),
+            truncated.reshape(s, 1),
+            self._acting,
+            reward,
+            done,
+            info["final_info"]["success"] if done.any() else None,
+        )
 
     def greedy(self, learner: Learner) -> list[dict[str, Any]]:
         return [{**g, "curve": {}} for g in greedy_rollouts(learner.q_values, self.eval_env)]
@@ -118,17 +139,30 @@ class MazeTask:
     def close_epoch(self, episodes: np.ndarray) -> list[dict[str, Any]]:
         return [{} for _ in range(self.num_seeds)]
 
-    def result(self, i: int, common: dict[str, Any], greedy: dict[str, Any], best: dict[str, Any] | None,
-               curve: list[dict[str, Any]], final_window: int) -> RunResult:
+    def result(
+        self,
+        i: int,
+        common: dict[str, Any],
+        greedy: dict[str, Any],
+        best: dict[str, Any] | None,
+        curve: list[dict[str, Any]],
+        final_window: int,
+    ) -> RunResult:
         g, b, oracle = greedy, best, self.oracle
         return RunResult(
-            **common, map=self.cfg.env.map, map_digest=self.maze.digest(),
-            greedy_success=g["success"], path_length=g["length"] if g["success"] else None,
+            **common,
+            map=self.cfg.env.map,
+            map_digest=self.maze.digest(),
+            greedy_success=g["success"],
+            path_length=g["length"] if g["success"] else None,
             turns=g["turns"] if g["success"] else None,
-            best_path_length=b["length"] if b else None, best_turns=b["turns"] if b else None,
+            best_path_length=b["length"] if b else None,
+            best_turns=b["turns"] if b else None,
             best_epoch=b["epoch"] if b else None,
-            optimal_length=int(oracle.length), optimal_turns=int(oracle.turns),
-            final_path=g["path"], best_path=b["path"] if b else None,
+            optimal_length=int(oracle.length),
+            optimal_turns=int(oracle.turns),
+            final_path=g["path"],
+            best_path=b["path"] if b else None,
             optimal_path=[[int(r), int(c)] for r, c in oracle.path],
         )
 
@@ -140,8 +174,11 @@ def task_rewards(cfg: ExperimentConfig) -> envs.Rewards:
     return envs.Rewards()
 
 
-def greedy_rollouts(q_values: Callable[[np.ndarray], tuple[np.ndarray, Any]], env: envs.MazeVectorEnv,
-                    reset_seed: list[int] | None = None) -> list[dict[str, Any]]:
+def greedy_rollouts(
+    q_values: Callable[[np.ndarray], tuple[np.ndarray, Any]],
+    env: envs.MazeVectorEnv,
+    reset_seed: list[int] | None = None,
+) -> list[dict[str, Any]]:
     """One greedy episode per seed: success, moves (``length``), turns, path (cells) and ``cycle``.
 
     ``cycle``: the rollout failed after entering a cell twice. The observation is a
@@ -170,6 +207,13 @@ def greedy_rollouts(q_values: Callable[[np.ndarray], tuple[np.ndarray, Any]], en
         done |= term | trunc
         if done.all():
             break
-    return [{"success": bool(success[i]), "length": len(acts[i]), "turns": envs.count_turns(acts[i]),
-             "path": paths[i], "cycle": not success[i] and len({tuple(c) for c in paths[i]}) < len(paths[i])}
-            for i in range(s)]
+    return [
+        {
+            "success": bool(success[i]),
+            "length": len(acts[i]),
+            "turns": envs.count_turns(acts[i]),
+            "path": paths[i],
+            "cycle": not success[i] and len({tuple(c) for c in paths[i]}) < len(paths[i]),
+        }
+        for i in range(s)
+    ]

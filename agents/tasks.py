@@ -71,13 +71,27 @@ class TaskKind:
 
 TASK_KINDS: dict[str, TaskKind] = {
     "single": TaskKind(
-        name="single", result_type=RunResult, primary_metric="final_success",
+        name="single",
+        result_type=RunResult,
+        primary_metric="final_success",
         sections=("vs_paper", "maps", "improvement", "sweep", "aggregate", "elastic", "loops", "heldout", "seeds"),
-        env=_maze_env, draw_block=1024, load_map=_maze_map, tunable=True, heldout_eval=True),
+        env=_maze_env,
+        draw_block=1024,
+        load_map=_maze_map,
+        tunable=True,
+        heldout_eval=True,
+    ),
     "multi": TaskKind(
-        name="multi", result_type=MultiRunResult, primary_metric="final_joint_success",
-        sections=("multi_maps", "multi_seeds"), env=_multi_env, draw_block=256, load_map=_multi_map, tunable=False,
-        heldout_eval=False),
+        name="multi",
+        result_type=MultiRunResult,
+        primary_metric="final_joint_success",
+        sections=("multi_maps", "multi_seeds"),
+        env=_multi_env,
+        draw_block=256,
+        load_map=_multi_map,
+        tunable=False,
+        heldout_eval=False,
+    ),
 }
 
 

@@ -34,8 +34,16 @@ class GroupedBuffer(Protocol):
         """int64 ``[S]``: transitions held by each buffer."""
         ...
 
-    def add(self, groups: np.ndarray, obs: np.ndarray, action: np.ndarray, reward: np.ndarray,
-            next_obs: np.ndarray, terminated: np.ndarray, steps: np.ndarray | int = 1) -> np.ndarray:
+    def add(
+        self,
+        groups: np.ndarray,
+        obs: np.ndarray,
+        action: np.ndarray,
+        reward: np.ndarray,
+        next_obs: np.ndarray,
+        terminated: np.ndarray,
+        steps: np.ndarray | int = 1,
+    ) -> np.ndarray:
         """Add rows, row n to buffer ``groups[n]``; returns their slots."""
         ...
 

@@ -57,6 +57,11 @@ class ValueProbe:
                 continue
             qi, ti = q[i][m], qt[i][m]
             a = np.abs(qi)
-            out.append({"q_mean_abs": float(a.mean()), "q_max_abs": float(a.max()),
-                        "target_gap": float(np.abs(qi - ti).mean())})
+            out.append(
+                {
+                    "q_mean_abs": float(a.mean()),
+                    "q_max_abs": float(a.max()),
+                    "target_gap": float(np.abs(qi - ti).mean()),
+                }
+            )
         return out

@@ -16,8 +16,18 @@ import numpy as np
 
 from perdpp.bench.stats import Profile
 
-_COLOURS = ["tab:blue", "tab:orange", "tab:green", "tab:red", "tab:purple", "tab:brown", "tab:pink",
-            "tab:gray", "tab:olive", "tab:cyan"]
+_COLOURS = [
+    "tab:blue",
+    "tab:orange",
+    "tab:green",
+    "tab:red",
+    "tab:purple",
+    "tab:brown",
+    "tab:pink",
+    "tab:gray",
+    "tab:olive",
+    "tab:cyan",
+]
 
 
 @dataclass(frozen=True)
@@ -73,8 +83,13 @@ def curves_png(
     save_png(fig, file)
 
 
-def profile_png(file: str | os.PathLike[str], profiles: Mapping[str, Profile], *, title: str,
-                xlabel: str = "final success rate threshold tau") -> None:
+def profile_png(
+    file: str | os.PathLike[str],
+    profiles: Mapping[str, Profile],
+    *,
+    title: str,
+    xlabel: str = "final success rate threshold tau",
+) -> None:
     """Performance profiles: share of runs above each threshold, with bands (rliable)."""
     fig, ax = _figure()
     for k, (label, prof) in enumerate(profiles.items()):
@@ -91,17 +106,18 @@ def profile_png(file: str | os.PathLike[str], profiles: Mapping[str, Profile], *
     save_png(fig, file)
 
 
-def paths_png(maze: object, file: str | os.PathLike[str], paths: Mapping[str, Sequence[Sequence[int]]],
-              *, title: str) -> None:
+def paths_png(
+    maze: object, file: str | os.PathLike[str], paths: Mapping[str, Sequence[Sequence[int]]], *, title: str
+) -> None:
     """Greedy paths of each agent and the oracle's optimum on the map (Figs 3.7, 3.9)."""
     from perdpp.envs.render import draw_png
 
-    draw_png(maze, file, paths={k: [tuple(int(x) for x in cell) for cell in v] for k, v in paths.items()},
-             title=title)
+    draw_png(maze, file, paths={k: [tuple(int(x) for x in cell) for cell in v] for k, v in paths.items()}, title=title)
 
 
-def d_hist_png(file: str | os.PathLike[str], hists: Mapping[str, Sequence[float]], *, title: str,
-               max_len: int = 16) -> None:
+def d_hist_png(
+    file: str | os.PathLike[str], hists: Mapping[str, Sequence[float]], *, title: str, max_len: int = 16
+) -> None:
     """Share of stored transitions by length d+1, one bar group per label."""
     fig, ax = _figure(width=8.0)
     n = len(hists)

@@ -42,8 +42,18 @@ from typing import Any
 from perdpp.bench.store import cell_key
 
 SPEC_FIELDS = (
-    "name", "description", "protocol", "runs", "agents", "samplers", "maps", "seeds",
-    "eval_maps", "group_size", "set", "sweep",
+    "name",
+    "description",
+    "protocol",
+    "runs",
+    "agents",
+    "samplers",
+    "maps",
+    "seeds",
+    "eval_maps",
+    "group_size",
+    "set",
+    "sweep",
 )
 _MAP_RANGE = re.compile(r"^(?P<family>[A-Za-z][\w-]*)@(?P<lo>\d+)-(?P<hi>\d+)$")
 
@@ -98,8 +108,7 @@ class Cell:
     def line(self) -> str:
         """One line for ``--dry-run``."""
         var = f" [{self.variant}]" if self.variant else ""
-        return (f"{self.experiment}  {self.label:<18} {self.map:<14} seed={self.seed:<4} "
-                f"{self.config_hash[:12]}{var}")
+        return f"{self.experiment}  {self.label:<18} {self.map:<14} seed={self.seed:<4} {self.config_hash[:12]}{var}"
 
 
 @dataclass(frozen=True)
@@ -173,8 +182,9 @@ def load_file(path: str | Path) -> GridSpec:
     except OSError as exc:
         raise GridError(f"{p}: cannot read experiment file ({exc.strerror})") from None
     except UnicodeDecodeError as exc:
-        raise GridError(f"{p}: not a TOML experiment file (not UTF-8 text: byte {exc.start} is "
-                        f"0x{exc.object[exc.start]:02x})") from None
+        raise GridError(
+            f"{p}: not a TOML experiment file (not UTF-8 text: byte {exc.start} is 0x{exc.object[exc.start]:02x})"
+        ) from None
     return parse_toml(text, str(p), default_name=p.stem)
 
 
@@ -330,8 +340,9 @@ def _pairs(spec: GridSpec) -> list[tuple[str, str | None, dict[str, str]]]:
             try:
                 own = parse_set(sets)
             except GridError:
-                raise GridError(f"run {r!r}: after agent[:sampler], give KEY=VALUE overrides, "
-                                "e.g. 'nstep:uniform agent.n_step=2'") from None
+                raise GridError(
+                    f"run {r!r}: after agent[:sampler], give KEY=VALUE overrides, e.g. 'nstep:uniform agent.n_step=2'"
+                ) from None
             if "env.map" in own:
                 raise GridError(f"run {r!r}: give maps with maps = [...], not env.map")
             pairs.append((agent.strip(), sampler.strip() or None, own))
@@ -415,8 +426,9 @@ def expand(spec: GridSpec) -> Experiment:
             raise GridError(f"eval_maps: held-out evaluation is single-agent only (not with env.kind={cfg.env.kind})")
         label = cfg.label if cfg.label == "pded" else f"{cfg.label}+{flat['sampler.name']}"
         for seed in seeds:
-            cell = Cell(spec.name, agent, str(flat["sampler.name"]), mp, seed, vname, label, flat, h, eval_maps,
-                        digests[task])
+            cell = Cell(
+                spec.name, agent, str(flat["sampler.name"]), mp, seed, vname, label, flat, h, eval_maps, digests[task]
+            )
             if cell.key in seen:
                 continue
             seen.add(cell.key)

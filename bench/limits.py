@@ -67,16 +67,20 @@ def check_config(cfg: Any, group: int = 1) -> None:
                 raise ValueError(f"config key {key}: must be finite, got {v}")
     steps = cfg.train.epochs * cfg.train.epoch_steps
     if steps > MAX_ENV_STEPS:
-        raise ValueError(f"config key train.epochs: {cfg.train.epochs} epochs x {cfg.train.epoch_steps} steps is "
-                         f"{steps:.3g} env steps per seed, at most {MAX_ENV_STEPS:.0e}")
+        raise ValueError(
+            f"config key train.epochs: {cfg.train.epochs} epochs x {cfg.train.epoch_steps} steps is "
+            f"{steps:.3g} env steps per seed, at most {MAX_ENV_STEPS:.0e}"
+        )
     replay, nets = group_bytes(cfg, group)
     limit = memory_limit()
     if replay + nets > limit:
         key = "sampler.capacity" if replay >= nets else "agent.hidden"
         hint = "; use fewer seeds per group (--group-size)" if group > 1 else ""
-        raise ValueError(f"config key {key}: a lockstep group of {group} seed(s) needs at least "
-                         f"{format_bytes(replay + nets)} (replay {format_bytes(replay)}, networks "
-                         f"{format_bytes(nets)}), more than the {format_bytes(limit)} of memory here{hint}")
+        raise ValueError(
+            f"config key {key}: a lockstep group of {group} seed(s) needs at least "
+            f"{format_bytes(replay + nets)} (replay {format_bytes(replay)}, networks "
+            f"{format_bytes(nets)}), more than the {format_bytes(limit)} of memory here{hint}"
+        )
 
 
 def group_bytes(cfg: Any, group: int) -> tuple[int, int]:

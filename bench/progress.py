@@ -27,8 +27,17 @@ class ProgressBar:
     instant), spread over the ``running`` cells that finish in parallel.
     """
 
-    def __init__(self, total: int, done: int = 0, *, stream: TextIO | None = None, enabled: bool = True,
-                 width: int = 24, log_every: float = 60.0, unit: str = "cells") -> None:
+    def __init__(
+        self,
+        total: int,
+        done: int = 0,
+        *,
+        stream: TextIO | None = None,
+        enabled: bool = True,
+        width: int = 24,
+        log_every: float = 60.0,
+        unit: str = "cells",
+    ) -> None:
         self.total, self.width, self.log_every, self.unit = total, width, log_every, unit
         self.stream = stream if stream is not None else sys.stderr
         self.enabled = enabled
@@ -77,8 +86,11 @@ class ProgressBar:
                 self.stream.write("\r" + self.line(done, running, partial) + "\033[K")
                 self.stream.flush()
                 self._drawn = now
-        elif (self._last is None or now - self._printed >= self.log_every
-              or (self.unit == "cells" and done != self._last[0])):
+        elif (
+            self._last is None
+            or now - self._printed >= self.log_every
+            or (self.unit == "cells" and done != self._last[0])
+        ):
             self.stream.write(self.line(done, running, partial) + "\n")
             self.stream.flush()
             self._printed = now

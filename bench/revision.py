@@ -27,11 +27,10 @@ PORTABLE_FROM = 3
 CHANGELOG: dict[int, str] = {
     1: "the baseline; a stored cell or run without a recorded revision belongs to it",
     2: "learning starts at a step fixed by the configuration (learning_starts, or the step by which every "
-       "buffer surely holds a batch), no longer when the slowest seed of the lockstep group fills its buffer: "
-       "elastic and pded seeds are the same alone or in any group; results move only where learning_starts "
-       "is below that bound (never at the defaults); dqn and nstep results do not move",
+    "buffer surely holds a batch), no longer when the slowest seed of the lockstep group fills its buffer: "
+    "elastic and pded seeds are the same alone or in any group; results move only where learning_starts "
+    "is below that bound (never at the defaults); dqn and nstep results do not move",
     3: "every number of a training from the project's own fixed-order kernels (networks, Adam, exp/log/pow, "
-       "discount powers, a stable HDBSCAN edge order, no fused multiply-adds): the same results on every x86-64 "
-       "CPU, other results than revision 2's, which depended on the CPU's vector unit and BLAS branch",
+    "discount powers, a stable HDBSCAN edge order, no fused multiply-adds): the same results on every x86-64 "
+    "CPU, other results than revision 2's, which depended on the CPU's vector unit and BLAS branch",
 }
-

@@ -234,7 +234,6 @@ def _member_keys(con: sqlite3.Connection) -> set[str]:
     return {r[0] for r in con.execute("SELECT DISTINCT cell_key FROM experiment_cells")}
 
 
-
 def _fault(path: Path, exc: BaseException) -> StoreError:
     """The one-line ``StoreError`` for an SQLite or OS error on the store at ``path``."""
     text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
@@ -377,8 +376,10 @@ def _read_schema_version(path: Path) -> int | None:
     if version == SCHEMA_VERSION:
         missing = [t for t in TABLES if t not in tables]
         if missing:
-            raise StoreError(f"{path}: not a complete perdpp results store (missing tables "
-                             f"{', '.join(missing)}); give a new --store file")
+            raise StoreError(
+                f"{path}: not a complete perdpp results store (missing tables "
+                f"{', '.join(missing)}); give a new --store file"
+            )
     return version
 
 
@@ -461,11 +462,15 @@ class Store:
         try:
             same = self._file_identity() == self._identity
         except FileNotFoundError:
-            raise StoreError(f"{self.path}: the store was deleted during the run; the cells it held are gone "
-                             f"with it (rerun to start a new store)") from None
+            raise StoreError(
+                f"{self.path}: the store was deleted during the run; the cells it held are gone "
+                f"with it (rerun to start a new store)"
+            ) from None
         if not same:
-            raise StoreError(f"{self.path}: the store file was replaced during the run; stopping rather than "
-                             f"writing into another file")
+            raise StoreError(
+                f"{self.path}: the store file was replaced during the run; stopping rather than "
+                f"writing into another file"
+            )
 
     @_guarded
     def close(self) -> None:
@@ -521,8 +526,17 @@ class Store:
                     "INSERT INTO cells (cell_key, config_hash, seed, agent, sampler, map, config_json, state, "
                     "updated_at, revision) VALUES (?, ?, ?, ?, ?, ?, ?, 'pending', ?, ?) "
                     "ON CONFLICT (cell_key) DO NOTHING",
-                    (c.cell_key, c.config_hash, c.seed, c.agent, c.sampler, c.map,
-                     json.dumps(c.config, sort_keys=True), now, int(c.revision)),
+                    (
+                        c.cell_key,
+                        c.config_hash,
+                        c.seed,
+                        c.agent,
+                        c.sampler,
+                        c.map,
+                        json.dumps(c.config, sort_keys=True),
+                        now,
+                        int(c.revision),
+                    ),
                 )
                 con.execute(
                     "INSERT INTO experiment_cells VALUES (?, ?, ?, ?)",
@@ -570,8 +584,10 @@ class Store:
         total = 0.0
         for i in range(0, len(keys), 500):
             chunk = keys[i : i + 500]
-            q = (f"SELECT COALESCE(SUM(progress), 0) FROM cells WHERE state = 'running' "
-                 f"AND cell_key IN ({','.join('?' * len(chunk))})")
+            q = (
+                f"SELECT COALESCE(SUM(progress), 0) FROM cells WHERE state = 'running' "
+                f"AND cell_key IN ({','.join('?' * len(chunk))})"
+            )
             total += float(self._con.execute(q, chunk).fetchone()[0])
         return total
 
@@ -622,8 +638,9 @@ class Store:
         return got
 
     @_guarded
-    def renew(self, owner: str, cell_keys: Sequence[str], lease_s: float = DEFAULT_LEASE_S,
-              progress: float | None = None) -> int:
+    def renew(
+        self, owner: str, cell_keys: Sequence[str], lease_s: float = DEFAULT_LEASE_S, progress: float | None = None
+    ) -> int:
         """Extend ``owner``'s leases on the cells it still holds; returns how many.
 
         ``progress`` (0..1, the share of the group's training done) is stored
@@ -677,26 +694,30 @@ class Store:
                 raise KeyError(f"unknown cell {cell_key}")
             if row["state"] == "done":
                 return False
-            _insert_run(con, {
-                "cell_key": cell_key,
-                "config_hash": row["config_hash"],
-                "config_json": row["config_json"],
-                "agent": row["agent"],
-                "sampler": row["sampler"],
-                "map": row["map"],
-                "map_digest": str(result.get("map_digest", "")),
-                "seed": row["seed"],
-                "code_version": provenance.code_version,
-                "git_commit": provenance.git_commit,
-                "git_dirty": int(provenance.git_dirty),
-                "packages_json": json.dumps(provenance.packages, sort_keys=True),
-                "machine_json": json.dumps(provenance.machine, sort_keys=True),
-                "worker": owner,
-                "group_seeds": ",".join(str(s) for s in group_seeds),
-                "finished_at": time.time(),
-                "result_json": json.dumps(result, sort_keys=True, default=_json_default),
-                "revision": row["revision"],
-            }, result)
+            _insert_run(
+                con,
+                {
+                    "cell_key": cell_key,
+                    "config_hash": row["config_hash"],
+                    "config_json": row["config_json"],
+                    "agent": row["agent"],
+                    "sampler": row["sampler"],
+                    "map": row["map"],
+                    "map_digest": str(result.get("map_digest", "")),
+                    "seed": row["seed"],
+                    "code_version": provenance.code_version,
+                    "git_commit": provenance.git_commit,
+                    "git_dirty": int(provenance.git_dirty),
+                    "packages_json": json.dumps(provenance.packages, sort_keys=True),
+                    "machine_json": json.dumps(provenance.machine, sort_keys=True),
+                    "worker": owner,
+                    "group_seeds": ",".join(str(s) for s in group_seeds),
+                    "finished_at": time.time(),
+                    "result_json": json.dumps(result, sort_keys=True, default=_json_default),
+                    "revision": row["revision"],
+                },
+                result,
+            )
             con.execute(
                 "UPDATE cells SET state = 'done', owner = ?, lease_expires = NULL, last_error = NULL, "
                 "updated_at = ? WHERE cell_key = ?",
@@ -720,17 +741,29 @@ class Store:
             "map_digest": row["map_digest"],
             "config": json.loads(row["config_json"]),
             "result": json.loads(row["result_json"]),
-            "run": {"code_version": row["code_version"], "git_commit": row["git_commit"],
-                    "git_dirty": bool(row["git_dirty"]), "packages": json.loads(row["packages_json"]),
-                    "machine": json.loads(row["machine_json"]), "worker": row["worker"],
-                    "group_seeds": row["group_seeds"], "finished_at": row["finished_at"]},
-            "claim": {"owner": row["claim_owner"], "attempts": int(row["claim_attempts"]),
-                      "progress": row["claim_progress"], "updated_at": row["claim_updated_at"]},
+            "run": {
+                "code_version": row["code_version"],
+                "git_commit": row["git_commit"],
+                "git_dirty": bool(row["git_dirty"]),
+                "packages": json.loads(row["packages_json"]),
+                "machine": json.loads(row["machine_json"]),
+                "worker": row["worker"],
+                "group_seeds": row["group_seeds"],
+                "finished_at": row["finished_at"],
+            },
+            "claim": {
+                "owner": row["claim_owner"],
+                "attempts": int(row["claim_attempts"]),
+                "progress": row["claim_progress"],
+                "updated_at": row["claim_updated_at"],
+            },
         }
 
-    _COPY_QUERY = ("SELECT r.*, c.owner AS claim_owner, c.attempts AS claim_attempts, c.progress AS claim_progress, "
-                   "c.updated_at AS claim_updated_at FROM cells c JOIN runs r ON r.cell_key = c.cell_key "
-                   "AND r.superseded = 0 WHERE c.state = 'done'")
+    _COPY_QUERY = (
+        "SELECT r.*, c.owner AS claim_owner, c.attempts AS claim_attempts, c.progress AS claim_progress, "
+        "c.updated_at AS claim_updated_at FROM cells c JOIN runs r ON r.cell_key = c.cell_key "
+        "AND r.superseded = 0 WHERE c.state = 'done'"
+    )
 
     @_guarded
     def done_cells(self, experiments: Sequence[str] | None = None) -> list[dict[str, Any]]:
@@ -753,15 +786,18 @@ class Store:
         rank = {n: i for i, n in enumerate(chosen)}
         members: dict[str, list[dict[str, Any]]] = {}
         counts: dict[str, int] = {}
-        q = ("SELECT ec.experiment AS experiment, ec.cell_key AS cell_key, ec.label AS label, ec.variant AS variant "
-             "FROM experiment_cells ec JOIN cells c ON c.cell_key = ec.cell_key WHERE c.state = 'done' "
-             "AND EXISTS (SELECT 1 FROM runs r WHERE r.cell_key = c.cell_key AND r.superseded = 0) ORDER BY ec.rowid")
+        q = (
+            "SELECT ec.experiment AS experiment, ec.cell_key AS cell_key, ec.label AS label, ec.variant AS variant "
+            "FROM experiment_cells ec JOIN cells c ON c.cell_key = ec.cell_key WHERE c.state = 'done' "
+            "AND EXISTS (SELECT 1 FROM runs r WHERE r.cell_key = c.cell_key AND r.superseded = 0) ORDER BY ec.rowid"
+        )
         for r in self._con.execute(q):
             index = counts.get(r["experiment"], 0)
             counts[r["experiment"]] = index + 1
             if r["experiment"] in rank:
                 members.setdefault(r["cell_key"], []).append(
-                    {"name": r["experiment"], "label": r["label"], "variant": r["variant"], "index": index})
+                    {"name": r["experiment"], "label": r["label"], "variant": r["variant"], "index": index}
+                )
         in_some = _member_keys(self._con)
         out = []
         for row in self._con.execute(self._COPY_QUERY):
@@ -779,8 +815,13 @@ class Store:
         return sorted(out, key=position)
 
     @_guarded
-    def import_cells(self, experiments: Sequence[Mapping[str, Any]],
-                     cells: Sequence[tuple[str, Mapping[str, Any]]], *, replace: bool = False) -> dict[str, int]:
+    def import_cells(
+        self,
+        experiments: Sequence[Mapping[str, Any]],
+        cells: Sequence[tuple[str, Mapping[str, Any]]],
+        *,
+        replace: bool = False,
+    ) -> dict[str, int]:
         """Add copies of done cells (:meth:`done_cells`' dicts) in one transaction: all or none.
 
         ``experiments`` are experiment rows (``name``, ``source``, ``description``,
@@ -800,9 +841,18 @@ class Store:
         counts = {"imported": 0, "present": 0, "replaced": 0}
         with self._write() as con:
             for e in experiments:
-                con.execute("INSERT INTO experiments VALUES (?, ?, ?, ?, ?, ?, ?) ON CONFLICT (name) DO NOTHING",
-                            (e["name"], e["source"], e["description"], e["protocol"], e["spec_json"],
-                             e["created_at"], e["updated_at"]))
+                con.execute(
+                    "INSERT INTO experiments VALUES (?, ?, ?, ?, ?, ?, ?) ON CONFLICT (name) DO NOTHING",
+                    (
+                        e["name"],
+                        e["source"],
+                        e["description"],
+                        e["protocol"],
+                        e["spec_json"],
+                        e["created_at"],
+                        e["updated_at"],
+                    ),
+                )
             joins: dict[str, list[tuple[int, str, str, str]]] = {}
             runs: dict[str, Mapping[str, Any]] = {}  # key -> the copy whose run goes in
             for where, c in cells:  # cell rows in the copy's (grid) order
@@ -812,8 +862,10 @@ class Store:
                     if all(_canonical(runs[c["cell_key"]][k]) == _canonical(c[k]) for k in _CONTENT_KEYS):
                         counts["present"] += 1
                         continue
-                    raise CellConflict(f"{where}: cell {c['cell_key']} comes twice in these files with other "
-                                       f"results; import the files one at a time (--replace for the later one)")
+                    raise CellConflict(
+                        f"{where}: cell {c['cell_key']} comes twice in these files with other "
+                        f"results; import the files one at a time (--replace for the later one)"
+                    )
                 row = con.execute(self._COPY_QUERY + " AND c.cell_key = ?", (c["cell_key"],)).fetchone()
                 if row is not None:
                     here = self._copy_of(row)
@@ -825,9 +877,11 @@ class Store:
                         raise CellConflict(
                             f"{where}: cell {c['cell_key']} is already in {self.path} with other "
                             f"{', '.join(differ)} (stored run finished at {here['run']['finished_at']}); "
-                            f"--replace supersedes the stored run, or leave this file out")
-                    con.execute("UPDATE runs SET superseded = 1 WHERE cell_key = ? AND superseded = 0",
-                                (c["cell_key"],))
+                            f"--replace supersedes the stored run, or leave this file out"
+                        )
+                    con.execute(
+                        "UPDATE runs SET superseded = 1 WHERE cell_key = ? AND superseded = 0", (c["cell_key"],)
+                    )
                     counts["replaced"] += 1
                 else:
                     counts["imported"] += 1
@@ -838,30 +892,57 @@ class Store:
                     "VALUES (?, ?, ?, ?, ?, ?, ?, 'done', ?, NULL, ?, ?, NULL, ?, ?) ON CONFLICT (cell_key) DO UPDATE "
                     "SET state = 'done', owner = excluded.owner, lease_expires = NULL, progress = excluded.progress, "
                     "attempts = excluded.attempts, last_error = NULL, updated_at = excluded.updated_at",
-                    (c["cell_key"], c["config_hash"], c["seed"], c["agent"], c["sampler"], c["map"],
-                     json.dumps(c["config"], sort_keys=True), claim["owner"], claim["progress"], claim["attempts"],
-                     claim["updated_at"], c["revision"]))
+                    (
+                        c["cell_key"],
+                        c["config_hash"],
+                        c["seed"],
+                        c["agent"],
+                        c["sampler"],
+                        c["map"],
+                        json.dumps(c["config"], sort_keys=True),
+                        claim["owner"],
+                        claim["progress"],
+                        claim["attempts"],
+                        claim["updated_at"],
+                        c["revision"],
+                    ),
+                )
                 runs[c["cell_key"]] = c
             # Runs in their own order, so run ids and the order of the runs, epochs and finals rows
             # come out as in the store that was copied.
             for c in sorted(runs.values(), key=lambda r: int(r.get("run_id", 0))):
                 run = c["run"]
-                _insert_run(con, {
-                    "cell_key": c["cell_key"], "config_hash": c["config_hash"],
-                    "config_json": json.dumps(c["config"], sort_keys=True), "agent": c["agent"],
-                    "sampler": c["sampler"], "map": c["map"], "map_digest": c["map_digest"], "seed": c["seed"],
-                    "code_version": run["code_version"], "git_commit": run["git_commit"],
-                    "git_dirty": int(bool(run["git_dirty"])),
-                    "packages_json": json.dumps(run["packages"], sort_keys=True),
-                    "machine_json": json.dumps(run["machine"], sort_keys=True), "worker": run["worker"],
-                    "group_seeds": run["group_seeds"], "finished_at": run["finished_at"],
-                    "result_json": json.dumps(c["result"], sort_keys=True, default=_json_default),
-                    "revision": c["revision"],
-                }, c["result"], run_id=c.get("run_id"))
+                _insert_run(
+                    con,
+                    {
+                        "cell_key": c["cell_key"],
+                        "config_hash": c["config_hash"],
+                        "config_json": json.dumps(c["config"], sort_keys=True),
+                        "agent": c["agent"],
+                        "sampler": c["sampler"],
+                        "map": c["map"],
+                        "map_digest": c["map_digest"],
+                        "seed": c["seed"],
+                        "code_version": run["code_version"],
+                        "git_commit": run["git_commit"],
+                        "git_dirty": int(bool(run["git_dirty"])),
+                        "packages_json": json.dumps(run["packages"], sort_keys=True),
+                        "machine_json": json.dumps(run["machine"], sort_keys=True),
+                        "worker": run["worker"],
+                        "group_seeds": run["group_seeds"],
+                        "finished_at": run["finished_at"],
+                        "result_json": json.dumps(c["result"], sort_keys=True, default=_json_default),
+                        "revision": c["revision"],
+                    },
+                    c["result"],
+                    run_id=c.get("run_id"),
+                )
             for name, rows in joins.items():
                 for _, key, label, variant in sorted(rows):
-                    con.execute("INSERT INTO experiment_cells VALUES (?, ?, ?, ?) ON CONFLICT DO NOTHING",
-                                (name, key, label, variant))
+                    con.execute(
+                        "INSERT INTO experiment_cells VALUES (?, ?, ?, ?) ON CONFLICT DO NOTHING",
+                        (name, key, label, variant),
+                    )
         return counts
 
     # -- reading ---------------------------------------------------------------
@@ -954,8 +1035,10 @@ class Store:
     @_guarded
     def cells_not_done(self, experiment: str) -> list[dict[str, Any]]:
         """The experiment's cells without a finished run: ``label``, ``variant``, ``map``, ``seed``, grid order."""
-        q = ("SELECT ec.label AS label, ec.variant AS variant, c.map AS map, c.seed AS seed FROM experiment_cells ec "
-             "JOIN cells c ON c.cell_key = ec.cell_key WHERE ec.experiment = ? AND c.state != 'done' ORDER BY ec.rowid")
+        q = (
+            "SELECT ec.label AS label, ec.variant AS variant, c.map AS map, c.seed AS seed FROM experiment_cells ec "
+            "JOIN cells c ON c.cell_key = ec.cell_key WHERE ec.experiment = ? AND c.state != 'done' ORDER BY ec.rowid"
+        )
         return [dict(r) for r in self._con.execute(q, (experiment,))]
 
     @_guarded
@@ -979,8 +1062,12 @@ class Store:
     @_guarded
     def table_names(self) -> list[str]:
         """The store's tables, in schema order (for export)."""
-        return [r[0] for r in self._con.execute("SELECT name FROM sqlite_master WHERE type = 'table' "
-                                                 "AND name NOT LIKE 'sqlite_%' ORDER BY rowid")]
+        return [
+            r[0]
+            for r in self._con.execute(
+                "SELECT name FROM sqlite_master WHERE type = 'table' AND name NOT LIKE 'sqlite_%' ORDER BY rowid"
+            )
+        ]
 
     @_guarded
     def iter_table(self, name: str) -> tuple[list[str], Iterator[sqlite3.Row]]:
@@ -998,13 +1085,31 @@ class Store:
             raise _fault(self.path, exc) from None
 
 
-_RUN_COLUMNS = ("cell_key", "config_hash", "config_json", "agent", "sampler", "map", "map_digest", "seed",
-                "code_version", "git_commit", "git_dirty", "packages_json", "machine_json", "worker", "group_seeds",
-                "finished_at", "result_json", "revision")
+_RUN_COLUMNS = (
+    "cell_key",
+    "config_hash",
+    "config_json",
+    "agent",
+    "sampler",
+    "map",
+    "map_digest",
+    "seed",
+    "code_version",
+    "git_commit",
+    "git_dirty",
+    "packages_json",
+    "machine_json",
+    "worker",
+    "group_seeds",
+    "finished_at",
+    "result_json",
+    "revision",
+)
 
 
-def _insert_run(con: sqlite3.Connection, run: Mapping[str, Any], result: Mapping[str, Any],
-                run_id: int | None = None) -> int:
+def _insert_run(
+    con: sqlite3.Connection, run: Mapping[str, Any], result: Mapping[str, Any], run_id: int | None = None
+) -> int:
     """Insert one live run (``run`` holds :data:`_RUN_COLUMNS`) with its epochs and finals; returns its id.
 
     The epochs and finals rows are derived from ``result`` here only, so a run
@@ -1024,8 +1129,12 @@ def _insert_run(con: sqlite3.Connection, run: Mapping[str, Any], result: Mapping
         extra = {k: v for k, v in ep.items() if k not in EPOCH_COLUMNS and k != "epoch"}
         con.execute(
             f"INSERT INTO epochs VALUES (?, ?, {','.join('?' * len(EPOCH_COLUMNS))}, ?)",
-            (run_id, int(ep.get("epoch", i)), *[_num(ep.get(c)) for c in EPOCH_COLUMNS],
-             json.dumps(extra, sort_keys=True, default=_json_default)),
+            (
+                run_id,
+                int(ep.get("epoch", i)),
+                *[_num(ep.get(c)) for c in EPOCH_COLUMNS],
+                json.dumps(extra, sort_keys=True, default=_json_default),
+            ),
         )
     con.execute(
         f"INSERT INTO finals VALUES (?, {','.join('?' * len(FINAL_COLUMNS))})",

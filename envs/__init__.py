@@ -22,7 +22,7 @@ from perdpp.envs.vector_env import MazeVectorEnv
 
 register_envs()
 
-from perdpp.envs import multi  # noqa: E402 - after the single-agent modules it builds on; registers its ids
+from perdpp.envs import multi  # noqa: E402,F401 - after the single-agent modules it builds on; registers its ids
 
 __all__ = [
     "ACTIONS",

@@ -85,7 +85,10 @@ class Family:
 def _member(family: Family, seed: int) -> MazeMap:
     maze = generate(family.height, family.width, family.density, seed, family.layout)
     return MazeMap(
-        name=f"{family.name}@{seed}", grid=maze.grid, start=maze.start, goal=maze.goal,
+        name=f"{family.name}@{seed}",
+        grid=maze.grid,
+        start=maze.start,
+        goal=maze.goal,
         source=maze.source,
     )
 
@@ -119,7 +122,7 @@ def paper_role(spec: str) -> int | None:
     return None
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _paper_map(name: str) -> MazeMap:
     versioned = name if name in VERSIONED_PAPER_MAPS else f"{name}-{PAPER_MAP_VERSION}"
     text = resources.files("perdpp.envs").joinpath("maps", f"{versioned}.txt").read_text(encoding="utf-8")
@@ -152,7 +155,9 @@ def load_map(spec: str | os.PathLike[str]) -> MazeMap:
         if at and not Path(text_spec).exists():
             if family_name in PAPER_FAMILIES:
                 if not seed_text.isdigit():
-                    raise ValueError(f"bad member index {seed_text!r} in {text_spec!r}: expected a non-negative integer")
+                    raise ValueError(
+                        f"bad member index {seed_text!r} in {text_spec!r}: expected a non-negative integer"
+                    )
                 return PAPER_FAMILIES[family_name].member(int(seed_text))
             if family_name not in FAMILIES:
                 raise ValueError(f"unknown map family {family_name!r} in {text_spec!r}; expected {_valid_forms()}")

@@ -30,7 +30,9 @@ ROLES: tuple[int, ...] = (1, 2, 3)
 PAPER_BEST: dict[int, int] = {1: 23, 2: 25, 3: 19}
 #: (start, goal) per role: where the first reconstruction put them (C0).
 START_GOAL: dict[int, tuple[tuple[int, int], tuple[int, int]]] = {
-    1: ((1, 1), (14, 14)), 2: ((0, 0), (15, 15)), 3: ((1, 1), (14, 14)),
+    1: ((1, 1), (14, 14)),
+    2: ((0, 0), (15, 15)),
+    3: ((1, 1), (14, 14)),
 }
 SIZE = (16, 16)
 MYOPIC_EPSILON = 0.05
@@ -94,11 +96,16 @@ class Verdict:
 
 
 def quadrant_masks(height: int, width: int) -> dict[str, np.ndarray]:
-    """bool [H, W] per quadrant, split at row ``H // 2`` and column ``W // 2`` (lower-left = rows >= H//2, cols < W//2)."""
+    """bool [H, W] per quadrant, split at row ``H // 2`` and column ``W // 2`` (lower-left = rows >= H//2,
+    cols < W//2)."""
     rows, cols = np.indices((height, width))
     top, left = rows < height // 2, cols < width // 2
-    return {"upper_left": top & left, "upper_right": top & ~left,
-            "lower_left": ~top & left, "lower_right": ~top & ~left}
+    return {
+        "upper_left": top & left,
+        "upper_right": top & ~left,
+        "lower_left": ~top & left,
+        "lower_right": ~top & ~left,
+    }
 
 
 def free_neighbours(maze: MazeMap, cell: tuple[int, int]) -> int:
@@ -224,11 +231,19 @@ def measure(maze: MazeMap) -> Measures:
     shortest = int(bfs_distances(maze.grid, maze.start)[maze.goal])
     descent = steepest_descent(maze)
     return Measures(
-        height=maze.height, width=maze.width, start=maze.start, goal=maze.goal,
-        density=maze.density, quadrants=quadrants, lower_left_ratio=ratio,
-        shortest=shortest, routes=vertex_disjoint_routes(maze),
+        height=maze.height,
+        width=maze.width,
+        start=maze.start,
+        goal=maze.goal,
+        density=maze.density,
+        quadrants=quadrants,
+        lower_left_ratio=ratio,
+        shortest=shortest,
+        routes=vertex_disjoint_routes(maze),
         start_free_neighbours=free_neighbours(maze, maze.start),
-        myopic_success=myopic_success(maze), descent_end=descent[-1], descent_moves=len(descent) - 1,
+        myopic_success=myopic_success(maze),
+        descent_end=descent[-1],
+        descent_moves=len(descent) - 1,
         lower_left_forced=every_route_enters(maze, ll),
     )
 
@@ -241,7 +256,10 @@ def _in_lower_left(m: Measures, cell: tuple[int, int]) -> bool:
 
 
 def check(
-    role: int, m: Measures, map1: Measures | None = None, map2: Measures | None = None,
+    role: int,
+    m: Measures,
+    map1: Measures | None = None,
+    map2: Measures | None = None,
 ) -> tuple[Verdict, ...]:
     """Verdicts on C0-C6 for a map playing the paper's Map ``role`` (1, 2 or 3).
 
@@ -255,17 +273,33 @@ def check(
         raise ValueError(f"role must be one of {ROLES}, got {role!r}")
     out: list[Verdict] = []
     start, goal = START_GOAL[role]
-    out.append(Verdict("C0", m.start == start and m.goal == goal,
-                       f"start {m.start}, goal {m.goal}; Map {role} needs start {start}, goal {goal}"))
+    out.append(
+        Verdict(
+            "C0",
+            m.start == start and m.goal == goal,
+            f"start {m.start}, goal {m.goal}; Map {role} needs start {start}, goal {goal}",
+        )
+    )
     best = PAPER_BEST[role]
     size_ok = (m.height, m.width) == SIZE
-    out.append(Verdict("C1", size_ok and m.shortest <= best,
-                       f"{m.height}x{m.width} (needs 16x16); shortest path {m.shortest} <= {best}"))
+    out.append(
+        Verdict(
+            "C1",
+            size_ok and m.shortest <= best,
+            f"{m.height}x{m.width} (needs 16x16); shortest path {m.shortest} <= {best}",
+        )
+    )
 
     if role == 3:
         ok = m.lower_left_ratio >= 2.0
-        out.append(Verdict("C2", ok, f"lower-left density {m.quadrants['lower_left']:.3f} = "
-                                     f"{m.lower_left_ratio:.2f} x the rest's (needs >= 2)"))
+        out.append(
+            Verdict(
+                "C2",
+                ok,
+                f"lower-left density {m.quadrants['lower_left']:.3f} = "
+                f"{m.lower_left_ratio:.2f} x the rest's (needs >= 2)",
+            )
+        )
     else:
         lo, hi = (0.25, 0.35) if role == 1 else (0.10, 0.18)
         ok = lo <= m.density <= hi
@@ -283,9 +317,14 @@ def check(
         out.append(Verdict("C3", None, "Maps 1 and 2 only"))
         out.append(Verdict("C4", None, "Maps 1 and 2 only"))
     else:
-        out.append(Verdict("C3", m.routes >= 2 and m.start_free_neighbours >= 3,
-                           f"{m.routes} vertex-disjoint routes (needs >= 2); "
-                           f"{m.start_free_neighbours} start free neighbours (needs >= 3)"))
+        out.append(
+            Verdict(
+                "C3",
+                m.routes >= 2 and m.start_free_neighbours >= 3,
+                f"{m.routes} vertex-disjoint routes (needs >= 2); "
+                f"{m.start_free_neighbours} start free neighbours (needs >= 3)",
+            )
+        )
         ok = m.myopic_success >= 0.20
         detail = f"myopic success {m.myopic_success:.3f} (needs >= 0.20)"
         other = map2 if role == 1 else map1
@@ -301,8 +340,10 @@ def check(
     if role == 3:
         in_ll = _in_lower_left(m, m.descent_end)
         ok = in_ll and m.myopic_success >= 0.01
-        detail = (f"steepest descent ends at {m.descent_end} ({'inside' if in_ll else 'outside'} the lower left); "
-                  f"myopic success {m.myopic_success:.3f} (needs >= 0.01")
+        detail = (
+            f"steepest descent ends at {m.descent_end} ({'inside' if in_ll else 'outside'} the lower left); "
+            f"myopic success {m.myopic_success:.3f} (needs >= 0.01"
+        )
         if map1 is None or map2 is None:
             detail += "; half of Maps 1 and 2 not compared)"
         else:
@@ -310,9 +351,13 @@ def check(
             ok = ok and m.myopic_success <= cap
             detail += f" and <= {cap:.3f})"
         out.append(Verdict("C5", ok, detail))
-        out.append(Verdict("C6", m.lower_left_forced,
-                           "every route enters the lower left" if m.lower_left_forced
-                           else "a route avoids the lower left"))
+        out.append(
+            Verdict(
+                "C6",
+                m.lower_left_forced,
+                "every route enters the lower left" if m.lower_left_forced else "a route avoids the lower left",
+            )
+        )
     else:
         out.append(Verdict("C5", None, "Map 3 only"))
         out.append(Verdict("C6", None, "Map 3 only"))

@@ -43,7 +43,14 @@ ACTIONS = np.array(MOVES, dtype=np.int64)
 ACTIONS.setflags(write=False)
 
 ACTION_NAMES: tuple[str, ...] = (
-    "front", "back", "left", "right", "left-front", "left-back", "right-front", "right-back",
+    "front",
+    "back",
+    "left",
+    "right",
+    "left-front",
+    "left-back",
+    "right-front",
+    "right-back",
 )
 
 OBS_SIZE = 10
@@ -124,8 +131,22 @@ def actions_valid(actions):  # pragma: no cover - numba
 
 @numba.njit(cache=True, nogil=True)
 def step_batch(
-    grid, table, goal, rewards, max_steps, actions, skip, positions, steps,
-    obs, reward, terminated, truncated, success, collision, ended,
+    grid,
+    table,
+    goal,
+    rewards,
+    max_steps,
+    actions,
+    skip,
+    positions,
+    steps,
+    obs,
+    reward,
+    terminated,
+    truncated,
+    success,
+    collision,
+    ended,
 ):  # pragma: no cover - numba
     """Advance N envs by one action each (the rule in the module docstring).
 

@@ -64,7 +64,9 @@ def transitions(maze: MazeMap, rewards: Rewards | None = None) -> tuple[np.ndarr
         nxt[:, a] = np.where(~inside, np.arange(n), np.where(blocked, n + 1, np.where(goal, n, rr * width + cc)))
         move = 0.0 if rw.shaping > 0 else np.where(closer, rw.closer, rw.farther)
         reward[:, a] = np.where(
-            ~inside, rw.stationary, np.where(blocked, rw.obstacle, np.where(goal, rw.goal, move)),
+            ~inside,
+            rw.stationary,
+            np.where(blocked, rw.obstacle, np.where(goal, rw.goal, move)),
         )
         if rw.shaping > 0:  # envs.dynamics: F = gamma_s * phi(s') - phi(s), phi = 0 after termination
             there = np.where(~inside, here, (gr - rr) ** 2 + (gc - cc) ** 2)
@@ -74,8 +76,11 @@ def transitions(maze: MazeMap, rewards: Rewards | None = None) -> tuple[np.ndarr
 
 
 def success_probability(
-    maze: MazeMap, probs: np.ndarray, steps: int = DEFAULT_STEPS,
-    start: tuple[int, int] | None = None, nxt: np.ndarray | None = None,
+    maze: MazeMap,
+    probs: np.ndarray,
+    steps: int = DEFAULT_STEPS,
+    start: tuple[int, int] | None = None,
+    nxt: np.ndarray | None = None,
 ) -> float:
     """Probability that the cell policy ``probs`` reaches the goal from ``start`` within ``steps`` moves.
 

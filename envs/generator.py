@@ -50,8 +50,13 @@ def _check_args(height: int, width: int, density: float, seed: int, layout: str)
 
 
 def _divide(
-    walls: np.ndarray, doors: np.ndarray, rng: np.random.Generator,
-    r0: int, c0: int, r1: int, c1: int,
+    walls: np.ndarray,
+    doors: np.ndarray,
+    rng: np.random.Generator,
+    r0: int,
+    c0: int,
+    r1: int,
+    c1: int,
 ) -> None:
     """Split the chamber rows r0..r1, cols c0..c1 (inclusive) by a wall, recursively."""
     h, w = r1 - r0 + 1, c1 - c0 + 1
@@ -84,8 +89,14 @@ def _divide(
 
 
 def generate(
-    height: int, width: int, density: float, seed: int, layout: str = "uniform",
-    *, start: tuple[int, int] | None = None, goal: tuple[int, int] | None = None,
+    height: int,
+    width: int,
+    density: float,
+    seed: int,
+    layout: str = "uniform",
+    *,
+    start: tuple[int, int] | None = None,
+    goal: tuple[int, int] | None = None,
 ) -> MazeMap:
     """A solvable ``height`` x ``width`` maze, the same for the same arguments.
 

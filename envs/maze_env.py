@@ -39,14 +39,18 @@ def check_action(action: Any) -> int:
 
 def check_max_episode_steps(max_episode_steps: int) -> int:
     """Validate ``max_episode_steps`` (a positive integer, bools refused)."""
-    if isinstance(max_episode_steps, (bool, np.bool_)) or not isinstance(max_episode_steps, (int, np.integer)) \
-            or max_episode_steps < 1:
+    if (
+        isinstance(max_episode_steps, (bool, np.bool_))
+        or not isinstance(max_episode_steps, (int, np.integer))
+        or max_episode_steps < 1
+    ):
         raise ValueError(f"max_episode_steps must be a positive integer, got {max_episode_steps!r}")
     return int(max_episode_steps)
 
 
 class MazeEnv(gym.Env[np.ndarray, np.int64]):
-    """The 16x16 grid maze of "PER-DPP Sampling Framework and Its Application in Path Planning" (J. Wang, arXiv 2503.07411, 3.3).
+    """The 16x16 grid maze of "PER-DPP Sampling Framework and Its Application in Path Planning" (J. Wang, arXiv
+    2503.07411, 3.3).
 
     ## Description
     An agent walks a rectangular grid of free cells and obstacles from a start
@@ -216,9 +220,22 @@ class MazeEnv(gym.Env[np.ndarray, np.int64]):
         self._action[0] = a
         terminated, truncated, success, collision, ended = self._flags
         step_batch(
-            self._grid, self._table, self._goal, self._reward_table, self._limit,
-            self._action, self._skip, self._pos, self._steps,
-            self._obs, self._reward, terminated, truncated, success, collision, ended,
+            self._grid,
+            self._table,
+            self._goal,
+            self._reward_table,
+            self._limit,
+            self._action,
+            self._skip,
+            self._pos,
+            self._steps,
+            self._obs,
+            self._reward,
+            terminated,
+            truncated,
+            success,
+            collision,
+            ended,
         )
         self._needs_reset = bool(terminated[0] or truncated[0])
         return (

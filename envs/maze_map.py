@@ -175,13 +175,17 @@ def parse_map(
     for lineno, row in rows[1:]:
         if len(row) != width:
             raise _fail(
-                source, lineno, None,
+                source,
+                lineno,
+                None,
                 f"ragged rows: this row has {len(row)} cells, line {first_line} has {width}",
             )
     height = len(rows)
     if not (MIN_SIDE <= height <= MAX_SIDE and MIN_SIDE <= width <= MAX_SIDE):
         raise _fail(
-            source, None, None,
+            source,
+            None,
+            None,
             f"map is {height}x{width}; each side must be {MIN_SIDE}..{MAX_SIDE} cells",
         )
 
@@ -206,7 +210,9 @@ def parse_map(
         if len(found) > 1:
             _, _, lineno, col = found[1]
             raise _fail(
-                source, lineno, col,
+                source,
+                lineno,
+                col,
                 f"several {label}s: a second {ch!r} (the first is at line {found[0][2]}, column {found[0][3]})",
             )
 
@@ -214,7 +220,9 @@ def parse_map(
     goal = (goals[0][0], goals[0][1])
     if bfs_distances(grid, start)[goal] == UNREACHABLE:
         raise _fail(
-            source, goals[0][2], goals[0][3],
+            source,
+            goals[0][2],
+            goals[0][3],
             f"goal {goal} (row, col) is unreachable from start {start}",
         )
     if name is None:

@@ -202,16 +202,26 @@ class RewardOptimal:
     def to_dict(self) -> dict[str, object]:
         """JSON-ready form."""
         return {
-            "gamma": self.gamma, "value": self.value, "loops": self.loops, "length": self.length,
-            "turns": self.turns, "reward_sum": self.reward_sum, "outcome": self.outcome,
-            "path": [[r, c] for r, c in self.path], "cycle_length": self.cycle_length,
-            "epsilon": self.epsilon, "steps": self.steps,
+            "gamma": self.gamma,
+            "value": self.value,
+            "loops": self.loops,
+            "length": self.length,
+            "turns": self.turns,
+            "reward_sum": self.reward_sum,
+            "outcome": self.outcome,
+            "path": [[r, c] for r, c in self.path],
+            "cycle_length": self.cycle_length,
+            "epsilon": self.epsilon,
+            "steps": self.steps,
             "success_with_exploration": self.success_with_exploration,
         }
 
 
 def value_iteration(
-    maze: MazeMap, gamma: float, rewards: Rewards | None = None, tol: float = 1e-9,
+    maze: MazeMap,
+    gamma: float,
+    rewards: Rewards | None = None,
+    tol: float = 1e-9,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Optimal action values of the env's reward and termination, with no time limit.
 
@@ -265,7 +275,10 @@ def greedy_actions(q: np.ndarray, nxt: np.ndarray, tol: float = 1e-7) -> np.ndar
 
 
 def reward_optimal(
-    maze: MazeMap, gamma: float, epsilon: float = 0.05, steps: int = DEFAULT_STEPS,
+    maze: MazeMap,
+    gamma: float,
+    epsilon: float = 0.05,
+    steps: int = DEFAULT_STEPS,
     rewards: Rewards | None = None,
 ) -> RewardOptimal:
     """The optimal policy's greedy path from the start at discount ``gamma``, and its success with exploration.
@@ -305,9 +318,17 @@ def reward_optimal(
     success = success_probability(maze, epsilon_mix(probs, epsilon), steps, nxt=nxt)
     loops = outcome == "loop"
     return RewardOptimal(
-        gamma=float(gamma), value=float(value[maze.start[0] * width + maze.start[1]]), loops=loops,
-        length=None if loops else len(actions), turns=None if loops else count_turns(actions),
-        reward_sum=None if loops else total, outcome=outcome, path=[(int(r), int(c)) for r, c in path],
-        actions=actions, cycle_length=cycle, epsilon=float(epsilon), steps=int(steps),
+        gamma=float(gamma),
+        value=float(value[maze.start[0] * width + maze.start[1]]),
+        loops=loops,
+        length=None if loops else len(actions),
+        turns=None if loops else count_turns(actions),
+        reward_sum=None if loops else total,
+        outcome=outcome,
+        path=[(int(r), int(c)) for r, c in path],
+        actions=actions,
+        cycle_length=cycle,
+        epsilon=float(epsilon),
+        steps=int(steps),
         success_with_exploration=success,
     )

@@ -72,8 +72,9 @@ def draw_trap(seed: int) -> MazeMap:
         grid.ravel()[rng.permutation(ll_cells)[:n_ll]] = True
         grid.ravel()[rng.permutation(rest_cells)[:n_rest]] = True
         if bfs_distances(grid, start)[goal] != UNREACHABLE:
-            return MazeMap(name=f"trap-16x16-s{seed}", grid=grid, start=start, goal=goal,
-                           source=f"draw_trap(seed={int(seed)})")
+            return MazeMap(
+                name=f"trap-16x16-s{seed}", grid=grid, start=start, goal=goal, source=f"draw_trap(seed={int(seed)})"
+            )
     raise ValueError(f"no solvable trap map for seed {seed} in {_MAX_REDRAWS} draws")  # pragma: no cover
 
 
@@ -86,7 +87,7 @@ def draw(role: int, seed: int) -> MazeMap:
     return generate(16, 16, density, seed, "uniform", start=start, goal=goal)
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _draw_measures(role: int, seed: int) -> criteria.Measures:
     return criteria.measure(draw(role, seed))
 
@@ -95,7 +96,7 @@ def _passes(role: int, seed: int, map1: criteria.Measures | None, map2: criteria
     return criteria.all_hold(criteria.check(role, _draw_measures(role, seed), map1, map2))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def canonical_seed(role: int) -> int:
     """The draw seed of canonical Map ``role``, found by the rule (a scan over seeds)."""
     refs = canonical_references(role)
@@ -114,7 +115,7 @@ def canonical_references(role: int) -> tuple[criteria.Measures | None, criteria.
     return map1, map2
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def canonical_measures() -> tuple[criteria.Measures, criteria.Measures]:
     """Measures of the canonical Maps 1 and 2: what every family member is compared with."""
     return _draw_measures(1, canonical_seed(1)), _draw_measures(2, canonical_seed(2))
@@ -138,8 +139,13 @@ class PaperFamily:
         """The ``index``-th member (0-based), named ``name@index``; its source names the draw seed."""
         seed = self.draw_seed(index)
         maze = draw(self.role, seed)
-        return MazeMap(name=f"{self.name}@{index}", grid=maze.grid, start=maze.start, goal=maze.goal,
-                       source=f"{self.name} member {index}: {maze.source}")
+        return MazeMap(
+            name=f"{self.name}@{index}",
+            grid=maze.grid,
+            start=maze.start,
+            goal=maze.goal,
+            source=f"{self.name} member {index}: {maze.source}",
+        )
 
     def draw_seed(self, index: int) -> int:
         """The draw seed of the ``index``-th member."""
@@ -157,7 +163,7 @@ class PaperFamily:
         return seeds[index]
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _member_seeds(role: int) -> list[int]:
     return []  # grown in place by PaperFamily.draw_seed
 

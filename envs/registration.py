@@ -50,9 +50,7 @@ def make_family_env(family: str, maze_seed: int | None = None, **kwargs: Any) ->
     return MazeEnv(map=_family_map(family, maze_seed), **kwargs)
 
 
-def make_family_vector_env(
-    num_envs: int, family: str, maze_seed: int | None = None, **kwargs: Any
-) -> MazeVectorEnv:
+def make_family_vector_env(num_envs: int, family: str, maze_seed: int | None = None, **kwargs: Any) -> MazeVectorEnv:
     """A :class:`MazeVectorEnv` on ``family@maze_seed`` (default: the first evaluation seed)."""
     return MazeVectorEnv(num_envs, map=_family_map(family, maze_seed), **kwargs)
 
@@ -63,11 +61,15 @@ def env_specs() -> dict[str, dict[str, Any]]:
     for version in PAPER_MAP_VERSIONS:
         for name in PAPER_MAPS:
             specs[f"{NAMESPACE}/Maze-{name.capitalize()}-{version}"] = {
-                "entry_point": _ENTRY, "vector_entry_point": _VECTOR_ENTRY, "kwargs": {"map": f"{name}-{version}"},
+                "entry_point": _ENTRY,
+                "vector_entry_point": _VECTOR_ENTRY,
+                "kwargs": {"map": f"{name}-{version}"},
                 "max_episode_steps": MAX_EPISODE_STEPS,
             }
     specs[GENERIC_ID] = {
-        "entry_point": _ENTRY, "vector_entry_point": _VECTOR_ENTRY, "kwargs": {"map": "map1"},
+        "entry_point": _ENTRY,
+        "vector_entry_point": _VECTOR_ENTRY,
+        "kwargs": {"map": "map1"},
         "max_episode_steps": MAX_EPISODE_STEPS,
     }
     for fam in FAMILIES.values():

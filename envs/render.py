@@ -112,11 +112,17 @@ def draw_png(
     colours = ["tab:blue", "tab:orange", "tab:purple", "tab:cyan", "tab:brown", "tab:pink"]
     for k, (label, cells) in enumerate((paths or {}).items()):
         pts = np.asarray(cells, dtype=float).reshape(-1, 2)
-        ax.plot(pts[:, 1], pts[:, 0], "-o", color=colours[k % len(colours)],
-                markersize=3, linewidth=2, label=f"{label} ({len(pts) - 1} moves)")
+        ax.plot(
+            pts[:, 1],
+            pts[:, 0],
+            "-o",
+            color=colours[k % len(colours)],
+            markersize=3,
+            linewidth=2,
+            label=f"{label} ({len(pts) - 1} moves)",
+        )
     ax.plot(maze.start[1], maze.start[0], "s", color="tab:green", markersize=9, label="start")
-    ax.plot(maze.goal[1], maze.goal[0], "*", color="gold", markeredgecolor="k",
-            markersize=14, label="goal")
+    ax.plot(maze.goal[1], maze.goal[0], "*", color="gold", markeredgecolor="k", markersize=14, label="goal")
     ax.set_title(title if title is not None else maze.name)
     ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small")
     fig.tight_layout()
@@ -142,6 +148,7 @@ def save_palette_png(fig: object, file: str | os.PathLike[str] | IO[bytes], **sa
     fig.savefig(buf, format="png", **savefig)  # type: ignore[attr-defined]
     buf.seek(0)
     with Image.open(buf) as im:
-        pal = im.convert("RGB").quantize(colors=PALETTE_COLOURS, method=Image.Quantize.MEDIANCUT,
-                                         dither=Image.Dither.NONE)
+        pal = im.convert("RGB").quantize(
+            colors=PALETTE_COLOURS, method=Image.Quantize.MEDIANCUT, dither=Image.Dither.NONE
+        )
     pal.save(file, format="PNG", optimize=True)

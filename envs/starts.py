@@ -44,8 +44,11 @@ def check_start(maze: MazeMap, cell: tuple[int, int]) -> tuple[int, int]:
     Raises:
         ValueError: not a pair of integers, outside the grid, an obstacle, the goal, or cut off from the goal.
     """
-    if not isinstance(cell, (tuple, list, np.ndarray)) or len(cell) != 2 or not all(
-            isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_)) for v in cell):
+    if (
+        not isinstance(cell, (tuple, list, np.ndarray))
+        or len(cell) != 2
+        or not all(isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_)) for v in cell)
+    ):
         raise ValueError(f"start must be a (row, col) pair of integers, got {cell!r}")
     r, c = int(cell[0]), int(cell[1])
     if not (0 <= r < maze.height and 0 <= c < maze.width):

@@ -61,9 +61,18 @@ class TargetOutcome:
 
     def to_dict(self) -> dict[str, object]:
         """JSON-ready form."""
-        return {"n": self.n, "gamma": self.gamma, "epsilon": self.epsilon, "converged": self.converged,
-                "sweeps": self.sweeps, "value": self.value, "outcome": self.outcome, "length": self.length,
-                "cycle_length": self.cycle_length, "path": [[r, c] for r, c in self.path]}
+        return {
+            "n": self.n,
+            "gamma": self.gamma,
+            "epsilon": self.epsilon,
+            "converged": self.converged,
+            "sweeps": self.sweeps,
+            "value": self.value,
+            "outcome": self.outcome,
+            "length": self.length,
+            "cycle_length": self.cycle_length,
+            "path": [[r, c] for r, c in self.path],
+        }
 
 
 def _policy_probs(q: np.ndarray, epsilon: float) -> np.ndarray:
@@ -74,8 +83,9 @@ def _policy_probs(q: np.ndarray, epsilon: float) -> np.ndarray:
     return probs
 
 
-def apply_target(q: np.ndarray, nxt: np.ndarray, reward: np.ndarray, n: int, gamma: float,
-                 epsilon: float) -> np.ndarray:
+def apply_target(
+    q: np.ndarray, nxt: np.ndarray, reward: np.ndarray, n: int, gamma: float, epsilon: float
+) -> np.ndarray:
     """One application of T_n (module docstring) to ``q`` float64 [N, 8]; returns the new [N, 8]."""
     size = q.shape[0]
     w = np.zeros(size + 2)  # the two absorbing states (goal, obstacle) stay 0
@@ -88,8 +98,9 @@ def apply_target(q: np.ndarray, nxt: np.ndarray, reward: np.ndarray, n: int, gam
     return reward + gamma * w[nxt]
 
 
-def fixed_point(maze: MazeMap, n: int, gamma: float, epsilon: float, tol: float = 1e-9,
-                max_sweeps: int = 20000) -> tuple[np.ndarray, bool, int]:
+def fixed_point(
+    maze: MazeMap, n: int, gamma: float, epsilon: float, tol: float = 1e-9, max_sweeps: int = 20000
+) -> tuple[np.ndarray, bool, int]:
     """Iterate ``Q <- T_n Q`` from Q = 0 until the largest change is below ``tol``.
 
     Returns ``(Q [H * W, 8] in paper reward units, converged, sweeps)``. For n = 1 this
@@ -134,9 +145,18 @@ def greedy_outcome(maze: MazeMap, n: int, gamma: float, epsilon: float) -> Targe
             break
         seen[state] = moves
     start = maze.start[0] * width + maze.start[1]
-    return TargetOutcome(n=int(n), gamma=float(gamma), epsilon=float(epsilon), converged=converged, sweeps=sweeps,
-                         value=float(q[start].max()), outcome=outcome, length=moves, cycle_length=cycle,
-                         path=[(int(r), int(c)) for r, c in path])
+    return TargetOutcome(
+        n=int(n),
+        gamma=float(gamma),
+        epsilon=float(epsilon),
+        converged=converged,
+        sweeps=sweeps,
+        value=float(q[start].max()),
+        outcome=outcome,
+        length=moves,
+        cycle_length=cycle,
+        path=[(int(r), int(c)) for r, c in path],
+    )
 
 
 def loop_value(maze: MazeMap, gamma: float, tol: float = 1e-9) -> tuple[float, float]:

@@ -136,10 +136,14 @@ class MazeVectorEnv(VectorEnv):
     def _reset_info(self, mask: np.ndarray) -> dict[str, Any]:
         zeros = np.zeros(self.num_envs, dtype=bool)
         return {
-            "success": zeros, "_success": mask,
-            "collision": zeros.copy(), "_collision": mask,
-            "position": self._pos.copy(), "_position": mask,
-            "steps": self._steps.copy(), "_steps": mask,
+            "success": zeros,
+            "_success": mask,
+            "collision": zeros.copy(),
+            "_collision": mask,
+            "position": self._pos.copy(),
+            "_position": mask,
+            "steps": self._steps.copy(),
+            "_steps": mask,
         }
 
     # -- VectorEnv API -------------------------------------------------------
@@ -200,27 +204,48 @@ class MazeVectorEnv(VectorEnv):
         success = np.empty(n, dtype=bool)
         collision = np.empty(n, dtype=bool)
         n_ended = step_batch(
-            self._grid, self._table, self._goal, self._reward_table, self.max_episode_steps,
-            acts, skip, self._pos, self._steps,
-            self._obs, reward, terminated, truncated, success, collision, ended,
+            self._grid,
+            self._table,
+            self._goal,
+            self._reward_table,
+            self.max_episode_steps,
+            acts,
+            skip,
+            self._pos,
+            self._steps,
+            self._obs,
+            reward,
+            terminated,
+            truncated,
+            success,
+            collision,
+            ended,
         )
         assert n_ended >= 0  # actions were checked above
         self._pending = n_ended
         info: dict[str, Any] = {
-            "success": success, "_success": self._all,
-            "collision": collision, "_collision": self._all,
-            "position": self._pos.copy(), "_position": self._all,
-            "steps": self._steps.copy(), "_steps": self._all,
+            "success": success,
+            "_success": self._all,
+            "collision": collision,
+            "_collision": self._all,
+            "position": self._pos.copy(),
+            "_position": self._all,
+            "steps": self._steps.copy(),
+            "_steps": self._all,
         }
         if self._same_step and n_ended:
             done = ended.copy()
             info["final_obs"] = self._obs.copy()
             info["_final_obs"] = done
             info["final_info"] = {
-                "success": success.copy(), "_success": done,
-                "collision": collision.copy(), "_collision": done,
-                "position": info["position"], "_position": done,
-                "steps": info["steps"], "_steps": done,
+                "success": success.copy(),
+                "_success": done,
+                "collision": collision.copy(),
+                "_collision": done,
+                "position": info["position"],
+                "_position": done,
+                "steps": info["steps"],
+                "_steps": done,
             }
             info["_final_info"] = done
             self._restart(np.flatnonzero(done))

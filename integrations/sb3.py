@@ -69,18 +69,21 @@ TdFn = Callable[[PrioritizedReplayBufferSamples], np.ndarray]
 _UNUPDATED_WARN = 100
 
 
-def _check_spaces(owner: str, observation_space: spaces.Space, action_space: spaces.Space,
-                  optimize_memory_usage: bool) -> None:
+def _check_spaces(
+    owner: str, observation_space: spaces.Space, action_space: spaces.Space, optimize_memory_usage: bool
+) -> None:
     if not isinstance(observation_space, spaces.Box):
         raise ValueError(
             f"{owner} takes Box observations (any shape), got {type(observation_space).__name__}; "
-            "flatten Dict observations first (gymnasium.wrappers.FlattenObservation)")
+            "flatten Dict observations first (gymnasium.wrappers.FlattenObservation)"
+        )
     if not isinstance(action_space, spaces.Discrete):
         raise ValueError(f"{owner} takes a Discrete action space (DQN), got {action_space}")
     if optimize_memory_usage:
         raise ValueError(
             f"{owner} does not support optimize_memory_usage=True (obs and next_obs share slots, so a "
-            "slot's priority would belong to two transitions); pass optimize_memory_usage=False")
+            "slot's priority would belong to two transitions); pass optimize_memory_usage=False"
+        )
 
 
 class PERReplayBuffer(ReplayBuffer):
@@ -96,13 +99,29 @@ class PERReplayBuffer(ReplayBuffer):
     rule: ClassVar[str] = "per"
     index_sampler: PERIndexSampler
 
-    def __init__(self, buffer_size: int, observation_space: spaces.Space, action_space: spaces.Space,
-                 device: th.device | str = "auto", n_envs: int = 1, optimize_memory_usage: bool = False,
-                 handle_timeout_termination: bool = True, seed: int | None = None, **params: Any) -> None:
+    def __init__(
+        self,
+        buffer_size: int,
+        observation_space: spaces.Space,
+        action_space: spaces.Space,
+        device: th.device | str = "auto",
+        n_envs: int = 1,
+        optimize_memory_usage: bool = False,
+        handle_timeout_termination: bool = True,
+        seed: int | None = None,
+        **params: Any,
+    ) -> None:
         _check_spaces(type(self).__name__, observation_space, action_space, optimize_memory_usage)
         self.params = build_params(self.rule, params)
-        super().__init__(buffer_size, observation_space, action_space, device=device, n_envs=n_envs,
-                         optimize_memory_usage=False, handle_timeout_termination=handle_timeout_termination)
+        super().__init__(
+            buffer_size,
+            observation_space,
+            action_space,
+            device=device,
+            n_envs=n_envs,
+            optimize_memory_usage=False,
+            handle_timeout_termination=handle_timeout_termination,
+        )
         seed = int(np.random.randint(0, 2**31 - 1)) if seed is None else seed
         self.index_sampler = self._make_index_sampler(np.random.default_rng(seed))
         self._env_slots = np.arange(self.n_envs, dtype=np.int64)
@@ -118,8 +137,15 @@ class PERReplayBuffer(ReplayBuffer):
 
     # SB3's buffer interface --------------------------------------------------------
 
-    def add(self, obs: np.ndarray, next_obs: np.ndarray, action: np.ndarray, reward: np.ndarray,
-            done: np.ndarray, infos: list[dict[str, Any]]) -> None:
+    def add(
+        self,
+        obs: np.ndarray,
+        next_obs: np.ndarray,
+        action: np.ndarray,
+        reward: np.ndarray,
+        done: np.ndarray,
+        infos: list[dict[str, Any]],
+    ) -> None:
         pos = self.pos
         super().add(obs, next_obs, action, reward, done, infos)
         self.index_sampler.add(pos * self.n_envs + self._env_slots)
@@ -135,7 +161,8 @@ class PERReplayBuffer(ReplayBuffer):
         return self.gather(slots, weights, env)
 
     def update_priorities(self, indices: np.ndarray, td_errors: np.ndarray) -> int:
-        """Priorities of slots ``indices`` [B] from ``|TD|`` [B] (NaN/inf/negative: ValueError); returns how many set."""
+        """Priorities of slots ``indices`` [B] from ``|TD|`` [B] (NaN/inf/negative: ValueError); returns how many
+        were set."""
         self._unupdated = 0
         return self.index_sampler.update(indices, td_errors)
 
@@ -143,8 +170,9 @@ class PERReplayBuffer(ReplayBuffer):
         """Stored priorities float64 [B] of slots ``indices``."""
         return self.index_sampler.priorities(indices)
 
-    def gather(self, slots: np.ndarray, weights: np.ndarray,
-               env: VecNormalize | None = None) -> PrioritizedReplayBufferSamples:
+    def gather(
+        self, slots: np.ndarray, weights: np.ndarray, env: VecNormalize | None = None
+    ) -> PrioritizedReplayBufferSamples:
         """The transitions in ``slots`` int64 [B] as SB3 samples (``dones`` exclude timeouts, as SB3's)."""
         if self.n_envs == 1:
             pos, env_idx = slots, 0
@@ -156,11 +184,15 @@ class PERReplayBuffer(ReplayBuffer):
         rewards = self._normalize_reward(self.rewards[pos, env_idx].reshape(-1, 1), env)
         dev = self.device
         return PrioritizedReplayBufferSamples(
-            th.as_tensor(obs, device=dev), th.as_tensor(self.actions[pos, env_idx], device=dev),
-            th.as_tensor(next_obs, device=dev), th.as_tensor(dones, device=dev),
-            th.as_tensor(rewards, device=dev), None,
+            th.as_tensor(obs, device=dev),
+            th.as_tensor(self.actions[pos, env_idx], device=dev),
+            th.as_tensor(next_obs, device=dev),
+            th.as_tensor(dones, device=dev),
+            th.as_tensor(rewards, device=dev),
+            None,
             th.as_tensor(np.asarray(weights, dtype=np.float32).reshape(-1, 1), device=dev),
-            np.asarray(slots, dtype=np.int64))
+            np.asarray(slots, dtype=np.int64),
+        )
 
     def _count_unupdated(self) -> None:
         self._unupdated += 1
@@ -168,7 +200,9 @@ class PERReplayBuffer(ReplayBuffer):
             warnings.warn(
                 f"{type(self).__name__}: {_UNUPDATED_WARN} batches sampled without update_priorities(); "
                 "SB3's DQN ignores the IS weights and never updates priorities: train with "
-                "perdpp.integrations.sb3.PERDQN", stacklevel=3)
+                "perdpp.integrations.sb3.PERDQN",
+                stacklevel=3,
+            )
 
     # pickling (save_replay_buffer / load_replay_buffer) ----------------------------
 
@@ -211,7 +245,8 @@ class PERDPPReplayBuffer(PERReplayBuffer):
                 raise ValueError(
                     "PERDPPReplayBuffer with refresh='candidates' needs a TD function for its candidates: "
                     "train with perdpp.integrations.sb3.PERDQN (it attaches one), call "
-                    "buffer.set_td_fn(fn), or pass replay_buffer_kwargs=dict(refresh='chosen')")
+                    "buffer.set_td_fn(fn), or pass replay_buffer_kwargs=dict(refresh='chosen')"
+                )
             fn = self.td_fn
 
             def td_fn(slots: np.ndarray) -> np.ndarray:
@@ -223,15 +258,21 @@ class PERDPPReplayBuffer(PERReplayBuffer):
 
     def _features(self, slots: np.ndarray) -> np.ndarray:
         pos, env_idx = np.divmod(slots, self.n_envs)
-        return transition_features(self.observations[pos, env_idx], self.actions[pos, env_idx, 0],
-                                   self.rewards[pos, env_idx], self.next_observations[pos, env_idx])
+        return transition_features(
+            self.observations[pos, env_idx],
+            self.actions[pos, env_idx, 0],
+            self.rewards[pos, env_idx],
+            self.next_observations[pos, env_idx],
+        )
 
 
 def _check_env_actions(env: Any) -> None:
     space = getattr(env, "action_space", None)
     if space is not None and not isinstance(space, spaces.Discrete):
-        raise ValueError(f"PERDQN needs a Discrete action space (it picks argmax Q), got {space}; "
-                         "wrap or choose an env with Discrete actions")
+        raise ValueError(
+            f"PERDQN needs a Discrete action space (it picks argmax Q), got {space}; "
+            "wrap or choose an env with Discrete actions"
+        )
 
 
 class PERDQN(DQN):
@@ -246,11 +287,11 @@ class PERDQN(DQN):
 
     replay_buffer: PERReplayBuffer
 
-    def __init__(self, policy: Any, env: Any, *args: Any, replay_buffer_class: type[ReplayBuffer] | None = None,
-                 **kwargs: Any) -> None:
+    def __init__(
+        self, policy: Any, env: Any, *args: Any, replay_buffer_class: type[ReplayBuffer] | None = None, **kwargs: Any
+    ) -> None:
         _check_env_actions(env)
-        super().__init__(policy, env, *args, replay_buffer_class=replay_buffer_class or PERReplayBuffer,
-                         **kwargs)
+        super().__init__(policy, env, *args, replay_buffer_class=replay_buffer_class or PERReplayBuffer, **kwargs)
 
     def _setup_model(self) -> None:
         super()._setup_model()
@@ -260,7 +301,8 @@ class PERDQN(DQN):
         if not isinstance(self.replay_buffer, PERReplayBuffer):
             raise ValueError(
                 f"PERDQN trains from PERReplayBuffer or PERDPPReplayBuffer, got {type(self.replay_buffer).__name__}; "
-                "pass replay_buffer_class=PERReplayBuffer (the default) or PERDPPReplayBuffer")
+                "pass replay_buffer_class=PERReplayBuffer (the default) or PERDPPReplayBuffer"
+            )
         self.replay_buffer.set_td_fn(self.td_errors)
 
     def load_replay_buffer(self, path: Any, truncate_last_traj: bool = True) -> None:

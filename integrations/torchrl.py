@@ -83,8 +83,10 @@ def storage_features(storage: Storage, slots: np.ndarray, keys: Sequence[NestedK
     for key in keys:
         value = data.get(key, None)
         if value is None:
-            raise ValueError(f"feature key {key!r} is not in the stored tensordict; keys: "
-                             f"{sorted(map(str, data.keys(include_nested=True, leaves_only=True)))}")
+            raise ValueError(
+                f"feature key {key!r} is not in the stored tensordict; keys: "
+                f"{sorted(map(str, data.keys(include_nested=True, leaves_only=True)))}"
+            )
         cols.append(value.detach().to("cpu", torch.float64).reshape(k, -1))
     xt = np.ascontiguousarray(torch.cat(cols, dim=1).numpy().T)
     standardise_rows(xt)
@@ -158,8 +160,10 @@ class PERSampler(PrioritizedSampler):
 
     @beta.setter
     def beta(self, value: float) -> None:
-        raise AttributeError(f"{type(self).__name__}.beta follows its schedule (beta0={self.params.beta0}, "
-                             f"beta_steps={self.params.beta_steps})")
+        raise AttributeError(
+            f"{type(self).__name__}.beta follows its schedule (beta0={self.params.beta0}, "
+            f"beta_steps={self.params.beta_steps})"
+        )
 
     @property
     def default_priority(self) -> float:
@@ -191,8 +195,9 @@ class PERSampler(PrioritizedSampler):
         self.index.add(_as_slots(index))
 
     @torch.no_grad()
-    def update_priority(self, index: int | torch.Tensor, priority: float | torch.Tensor, *,
-                        storage: Storage | None = None) -> None:
+    def update_priority(
+        self, index: int | torch.Tensor, priority: float | torch.Tensor, *, storage: Storage | None = None
+    ) -> None:
         """Priorities of ``index`` from ``priority`` (|TD|, scalar or one per index); index -1 is skipped."""
         if storage is not None:
             _check_storage(type(self).__name__, storage)
@@ -202,8 +207,9 @@ class PERSampler(PrioritizedSampler):
         if prio.shape[0] == 1 and slots.shape[0] != 1:
             prio = np.broadcast_to(prio, slots.shape)
         if prio.shape != slots.shape:
-            raise ValueError(f"priority must be a number or one value per index ({slots.shape[0]}), "
-                             f"got {prio.shape[0]}")
+            raise ValueError(
+                f"priority must be a number or one value per index ({slots.shape[0]}), got {prio.shape[0]}"
+            )
         keep = slots >= 0
         if not keep.all():
             slots, prio = slots[keep], prio[keep]
@@ -264,8 +270,15 @@ class PERDPPSampler(PERSampler):
 
     rule = "per_dpp"
 
-    def __init__(self, max_capacity: int, *, feature_keys: Sequence[NestedKey] = DEFAULT_FEATURE_KEYS,
-                 td_fn: TdFn | None = None, seed: int | None = None, **params: Any) -> None:
+    def __init__(
+        self,
+        max_capacity: int,
+        *,
+        feature_keys: Sequence[NestedKey] = DEFAULT_FEATURE_KEYS,
+        td_fn: TdFn | None = None,
+        seed: int | None = None,
+        **params: Any,
+    ) -> None:
         super().__init__(max_capacity, seed=seed, **params)
         self.feature_keys = tuple(feature_keys)
         self.td_fn = td_fn
@@ -284,8 +297,10 @@ class PERDPPSampler(PERSampler):
         if self.index.needs_td_fn:
             fn = getattr(self, "td_fn", None)
             if fn is None:
-                raise ValueError("PERDPPSampler with refresh='candidates' needs td_fn (candidates tensordict -> "
-                                 "|TD| [K]): pass td_fn=... or call set_td_fn(fn), or use refresh='chosen'")
+                raise ValueError(
+                    "PERDPPSampler with refresh='candidates' needs td_fn (candidates tensordict -> "
+                    "|TD| [K]): pass td_fn=... or call set_td_fn(fn), or use refresh='chosen'"
+                )
 
             def slot_td(slots: np.ndarray) -> np.ndarray:
                 td = fn(storage.get(torch.from_numpy(slots)))
@@ -294,7 +309,8 @@ class PERDPPSampler(PERSampler):
                 return np.asarray(td, dtype=np.float64).reshape(-1)
 
         slots, weights = self.index.sample(
-            batch_size, lambda s: storage_features(storage, s, self.feature_keys), slot_td)
+            batch_size, lambda s: storage_features(storage, s, self.feature_keys), slot_td
+        )
         return torch.from_numpy(slots), {"priority_weight": torch.from_numpy(weights)}
 
 
@@ -308,16 +324,18 @@ class DPPSampler(Sampler):
 
     requires_shared_state = True
 
-    def __init__(self, *, feature_keys: Sequence[NestedKey] = DEFAULT_FEATURE_KEYS, seed: int | None = None,
-                 **params: Any) -> None:
+    def __init__(
+        self, *, feature_keys: Sequence[NestedKey] = DEFAULT_FEATURE_KEYS, seed: int | None = None, **params: Any
+    ) -> None:
         self.params = build_params("dpp", params)
         self.index = DPPIndexSampler(self.params, _rng(seed))
         self.feature_keys = tuple(feature_keys)
 
     def sample(self, storage: Storage, batch_size: int) -> tuple[torch.Tensor, dict]:
         _check_storage(type(self).__name__, storage)
-        slots, weights = self.index.sample(batch_size, len(storage),
-                                           lambda s: storage_features(storage, s, self.feature_keys))
+        slots, weights = self.index.sample(
+            batch_size, len(storage), lambda s: storage_features(storage, s, self.feature_keys)
+        )
         return torch.from_numpy(slots), {"priority_weight": torch.from_numpy(weights)}
 
     def _empty(self) -> None:

@@ -16,20 +16,20 @@ and ``*.nbc``, or kernels cached from other modules may keep linking the old
 code.
 """
 
-from perdpp.samplers.base import NoParams, Sampler
-from perdpp.samplers.batch import Batch
-from perdpp.samplers.buffer import ReplayBuffer
-from perdpp.samplers.group import GroupedReplay
-from perdpp.samplers.registry import ENTRY_POINT_GROUP, available, get, make, make_group, param_defaults, register
+from perdpp.samplers import dpp as _dpp  # noqa: E402,F401
+from perdpp.samplers import per as _per  # noqa: E402,F401
+from perdpp.samplers import per_dpp as _per_dpp  # noqa: E402,F401
 
 # Built-in rules register themselves on import.
 from perdpp.samplers import uniform as _uniform  # noqa: E402,F401
-from perdpp.samplers import per as _per  # noqa: E402,F401
-from perdpp.samplers import dpp as _dpp  # noqa: E402,F401
-from perdpp.samplers import per_dpp as _per_dpp  # noqa: E402,F401
+from perdpp.samplers.base import NoParams, Sampler
+from perdpp.samplers.batch import Batch
+from perdpp.samplers.buffer import ReplayBuffer
 from perdpp.samplers.features import transition_features
-from perdpp.samplers.index_sampler import DPPIndexSampler, PERDPPIndexSampler, PERIndexSampler
 from perdpp.samplers.greedy_map import greedy_map, greedy_map_stats, median_bandwidth
+from perdpp.samplers.group import GroupedReplay
+from perdpp.samplers.index_sampler import DPPIndexSampler, PERDPPIndexSampler, PERIndexSampler
+from perdpp.samplers.registry import ENTRY_POINT_GROUP, available, get, make, make_group, param_defaults, register
 
 __all__ = [
     "Batch",

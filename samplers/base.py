@@ -31,8 +31,9 @@ class NoParams:
     """A rule without parameters."""
 
 
-def check_real(name: str, value: Any, low: float | None = None, high: float | None = None,
-               low_open: bool = False) -> float:
+def check_real(
+    name: str, value: Any, low: float | None = None, high: float | None = None, low_open: bool = False
+) -> float:
     """``value`` as a finite float within ``[low, high]`` (``(low, high]`` if ``low_open``)."""
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ValueError(f"{name} must be a number, got {value!r}")
@@ -167,8 +168,7 @@ class Sampler(abc.ABC):
         ``td_fn`` is only used by rules that refresh candidate priorities.
         """
 
-    def update_priorities(self, indices: np.ndarray, generations: np.ndarray | None,
-                          td_errors: np.ndarray) -> int:
+    def update_priorities(self, indices: np.ndarray, generations: np.ndarray | None, td_errors: np.ndarray) -> int:
         """Store new priorities from ``|TD|`` magnitudes; returns how many were applied.
 
         ``indices``/``generations`` int64 [S, B], ``td_errors`` float64 [S, B] (the base
@@ -185,8 +185,9 @@ class Sampler(abc.ABC):
     # helpers shared by the rules -------------------------------------------------
 
     def _check_indices(self, indices: np.ndarray) -> None:
-        if indices.size and not _indices_in_range(np.ascontiguousarray(indices, dtype=np.int64).reshape(
-                self.storage.num_groups, -1), self.storage.size):
+        if indices.size and not _indices_in_range(
+            np.ascontiguousarray(indices, dtype=np.int64).reshape(self.storage.num_groups, -1), self.storage.size
+        ):
             raise ValueError("indices out of range of the filled part of the buffer")
 
     def _check_can_sample(self, batch_size: int, distinct: bool) -> None:
@@ -199,9 +200,7 @@ class Sampler(abc.ABC):
             empty = int(np.argmin(self.storage.size))
             raise ValueError(f"cannot sample from an empty buffer (group {empty} has no transitions)")
         if distinct and smallest < batch_size:
-            raise ValueError(
-                f"{self.name} draws {batch_size} distinct transitions but a buffer holds only {smallest}"
-            )
+            raise ValueError(f"{self.name} draws {batch_size} distinct transitions but a buffer holds only {smallest}")
         # A buffer holding n transitions can serve any batch <= n (with
         # replacement any batch once non-empty).
         self._ready_for = smallest if distinct else (1 << 62)

@@ -48,13 +48,22 @@ class Batch:
         """Batch size ``B`` (the last axis of ``indices``)."""
         return int(self.indices.shape[-1])
 
-    def group(self, s: int) -> "Batch":
+    def group(self, s: int) -> Batch:
         """The batch of group ``s`` of a grouped batch (views, no copy)."""
         # Spelled out: this runs on every single-buffer sample, and the
         # generic fields() loop cost more than the rest of this wrapper.
-        return Batch(self.indices[s], self.weights[s], self.obs[s], self.actions[s], self.rewards[s],
-                     self.next_obs[s], self.terminated[s], self.steps[s], self.generations[s])
+        return Batch(
+            self.indices[s],
+            self.weights[s],
+            self.obs[s],
+            self.actions[s],
+            self.rewards[s],
+            self.next_obs[s],
+            self.terminated[s],
+            self.steps[s],
+            self.generations[s],
+        )
 
-    def take(self, positions: np.ndarray) -> "Batch":
+    def take(self, positions: np.ndarray) -> Batch:
         """Rows ``positions`` (along the batch axis of an ungrouped batch), copied."""
         return Batch(*(getattr(self, f.name)[positions] for f in fields(Batch)))

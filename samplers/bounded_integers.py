@@ -139,8 +139,10 @@ class BoundedIntegers:
         highs = np.ascontiguousarray(highs, dtype=np.int64)
         if words is not None and count > 0 and _all_in(highs, 2, _MAX_FAST_HIGH):
             if count & 1:  # a kept half saves a raw output only for an odd count
-                raws = tuple(bits.random_raw((count - int(w[_HAS] != 0) + 1) >> 1, output=True)
-                             for bits, w in zip(self._bits, words))
+                raws = tuple(
+                    bits.random_raw((count - int(w[_HAS] != 0) + 1) >> 1, output=True)
+                    for bits, w in zip(self._bits, words)
+                )
             else:
                 raws = tuple(bits.random_raw(count >> 1, output=True) for bits in self._bits)
             _lemire_rows(raws, highs, words, out, self._ran_out)

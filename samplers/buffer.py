@@ -41,8 +41,9 @@ class ReplayBuffer:
     def __len__(self) -> int:
         return int(self.storage.size[0])
 
-    def add(self, obs: np.ndarray, action: Any, reward: Any, next_obs: np.ndarray, terminated: Any,
-            steps: Any = 1) -> np.ndarray:
+    def add(
+        self, obs: np.ndarray, action: Any, reward: Any, next_obs: np.ndarray, terminated: Any, steps: Any = 1
+    ) -> np.ndarray:
         """Add one transition (``obs`` of shape ``obs_shape``) or ``N`` (shape ``[N, *obs_shape]``).
 
         ``steps`` is the number of env rewards accumulated in ``reward`` (1 for
@@ -59,8 +60,10 @@ class ReplayBuffer:
             n = obs.shape[0] if obs.ndim else 0
         expect = (n,) + self.storage.obs_shape
         if obs.shape != expect or next_obs.shape != expect:
-            raise ValueError(f"obs and next_obs must have shape {expect[1:]} or [N, *{expect[1:]}], "
-                             f"got {obs.shape[single:]} and {next_obs.shape[single:]}")
+            raise ValueError(
+                f"obs and next_obs must have shape {expect[1:]} or [N, *{expect[1:]}], "
+                f"got {obs.shape[single:]} and {next_obs.shape[single:]}"
+            )
         action = check_actions(action, self.group.num_actions).reshape(-1)
         reward = np.asarray(reward, dtype=np.float32).reshape(-1)
         terminated = np.asarray(terminated, dtype=np.bool_).reshape(-1)
@@ -83,8 +86,10 @@ class ReplayBuffer:
         """
         grouped_fn = None
         if td_fn is not None:
+
             def grouped_fn(cand: Batch) -> np.ndarray:
                 return np.asarray(td_fn(cand.group(0)), dtype=np.float64).reshape(1, -1)
+
         return self.sampler.sample(batch_size, grouped_fn).group(0)
 
     def update_priorities(self, batch_or_indices: Batch | np.ndarray, td_errors: np.ndarray) -> int:
@@ -95,8 +100,9 @@ class ReplayBuffer:
         """
         if isinstance(batch_or_indices, Batch):
             indices = batch_or_indices.indices.reshape(1, -1)
-            generations: np.ndarray | None = np.ascontiguousarray(
-                batch_or_indices.generations, dtype=np.int64).reshape(1, -1)
+            generations: np.ndarray | None = np.ascontiguousarray(batch_or_indices.generations, dtype=np.int64).reshape(
+                1, -1
+            )
         else:
             indices = check_index_array(batch_or_indices).reshape(1, -1)
             generations = None

@@ -19,10 +19,14 @@ class DPPParams:
     """Parameters of ``dpp`` (config keys ``sampler.<field>``)."""
 
     candidate_multiple: int = param(4, "dpp / per_dpp: candidates K = multiple * batch_size", lo=1)
-    bandwidth: float = param(0.0, "DPP Gaussian kernel bandwidth on the standardised features (0 = median "
-                             "pairwise distance of the candidates)", lo=0.0)
-    map_eps: float = param(1e-10, "DPP greedy MAP: gain d^2 below which it stops and fills the rest by quality "
-                           "(then priority)", lo=0.0)
+    bandwidth: float = param(
+        0.0,
+        "DPP Gaussian kernel bandwidth on the standardised features (0 = median pairwise distance of the candidates)",
+        lo=0.0,
+    )
+    map_eps: float = param(
+        1e-10, "DPP greedy MAP: gain d^2 below which it stops and fills the rest by quality (then priority)", lo=0.0
+    )
 
     def __post_init__(self) -> None:
         check_int("candidate_multiple", self.candidate_multiple, low=1)
@@ -36,8 +40,15 @@ def check_bandwidth(bandwidth: float | None) -> None:
         check_real("bandwidth", bandwidth, low=0.0)
 
 
-def select_diverse(storage: RingStorage, s: int, slots: np.ndarray, m: int, bandwidth: float | None,
-                   quality: np.ndarray | None, map_eps: float) -> tuple[np.ndarray, int]:
+def select_diverse(
+    storage: RingStorage,
+    s: int,
+    slots: np.ndarray,
+    m: int,
+    bandwidth: float | None,
+    quality: np.ndarray | None,
+    map_eps: float,
+) -> tuple[np.ndarray, int]:
     """Greedy-MAP choice of ``m`` of the distinct ``slots`` int64 [K] of group ``s``.
 
     Returns ``(positions int64 [m] into slots, number filled by quality)``.
@@ -77,13 +88,11 @@ class DPPSampler(Sampler):
             size = int(st.size[s])
             k = min(self.params.candidate_multiple * batch_size, size)
             cand = rng.choice(size, size=k, replace=False).astype(np.int64)
-            pos, filled = select_diverse(st, s, cand, batch_size, self.params.bandwidth, None,
-                                         self.params.map_eps)
+            pos, filled = select_diverse(st, s, cand, batch_size, self.params.bandwidth, None, self.params.map_eps)
             chosen[s] = cand[pos]
             self.map_filled[s] += filled
         self.samples += 1
         return st.gather(chosen)
 
     def stats(self) -> dict:
-        return {"samples": self.samples, "dpp_filled": self.map_filled.copy(),
-                "map_filled": self.map_filled.copy()}
+        return {"samples": self.samples, "dpp_filled": self.map_filled.copy(), "map_filled": self.map_filled.copy()}

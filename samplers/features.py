@@ -218,8 +218,7 @@ def _arrays_features_t(obs, actions, rewards, next_obs):
     return xt
 
 
-def transition_features(obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray,
-                        next_obs: np.ndarray) -> np.ndarray:
+def transition_features(obs: np.ndarray, actions: np.ndarray, rewards: np.ndarray, next_obs: np.ndarray) -> np.ndarray:
     """Standardised DPP features float64 [K, 2D + 1 + A] of K transitions.
 
     ``obs``/``next_obs`` [K, *obs_shape] (flattened), ``actions`` int [K],
@@ -231,6 +230,7 @@ def transition_features(obs: np.ndarray, actions: np.ndarray, rewards: np.ndarra
     n = np.ascontiguousarray(next_obs, dtype=np.float64).reshape(k, -1)
     if k < 1:
         raise ValueError("need at least one transition")
-    xt = _arrays_features_t(o, np.ascontiguousarray(actions, dtype=np.int64),
-                            np.ascontiguousarray(rewards, dtype=np.float64), n)
+    xt = _arrays_features_t(
+        o, np.ascontiguousarray(actions, dtype=np.int64), np.ascontiguousarray(rewards, dtype=np.float64), n
+    )
     return np.ascontiguousarray(xt.T)

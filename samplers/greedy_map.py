@@ -164,8 +164,10 @@ def _project(cis, a, i, row):
         r6 = cis[t + 6]
         r7 = cis[t + 7]
         for j in range(k):
-            row[j] = (((((((row[j] - a0 * r0[j]) - a1 * r1[j]) - a2 * r2[j]) - a3 * r3[j])
-                        - a4 * r4[j]) - a5 * r5[j]) - a6 * r6[j]) - a7 * r7[j]
+            row[j] = (
+                ((((((row[j] - a0 * r0[j]) - a1 * r1[j]) - a2 * r2[j]) - a3 * r3[j]) - a4 * r4[j]) - a5 * r5[j])
+                - a6 * r6[j]
+            ) - a7 * r7[j]
         t += 8
     if t + 4 <= i:
         a0 = a[t]
@@ -275,11 +277,11 @@ def _all_pair_sq_dists(xt, out):
     p = 0
     for i in range(k - 1):
         n = k - 1 - i
-        seg = out[p:p + n]
+        seg = out[p : p + n]
         c = 0
         if d >= 1:  # the first feature stores (0 + u^2 == u^2): no zero fill
             x0 = xt[0, i]
-            r0 = xt[0, i + 1:]
+            r0 = xt[0, i + 1 :]
             for j in range(n):
                 u0 = r0[j] - x0
                 seg[j] = u0 * u0
@@ -291,10 +293,10 @@ def _all_pair_sq_dists(xt, out):
             x1 = xt[c + 1, i]
             x2 = xt[c + 2, i]
             x3 = xt[c + 3, i]
-            r0 = xt[c, i + 1:]
-            r1 = xt[c + 1, i + 1:]
-            r2 = xt[c + 2, i + 1:]
-            r3 = xt[c + 3, i + 1:]
+            r0 = xt[c, i + 1 :]
+            r1 = xt[c + 1, i + 1 :]
+            r2 = xt[c + 2, i + 1 :]
+            r3 = xt[c + 3, i + 1 :]
             for j in range(n):
                 u0 = r0[j] - x0
                 u1 = r1[j] - x1
@@ -304,7 +306,7 @@ def _all_pair_sq_dists(xt, out):
             c += 4
         while c < d:
             x0 = xt[c, i]
-            r0 = xt[c, i + 1:]
+            r0 = xt[c, i + 1 :]
             for j in range(n):
                 u0 = r0[j] - x0
                 seg[j] += u0 * u0
@@ -507,8 +509,9 @@ def median_pairwise_distance_t(xt):
     """
     k = xt.shape[1]
     n = _SAMPLED_PAIRS if k > _EXACT_PAIRS_MAX_K else max(k * (k - 1) // 2, 1)
-    return median_pairwise_distance_into(xt, np.empty(n, dtype=np.float64), np.empty(n, dtype=np.int64),
-                                         np.empty(RADIX_HIST_SIZE, dtype=np.int64))
+    return median_pairwise_distance_into(
+        xt, np.empty(n, dtype=np.float64), np.empty(n, dtype=np.int64), np.empty(RADIX_HIST_SIZE, dtype=np.int64)
+    )
 
 
 @njit(cache=True)
@@ -576,8 +579,9 @@ def _transpose_finite(x, xt):
     return bad == 0
 
 
-def _prepare(features: np.ndarray, m: int, bandwidth: float | None, quality: np.ndarray | None,
-             eps: float) -> tuple[np.ndarray, np.ndarray, float]:
+def _prepare(
+    features: np.ndarray, m: int, bandwidth: float | None, quality: np.ndarray | None, eps: float
+) -> tuple[np.ndarray, np.ndarray, float]:
     x = np.asarray(features, dtype=np.float64)
     if x.ndim != 2 or x.shape[0] < 1:
         raise ValueError(f"features must be a non-empty [K, D] array, got shape {x.shape}")
@@ -612,8 +616,9 @@ def median_bandwidth(features: np.ndarray) -> float:
     return float(median_pairwise_distance_t(np.ascontiguousarray(x.T)))
 
 
-def greedy_map_stats(features: np.ndarray, m: int, bandwidth: float | None = None,
-                     quality: np.ndarray | None = None, eps: float = 1e-10) -> tuple[np.ndarray, int]:
+def greedy_map_stats(
+    features: np.ndarray, m: int, bandwidth: float | None = None, quality: np.ndarray | None = None, eps: float = 1e-10
+) -> tuple[np.ndarray, int]:
     """Like :func:`greedy_map`, also returning how many of the ``m`` were filled by quality."""
     xt, q, h = _prepare(features, m, bandwidth, quality, eps)
     out = np.empty(int(m), dtype=np.int64)
@@ -621,8 +626,9 @@ def greedy_map_stats(features: np.ndarray, m: int, bandwidth: float | None = Non
     return out, int(filled)
 
 
-def greedy_map(features: np.ndarray, m: int, bandwidth: float | None = None,
-               quality: np.ndarray | None = None, eps: float = 1e-10) -> np.ndarray:
+def greedy_map(
+    features: np.ndarray, m: int, bandwidth: float | None = None, quality: np.ndarray | None = None, eps: float = 1e-10
+) -> np.ndarray:
     """Select ``m`` diverse rows of ``features`` [K, D] by greedy DPP MAP (Chen et al. 2018).
 
     Args:

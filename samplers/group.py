@@ -23,8 +23,16 @@ from perdpp.samplers.storage import RingStorage
 class GroupedReplay:
     """S lockstep buffers of one sampling rule. Build with :func:`samplers.make_group`."""
 
-    def __init__(self, sampler_cls: type[Sampler], num_groups: int, capacity: int,
-                 obs_shape: tuple[int, ...], seeds: list[int], params: Any, num_actions: int | None = None) -> None:
+    def __init__(
+        self,
+        sampler_cls: type[Sampler],
+        num_groups: int,
+        capacity: int,
+        obs_shape: tuple[int, ...],
+        seeds: list[int],
+        params: Any,
+        num_actions: int | None = None,
+    ) -> None:
         self.storage = RingStorage(num_groups, capacity, obs_shape)
         self.num_actions = num_actions  # None: only negative actions are refused
         self.seeds = list(seeds)
@@ -53,8 +61,16 @@ class GroupedReplay:
         """int64 [S]: transitions held by each buffer."""
         return self.storage.size.copy()
 
-    def add(self, groups: np.ndarray, obs: np.ndarray, action: np.ndarray, reward: np.ndarray,
-            next_obs: np.ndarray, terminated: np.ndarray, steps: np.ndarray | int = 1) -> np.ndarray:
+    def add(
+        self,
+        groups: np.ndarray,
+        obs: np.ndarray,
+        action: np.ndarray,
+        reward: np.ndarray,
+        next_obs: np.ndarray,
+        terminated: np.ndarray,
+        steps: np.ndarray | int = 1,
+    ) -> np.ndarray:
         """Add ``N`` transitions, row ``n`` to buffer ``groups[n]``; returns their slots int64 [N].
 
         ``obs``/``next_obs`` [N, *obs_shape]; ``action``, ``reward``,
@@ -125,5 +141,7 @@ class GroupedReplay:
         return self.sampler.stats()
 
     def __repr__(self) -> str:
-        return (f"GroupedReplay({self.name!r}, num_groups={self.num_groups}, capacity={self.capacity}, "
-                f"obs_shape={self.obs_shape}, sizes={self.storage.size.tolist()})")
+        return (
+            f"GroupedReplay({self.name!r}, num_groups={self.num_groups}, capacity={self.capacity}, "
+            f"obs_shape={self.obs_shape}, sizes={self.storage.size.tolist()})"
+        )

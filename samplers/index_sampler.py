@@ -107,13 +107,15 @@ class PERIndexSampler:
         p = self.params
         prio = power_of(np.abs(td) + p.eps, p.alpha)
         t = self.tree
-        code, info = update_kernel(t.sums, t.mins, t.offsets, t.depth, _NO_META, self.size, False, idx, idx,
-                                   td, prio, self.max_prio)
+        code, info = update_kernel(
+            t.sums, t.mins, t.offsets, t.depth, _NO_META, self.size, False, idx, idx, td, prio, self.max_prio
+        )
         if code == 1:
             check_td(td)
         if code == 2:
-            raise ValueError(f"slot {int(idx[0, info])} is outside the filled part of the buffer "
-                             f"[0, {int(self.size[0])})")
+            raise ValueError(
+                f"slot {int(idx[0, info])} is outside the filled part of the buffer [0, {int(self.size[0])})"
+            )
         return int(info)
 
     def priorities(self, slots: np.ndarray) -> np.ndarray:
@@ -179,8 +181,12 @@ class PERIndexSampler:
         self.rng.bit_generator.state = state["rng"]
 
     def stats(self) -> dict[str, Any]:
-        return {"samples": self.samples, "beta": self.beta, "max_priority": float(self.max_prio[0]),
-                "total_priority": float(self.tree.sums[0, 0])}
+        return {
+            "samples": self.samples,
+            "beta": self.beta,
+            "max_priority": float(self.max_prio[0]),
+            "total_priority": float(self.tree.sums[0, 0]),
+        }
 
 
 class PERDPPIndexSampler(PERIndexSampler):
@@ -208,16 +214,21 @@ class PERDPPIndexSampler(PERIndexSampler):
         """True when :meth:`sample` must be given ``td_fn`` (refresh="candidates")."""
         return self.params.refresh == "candidates"
 
-    def sample(self, batch_size: int, features_fn: FeaturesFn | None = None,  # type: ignore[override]
-               td_fn: SlotTdFn | None = None) -> tuple[np.ndarray, np.ndarray]:
+    def sample(
+        self,
+        batch_size: int,
+        features_fn: FeaturesFn | None = None,  # type: ignore[override]
+        td_fn: SlotTdFn | None = None,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """``batch_size`` distinct slots and their IS weights (int64 [B], float32 [B])."""
         b = _check_batch_size(batch_size)
         p = self.params
         if features_fn is None:
             raise ValueError("per_dpp needs features_fn (slots -> DPP features [K, F])")
         if self.needs_td_fn and td_fn is None:
-            raise ValueError("per_dpp with refresh='candidates' needs td_fn (the candidates' |TD|); "
-                             "pass one or use refresh='chosen'")
+            raise ValueError(
+                "per_dpp with refresh='candidates' needs td_fn (the candidates' |TD|); pass one or use refresh='chosen'"
+            )
         if self.size[0] < b:
             raise ValueError(f"per_dpp draws {b} distinct transitions but the buffer holds only {int(self.size[0])}")
         beta = self._next_beta()
@@ -264,8 +275,14 @@ class PERDPPIndexSampler(PERIndexSampler):
 
     def stats(self) -> dict[str, Any]:
         out = super().stats()
-        out.update({"dpp_filled": self.map_filled + self.shortfall_filled, "map_filled": self.map_filled,
-                    "shortfall_filled": self.shortfall_filled, "refreshed": self.refreshed})
+        out.update(
+            {
+                "dpp_filled": self.map_filled + self.shortfall_filled,
+                "map_filled": self.map_filled,
+                "shortfall_filled": self.shortfall_filled,
+                "refreshed": self.refreshed,
+            }
+        )
         return out
 
 

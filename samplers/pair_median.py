@@ -27,8 +27,14 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from perdpp.samplers.greedy_map import (_EXACT_PAIRS_MAX_K, _SELECT_SMALL, _all_pair_sq_dists,
-                                        median_pairwise_distance_into, radix_bins, rank_bin)
+from perdpp.samplers.greedy_map import (
+    _EXACT_PAIRS_MAX_K,
+    _SELECT_SMALL,
+    _all_pair_sq_dists,
+    median_pairwise_distance_into,
+    radix_bins,
+    rank_bin,
+)
 
 _TABLE_BITS = 8  # hash table of 256 entries for up to 128 columns
 _EXPONENT = np.int64(0x7FF0000000000000)
@@ -223,8 +229,8 @@ def _grouped_median(xu, k, weight, sq, pw, keys, kw, hist):  # pragma: no cover 
         wa = weight[a]
         zeros += wa * (wa - 1) // 2
         m = u - 1 - a
-        seg = pw[p:p + m]  # 1-D views and a loop over their range: vectorised
-        later = weight[a + 1:u]
+        seg = pw[p : p + m]  # 1-D views and a loop over their range: vectorised
+        later = weight[a + 1 : u]
         for t in range(m):
             seg[t] = wa * later[t]
         p += m

@@ -31,9 +31,13 @@ class PERParams:
     beta0: float = param(0.4, "PER initial IS-weight exponent, annealed linearly to 1", lo=0.0, hi=1.0)
     beta_steps: int = param(50_000, "PER: sample calls over which beta anneals to 1", lo=1)
     eps: float = param(1e-6, "PER: priority = (|td| + eps) ** alpha", lo=0.0, lo_open=True)
-    weight_norm: str = param("buffer", "PER IS weights normalised by the largest weight any stored transition "
-                             "could get (buffer: smallest priority, from the min tree; Schaul et al.) or by the "
-                             "batch's largest", choices=("buffer", "batch"))
+    weight_norm: str = param(
+        "buffer",
+        "PER IS weights normalised by the largest weight any stored transition "
+        "could get (buffer: smallest priority, from the min tree; Schaul et al.) or by the "
+        "batch's largest",
+        choices=("buffer", "batch"),
+    )
 
     def __post_init__(self) -> None:
         check_real("alpha", self.alpha, low=0.0)
@@ -70,7 +74,8 @@ def draw_kernel(sums, mins, offsets, depth, u, beta, norm, out_idx, out_p, out_w
     priorities, ``out_w`` float32 their IS weights ``(p_j / p_min) ** -beta``
     (see :meth:`PERSampler.is_weights`; ``p_min`` is the min-tree root for
     ``norm == 0``, the batch minimum for ``norm == 1``). The power is
-    ``samplers.ieee_math``'s, in float64, rounded once to float32. Returns the first group whose total priority is not positive, or -1,
+    ``samplers.ieee_math``'s, in float64, rounded once to float32. Returns the first group
+    whose total priority is not positive, or -1,
     and the walk's touch sum. O(S B 8 depth), no allocation but the targets.
     """
     num_groups, b = u.shape
@@ -99,8 +104,28 @@ def draw_kernel(sums, mins, offsets, depth, u, beta, norm, out_idx, out_p, out_w
 
 
 @njit(cache=True, error_model="numpy")
-def _sample_kernel(sums, mins, offsets, depth, u, beta, norm, rec, meta, d, out_idx, out_p, out_w,
-                   out_obs, out_act, out_rew, out_nobs, out_term, out_steps, out_gen):
+def _sample_kernel(
+    sums,
+    mins,
+    offsets,
+    depth,
+    u,
+    beta,
+    norm,
+    rec,
+    meta,
+    d,
+    out_idx,
+    out_p,
+    out_w,
+    out_obs,
+    out_act,
+    out_rew,
+    out_nobs,
+    out_term,
+    out_steps,
+    out_gen,
+):
     """:func:`draw_kernel` with the data gather fused in.
 
     Outputs as :func:`draw_kernel`, plus the gathered rows (obs ``[S, B, D]``).
@@ -117,8 +142,7 @@ def _sample_kernel(sums, mins, offsets, depth, u, beta, norm, rec, meta, d, out_
 
 
 @njit(cache=True)
-def update_kernel(sums, mins, offsets, depth, meta, size, check_gen, indices, generations, td,
-                   prio, max_prio):
+def update_kernel(sums, mins, offsets, depth, meta, size, check_gen, indices, generations, td, prio, max_prio):
     """Set priorities ``prio = (td + eps) ** alpha`` (computed by the caller) of ``indices``
     [S, B] and propagate.
 
@@ -195,8 +219,7 @@ class PERSampler(Sampler):
         t = self.tree
         on_add_kernel(t.sums, t.mins, t.offsets, t.depth, groups, slots, self.max_prio)
 
-    def update_priorities(self, indices: np.ndarray, generations: np.ndarray | None,
-                          td_errors: np.ndarray) -> int:
+    def update_priorities(self, indices: np.ndarray, generations: np.ndarray | None, td_errors: np.ndarray) -> int:
         t = self.tree
         check_gen = generations is not None
         gens = generations if check_gen else indices
@@ -206,12 +229,25 @@ class PERSampler(Sampler):
         prio = power_of(base, self.params.alpha, base.dtype)
         if prio.size and not prio.max() <= self._max_prio_allowed and np.isfinite(td_errors).all():
             worst = np.unravel_index(int(np.argmax(prio)), prio.shape)
-            raise ValueError(f"update_priorities: td {td_errors[worst]!r} gives priority {prio[worst]:.3g}, which "
-                             f"would overflow the sum tree (at most {self._max_prio_allowed:.3g} per slot with "
-                             f"capacity {self.storage.capacity}); the TD errors have diverged")
-        code, info = update_kernel(t.sums, t.mins, t.offsets, t.depth, self.storage.meta,
-                                    self.storage.size, check_gen, indices, gens, td_errors,
-                                    prio, self.max_prio)
+            raise ValueError(
+                f"update_priorities: td {td_errors[worst]!r} gives priority {prio[worst]:.3g}, which "
+                f"would overflow the sum tree (at most {self._max_prio_allowed:.3g} per slot with "
+                f"capacity {self.storage.capacity}); the TD errors have diverged"
+            )
+        code, info = update_kernel(
+            t.sums,
+            t.mins,
+            t.offsets,
+            t.depth,
+            self.storage.meta,
+            self.storage.size,
+            check_gen,
+            indices,
+            gens,
+            td_errors,
+            prio,
+            self.max_prio,
+        )
         if code == 1:
             check_td(td_errors)  # builds the message
         if code == 2:
@@ -220,7 +256,7 @@ class PERSampler(Sampler):
 
     def priorities(self, indices: np.ndarray) -> np.ndarray:
         """Stored priorities float64 [S, B] of slots ``indices`` [S, B]."""
-        leaves = self.tree.sums[:, self.tree.offsets[self.tree.depth]:]
+        leaves = self.tree.sums[:, self.tree.offsets[self.tree.depth] :]
         return np.take_along_axis(leaves, indices, axis=1)
 
     # sampling --------------------------------------------------------------------
@@ -253,9 +289,28 @@ class PERSampler(Sampler):
         u = self._uniforms(count)
         out = st.empty_batch(st.num_groups, count)
         prio = np.empty((st.num_groups, count), dtype=np.float64)
-        bad, _ = _sample_kernel(t.sums, t.mins, t.offsets, t.depth, u, beta, self._norm, st.rec, st.meta,
-                                st.obs_dim, out.indices, prio, out.weights, out.obs, out.actions,
-                                out.rewards, out.next_obs, out.terminated, out.steps, out.generations)
+        bad, _ = _sample_kernel(
+            t.sums,
+            t.mins,
+            t.offsets,
+            t.depth,
+            u,
+            beta,
+            self._norm,
+            st.rec,
+            st.meta,
+            st.obs_dim,
+            out.indices,
+            prio,
+            out.weights,
+            out.obs,
+            out.actions,
+            out.rewards,
+            out.next_obs,
+            out.terminated,
+            out.steps,
+            out.generations,
+        )
         if bad >= 0:
             raise ValueError(f"group {bad} has zero total priority (eps = 0 and all |td| = 0?)")
         return st.shape_obs(out), prio

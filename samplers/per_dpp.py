@@ -30,15 +30,27 @@ class PERDPPParams(PERParams):
     """Parameters of ``per_dpp``: those of :class:`~samplers.per.PERParams` and the DPP stage's."""
 
     candidate_multiple: int = param(4, "dpp / per_dpp: candidates K = multiple * batch_size", lo=1)
-    refresh: str = param("candidates", "per_dpp priority refresh: candidates (Table 3.1: fresh TD errors of all K "
-                         "candidates before the DPP stage; sample needs td_fn) | chosen (only the B chosen, after "
-                         "learning)", choices=("candidates", "chosen"))
-    kernel: str = param("diversity", "DPP kernel: diversity (q = 1, the paper) | quality (q = sampling "
-                        "probability over the candidates, after the refresh)", choices=("diversity", "quality"))
-    bandwidth: float = param(0.0, "DPP Gaussian kernel bandwidth on the standardised features (0 = median "
-                             "pairwise distance of the candidates)", lo=0.0)
-    map_eps: float = param(1e-10, "DPP greedy MAP: gain d^2 below which it stops and fills the rest by quality "
-                           "(then priority)", lo=0.0)
+    refresh: str = param(
+        "candidates",
+        "per_dpp priority refresh: candidates (Table 3.1: fresh TD errors of all K "
+        "candidates before the DPP stage; sample needs td_fn) | chosen (only the B chosen, after "
+        "learning)",
+        choices=("candidates", "chosen"),
+    )
+    kernel: str = param(
+        "diversity",
+        "DPP kernel: diversity (q = 1, the paper) | quality (q = sampling "
+        "probability over the candidates, after the refresh)",
+        choices=("diversity", "quality"),
+    )
+    bandwidth: float = param(
+        0.0,
+        "DPP Gaussian kernel bandwidth on the standardised features (0 = median pairwise distance of the candidates)",
+        lo=0.0,
+    )
+    map_eps: float = param(
+        1e-10, "DPP greedy MAP: gain d^2 below which it stops and fills the rest by quality (then priority)", lo=0.0
+    )
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -50,8 +62,24 @@ class PERDPPParams(PERParams):
 
 
 @njit(cache=True)
-def _choose_kernel(obs, next_obs, rewards, actions, cand, drawn_prio, leaves, use_quality, batch_size, bandwidth, eps,
-                   chosen, prio, positions, n_distinct, map_filled):  # pragma: no cover - numba
+def _choose_kernel(
+    obs,
+    next_obs,
+    rewards,
+    actions,
+    cand,
+    drawn_prio,
+    leaves,
+    use_quality,
+    batch_size,
+    bandwidth,
+    eps,
+    chosen,
+    prio,
+    positions,
+    n_distinct,
+    map_filled,
+):  # pragma: no cover - numba
     """Stage 2 for every group: distinct candidates, then greedy MAP keeps ``min(B, distinct)`` of them.
 
     Group s: the distinct slots of ``cand[s]`` [K] ascending, each with its first
@@ -130,8 +158,9 @@ def _choose_kernel(obs, next_obs, rewards, actions, cand, drawn_prio, leaves, us
 
 
 @njit(cache=True)
-def _take_rows_kernel(positions, idx, obs, act, rew, nobs, term, steps, gen, o_idx, o_obs, o_act, o_rew, o_nobs,
-                      o_term, o_steps, o_gen):  # pragma: no cover - numba
+def _take_rows_kernel(
+    positions, idx, obs, act, rew, nobs, term, steps, gen, o_idx, o_obs, o_act, o_rew, o_nobs, o_term, o_steps, o_gen
+):  # pragma: no cover - numba
     """Row ``positions[s, b]`` of every field of a grouped batch ``[S, K, ...]`` into ``[S, B, ...]`` outputs."""
     d = obs.shape[2]
     for s in range(positions.shape[0]):
@@ -189,8 +218,10 @@ class PERDPPSampler(PERSampler):
         self._check_can_sample(batch_size, distinct=True)
         p = self.params
         if p.refresh == "candidates" and td_fn is None:
-            raise ValueError("per_dpp with refresh='candidates' needs td_fn (the candidates' |TD|); "
-                             "pass td_fn to sample() or use refresh='chosen'")
+            raise ValueError(
+                "per_dpp with refresh='candidates' needs td_fn (the candidates' |TD|); "
+                "pass td_fn to sample() or use refresh='chosen'"
+            )
         st = self.storage
         num_groups = st.num_groups
         beta = self._next_beta()
@@ -208,16 +239,30 @@ class PERDPPSampler(PERSampler):
         positions = np.empty((num_groups, batch_size), dtype=np.int64)
         n_distinct = np.empty(num_groups, dtype=np.int64)
         t = self.tree
-        leaves = t.sums[:, t.offsets[t.depth]:]
+        leaves = t.sums[:, t.offsets[t.depth] :]
         k = cand.indices.shape[1]
-        _choose_kernel(cand.obs.reshape(num_groups, k, -1), cand.next_obs.reshape(num_groups, k, -1), cand.rewards,
-                       cand.actions, cand.indices, drawn_prio, leaves, p.kernel == "quality", batch_size,
-                       float(p.bandwidth or 0.0), float(p.map_eps), chosen, prio, positions, n_distinct,
-                       self.map_filled)
+        _choose_kernel(
+            cand.obs.reshape(num_groups, k, -1),
+            cand.next_obs.reshape(num_groups, k, -1),
+            cand.rewards,
+            cand.actions,
+            cand.indices,
+            drawn_prio,
+            leaves,
+            p.kernel == "quality",
+            batch_size,
+            float(p.bandwidth or 0.0),
+            float(p.map_eps),
+            chosen,
+            prio,
+            positions,
+            n_distinct,
+            self.map_filled,
+        )
         # Every chosen row is a candidate unless a shortfall fill adds transitions that were not drawn.
         all_distinct = int(n_distinct.min()) >= batch_size
         self.candidate_rows = positions if p.refresh == "candidates" and all_distinct else None
-        for s in ([] if all_distinct else np.flatnonzero(n_distinct < batch_size)):
+        for s in [] if all_distinct else np.flatnonzero(n_distinct < batch_size):
             m = int(n_distinct[s])
             extra = self._top_priority_excluding(s, np.unique(cand.indices[s]), batch_size - m)
             chosen[s, m:] = extra
@@ -239,10 +284,25 @@ class PERDPPSampler(PERSampler):
         k = cand.indices.shape[1]
         out = st.empty_batch(s, b)
         out.weights[...] = 1.0
-        _take_rows_kernel(positions, cand.indices, cand.obs.reshape(s, k, -1), cand.actions, cand.rewards,
-                          cand.next_obs.reshape(s, k, -1), cand.terminated, cand.steps, cand.generations,
-                          out.indices, out.obs, out.actions, out.rewards, out.next_obs, out.terminated, out.steps,
-                          out.generations)
+        _take_rows_kernel(
+            positions,
+            cand.indices,
+            cand.obs.reshape(s, k, -1),
+            cand.actions,
+            cand.rewards,
+            cand.next_obs.reshape(s, k, -1),
+            cand.terminated,
+            cand.steps,
+            cand.generations,
+            out.indices,
+            out.obs,
+            out.actions,
+            out.rewards,
+            out.next_obs,
+            out.terminated,
+            out.steps,
+            out.generations,
+        )
         return st.shape_obs(out)
 
     def _top_priority_excluding(self, s: int, exclude: np.ndarray, count: int) -> np.ndarray:
@@ -256,10 +316,12 @@ class PERDPPSampler(PERSampler):
 
     def stats(self) -> dict:
         out = super().stats()
-        out.update({
-            "dpp_filled": self.map_filled + self.shortfall_filled,
-            "map_filled": self.map_filled.copy(),
-            "shortfall_filled": self.shortfall_filled.copy(),
-            "refreshed": self.refreshed,
-        })
+        out.update(
+            {
+                "dpp_filled": self.map_filled + self.shortfall_filled,
+                "map_filled": self.map_filled.copy(),
+                "shortfall_filled": self.shortfall_filled.copy(),
+                "refreshed": self.refreshed,
+            }
+        )
         return out

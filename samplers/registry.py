@@ -21,32 +21,43 @@ if TYPE_CHECKING:
 
 ENTRY_POINT_GROUP = "perdpp.samplers"
 
-_REGISTRY: dict[str, type["Sampler"]] = {}
+_REGISTRY: dict[str, type[Sampler]] = {}
 _entry_points_loaded = False
 
 
-def param(default: Any, doc: str, *, choices: tuple[str, ...] | None = None, lo: float | None = None,
-          hi: float | None = None, lo_open: bool = False) -> Any:
+def param(
+    default: Any,
+    doc: str,
+    *,
+    choices: tuple[str, ...] | None = None,
+    lo: float | None = None,
+    hi: float | None = None,
+    lo_open: bool = False,
+) -> Any:
     """A ``Params`` field: its default, a one-line doc and what the config accepts (``choices`` or a range)."""
-    return dataclasses.field(default=default, metadata={"doc": doc, "choices": choices, "lo": lo, "hi": hi,
-                                                        "lo_open": lo_open})
+    return dataclasses.field(
+        default=default, metadata={"doc": doc, "choices": choices, "lo": lo, "hi": hi, "lo_open": lo_open}
+    )
 
 
 def _document(params: type) -> None:
     """Append each field's doc and default to the ``Params`` docstring (once)."""
     if getattr(params, "_documented", None) is params:
         return
-    lines = [f"    {f.name}: {f.metadata['doc']}. Default {f.default!r}." for f in dataclasses.fields(params)
-             if "doc" in f.metadata]
+    lines = [
+        f"    {f.name}: {f.metadata['doc']}. Default {f.default!r}."
+        for f in dataclasses.fields(params)
+        if "doc" in f.metadata
+    ]
     if lines:
         params.__doc__ = (params.__doc__ or "").rstrip() + "\n\n    Attributes:\n" + "\n".join(lines) + "\n"
     params._documented = params  # type: ignore[attr-defined]
 
 
-def register(name: str) -> Callable[[type["Sampler"]], type["Sampler"]]:
+def register(name: str) -> Callable[[type[Sampler]], type[Sampler]]:
     """Class decorator: register a :class:`samplers.Sampler` subclass under ``name``."""
 
-    def deco(cls: type["Sampler"]) -> type["Sampler"]:
+    def deco(cls: type[Sampler]) -> type[Sampler]:
         if name in _REGISTRY and _REGISTRY[name] is not cls:
             raise ValueError(f"sampler {name!r} is already registered by {_REGISTRY[name].__qualname__}")
         cls.name = name
@@ -76,7 +87,7 @@ def available() -> list[str]:
     return sorted(_REGISTRY)
 
 
-def get(name: str) -> type["Sampler"]:
+def get(name: str) -> type[Sampler]:
     """The sampler class registered as ``name``; ValueError listing valid names otherwise."""
     _load_entry_points()
     try:
@@ -100,8 +111,9 @@ def config_fields() -> dict[str, tuple[dataclasses.Field, bool]]:
     """
     names = available()
     builtin = [n for n in names if _REGISTRY[n].__module__.startswith("perdpp.samplers.")]
-    ordered = sorted(builtin, key=lambda n: -len(dataclasses.fields(_REGISTRY[n].Params))) + \
-        [n for n in names if n not in builtin]
+    ordered = sorted(builtin, key=lambda n: -len(dataclasses.fields(_REGISTRY[n].Params))) + [
+        n for n in names if n not in builtin
+    ]
     out: dict[str, tuple[dataclasses.Field, bool]] = {}
     owner: dict[str, str] = {}
     for n in ordered:
@@ -111,9 +123,11 @@ def config_fields() -> dict[str, tuple[dataclasses.Field, bool]]:
             if f.name in out:
                 seen = out[f.name][0]
                 if (seen.default, str(seen.type)) != (f.default, str(f.type)):
-                    raise ValueError(f"samplers {owner[f.name]!r} and {n!r} both declare parameter {f.name!r} with "
-                                     f"different defaults or types ({seen.default!r}: {seen.type}, "
-                                     f"{f.default!r}: {f.type}); a config key has one default")
+                    raise ValueError(
+                        f"samplers {owner[f.name]!r} and {n!r} both declare parameter {f.name!r} with "
+                        f"different defaults or types ({seen.default!r}: {seen.type}, "
+                        f"{f.default!r}: {f.type}); a config key has one default"
+                    )
                 continue
             out[f.name], owner[f.name] = (f, n in builtin), n
     return out
@@ -141,8 +155,16 @@ def _obs_shape(obs_shape: int | Sequence[int]) -> tuple[int, ...]:
     return shape
 
 
-def make_group(name: str, num_groups: int, capacity: int, obs_shape: int | Sequence[int],
-               seeds: Sequence[int], *, num_actions: int | None = None, **params: Any) -> "GroupedReplay":
+def make_group(
+    name: str,
+    num_groups: int,
+    capacity: int,
+    obs_shape: int | Sequence[int],
+    seeds: Sequence[int],
+    *,
+    num_actions: int | None = None,
+    **params: Any,
+) -> GroupedReplay:
     """``num_groups`` independent buffers of rule ``name`` driven in lockstep.
 
     Buffer ``s`` draws only from ``np.random.default_rng(seeds[s])``, so it
@@ -161,14 +183,22 @@ def make_group(name: str, num_groups: int, capacity: int, obs_shape: int | Seque
     seeds = [int(s) for s in seeds]
     if len(seeds) != num_groups:
         raise ValueError(f"seeds must have num_groups={num_groups} entries, got {len(seeds)}")
-    if num_actions is not None and (isinstance(num_actions, bool) or not isinstance(num_actions, int)
-                                    or num_actions < 1):
+    if num_actions is not None and (
+        isinstance(num_actions, bool) or not isinstance(num_actions, int) or num_actions < 1
+    ):
         raise ValueError(f"num_actions must be an integer >= 1, got {num_actions!r}")
     return GroupedReplay(cls, num_groups, capacity, _obs_shape(obs_shape), seeds, p, num_actions)
 
 
-def make(name: str, capacity: int, obs_shape: int | Sequence[int], seed: int = 0, *,
-         num_actions: int | None = None, **params: Any) -> "ReplayBuffer":
+def make(
+    name: str,
+    capacity: int,
+    obs_shape: int | Sequence[int],
+    seed: int = 0,
+    *,
+    num_actions: int | None = None,
+    **params: Any,
+) -> ReplayBuffer:
     """A replay buffer of ``capacity`` transitions sampled by rule ``name``.
 
     ``params`` are the rule's parameters (see ``param_defaults(name)``).

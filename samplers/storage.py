@@ -110,7 +110,7 @@ def gather_rows(rec, meta, d, indices, out_obs, out_act, out_rew, out_nobs, out_
             src, dst = row[:d], out_obs[s, k]
             for j in range(d):
                 dst[j] = src[j]
-            src, dst = row[d:2 * d], out_nobs[s, k]
+            src, dst = row[d : 2 * d], out_nobs[s, k]
             for j in range(d):
                 dst[j] = src[j]
             out_rew[s, k] = row[2 * d]
@@ -181,16 +181,19 @@ class RingStorage:
         need = storage_bytes(self.num_groups, self.capacity, self.obs_dim)
         limit = memory_limit()
         if need > limit:
-            raise ValueError(f"capacity {self.capacity}: the replay storage needs {format_bytes(need)} "
-                             f"({self.num_groups} group(s) x {self.capacity} slots x "
-                             f"{need // (self.num_groups * self.capacity)} bytes), more than the "
-                             f"{format_bytes(limit)} of memory here")
+            raise ValueError(
+                f"capacity {self.capacity}: the replay storage needs {format_bytes(need)} "
+                f"({self.num_groups} group(s) x {self.capacity} slots x "
+                f"{need // (self.num_groups * self.capacity)} bytes), more than the "
+                f"{format_bytes(limit)} of memory here"
+            )
         try:
             self.rec = aligned_full((self.num_groups, self.capacity, self.row_width), 0.0, np.float32)
             self.meta = aligned_full((self.num_groups, self.capacity, _META_WIDTH), 0, np.int64)
         except MemoryError:
-            raise ValueError(f"capacity {self.capacity}: cannot allocate the replay storage's "
-                             f"{format_bytes(need)}") from None
+            raise ValueError(
+                f"capacity {self.capacity}: cannot allocate the replay storage's {format_bytes(need)}"
+            ) from None
         self.cursor = np.zeros(self.num_groups, dtype=np.int64)
         self.size = np.zeros(self.num_groups, dtype=np.int64)
 
@@ -211,7 +214,11 @@ class RingStorage:
         nobs2 = np.ascontiguousarray(next_obs, dtype=np.float32).reshape(n, d)
         slots = np.empty(n, dtype=np.int64)
         code, row = _write_kernel(
-            self.rec, self.meta, self.cursor, self.size, d,
+            self.rec,
+            self.meta,
+            self.cursor,
+            self.size,
+            d,
             np.ascontiguousarray(groups, dtype=np.int64),
             obs2,
             np.ascontiguousarray(actions, dtype=np.int64).reshape(n),
@@ -254,8 +261,19 @@ class RingStorage:
         out = self.empty_batch(indices.shape[0], indices.shape[1])
         out.indices[...] = indices
         out.weights[...] = 1.0
-        _gather_kernel(self.rec, self.meta, self.obs_dim, indices, out.obs, out.actions, out.rewards,
-                       out.next_obs, out.terminated, out.steps, out.generations)
+        _gather_kernel(
+            self.rec,
+            self.meta,
+            self.obs_dim,
+            indices,
+            out.obs,
+            out.actions,
+            out.rewards,
+            out.next_obs,
+            out.terminated,
+            out.steps,
+            out.generations,
+        )
         return self.shape_obs(out)
 
     def generations_of(self, indices: np.ndarray) -> np.ndarray:

@@ -76,9 +76,11 @@ def _recompute(sums, mins, s, parent_pos, c0):
     r = sums[s]
     m = mins[s]
     r[parent_pos] = ((r[c0] + r[c0 + 1]) + (r[c0 + 2] + r[c0 + 3])) + (
-        (r[c0 + 4] + r[c0 + 5]) + (r[c0 + 6] + r[c0 + 7]))
-    m[parent_pos] = min(min(min(m[c0], m[c0 + 1]), min(m[c0 + 2], m[c0 + 3])),
-                        min(min(m[c0 + 4], m[c0 + 5]), min(m[c0 + 6], m[c0 + 7])))
+        (r[c0 + 4] + r[c0 + 5]) + (r[c0 + 6] + r[c0 + 7])
+    )
+    m[parent_pos] = min(
+        min(min(m[c0], m[c0 + 1]), min(m[c0 + 2], m[c0 + 3])), min(min(m[c0 + 4], m[c0 + 5]), min(m[c0 + 6], m[c0 + 7]))
+    )
 
 
 @njit(cache=True)
@@ -89,7 +91,8 @@ def _recompute_bottom(sums, mins, s, parent_pos, c0):
     """
     r = sums[s]
     r[parent_pos] = ((r[c0] + r[c0 + 1]) + (r[c0 + 2] + r[c0 + 3])) + (
-        (r[c0 + 4] + r[c0 + 5]) + (r[c0 + 6] + r[c0 + 7]))
+        (r[c0 + 4] + r[c0 + 5]) + (r[c0 + 6] + r[c0 + 7])
+    )
     low = np.inf
     for c in range(FANOUT):
         v = r[c0 + c]
@@ -280,8 +283,9 @@ class SumTree:
         leaves = np.ascontiguousarray(leaves, dtype=np.int64)
         if np.any(leaves < 0) or np.any(leaves >= self.capacity):
             raise ValueError(f"leaf index out of range [0, {self.capacity})")
-        set_leaves(self.sums, self.mins, self.offsets, self.depth,
-                   np.ascontiguousarray(groups, dtype=np.int64), leaves, values)
+        set_leaves(
+            self.sums, self.mins, self.offsets, self.depth, np.ascontiguousarray(groups, dtype=np.int64), leaves, values
+        )
 
     def find(self, targets: np.ndarray) -> np.ndarray:
         """Leaf indices int64 [S, B] for prefix-sum targets float64 [S, B]."""

@@ -37,8 +37,11 @@ def _targets(module: str, path: Path, node: ast.Import | ast.ImportFrom, mods: d
         here = module.split(".") if path.name == "__init__.py" else module.split(".")[:-1]
         here = here[: len(here) - (node.level - 1)]
         base = ".".join([*here, base] if base else here)
-    return [f"{base}.{a.name}" if f"{base}.{a.name}" in mods else base for a in node.names
-            if f"{base}.{a.name}" in mods or base in mods]
+    return [
+        f"{base}.{a.name}" if f"{base}.{a.name}" in mods else base
+        for a in node.names
+        if f"{base}.{a.name}" in mods or base in mods
+    ]
 
 
 def import_graph() -> dict[str, set[str]]:
@@ -47,8 +50,12 @@ def import_graph() -> dict[str, set[str]]:
     graph: dict[str, set[str]] = {m: set() for m in mods}
     for module, path in mods.items():
         tree = ast.parse(path.read_text(encoding="utf-8"))
-        typing_only = {id(n) for block in ast.walk(tree) if isinstance(block, ast.If)
-                       and "TYPE_CHECKING" in ast.unparse(block.test) for n in ast.walk(block)}
+        typing_only = {
+            id(n)
+            for block in ast.walk(tree)
+            if isinstance(block, ast.If) and "TYPE_CHECKING" in ast.unparse(block.test)
+            for n in ast.walk(block)
+        }
         for node in ast.walk(tree):
             if isinstance(node, (ast.Import, ast.ImportFrom)) and id(node) not in typing_only:
                 graph[module].update(t for t in _targets(module, path, node, mods) if t != module)
@@ -109,7 +116,9 @@ def test_cycles_finds_a_cycle() -> None:
 
 
 def test_the_configuration_and_the_registry_load_without_torch() -> None:
-    code = ("import sys; import perdpp.agents.config, perdpp.agents.registry; from perdpp import agents; "
-            "agents.build('pded'); print('torch' in sys.modules)")
+    code = (
+        "import sys; import perdpp.agents.config, perdpp.agents.registry; from perdpp import agents; "
+        "agents.build('pded'); print('torch' in sys.modules)"
+    )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"

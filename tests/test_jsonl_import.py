@@ -22,8 +22,16 @@ from perdpp.bench.revision import RESULTS_REVISION
 from perdpp.bench.store import Store
 
 TINY = [
-    "--set", "train.epochs=2", "--set", "train.epoch_steps=100", "--set", "train.final_window=1",
-    "--set", "agent.learning_starts=50", "--set", "env.max_episode_steps=50",
+    "--set",
+    "train.epochs=2",
+    "--set",
+    "train.epoch_steps=100",
+    "--set",
+    "train.final_window=1",
+    "--set",
+    "agent.learning_starts=50",
+    "--set",
+    "env.max_episode_steps=50",
 ]
 GRID = ["--runs", "dqn:uniform,dqn:per", "--maps", "map1", "--seeds", "0-1", "--experiment", "tiny", *TINY]
 
@@ -106,8 +114,9 @@ def test_export_holds_every_done_cell_with_its_curve(trained: tuple[Path, Path])
             assert set(obj["result"]["curve"]) == {"epochs", "columns"} and obj["result"]["curve"]["epochs"] == 2
 
 
-def test_a_format_1_file_imports_to_the_same_store(trained: tuple[Path, Path], tmp_path: Path,
-                                                   capsys: pytest.CaptureFixture[str]) -> None:
+def test_a_format_1_file_imports_to_the_same_store(
+    trained: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     """The older line format (gzip, one object per epoch), as the committed archives before format 2 hold it."""
     _, export = trained
     old = [{**r, "format": 1} for r in lines(export)]
@@ -122,8 +131,9 @@ def test_a_format_1_file_imports_to_the_same_store(trained: tuple[Path, Path], t
     assert out_a.read_bytes() == out_b.read_bytes() == export.read_bytes()
 
 
-def test_round_trip_gives_the_same_store(trained: tuple[Path, Path], tmp_path: Path,
-                                         capsys: pytest.CaptureFixture[str]) -> None:
+def test_round_trip_gives_the_same_store(
+    trained: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     store, export = trained
     b = tmp_path / "b.db"
     code, out, err = run(capsys, "import", str(export), "--store", str(b))
@@ -135,8 +145,10 @@ def test_round_trip_gives_the_same_store(trained: tuple[Path, Path], tmp_path: P
     # The CSV tables (the store's own creation time aside) and the pages are the same.
     for name, st in (("a", store), ("b", b)):
         assert run(capsys, "export", "--store", str(st), "--csv", str(tmp_path / f"csv-{name}"))[0] == 0
-        assert run(capsys, "leaderboard", "--store", str(st), "--out", str(tmp_path / f"lb-{name}"),
-                   "--reps", "100")[0] == 0
+        assert (
+            run(capsys, "leaderboard", "--store", str(st), "--out", str(tmp_path / f"lb-{name}"), "--reps", "100")[0]
+            == 0
+        )
     csvs = sorted(p.name for p in (tmp_path / "csv-a").iterdir())
     assert "results.csv" in csvs and "curves.csv" in csvs
     for n in csvs:
@@ -153,21 +165,30 @@ def test_round_trip_gives_the_same_store(trained: tuple[Path, Path], tmp_path: P
         assert st.count_runs(live_only=False) == 4
 
 
-def test_import_twice_changes_nothing(trained: tuple[Path, Path], tmp_path: Path,
-                                      capsys: pytest.CaptureFixture[str]) -> None:
+def test_import_twice_changes_nothing(
+    trained: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     _, export = trained
     b = tmp_path / "b.db"
     assert run(capsys, "import", str(export), "--store", str(b))[0] == 0
     code, out, _ = run(capsys, "import", str(export), str(export), "--store", str(b), "--json")
     assert code == 0
-    assert json.loads(out) == {"imported": 0, "present": 8, "replaced": 0, "cells": 8, "older_revision": 0,
-                               "files": 2, "store": str(b)}
+    assert json.loads(out) == {
+        "imported": 0,
+        "present": 8,
+        "replaced": 0,
+        "cells": 8,
+        "older_revision": 0,
+        "files": 2,
+        "store": str(b),
+    }
     with Store(b, create=False) as st:
         assert st.count_runs(live_only=False) == 4
 
 
-def test_other_results_for_a_done_cell_stop_the_import_unless_replace(trained: tuple[Path, Path], tmp_path: Path,
-                                                                       capsys: pytest.CaptureFixture[str]) -> None:
+def test_other_results_for_a_done_cell_stop_the_import_unless_replace(
+    trained: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     _, export = trained
     recs = lines(export)
     b = tmp_path / "b.db"
@@ -231,11 +252,12 @@ def _broken(recs: list[dict], case: str) -> tuple[list[dict] | bytes, int, str]:
     raise AssertionError(case)
 
 
-@pytest.mark.parametrize("case", ["json", "missing", "type", "revision", "key", "map", "experiment", "format",
-                                  "curve", "columns"])
-def test_a_bad_line_is_one_line_naming_it_and_nothing_is_imported(case: str, trained: tuple[Path, Path],
-                                                                  tmp_path: Path,
-                                                                  capsys: pytest.CaptureFixture[str]) -> None:
+@pytest.mark.parametrize(
+    "case", ["json", "missing", "type", "revision", "key", "map", "experiment", "format", "curve", "columns"]
+)
+def test_a_bad_line_is_one_line_naming_it_and_nothing_is_imported(
+    case: str, trained: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     _, export = trained
     content, line, words = _broken(lines(export), case)
     bad = tmp_path / "bad.jsonl.gz"
@@ -250,8 +272,9 @@ def test_a_bad_line_is_one_line_naming_it_and_nothing_is_imported(case: str, tra
     assert not b.exists()  # the good file before it did not go in either
 
 
-def test_one_cell_twice_with_other_results_leaves_no_store(trained: tuple[Path, Path], tmp_path: Path,
-                                                           capsys: pytest.CaptureFixture[str]) -> None:
+def test_one_cell_twice_with_other_results_leaves_no_store(
+    trained: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     _, export = trained
     changed = lines(export)
     changed[2]["result"]["final_success"] = 0.5
@@ -263,8 +286,9 @@ def test_one_cell_twice_with_other_results_leaves_no_store(trained: tuple[Path, 
 
 
 @pytest.mark.parametrize("case", ["plain", "cut"])
-def test_a_damaged_file_is_one_line(case: str, trained: tuple[Path, Path], tmp_path: Path,
-                                    capsys: pytest.CaptureFixture[str]) -> None:
+def test_a_damaged_file_is_one_line(
+    case: str, trained: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     _, export = trained
     bad = tmp_path / f"bad{JSONL_SUFFIX}"
     data = export.read_bytes()
@@ -278,14 +302,29 @@ def test_a_damaged_file_is_one_line(case: str, trained: tuple[Path, Path], tmp_p
     assert digest(b) == before
 
 
-def test_export_selects_experiments(trained: tuple[Path, Path], tmp_path: Path,
-                                    capsys: pytest.CaptureFixture[str]) -> None:
+def test_export_selects_experiments(
+    trained: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     store, _ = trained
     a = tmp_path / "a.db"
     shutil.copy(store, a)
     # A second experiment sharing one done cell: registered, nothing trained.
-    code, _, err = run(capsys, "bench", "--runs", "dqn:uniform", "--maps", "map1", "--seeds", "0",
-                       "--experiment", "one", *TINY, "--store", str(a), "--quiet")
+    code, _, err = run(
+        capsys,
+        "bench",
+        "--runs",
+        "dqn:uniform",
+        "--maps",
+        "map1",
+        "--seeds",
+        "0",
+        "--experiment",
+        "one",
+        *TINY,
+        "--store",
+        str(a),
+        "--quiet",
+    )
     assert code == 0 and "(0 run now, 1 already done)" in err, err
     out = tmp_path / f"one{JSONL_SUFFIX}"
     assert run(capsys, "export", "--store", str(a), "--jsonl", str(out), "--experiment", "one")[0] == 0
@@ -328,8 +367,9 @@ def test_a_grid_run_in_pieces(trained: tuple[Path, Path], tmp_path: Path, capsys
     assert code == 2 and f"{piece}:3: cell {recs[2]['cell_key']} is already in" in err, err
 
 
-def test_an_older_results_revision_is_imported_and_said(trained: tuple[Path, Path], tmp_path: Path,
-                                                        capsys: pytest.CaptureFixture[str]) -> None:
+def test_an_older_results_revision_is_imported_and_said(
+    trained: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     _, export = trained
     recs = lines(export)
     old = json.loads(json.dumps(recs[1]))
@@ -346,8 +386,9 @@ def test_an_older_results_revision_is_imported_and_said(trained: tuple[Path, Pat
 
 
 @pytest.mark.parametrize("where", ["folder", "under a file", "not a store"])
-def test_a_store_that_cannot_take_the_cells_is_one_line(where: str, trained: tuple[Path, Path], tmp_path: Path,
-                                                        capsys: pytest.CaptureFixture[str]) -> None:
+def test_a_store_that_cannot_take_the_cells_is_one_line(
+    where: str, trained: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     _, export = trained
     plain = tmp_path / "plain"
     plain.write_text("x" * 200)

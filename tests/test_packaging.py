@@ -10,11 +10,14 @@ import tomllib
 import zipfile
 from pathlib import Path
 
-import pytest
-
 REPO = Path(__file__).resolve().parents[1]
-FOLDERS = {"envs": "perdpp.envs", "samplers": "perdpp.samplers", "agents": "perdpp.agents",
-           "bench": "perdpp.bench", "integrations": "perdpp.integrations"}
+FOLDERS = {
+    "envs": "perdpp.envs",
+    "samplers": "perdpp.samplers",
+    "agents": "perdpp.agents",
+    "bench": "perdpp.bench",
+    "integrations": "perdpp.integrations",
+}
 
 
 def _packages_on_disk() -> set[str]:
@@ -73,8 +76,7 @@ def test_help_imports_no_heavy_module() -> None:
         "            pass\n"
         f"print('HEAVY', sorted(m for m in {HEAVY!r} if m in sys.modules))\n"
     )
-    out = subprocess.run([sys.executable, "-c", code, *COMMANDS], cwd="/", capture_output=True, text=True,
-                         timeout=120)
+    out = subprocess.run([sys.executable, "-c", code, *COMMANDS], cwd="/", capture_output=True, text=True, timeout=120)
     assert out.returncode == 0, out.stderr[-2000:]
     assert "HEAVY []" in out.stdout
 
@@ -83,18 +85,33 @@ def test_wheel_installs_only_perdpp_and_runs(tmp_path: Path) -> None:
     """Build the wheel offline, install it into a fresh venv, use it from outside the repository."""
     dist = tmp_path / "dist"
     src = tmp_path / "src"  # setuptools writes build/ beside the sources: build a copy, not the checkout
-    shutil.copytree(REPO, src, ignore=shutil.ignore_patterns(".venv", ".git", "build", "results", "leaderboards",
-                                                             "__pycache__", "*.egg-info", ".hypothesis"))
-    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w",
-                    str(dist), str(src)], check=True, capture_output=True, timeout=300)
+    shutil.copytree(
+        REPO,
+        src,
+        ignore=shutil.ignore_patterns(
+            ".venv", ".git", "build", "results", "leaderboards", "__pycache__", "*.egg-info", ".hypothesis"
+        ),
+    )
+    subprocess.run(
+        [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(dist), str(src)],
+        check=True,
+        capture_output=True,
+        timeout=300,
+    )
     (wheel,) = dist.glob("perdpp_bench-*.whl")
     with zipfile.ZipFile(wheel) as zf:
         names = zf.namelist()
     top = {n.split("/", 1)[0] for n in names if not n.split("/", 1)[0].endswith((".dist-info", ".data"))}
     assert top == {"perdpp"}
-    for needed in ("perdpp/envs/multi/__init__.py", "perdpp/bench/commands/bench.py", "perdpp/bench/tune/child.py",
-                   "perdpp/envs/maps/map1-v1.txt", "perdpp/envs/maps/map1-v0.txt",
-                   "perdpp/bench/presets/quick.toml", "perdpp/agents/multi/__init__.py"):
+    for needed in (
+        "perdpp/envs/multi/__init__.py",
+        "perdpp/bench/commands/bench.py",
+        "perdpp/bench/tune/child.py",
+        "perdpp/envs/maps/map1-v1.txt",
+        "perdpp/envs/maps/map1-v0.txt",
+        "perdpp/bench/presets/quick.toml",
+        "perdpp/agents/multi/__init__.py",
+    ):
         assert needed in names, needed
     venv = tmp_path / "venv"
     subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True, timeout=120)
@@ -103,8 +120,12 @@ def test_wheel_installs_only_perdpp_and_runs(tmp_path: Path) -> None:
     deps = [p for p in sys.path if p.endswith("site-packages")]
     (site / "zz_deps.pth").write_text("\n".join(deps) + "\n")
     py = venv / "bin" / "python"
-    subprocess.run([sys.executable, "-m", "pip", "--python", str(py), "install", "--no-deps", "-q", str(wheel)],
-                   check=True, capture_output=True, timeout=300)
+    subprocess.run(
+        [sys.executable, "-m", "pip", "--python", str(py), "install", "--no-deps", "-q", str(wheel)],
+        check=True,
+        capture_output=True,
+        timeout=300,
+    )
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH",)}
     code = (
         "import sys, gymnasium as gym\n"
@@ -121,6 +142,12 @@ def test_wheel_installs_only_perdpp_and_runs(tmp_path: Path) -> None:
     assert out.returncode == 0, out.stderr[-3000:]
     assert "OK" in out.stdout
     # The console script works from the installed wheel, outside the repository.
-    out = subprocess.run([str(venv / "bin" / "perdpp"), "maze", "list"], cwd=tmp_path, env=env, capture_output=True,
-                         text=True, timeout=120)
+    out = subprocess.run(
+        [str(venv / "bin" / "perdpp"), "maze", "list"],
+        cwd=tmp_path,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert out.returncode == 0 and "map1" in out.stdout, out.stderr[-2000:]

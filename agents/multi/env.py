@@ -46,8 +46,10 @@ class MultiTask:
         self.k = n = self.maze.num_agents
         limit = cfg.env.max_episode_steps
         if cfg.env.random_start:
-            self.envs = [MultiMazeEnv(self.maze.agent_maze(0), k=n, placement_seed=None, max_episode_steps=limit)
-                         for _ in range(num_seeds)]
+            self.envs = [
+                MultiMazeEnv(self.maze.agent_maze(0), k=n, placement_seed=None, max_episode_steps=limit)
+                for _ in range(num_seeds)
+            ]
         else:
             self.envs = [MultiMazeEnv(self.maze, max_episode_steps=limit) for _ in range(num_seeds)]
         self.eval_envs = [MultiMazeEnv(self.maze, max_episode_steps=limit) for _ in range(num_seeds)]
@@ -105,35 +107,58 @@ class MultiTask:
         out = []
         for s, env in enumerate(self.eval_envs):
             g = greedy_episode(learner, s, env)
-            out.append({"success": g["joint_success"], "length": int(sum(g["length"])),
-                        "turns": int(sum(g["turns"])), "path": g["path"], "agent_success": list(g["success"]),
-                        "agent_length": g["length"], "conflicts": g["conflicts"],
-                        "curve": {"greedy_agent_success": list(g["success"]), "greedy_conflicts": g["conflicts"]}})
+            out.append(
+                {
+                    "success": g["joint_success"],
+                    "length": int(sum(g["length"])),
+                    "turns": int(sum(g["turns"])),
+                    "path": g["path"],
+                    "agent_success": list(g["success"]),
+                    "agent_length": g["length"],
+                    "conflicts": g["conflicts"],
+                    "curve": {"greedy_agent_success": list(g["success"]), "greedy_conflicts": g["conflicts"]},
+                }
+            )
         return out
 
     def close_epoch(self, episodes: np.ndarray) -> list[dict[str, Any]]:
         return self.joint.close(episodes)
 
-    def result(self, i: int, common: dict[str, Any], greedy: dict[str, Any], best: dict[str, Any] | None,
-               curve: list[dict[str, Any]], final_window: int) -> MultiRunResult:
+    def result(
+        self,
+        i: int,
+        common: dict[str, Any],
+        greedy: dict[str, Any],
+        best: dict[str, Any] | None,
+        curve: list[dict[str, Any]],
+        final_window: int,
+    ) -> MultiRunResult:
         g, b = greedy, best
         optima = [int(sol.length) for sol in self.oracle]
         window = curve[-final_window:]
         common = dict(common)
         fin = common.pop("final_success")
         return MultiRunResult(
-            **common, map=self.maze.name, map_digest=self.maze.digest(), k=self.k,
-            placement_seed=self.maze.placement_seed, final_joint_success=fin,
+            **common,
+            map=self.maze.name,
+            map_digest=self.maze.digest(),
+            k=self.k,
+            placement_seed=self.maze.placement_seed,
+            final_joint_success=fin,
             final_agent_success=float(np.mean([e["agent_success_rate"] for e in window])),
             final_conflicts_per_episode=float(np.mean([e["conflicts_per_episode"] for e in window])),
-            greedy_joint_success=g["success"], greedy_agent_success=list(g["agent_success"]),
+            greedy_joint_success=g["success"],
+            greedy_agent_success=list(g["agent_success"]),
             greedy_conflicts=g["conflicts"],
             path_lengths=[length if ok else None for length, ok in zip(g["agent_length"], g["agent_success"])],
             sum_path_length=g["length"] if g["success"] else None,
             sum_turns=g["turns"] if g["success"] else None,
-            optimal_lengths=optima, sum_optimal_length=int(sum(optima)),
+            optimal_lengths=optima,
+            sum_optimal_length=int(sum(optima)),
             sum_optimal_turns=int(sum(sol.turns for sol in self.oracle)),
-            best_sum_path_length=b["length"] if b else None, best_sum_turns=b["turns"] if b else None,
+            best_sum_path_length=b["length"] if b else None,
+            best_sum_turns=b["turns"] if b else None,
             best_epoch=b["epoch"] if b else None,
-            agent_steps=int(self.joint.agent_steps[i]), final_paths=g["path"],
+            agent_steps=int(self.joint.agent_steps[i]),
+            final_paths=g["path"],
         )

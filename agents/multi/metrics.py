@@ -45,11 +45,13 @@ class JointLog:
         """The epoch's rows per seed, given its completed joint ``episodes [S]``; resets the epoch sums."""
         rows = []
         for i, e in enumerate(int(x) for x in episodes):
-            rows.append({
-                "agent_success_rate": float(self.agent_wins[i] / (e * self.k)) if e else 0.0,
-                "conflicts_per_episode": float(self.conflict_sum[i] / e) if e else 0.0,
-                "obstacle_hits_per_episode": float(self.hit_sum[i] / e) if e else 0.0,
-            })
+            rows.append(
+                {
+                    "agent_success_rate": float(self.agent_wins[i] / (e * self.k)) if e else 0.0,
+                    "conflicts_per_episode": float(self.conflict_sum[i] / e) if e else 0.0,
+                    "obstacle_hits_per_episode": float(self.hit_sum[i] / e) if e else 0.0,
+                }
+            )
         self.agent_wins[:] = 0
         self.conflict_sum[:] = self.hit_sum[:] = 0
         return rows

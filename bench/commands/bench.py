@@ -31,32 +31,58 @@ def register(sub: argparse._SubParsersAction) -> None:
     src.add_argument("--config", metavar="FILE", help="a TOML experiment file (fields as in bench/presets/*.toml)")
     src.add_argument("--agents", metavar="A,B", help="agents to cross with --samplers (e.g. dqn,elastic,pded)")
     src.add_argument("--samplers", metavar="S,T", help="samplers to cross with --agents (default: each agent's own)")
-    src.add_argument("--runs", metavar="A:S,B",
-                     help="explicit agent[:sampler] pairs, e.g. dqn:uniform,elastic:uniform,pded")
+    src.add_argument(
+        "--runs", metavar="A:S,B", help="explicit agent[:sampler] pairs, e.g. dqn:uniform,elastic:uniform,pded"
+    )
     src.add_argument("--maps", metavar="M,N", help="maps: map1..map3, <family>@<seed>, <family>@a-b, or files")
     src.add_argument("--seeds", metavar="SEEDS", help="seeds, e.g. 0-9 or 0,3,5 (default 0, or the preset's)")
-    src.add_argument("--set", dest="sets", metavar="KEY=VALUE", action="append", default=[],
-                     help="config override for every cell (repeatable; perdpp config --list shows the keys)")
-    src.add_argument("--experiment", metavar="NAME", help="experiment name in the store (default: the preset's or "
-                     "file's name, 'adhoc' for flags)")
-    src.add_argument("--params", metavar="best:STUDY",
-                     help="start from a tuning study's best parameters (perdpp tune); --set still wins")
-    src.add_argument("--tune-storage", metavar="URL|PATH",
-                     help="where --params finds the study (default: perdpp tune's default journal file)")
+    src.add_argument(
+        "--set",
+        dest="sets",
+        metavar="KEY=VALUE",
+        action="append",
+        default=[],
+        help="config override for every cell (repeatable; perdpp config --list shows the keys)",
+    )
+    src.add_argument(
+        "--experiment",
+        metavar="NAME",
+        help="experiment name in the store (default: the preset's or file's name, 'adhoc' for flags)",
+    )
+    src.add_argument(
+        "--params",
+        metavar="best:STUDY",
+        help="start from a tuning study's best parameters (perdpp tune); --set still wins",
+    )
+    src.add_argument(
+        "--tune-storage",
+        metavar="URL|PATH",
+        help="where --params finds the study (default: perdpp tune's default journal file)",
+    )
     src.add_argument("--group-size", type=int, metavar="N", help="at most N seeds per lockstep group (default: all)")
     run = p.add_argument_group("how to run")
     run.add_argument("--store", default=DEFAULT_STORE, metavar="FILE", help=f"results store (default {DEFAULT_STORE})")
     run.add_argument("--executor", default="local", choices=EXECUTORS, help="local worker processes or a Ray cluster")
     run.add_argument("--workers", type=int, default=1, metavar="N", help="local worker processes (default 1)")
     run.add_argument("--address", metavar="ADDR", help="Ray cluster address (default: start a local Ray)")
-    run.add_argument("--ship-wheel", nargs="?", const="build", metavar="WHEEL",
-                     help="Ray: install the suite on workers that lack it, from this wheel (no value: build it "
-                          "from the checkout into results/wheels/)")
+    run.add_argument(
+        "--ship-wheel",
+        nargs="?",
+        const="build",
+        metavar="WHEEL",
+        help="Ray: install the suite on workers that lack it, from this wheel (no value: build it "
+        "from the checkout into results/wheels/)",
+    )
     run.add_argument("--fresh", action="store_true", help="ignore earlier results of these cells and rerun them")
     run.add_argument("--dry-run", action="store_true", help="print one line per cell and run nothing")
     run.add_argument("--json", action="store_true", help="with --dry-run: print the cells as one JSON object")
-    run.add_argument("--lease-s", type=float, default=DEFAULT_LEASE_S, metavar="S",
-                     help=f"claim lease in seconds, renewed by the worker (default {DEFAULT_LEASE_S:g})")
+    run.add_argument(
+        "--lease-s",
+        type=float,
+        default=DEFAULT_LEASE_S,
+        metavar="S",
+        help=f"claim lease in seconds, renewed by the worker (default {DEFAULT_LEASE_S:g})",
+    )
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=handle)
 
@@ -91,8 +117,16 @@ def spec_from_args(args: argparse.Namespace) -> GridSpec:
             tuned = _tuned_sets(args.params, args.tune_storage)
             sets = tuned + sets
             name = name or f"{base.name or 'bench'}-{args.params.replace(':', '-')}"
-        spec = merge_flags(base, name=name, runs=args.runs, agents=args.agents, samplers=args.samplers,
-                           maps=args.maps, seeds=args.seeds, sets=sets)
+        spec = merge_flags(
+            base,
+            name=name,
+            runs=args.runs,
+            agents=args.agents,
+            samplers=args.samplers,
+            maps=args.maps,
+            seeds=args.seeds,
+            sets=sets,
+        )
     except GridError as exc:
         raise UserError(str(exc)) from None
     if args.runs and (args.agents or args.samplers):
@@ -125,14 +159,31 @@ def handle(args: argparse.Namespace) -> int:
     if args.dry_run:
         groups = exp.groups()
         if args.json:
-            print(json.dumps({"experiment": exp.name, "groups": len(groups), "cells": [
-                {"label": c.label, "map": c.map, "seed": c.seed, "config_hash": c.config_hash,
-                 "variant": c.variant} for c in exp.cells]}))
+            print(
+                json.dumps(
+                    {
+                        "experiment": exp.name,
+                        "groups": len(groups),
+                        "cells": [
+                            {
+                                "label": c.label,
+                                "map": c.map,
+                                "seed": c.seed,
+                                "config_hash": c.config_hash,
+                                "variant": c.variant,
+                            }
+                            for c in exp.cells
+                        ],
+                    }
+                )
+            )
             return 0
         for c in exp.cells:
             print(c.line())
-        print(f"{len(exp.cells)} cells in {len(groups)} lockstep groups (experiment {exp.name}); nothing run",
-              file=sys.stderr)
+        print(
+            f"{len(exp.cells)} cells in {len(groups)} lockstep groups (experiment {exp.name}); nothing run",
+            file=sys.stderr,
+        )
         return 0
     if args.executor == "ray":
         try:
@@ -154,16 +205,27 @@ def handle(args: argparse.Namespace) -> int:
             raise UserError(str(exc)) from None
     t0 = time.monotonic()
     try:
-        out = run_experiment(exp, args.store, executor=args.executor, workers=args.workers, fresh=args.fresh,
-                             address=args.address, lease_s=args.lease_s, progress=not args.quiet,
-                             ray_init=ray_init)
+        out = run_experiment(
+            exp,
+            args.store,
+            executor=args.executor,
+            workers=args.workers,
+            fresh=args.fresh,
+            address=args.address,
+            lease_s=args.lease_s,
+            progress=not args.quiet,
+            ray_init=ray_init,
+        )
     except (StoreError, ConnectionError) as exc:
         raise UserError(str(exc)) from None
     elsewhere = out.done_after - out.done_before - out.committed
     by_others = f", {elsewhere} by another bench" if elsewhere else ""
-    print(f"perdpp bench: {out.experiment}: {out.done_after}/{out.total} cells done "
-          f"({out.committed} run now, {out.done_before} already done{by_others}) in {args.store}; "
-          f"wall {time.monotonic() - t0:.0f} s", file=sys.stderr)
+    print(
+        f"perdpp bench: {out.experiment}: {out.done_after}/{out.total} cells done "
+        f"({out.committed} run now, {out.done_before} already done{by_others}) in {args.store}; "
+        f"wall {time.monotonic() - t0:.0f} s",
+        file=sys.stderr,
+    )
     for f in out.failures:
         print(f"perdpp bench: failed: {f}", file=sys.stderr)
     return 0 if out.ok else 1

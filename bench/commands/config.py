@@ -12,8 +12,11 @@ from perdpp.bench.errors import UserError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("config", help="list every config key, or show an agent's resolved config and hash",
-                       description=__doc__.splitlines()[0])
+    p = sub.add_parser(
+        "config",
+        help="list every config key, or show an agent's resolved config and hash",
+        description=__doc__.splitlines()[0],
+    )
     p.add_argument("--list", action="store_true", help="print every key with its default, type and meaning")
     p.add_argument("--agent", help=f"show the resolved config of this agent: {AGENT_HELP}")
     p.add_argument("--sampler", help="with --agent: the sampler (default: the agent's own)")
@@ -39,8 +42,20 @@ def _run(args: argparse.Namespace) -> int:
     if not args.list:
         raise UserError("config: give --list or --agent NAME")
     if args.json:
-        print(json.dumps([{"key": k.key, "default": k.default, "type": k.type, "doc": k.doc,
-                           "choices": list(k.choices) if k.choices else None} for k in KEYS]))
+        print(
+            json.dumps(
+                [
+                    {
+                        "key": k.key,
+                        "default": k.default,
+                        "type": k.type,
+                        "doc": k.doc,
+                        "choices": list(k.choices) if k.choices else None,
+                    }
+                    for k in KEYS
+                ]
+            )
+        )
         return 0
     for line in key_lines(shutil.get_terminal_size((100, 24)).columns):
         print(line)
@@ -53,8 +68,9 @@ def key_lines(columns: int) -> list[str]:
     from perdpp.agents.config import KEYS
 
     width = max(len(k.key) for k in KEYS)
-    wrap = textwrap.TextWrapper(width=max(40, columns), initial_indent="    ", subsequent_indent="    ",
-                                break_on_hyphens=False)
+    wrap = textwrap.TextWrapper(
+        width=max(40, columns), initial_indent="    ", subsequent_indent="    ", break_on_hyphens=False
+    )
     lines: list[str] = []
     for k in KEYS:
         lines.append(f"{k.key:<{width}}  {json.dumps(k.default):<12} {k.type}")

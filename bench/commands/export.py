@@ -57,8 +57,21 @@ from perdpp.bench.store import DEFAULT_STORE, EPOCH_COLUMNS, FINAL_COLUMNS, Stor
 #: the sampler diagnostics), written to curves.csv beside the paper's columns; empty for a run
 #: made before they were recorded. Restated here so that export needs no torch.
 DIAGNOSTIC_COLUMNS = (
-    "stored", "cap_share", "loss", "td_mean_abs", "q_mean_abs", "q_max_abs", "target_gap", "noise_share",
-    "clusters", "greedy_cycle", "batch_spread", "batch_logdet", "reuse_top1", "reuse_gini", "start_cells",
+    "stored",
+    "cap_share",
+    "loss",
+    "td_mean_abs",
+    "q_mean_abs",
+    "q_max_abs",
+    "target_gap",
+    "noise_share",
+    "clusters",
+    "greedy_cycle",
+    "batch_spread",
+    "batch_logdet",
+    "reuse_top1",
+    "reuse_gini",
+    "start_cells",
 )
 
 #: The layout of a ``--jsonl`` line this perdpp writes (see the module docstring).
@@ -84,38 +97,83 @@ def unpack_curve(curve: Any) -> Any:
     if not isinstance(curve, dict):
         return curve
     n, columns = curve.get("epochs"), curve.get("columns")
-    if set(curve) != {"epochs", "columns"} or not isinstance(n, int) or isinstance(n, bool) or n < 1 \
-            or not isinstance(columns, dict) or not columns:
-        raise ValueError("result curve columns are not {\"epochs\": n, \"columns\": {key: [n values]}}")
+    if (
+        set(curve) != {"epochs", "columns"}
+        or not isinstance(n, int)
+        or isinstance(n, bool)
+        or n < 1
+        or not isinstance(columns, dict)
+        or not columns
+    ):
+        raise ValueError('result curve columns are not {"epochs": n, "columns": {key: [n values]}}')
     if not all(isinstance(v, list) and len(v) == n for v in columns.values()):
         raise ValueError(f"result curve columns are not all {n} values long")
     return [{k: v[i] for k, v in columns.items()} for i in range(n)]
+
+
 #: The experiment row fields a ``--jsonl`` experiment line carries.
 EXPERIMENT_FIELDS = ("name", "source", "description", "protocol", "spec_json", "created_at", "updated_at")
 
-RESULT_ID_COLUMNS = ("experiment", "label", "variant", "agent", "sampler", "map", "map_digest", "seed",
-                     "config_hash", "revision", "git_commit", "git_dirty", "code_version", "run_id")
+RESULT_ID_COLUMNS = (
+    "experiment",
+    "label",
+    "variant",
+    "agent",
+    "sampler",
+    "map",
+    "map_digest",
+    "seed",
+    "config_hash",
+    "revision",
+    "git_commit",
+    "git_dirty",
+    "code_version",
+    "run_id",
+)
 
 #: The final metrics of a multi-agent run (joint names; empty in single-agent rows, as the
 #: single-agent columns are in multi-agent rows, except the shared convergence epoch).
-MULTI_FINAL_COLUMNS = ("final_joint_success", "final_agent_success", "final_conflicts_per_episode",
-                       "greedy_joint_success", "sum_path_length", "sum_turns", "sum_optimal_length",
-                       "sum_optimal_turns", "best_sum_path_length")
+MULTI_FINAL_COLUMNS = (
+    "final_joint_success",
+    "final_agent_success",
+    "final_conflicts_per_episode",
+    "greedy_joint_success",
+    "sum_path_length",
+    "sum_turns",
+    "sum_optimal_length",
+    "sum_optimal_turns",
+    "best_sum_path_length",
+)
 RESULT_COLUMNS = (*FINAL_COLUMNS, *(c for c in MULTI_FINAL_COLUMNS if c not in FINAL_COLUMNS), "heldout_success")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("export", help="write the results store as CSV, rliable scores or JSON lines",
-                       description=__doc__.splitlines()[0])
+    p = sub.add_parser(
+        "export",
+        help="write the results store as CSV, rliable scores or JSON lines",
+        description=__doc__.splitlines()[0],
+    )
     p.add_argument("--store", default=DEFAULT_STORE, metavar="FILE", help=f"results store (default {DEFAULT_STORE})")
     p.add_argument("--csv", metavar="DIR", help="folder for the CSV files (created)")
     p.add_argument("--rliable", metavar="FILE", help="write one experiment's scores for rliable as JSON")
-    p.add_argument("--jsonl", metavar="FILE", help=f"write the done cells, per-epoch curves included, as xz JSON "
-                                                   f"lines for perdpp import (name ends {JSONL_SUFFIX})")
-    p.add_argument("--experiment", action="append", default=[], metavar="NAME",
-                   help="only this experiment (repeatable; with --rliable one, needed when the store holds several)")
-    p.add_argument("--metric", default=None, help="with --rliable: the per-run score (default final_success, "
-                                                  "final_joint_success for multi-agent runs)")
+    p.add_argument(
+        "--jsonl",
+        metavar="FILE",
+        help=f"write the done cells, per-epoch curves included, as xz JSON "
+        f"lines for perdpp import (name ends {JSONL_SUFFIX})",
+    )
+    p.add_argument(
+        "--experiment",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="only this experiment (repeatable; with --rliable one, needed when the store holds several)",
+    )
+    p.add_argument(
+        "--metric",
+        default=None,
+        help="with --rliable: the per-run score (default final_success, final_joint_success for multi-agent runs)",
+    )
     p.add_argument("--json", action="store_true", help="print what was written as one JSON object")
     p.set_defaults(func=handle)
 
@@ -162,8 +220,10 @@ def _write_all(store: Store, out: Path) -> list[Path]:
         written.append(path)
     res_path, cur_path = out / "results.csv", out / "curves.csv"
     curve_cols = ("epoch", *EPOCH_COLUMNS, *DIAGNOSTIC_COLUMNS)
-    with open(res_path, "w", newline="", encoding="utf-8") as rf, open(cur_path, "w", newline="",
-                                                                       encoding="utf-8") as cf:
+    with (
+        open(res_path, "w", newline="", encoding="utf-8") as rf,
+        open(cur_path, "w", newline="", encoding="utf-8") as cf,
+    ):
         rw, cw = csv.writer(rf), csv.writer(cf)
         rw.writerow([*RESULT_ID_COLUMNS, *RESULT_COLUMNS])
         cw.writerow([*RESULT_ID_COLUMNS, *curve_cols])
@@ -197,8 +257,11 @@ def jsonl_records(store: Store, experiments: list[str] | None = None) -> list[di
         if chosen is None or e["name"] in chosen:
             lines.append({"kind": "experiment", "format": JSONL_FORMAT, **{k: e[k] for k in EXPERIMENT_FIELDS}})
     for cell in store.done_cells(experiments):
-        result = {**cell["result"], "curve": pack_curve(cell["result"]["curve"])} if "curve" in cell["result"] \
+        result = (
+            {**cell["result"], "curve": pack_curve(cell["result"]["curve"])}
+            if "curve" in cell["result"]
             else cell["result"]
+        )
         lines.append({"kind": "cell", "format": JSONL_FORMAT, **cell, "result": result})
     return lines
 
@@ -211,8 +274,9 @@ def jsonl_line(record: dict[str, Any]) -> bytes:
 def export_jsonl(store: Store, out: Path, experiments: list[str] | None = None) -> dict[str, int]:
     """Write ``out`` (xz JSON lines, written beside and moved into place whole); returns line counts."""
     if not out.name.endswith(JSONL_SUFFIX):
-        raise UserError(f"--jsonl {out}: the file name must end {JSONL_SUFFIX} "
-                        f"(e.g. leaderboards/data/quick{JSONL_SUFFIX})")
+        raise UserError(
+            f"--jsonl {out}: the file name must end {JSONL_SUFFIX} (e.g. leaderboards/data/quick{JSONL_SUFFIX})"
+        )
     records = jsonl_records(store, experiments)
     out.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", dir=out.parent)
@@ -250,8 +314,10 @@ def rliable_scores(store: Store, experiment: str | None, metric: str | None = No
 
             metric = TASK_KINDS[str(run["config"].get("env.kind", "single"))].primary_metric
         if metric not in run["result"]:
-            raise UserError(f"--metric {metric!r}: not a result field of {run['label']} "
-                            f"(try one of {', '.join(c for c in RESULT_COLUMNS if c in run['result'])})")
+            raise UserError(
+                f"--metric {metric!r}: not a result field of {run['label']} "
+                f"(try one of {', '.join(c for c in RESULT_COLUMNS if c in run['result'])})"
+            )
         alg = run["label"] + (f" [{run['variant']}]" if run.get("variant") else "")
         if run["map"] not in tasks:
             tasks.append(run["map"])
@@ -263,8 +329,10 @@ def rliable_scores(store: Store, experiment: str | None, metric: str | None = No
     for alg, by_task in cells.items():
         counts = {t: len(by_task.get(t, [])) for t in tasks}
         if len(set(counts.values())) != 1:
-            raise UserError(f"--rliable: {alg} has unequal runs per map ({counts}); rliable needs a full grid "
-                            f"(finish it with perdpp bench)")
+            raise UserError(
+                f"--rliable: {alg} has unequal runs per map ({counts}); rliable needs a full grid "
+                f"(finish it with perdpp bench)"
+            )
         n = counts[tasks[0]]
         scores[alg] = [[by_task[t][i] for t in tasks] for i in range(n)]
     return {"experiment": experiment, "metric": metric, "tasks": tasks, "scores": scores}
@@ -291,8 +359,12 @@ def handle(args: argparse.Namespace) -> int:
                 Path(args.rliable).write_text(json.dumps(payload) + "\n", encoding="utf-8")
             except OSError as exc:
                 raise UserError(f"{args.rliable}: cannot write ({exc.strerror})") from None
-            report["rliable"] = {"file": args.rliable, "experiment": payload["experiment"],
-                                 "algorithms": sorted(payload["scores"]), "tasks": payload["tasks"]}
+            report["rliable"] = {
+                "file": args.rliable,
+                "experiment": payload["experiment"],
+                "algorithms": sorted(payload["scores"]),
+                "tasks": payload["tasks"],
+            }
         if args.csv:
             try:
                 files = export_csv(store, Path(args.csv))
@@ -306,8 +378,10 @@ def handle(args: argparse.Namespace) -> int:
         return 0
     if "rliable" in report:
         r = report["rliable"]
-        print(f"perdpp export: wrote {args.rliable} ({len(r['algorithms'])} algorithms x {len(r['tasks'])} tasks, "
-              f"experiment {r['experiment']})")
+        print(
+            f"perdpp export: wrote {args.rliable} ({len(r['algorithms'])} algorithms x {len(r['tasks'])} tasks, "
+            f"experiment {r['experiment']})"
+        )
     if "csv" in report:
         print(f"perdpp export: wrote {len(report['csv'])} CSV files to {args.csv}")
     if "jsonl" in report:

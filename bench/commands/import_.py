@@ -14,7 +14,8 @@ hash, seed and revision, and a map that still reads as the map the cell was
 trained on (the digest ``perdpp bench`` compares before it reuses a cell). The
 first problem is one line naming ``file:line`` and exit code 2, with the store
 as it was. Files of every line format are read (``JSONL_FORMATS``: format 2's
-``.jsonl.xz``, the older format 1's ``.jsonl.gz``, or either uncompressed). Then all files go in one transaction: every cell or none.
+``.jsonl.xz``, the older format 1's ``.jsonl.gz``, or either uncompressed). Then all
+files go in one transaction: every cell or none.
 
 A cell already done in the store with the same content (config, map digest,
 result, run provenance) is skipped and counted as present, so importing twice
@@ -43,35 +44,74 @@ from perdpp.bench.store import DEFAULT_STORE, Store, cell_key
 
 #: Fields of a cell line and the JSON types each must have (bool is not an int here).
 _CELL_FIELDS: dict[str, tuple[type, ...]] = {
-    "cell_key": (str,), "run_id": (int,), "config_hash": (str,), "seed": (int,), "revision": (int,), "agent": (str,),
-    "sampler": (str,), "map": (str,), "map_digest": (str,), "config": (dict,), "result": (dict,),
-    "run": (dict,), "claim": (dict,), "experiments": (list,),
+    "cell_key": (str,),
+    "run_id": (int,),
+    "config_hash": (str,),
+    "seed": (int,),
+    "revision": (int,),
+    "agent": (str,),
+    "sampler": (str,),
+    "map": (str,),
+    "map_digest": (str,),
+    "config": (dict,),
+    "result": (dict,),
+    "run": (dict,),
+    "claim": (dict,),
+    "experiments": (list,),
 }
 _RUN_FIELDS: dict[str, tuple[type, ...]] = {
-    "code_version": (str,), "git_commit": (str,), "git_dirty": (bool,), "packages": (dict,), "machine": (dict,),
-    "worker": (str,), "group_seeds": (str,), "finished_at": (int, float),
+    "code_version": (str,),
+    "git_commit": (str,),
+    "git_dirty": (bool,),
+    "packages": (dict,),
+    "machine": (dict,),
+    "worker": (str,),
+    "group_seeds": (str,),
+    "finished_at": (int, float),
 }
 _CLAIM_FIELDS: dict[str, tuple[type, ...]] = {
-    "owner": (str, type(None)), "attempts": (int,), "progress": (int, float), "updated_at": (int, float),
+    "owner": (str, type(None)),
+    "attempts": (int,),
+    "progress": (int, float),
+    "updated_at": (int, float),
 }
 _MEMBER_FIELDS: dict[str, tuple[type, ...]] = {"name": (str,), "label": (str,), "variant": (str,), "index": (int,)}
 _EXPERIMENT_TYPES: dict[str, tuple[type, ...]] = {
-    "name": (str,), "source": (str,), "description": (str,), "protocol": (str,), "spec_json": (str,),
-    "created_at": (int, float), "updated_at": (int, float),
+    "name": (str,),
+    "source": (str,),
+    "description": (str,),
+    "protocol": (str,),
+    "spec_json": (str,),
+    "created_at": (int, float),
+    "updated_at": (int, float),
 }
 assert tuple(_EXPERIMENT_TYPES) == EXPERIMENT_FIELDS
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("import", help="rebuild a results store from perdpp export --jsonl files",
-                       description=__doc__.splitlines()[0].replace("``", ""))
-    p.add_argument("files", nargs="+", metavar="FILE",
-                   help=f"files written by perdpp export --jsonl ({', '.join(JSONL_FORMATS.values())})")
-    p.add_argument("--store", default=DEFAULT_STORE, metavar="FILE",
-                   help=f"results store to add the cells to (default {DEFAULT_STORE}; created if missing)")
-    p.add_argument("--replace", action="store_true",
-                   help="a cell done in the store with other results takes the imported run (the stored one is "
-                        "kept, superseded); without it such a cell stops the import")
+    p = sub.add_parser(
+        "import",
+        help="rebuild a results store from perdpp export --jsonl files",
+        description=__doc__.splitlines()[0].replace("``", ""),
+    )
+    p.add_argument(
+        "files",
+        nargs="+",
+        metavar="FILE",
+        help=f"files written by perdpp export --jsonl ({', '.join(JSONL_FORMATS.values())})",
+    )
+    p.add_argument(
+        "--store",
+        default=DEFAULT_STORE,
+        metavar="FILE",
+        help=f"results store to add the cells to (default {DEFAULT_STORE}; created if missing)",
+    )
+    p.add_argument(
+        "--replace",
+        action="store_true",
+        help="a cell done in the store with other results takes the imported run (the stored one is "
+        "kept, superseded); without it such a cell stops the import",
+    )
     p.add_argument("--json", action="store_true", help="print the counts as one JSON object")
     p.set_defaults(func=handle)
 
@@ -125,12 +165,16 @@ def _check_cell(where: str, c: Mapping[str, Any]) -> None:
     _check_fields(where, "cell claim", c["claim"], _CLAIM_FIELDS)
     rev = c["revision"]
     if rev not in _revision.CHANGELOG:
-        raise ImportFileError(f"{where}: results revision {rev} is unknown to this perdpp (it knows "
-                              f"1-{_revision.RESULTS_REVISION}); import with the code that wrote it, or newer")
+        raise ImportFileError(
+            f"{where}: results revision {rev} is unknown to this perdpp (it knows "
+            f"1-{_revision.RESULTS_REVISION}); import with the code that wrote it, or newer"
+        )
     want = cell_key(c["config_hash"], c["seed"], rev)
     if c["cell_key"] != want:
-        raise ImportFileError(f"{where}: cell key {c['cell_key']!r} does not match its config hash, seed and "
-                              f"revision (they make {want!r})")
+        raise ImportFileError(
+            f"{where}: cell key {c['cell_key']!r} does not match its config hash, seed and "
+            f"revision (they make {want!r})"
+        )
     result = c["result"]
     for field, value in (("seed", c["seed"]), ("map_digest", c["map_digest"])):
         if field in result and result[field] != value:
@@ -166,8 +210,10 @@ def read_file(path: Path) -> tuple[list[dict[str, Any]], list[tuple[str, dict[st
         if not isinstance(obj, dict):
             raise ImportFileError(f"{where}: a line is one JSON object, this one is a {type(obj).__name__}")
         if obj.get("format") not in JSONL_FORMATS or isinstance(obj.get("format"), bool):
-            raise ImportFileError(f"{where}: line format {obj.get('format')!r} is not one this perdpp reads "
-                                  f"({', '.join(map(str, JSONL_FORMATS))}); export it with perdpp export --jsonl")
+            raise ImportFileError(
+                f"{where}: line format {obj.get('format')!r} is not one this perdpp reads "
+                f"({', '.join(map(str, JSONL_FORMATS))}); export it with perdpp export --jsonl"
+            )
         kind = obj.get("kind")
         if kind == "experiment":
             _check_fields(where, "experiment", obj, _EXPERIMENT_TYPES)
@@ -189,8 +235,9 @@ def read_file(path: Path) -> tuple[list[dict[str, Any]], list[tuple[str, dict[st
             _check_cell(where, obj)
             for m in obj["experiments"]:
                 if m["name"] not in names:
-                    raise ImportFileError(f"{where}: cell names experiment {m['name']!r}, which has no line "
-                                          f"in this file before it")
+                    raise ImportFileError(
+                        f"{where}: cell names experiment {m['name']!r}, which has no line in this file before it"
+                    )
             cells.append((where, {k: obj[k] for k in _CELL_FIELDS}))
         else:
             raise ImportFileError(f"{where}: kind {kind!r} is not 'experiment' or 'cell'")
@@ -208,20 +255,23 @@ def check_maps(cells: list[tuple[str, dict[str, Any]]]) -> None:
         try:
             cfg = from_flat(c["config"])
         except (ValueError, TypeError) as exc:
-            raise ImportFileError(f"{where}: this perdpp cannot read the cell's config "
-                                  f"({str(exc).splitlines()[0]})") from None
+            raise ImportFileError(
+                f"{where}: this perdpp cannot read the cell's config ({str(exc).splitlines()[0]})"
+            ) from None
         task = json.dumps([c["map"], cfg.env.kind, cfg.env.agents, cfg.env.placement_seed])
         if task not in digests:
             try:
                 digests[task] = str(task_map(cfg).digest())
             except (ValueError, OSError) as exc:
-                raise ImportFileError(f"{where}: map {c['map']!r} cannot be read here "
-                                      f"({str(exc).splitlines()[0]})") from None
+                raise ImportFileError(
+                    f"{where}: map {c['map']!r} cannot be read here ({str(exc).splitlines()[0]})"
+                ) from None
         if digests[task] != c["map_digest"]:
             raise ImportFileError(
                 f"{where}: cell {c['cell_key']} was trained on map {c['map']!r} with digest {c['map_digest'][:12]}, "
                 f"but that map reads as {digests[task][:12]} here (its file changed; perdpp bench would train the "
-                f"cell again): restore the map or leave this file out")
+                f"cell again): restore the map or leave this file out"
+            )
 
 
 def handle(args: argparse.Namespace) -> int:
@@ -250,11 +300,15 @@ def handle(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(report))
         return 0
-    line = (f"perdpp import: {counts['imported']} cells imported, {counts['present']} already present"
-            + (f", {counts['replaced']} replaced" if args.replace else "")
-            + f", from {len(args.files)} file{'s' if len(args.files) != 1 else ''} into {args.store}")
+    line = (
+        f"perdpp import: {counts['imported']} cells imported, {counts['present']} already present"
+        + (f", {counts['replaced']} replaced" if args.replace else "")
+        + f", from {len(args.files)} file{'s' if len(args.files) != 1 else ''} into {args.store}"
+    )
     if older:
-        line += (f" ({older} of an older results revision than this code's {_revision.RESULTS_REVISION}: "
-                 f"perdpp bench runs those cells again)")
+        line += (
+            f" ({older} of an older results revision than this code's {_revision.RESULTS_REVISION}: "
+            f"perdpp bench runs those cells again)"
+        )
     print(line)
     return 0

@@ -18,17 +18,38 @@ from perdpp.bench.store import DEFAULT_STORE, Store, open_existing
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("leaderboard", help="write markdown leaderboards with figures from a results store",
-                       description=__doc__.splitlines()[0].replace("``", ""))
+    p = sub.add_parser(
+        "leaderboard",
+        help="write markdown leaderboards with figures from a results store",
+        description=__doc__.splitlines()[0].replace("``", ""),
+    )
     p.add_argument("--store", default=DEFAULT_STORE, metavar="FILE", help=f"results store (default {DEFAULT_STORE})")
-    p.add_argument("--out", default=DEFAULT_OUT, metavar="DIR",
-                   help=f"output folder (default {DEFAULT_OUT}; the committed pages: --out leaderboards/)")
-    p.add_argument("--experiment", action="append", default=[], metavar="NAME",
-                   help="only this experiment (repeatable; default: every experiment in the store)")
-    p.add_argument("--reps", type=int, default=stats.DEFAULT_REPS, metavar="N",
-                   help=f"bootstrap replicates per interval (default {stats.DEFAULT_REPS})")
-    p.add_argument("--multi", nargs="+", metavar="FILE",
-                   help="instead of a store: write multi.md from JSON-lines files of perdpp train --env multi --json")
+    p.add_argument(
+        "--out",
+        default=DEFAULT_OUT,
+        metavar="DIR",
+        help=f"output folder (default {DEFAULT_OUT}; the committed pages: --out leaderboards/)",
+    )
+    p.add_argument(
+        "--experiment",
+        action="append",
+        default=[],
+        metavar="NAME",
+        help="only this experiment (repeatable; default: every experiment in the store)",
+    )
+    p.add_argument(
+        "--reps",
+        type=int,
+        default=stats.DEFAULT_REPS,
+        metavar="N",
+        help=f"bootstrap replicates per interval (default {stats.DEFAULT_REPS})",
+    )
+    p.add_argument(
+        "--multi",
+        nargs="+",
+        metavar="FILE",
+        help="instead of a store: write multi.md from JSON-lines files of perdpp train --env multi --json",
+    )
     p.set_defaults(func=handle)
 
 
@@ -61,17 +82,21 @@ def _report_missing(store: Store, experiment: str) -> None:
     for c in missing:
         rows.setdefault((c["label"], c["variant"], c["map"]), []).append(int(c["seed"]))
     groups = list(rows.items())
-    parts = [" ".join(x for x in (label, variant, m) if x) + " seeds " + ",".join(map(str, seeds))
-             for (label, variant, m), seeds in groups[:MISSING_NAMED]]
+    parts = [
+        " ".join(x for x in (label, variant, m) if x) + " seeds " + ",".join(map(str, seeds))
+        for (label, variant, m), seeds in groups[:MISSING_NAMED]
+    ]
     rest: dict[str, int] = {}
     for (label, variant, _), seeds in groups[MISSING_NAMED:]:
         key = " ".join(x for x in (label, variant) if x)
         rest[key] = rest.get(key, 0) + len(seeds)
     if rest:
         parts.append("and " + ", ".join(f"{n} more of {key}" for key, n in rest.items()))
-    print(f"perdpp leaderboard: {experiment}: {len(missing)} of {total} cells not done, left out of its page: "
-          f"{'; '.join(parts)} (perdpp status counts them; perdpp bench with the same grid finishes them)",
-          file=sys.stderr)
+    print(
+        f"perdpp leaderboard: {experiment}: {len(missing)} of {total} cells not done, left out of its page: "
+        f"{'; '.join(parts)} (perdpp status counts them; perdpp bench with the same grid finishes them)",
+        file=sys.stderr,
+    )
 
 
 def handle(args: argparse.Namespace) -> int:
@@ -81,8 +106,9 @@ def handle(args: argparse.Namespace) -> int:
         from perdpp.bench.leaderboard import multi_page
 
         try:
-            page = multi_page.write(args.multi, args.out, reps=args.reps,
-                                           command="perdpp leaderboard --multi " + " ".join(args.multi))
+            page = multi_page.write(
+                args.multi, args.out, reps=args.reps, command="perdpp leaderboard --multi " + " ".join(args.multi)
+            )
         except ValueError as exc:
             raise UserError(str(exc)) from None
         print(f"perdpp leaderboard: wrote {page}", file=sys.stderr)
@@ -94,8 +120,9 @@ def handle(args: argparse.Namespace) -> int:
     made = not out.exists()
     try:
         chosen = _chosen(store, args.store, args.experiment)
-        files = write_leaderboards(store, out, experiments=args.experiment or None, reps=args.reps,
-                                   store_label=args.store)
+        files = write_leaderboards(
+            store, out, experiments=args.experiment or None, reps=args.reps, store_label=args.store
+        )
         for name in chosen:
             _report_missing(store, name)
     except ValueError as exc:
@@ -106,8 +133,10 @@ def handle(args: argparse.Namespace) -> int:
             out.rmdir()  # a failed run leaves no empty folder behind
     pages = [f for f in files if f.suffix == ".md" and f.name != "index.md"]
     data = [f for f in files if f.suffix != ".md"]
-    print(f"perdpp leaderboard: wrote {len(pages)} page(s), index.md and {len(data)} data file(s) to {args.out}",
-          file=sys.stderr)
+    print(
+        f"perdpp leaderboard: wrote {len(pages)} page(s), index.md and {len(data)} data file(s) to {args.out}",
+        file=sys.stderr,
+    )
     for f in [*pages, *data]:
         print(f)
     return 0

@@ -11,7 +11,6 @@ import argparse
 import json
 import sys
 from pathlib import Path
-
 from typing import TYPE_CHECKING
 
 from perdpp.bench.errors import UserError
@@ -32,11 +31,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("maze", help="show, solve, generate and list maze maps")
     verbs = p.add_subparsers(dest="maze_command", metavar="ACTION")
     verbs.required = True
-    map_help = ("a paper map (map1, map2, map3), <family>@<seed> (e.g. sparse16@3), a multi-agent map "
-                "(multi_cross, multi_pair), or a map file")
+    map_help = (
+        "a paper map (map1, map2, map3), <family>@<seed> (e.g. sparse16@3), a multi-agent map "
+        "(multi_cross, multi_pair), or a map file"
+    )
 
-    solve = verbs.add_parser("solve", help="the oracle's shortest path (fewest turns among shortest); "
-                                           "on a multi-agent map, each agent's alone")
+    solve = verbs.add_parser(
+        "solve",
+        help="the oracle's shortest path (fewest turns among shortest); on a multi-agent map, each agent's alone",
+    )
     solve.add_argument("map", metavar="MAP", help=map_help)
     solve.add_argument("--json", action="store_true", help="print {length, turns, euclidean_length, path} as JSON")
     solve.set_defaults(func=_solve)
@@ -47,17 +50,26 @@ def register(sub: argparse._SubParsersAction) -> None:
     show.set_defaults(func=_show)
 
     desc = verbs.add_parser(
-        "describe", help="the measures behind the paper maps' criteria C0-C6, and which hold",
+        "describe",
+        help="the measures behind the paper maps' criteria C0-C6, and which hold",
         description="Density, quadrant densities, vertex-disjoint routes, start free neighbours, exact myopic "
-                    "success, steepest-descent end, oracle shortest path, the reward-optimal path at gamma "
-                    f"{', '.join(str(g) for g in DESCRIBE_GAMMAS)}, and the criteria C0-C6 of envs/maps/README.md.",
+        "success, steepest-descent end, oracle shortest path, the reward-optimal path at gamma "
+        f"{', '.join(str(g) for g in DESCRIBE_GAMMAS)}, and the criteria C0-C6 of envs/maps/README.md.",
     )
     desc.add_argument("maps", nargs="+", metavar="MAP", help=map_help + ", or paper<N>@<k>")
-    desc.add_argument("--as", dest="role", choices=PAPER_ROLE_NAMES,
-                      help="check the criteria of this paper map (default: the map's own for paper maps and "
-                           "paper<N>@<k>; all three for any other map)")
-    desc.add_argument("--epsilon", type=float, default=0.05,
-                      help="exploration rate for the reward-optimal path's success with exploration (default 0.05)")
+    desc.add_argument(
+        "--as",
+        dest="role",
+        choices=PAPER_ROLE_NAMES,
+        help="check the criteria of this paper map (default: the map's own for paper maps and "
+        "paper<N>@<k>; all three for any other map)",
+    )
+    desc.add_argument(
+        "--epsilon",
+        type=float,
+        default=0.05,
+        help="exploration rate for the reward-optimal path's success with exploration (default 0.05)",
+    )
     desc.add_argument("--json", action="store_true", help="print one JSON object per map, in a list")
     desc.set_defaults(func=_describe)
 
@@ -111,19 +123,29 @@ def _solve(args: argparse.Namespace) -> int:
         if len(solved) == 1 and not solved[0][0]:
             print(json.dumps(solved[0][2].to_dict()))
         else:
-            print(json.dumps({"map": maze.name, "agents": {label.split()[-1]: sol.to_dict()
-                                                           for label, _, sol in solved},
-                              "sum_length": sum(sol.length for _, _, sol in solved)}))
+            print(
+                json.dumps(
+                    {
+                        "map": maze.name,
+                        "agents": {label.split()[-1]: sol.to_dict() for label, _, sol in solved},
+                        "sum_length": sum(sol.length for _, _, sol in solved),
+                    }
+                )
+            )
         return 0
     for label, one, sol in solved:
         head = f"{label}: " if label else f"map {maze.name}: {maze.height}x{maze.width}, "
         print(f"{head}start {one.start}, goal {one.goal} (row, col)")
-        print(f"shortest path: {sol.length} moves, {sol.turns} turns, Euclidean length {sol.euclidean_length:.3f} cells")
+        print(
+            f"shortest path: {sol.length} moves, {sol.turns} turns, Euclidean length {sol.euclidean_length:.3f} cells"
+        )
         print("actions: " + " ".join(envs.ACTION_NAMES[a] for a in sol.actions))
         print("path: " + " ".join(f"({r},{c})" for r, c in sol.path))
     if len(solved) > 1:
-        print(f"map {maze.name}: {maze.num_agents} agents, each alone: sum of shortest paths "
-              f"{sum(sol.length for _, _, sol in solved)} moves (a lower bound for the joint task)")
+        print(
+            f"map {maze.name}: {maze.num_agents} agents, each alone: sum of shortest paths "
+            f"{sum(sol.length for _, _, sol in solved)} moves (a lower bound for the joint task)"
+        )
     return 0
 
 
@@ -134,8 +156,10 @@ def _show(args: argparse.Namespace) -> int:
     if len(_agents(maze)) > 1:
         sys.stdout.write(maze.to_text())
         lengths = ", ".join(f"{label.split()[-1]} {envs.solve(one).length}" for label, one in _agents(maze))
-        print(f"; {maze.name}: {maze.height}x{maze.width}, {maze.num_agents} agents (start upper case, goal lower "
-              f"case), shortest path of each alone: {lengths} moves")
+        print(
+            f"; {maze.name}: {maze.height}x{maze.width}, {maze.num_agents} agents (start upper case, goal lower "
+            f"case), shortest path of each alone: {lengths} moves"
+        )
         if args.png:
             raise UserError("--png draws single-agent maps only; `perdpp maze solve MAP` gives each agent's path")
         return 0
@@ -164,8 +188,9 @@ def _roles(spec: str, role_flag: str | None) -> tuple[int, ...]:
     return criteria.ROLES if own is None else (own,)
 
 
-def _describe_one(spec: str, maze: MazeMap, roles: tuple[int, ...], epsilon: float,
-                  refs: tuple[Measures, Measures]) -> dict[str, object]:
+def _describe_one(
+    spec: str, maze: MazeMap, roles: tuple[int, ...], epsilon: float, refs: tuple[Measures, Measures]
+) -> dict[str, object]:
     from perdpp import envs
     from perdpp.envs import criteria
 
@@ -174,12 +199,18 @@ def _describe_one(spec: str, maze: MazeMap, roles: tuple[int, ...], epsilon: flo
     optimal = [envs.reward_optimal(maze, g, epsilon=epsilon) for g in DESCRIBE_GAMMAS]
     checks = {f"map{r}": criteria.check(r, m, *refs) for r in roles}
     return {
-        "map": spec, "name": maze.name, "source": maze.source, "role": envs.catalog.paper_role(spec),
+        "map": spec,
+        "name": maze.name,
+        "source": maze.source,
+        "role": envs.catalog.paper_role(spec),
         "measures": m.to_dict(),
         "shortest_path": {"length": sol.length, "turns": sol.turns},
         "reward_optimal": [{k: v for k, v in o.to_dict().items() if k != "path"} for o in optimal],
         "criteria": {
-            role: {"all_hold": criteria.all_hold(vs), **{v.criterion: {"holds": v.holds, "detail": v.detail} for v in vs}}
+            role: {
+                "all_hold": criteria.all_hold(vs),
+                **{v.criterion: {"holds": v.holds, "detail": v.detail} for v in vs},
+            }
             for role, vs in checks.items()
         },
     }
@@ -198,26 +229,38 @@ def _print_description(d: dict[str, object]) -> None:
     q = m["quadrants"]
     ratio = "no obstacles elsewhere" if m["lower_left_ratio"] is None else f"{m['lower_left_ratio']:.2f}x the rest"
     print(f"{d['map']}: {m['height']}x{m['width']}, start {tuple(m['start'])}, goal {tuple(m['goal'])} (row, col)")
-    print(f"  density {m['density']:.3f}; quadrants: upper-left {q['upper_left']:.3f}, upper-right "
-          f"{q['upper_right']:.3f}, lower-left {q['lower_left']:.3f} ({ratio}), lower-right {q['lower_right']:.3f}")
-    print(f"  vertex-disjoint routes {m['routes']}; start free neighbours {m['start_free_neighbours']}; "
-          f"every route enters the lower left: {'yes' if m['lower_left_forced'] else 'no'}")
-    print(f"  myopic success {m['myopic_success']:.3f} (exact; best immediate reward, ties at random, "
-          f"epsilon {criteria.MYOPIC_EPSILON}, 100 moves)")
+    print(
+        f"  density {m['density']:.3f}; quadrants: upper-left {q['upper_left']:.3f}, upper-right "
+        f"{q['upper_right']:.3f}, lower-left {q['lower_left']:.3f} ({ratio}), lower-right {q['lower_right']:.3f}"
+    )
+    print(
+        f"  vertex-disjoint routes {m['routes']}; start free neighbours {m['start_free_neighbours']}; "
+        f"every route enters the lower left: {'yes' if m['lower_left_forced'] else 'no'}"
+    )
+    print(
+        f"  myopic success {m['myopic_success']:.3f} (exact; best immediate reward, ties at random, "
+        f"epsilon {criteria.MYOPIC_EPSILON}, 100 moves)"
+    )
     end = m["descent_end"]
-    print(f"  steepest descent: {m['descent_moves']} moves, ends at {tuple(end)} "
-          f"({'the goal' if end == m['goal'] else _quadrant(m, end) + ' quadrant'})")
+    print(
+        f"  steepest descent: {m['descent_moves']} moves, ends at {tuple(end)} "
+        f"({'the goal' if end == m['goal'] else _quadrant(m, end) + ' quadrant'})"
+    )
     sp: dict = d["shortest_path"]  # type: ignore[assignment]
     print(f"  oracle shortest path: {sp['length']} moves, {sp['turns']} turns")
-    print("  reward-optimal path (value iteration, the env's reward, no time limit; success with exploration "
-          "within 100 moves):")
+    print(
+        "  reward-optimal path (value iteration, the env's reward, no time limit; success with exploration "
+        "within 100 moves):"
+    )
     for o in d["reward_optimal"]:  # type: ignore[attr-defined]
         head = f"    gamma {o['gamma']:.2f}: "
         if o["loops"]:
             head += f"loops (a cycle of {o['cycle_length']} moves), discounted return {o['value']:.1f}"
         else:
-            head += (f"{o['length']} moves, {o['turns']} turns, ends at the {o['outcome']}, return "
-                     f"{o['reward_sum']:.0f} (discounted {o['value']:.1f})")
+            head += (
+                f"{o['length']} moves, {o['turns']} turns, ends at the {o['outcome']}, return "
+                f"{o['reward_sum']:.0f} (discounted {o['value']:.1f})"
+            )
         print(head + f"; success at epsilon {o['epsilon']:g}: {o['success_with_exploration']:.3f}")
     for role, verdicts in d["criteria"].items():  # type: ignore[attr-defined]
         verdicts = dict(verdicts)
@@ -278,37 +321,67 @@ def _list(args: argparse.Namespace) -> int:
     older = [n for n in envs.catalog.VERSIONED_PAPER_MAPS if not n.endswith(f"-{latest}")]
     for name in (*envs.paper_maps(), *older):
         maze = envs.load_map(name)
-        paper.append({"name": name, "version": name.partition("-")[2] or latest, "height": maze.height,
-                      "width": maze.width, "density": maze.density, "oracle_length": envs.solve(maze).length})
-    paper_families = [{"name": f.name, "role": f.role, "description": f.description}
-                      for f in envs.PAPER_FAMILIES.values()]
+        paper.append(
+            {
+                "name": name,
+                "version": name.partition("-")[2] or latest,
+                "height": maze.height,
+                "width": maze.width,
+                "density": maze.density,
+                "oracle_length": envs.solve(maze).length,
+            }
+        )
+    paper_families = [
+        {"name": f.name, "role": f.role, "description": f.description} for f in envs.PAPER_FAMILIES.values()
+    ]
     multis = []
     for name in multi.multi_maps():
         mm = multi.load_multi_map(name)
-        multis.append({"name": name, "height": mm.height, "width": mm.width, "agents": mm.num_agents,
-                       "sum_oracle_length": sum(envs.solve(mm.agent_maze(i)).length for i in range(mm.num_agents))})
-    families = [{"name": fam.name, "height": fam.height, "width": fam.width, "density": fam.density,
-                 "layout": fam.layout, "train_seeds": [fam.train_seeds[0], fam.train_seeds[-1]],
-                 "eval_seeds": [fam.eval_seeds[0], fam.eval_seeds[-1]], "env_id": fam.env_id}
-                for fam in envs.FAMILIES.values()]
+        multis.append(
+            {
+                "name": name,
+                "height": mm.height,
+                "width": mm.width,
+                "agents": mm.num_agents,
+                "sum_oracle_length": sum(envs.solve(mm.agent_maze(i)).length for i in range(mm.num_agents)),
+            }
+        )
+    families = [
+        {
+            "name": fam.name,
+            "height": fam.height,
+            "width": fam.width,
+            "density": fam.density,
+            "layout": fam.layout,
+            "train_seeds": [fam.train_seeds[0], fam.train_seeds[-1]],
+            "eval_seeds": [fam.eval_seeds[0], fam.eval_seeds[-1]],
+            "env_id": fam.env_id,
+        }
+        for fam in envs.FAMILIES.values()
+    ]
     if args.json:
-        print(json.dumps({"paper": paper, "paper_families": paper_families, "multi": multis,
-                          "families": families}))
+        print(json.dumps({"paper": paper, "paper_families": paper_families, "multi": multis, "families": families}))
         return 0
     print("paper maps (envs/maps/map<N>-<version>.txt; map1..map3 name the latest version):")
     for m in paper:
-        print(f"  {m['name']:<11} {m['version']}  {m['height']}x{m['width']}  density {m['density']:.3f}  "
-              f"oracle {m['oracle_length']} moves")
+        print(
+            f"  {m['name']:<11} {m['version']}  {m['height']}x{m['width']}  density {m['density']:.3f}  "
+            f"oracle {m['oracle_length']} moves"
+        )
     print("paper families (MAP = <family>@<k>, the k-th draw meeting the map's criteria C0-C6):")
     for f in paper_families:
         print(f"  {f['name']:<11} {f['description']}; {f['name']}@0 is map{f['role']}")
     print("multi-agent maps (perdpp train --env multi, perdpp bench --preset multi):")
     for m in multis:
-        print(f"  {m['name']:<11} {m['height']}x{m['width']}  {m['agents']} agents  "
-              f"sum of each agent's oracle {m['sum_oracle_length']} moves")
+        print(
+            f"  {m['name']:<11} {m['height']}x{m['width']}  {m['agents']} agents  "
+            f"sum of each agent's oracle {m['sum_oracle_length']} moves"
+        )
     print("generated families (MAP = <family>@<seed>):")
     for f in families:
-        print(f"  {f['name']:<11} {f['height']}x{f['width']}  density {f['density']:.2f}  {f['layout']:<9}  "
-              f"train seeds {f['train_seeds'][0]}..{f['train_seeds'][1]}  "
-              f"eval seeds {f['eval_seeds'][0]}..{f['eval_seeds'][1]}  id {f['env_id']}")
+        print(
+            f"  {f['name']:<11} {f['height']}x{f['width']}  density {f['density']:.2f}  {f['layout']:<9}  "
+            f"train seeds {f['train_seeds'][0]}..{f['train_seeds'][1]}  "
+            f"eval seeds {f['eval_seeds'][0]}..{f['eval_seeds'][1]}  id {f['env_id']}"
+        )
     return 0

@@ -27,7 +27,9 @@ def targets() -> list[str]:
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("microbench", help="run a microbenchmark (samplers, train, ...) and write its page")
     p.add_argument("target", help=f"what to measure: {', '.join(targets()) or '(none installed)'}")
-    p.add_argument("--out", default="results/leaderboards", help="folder for the markdown page (default: results/leaderboards)")
+    p.add_argument(
+        "--out", default="results/leaderboards", help="folder for the markdown page (default: results/leaderboards)"
+    )
     p.add_argument("--quick", action="store_true", help="fewer sizes and repetitions (a smoke run, not for reporting)")
     p.set_defaults(func=_run)
 

@@ -9,11 +9,17 @@ from perdpp.bench.store import DEFAULT_STORE, open_existing
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("status", help="cells done / running / left per experiment in a results store",
-                       description=__doc__.splitlines()[0])
+    p = sub.add_parser(
+        "status",
+        help="cells done / running / left per experiment in a results store",
+        description=__doc__.splitlines()[0],
+    )
     p.add_argument("--store", default=DEFAULT_STORE, metavar="FILE", help=f"results store (default {DEFAULT_STORE})")
-    p.add_argument("--json", action="store_true",
-                   help='print {"experiments": [{"name", "done", "running", "failed", "left", "total"}, ...]}')
+    p.add_argument(
+        "--json",
+        action="store_true",
+        help='print {"experiments": [{"name", "done", "running", "failed", "left", "total"}, ...]}',
+    )
     p.set_defaults(func=handle)
 
 
@@ -24,8 +30,23 @@ def handle(args: argparse.Namespace) -> int:
     finally:
         store.close()
     if args.json:
-        print(json.dumps({"experiments": [{"name": r.name, "done": r.done, "running": r.running, "failed": r.failed,
-                                           "left": r.left, "total": r.total} for r in rows]}))
+        print(
+            json.dumps(
+                {
+                    "experiments": [
+                        {
+                            "name": r.name,
+                            "done": r.done,
+                            "running": r.running,
+                            "failed": r.failed,
+                            "left": r.left,
+                            "total": r.total,
+                        }
+                        for r in rows
+                    ]
+                }
+            )
+        )
         return 0
     if not rows:
         print(f"{args.store}: no experiments yet")

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 from collections.abc import Sequence
 from typing import TYPE_CHECKING
 
@@ -38,8 +37,15 @@ def parse_sets(items: Sequence[str]) -> dict[str, str]:
         raise UserError(str(exc)) from None
 
 
-def build_config(agent: str, sampler: str | None, sets: Sequence[str], *, map_spec: str | None = None,
-                 epochs: int | None = None, extra: dict[str, object] | None = None) -> ExperimentConfig:
+def build_config(
+    agent: str,
+    sampler: str | None,
+    sets: Sequence[str],
+    *,
+    map_spec: str | None = None,
+    epochs: int | None = None,
+    extra: dict[str, object] | None = None,
+) -> ExperimentConfig:
     """The config from CLI options (``--map``/``--epochs`` are shorthands for their keys).
 
     ``extra``: further keys from other options (``--env multi`` and its flags). The map is
@@ -66,25 +72,48 @@ def build_config(agent: str, sampler: str | None, sets: Sequence[str], *, map_sp
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("train", help="train one agent configuration for some seeds and report per seed",
-                       description=__doc__.splitlines()[0])
+    p = sub.add_parser(
+        "train",
+        help="train one agent configuration for some seeds and report per seed",
+        description=__doc__.splitlines()[0],
+    )
     p.add_argument("--agent", required=True, help=f"agent: {AGENT_HELP}")
     p.add_argument("--sampler", help="replay sampler (default: the agent's own, e.g. pded -> per_dpp)")
     p.add_argument("--map", help="map1..map3, <family>@<seed> (e.g. sparse16@3) or a map file (key env.map)")
     p.add_argument("--seeds", default="0", help="seeds: 0-9, 0,3,5 or a mix (default: 0)")
     p.add_argument("--epochs", type=int, help="number of epochs (key train.epochs)")
-    p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
-                   help="set a config key (repeatable); perdpp config --list shows them")
-    p.add_argument("--group-size", type=int, default=0,
-                   help="seeds per lockstep group (default: all seeds in one group)")
-    p.add_argument("--env", choices=("single", "multi"), default="single",
-                   help="single: the paper's maze; multi: the PettingZoo multi-agent maze, one parameter-shared "
-                        "Q-network per seed (map: a letters map such as multi_cross, or a single-agent map with "
-                        "--num-agents placed agents)")
-    p.add_argument("--num-agents", type=int, metavar="K",
-                   help="multi: number of agents (default: every letter pair of a letters map, 3 on other maps)")
-    p.add_argument("--placement-seed", type=int, default=0, metavar="N",
-                   help="multi: seed that places the agents' starts and goals on a single-agent map (default 0)")
+    p.add_argument(
+        "--set",
+        dest="sets",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="set a config key (repeatable); perdpp config --list shows them",
+    )
+    p.add_argument(
+        "--group-size", type=int, default=0, help="seeds per lockstep group (default: all seeds in one group)"
+    )
+    p.add_argument(
+        "--env",
+        choices=("single", "multi"),
+        default="single",
+        help="single: the paper's maze; multi: the PettingZoo multi-agent maze, one parameter-shared "
+        "Q-network per seed (map: a letters map such as multi_cross, or a single-agent map with "
+        "--num-agents placed agents)",
+    )
+    p.add_argument(
+        "--num-agents",
+        type=int,
+        metavar="K",
+        help="multi: number of agents (default: every letter pair of a letters map, 3 on other maps)",
+    )
+    p.add_argument(
+        "--placement-seed",
+        type=int,
+        default=0,
+        metavar="N",
+        help="multi: seed that places the agents' starts and goals on a single-agent map (default 0)",
+    )
     p.add_argument("--json", action="store_true", help="print one JSON object per seed, one per line")
     p.add_argument("--save", metavar="DIR", help="write the trained networks, config and results to DIR")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -124,8 +153,9 @@ def _run(args: argparse.Namespace) -> int:
         raise UserError("--group-size must be >= 0")
     if args.epochs is not None and args.epochs < 1:
         raise UserError("--epochs must be >= 1")
-    cfg = build_config(args.agent, args.sampler, args.sets, map_spec=args.map, epochs=args.epochs,
-                       extra=_env_keys(args))
+    cfg = build_config(
+        args.agent, args.sampler, args.sets, map_spec=args.map, epochs=args.epochs, extra=_env_keys(args)
+    )
     if args.save and cfg.env.kind != "single":
         raise UserError(f"--save is not available with --env {cfg.env.kind}")
     if args.save:
@@ -154,8 +184,11 @@ def _run(args: argparse.Namespace) -> int:
     finally:
         bar.close()
     if args.save:
-        merged = agents.Networks([s for n in nets for s in n.seeds], list(cfg.agent.hidden),
-                                 [torch.cat([n.params[i] for n in nets]) for i in range(len(nets[0].params))])
+        merged = agents.Networks(
+            [s for n in nets for s in n.seeds],
+            list(cfg.agent.hidden),
+            [torch.cat([n.params[i] for n in nets]) for i in range(len(nets[0].params))],
+        )
         try:
             agents.save_run(args.save, cfg, results, merged)
         except OSError as exc:
@@ -174,8 +207,9 @@ def _env_keys(args: argparse.Namespace) -> dict[str, object]:
     """The config keys that ``--env`` and its flags set."""
     if args.env == "single":
         if args.num_agents is not None or args.placement_seed:
-            raise UserError(f"{'--num-agents' if args.num_agents is not None else '--placement-seed'} "
-                            "needs --env multi")
+            raise UserError(
+                f"{'--num-agents' if args.num_agents is not None else '--placement-seed'} needs --env multi"
+            )
         return {}
     keys: dict[str, object] = {"env.kind": args.env}
     if args.map is None:
@@ -191,13 +225,17 @@ def _env_keys(args: argparse.Namespace) -> dict[str, object]:
 
 def _print_multi_table(cfg: ExperimentConfig, results: Sequence[MultiRunResult]) -> None:
     r0 = results[0]
-    print(f"{cfg.label} + {cfg.sampler.name} on {cfg.env.map}, {r0.k} agents (sum of individual optima: "
-          f"{r0.sum_optimal_length} moves), {cfg.train.epochs} epochs x {cfg.train.epoch_steps} steps")
+    print(
+        f"{cfg.label} + {cfg.sampler.name} on {cfg.env.map}, {r0.k} agents (sum of individual optima: "
+        f"{r0.sum_optimal_length} moves), {cfg.train.epochs} epochs x {cfg.train.epoch_steps} steps"
+    )
     print(f"{'seed':>5} {'joint':>6} {'agent':>6} {'conflicts/ep':>12} {'greedy':>6} {'sum len':>7} {'best sum':>8}")
     for r in results:
-        print(f"{r.seed:>5} {r.final_joint_success:>6.3f} {r.final_agent_success:>6.3f} "
-              f"{r.final_conflicts_per_episode:>12.2f} {str(r.greedy_joint_success):>6} "
-              f"{_fmt(r.sum_path_length):>7} {_fmt(r.best_sum_path_length):>8}")
+        print(
+            f"{r.seed:>5} {r.final_joint_success:>6.3f} {r.final_agent_success:>6.3f} "
+            f"{r.final_conflicts_per_episode:>12.2f} {str(r.greedy_joint_success):>6} "
+            f"{_fmt(r.sum_path_length):>7} {_fmt(r.best_sum_path_length):>8}"
+        )
 
 
 def _fmt(v: object) -> str:
@@ -208,12 +246,18 @@ def _print_table(cfg: ExperimentConfig, results: Sequence[RunResult]) -> None:
     from perdpp import agents
 
     r0 = results[0]
-    print(f"{cfg.label} + {cfg.sampler.name} on {cfg.env.map} (oracle: {r0.optimal_length} moves, "
-          f"{r0.optimal_turns} turns), {cfg.train.epochs} epochs x {cfg.train.epoch_steps} steps, "
-          f"config {agents.config_hash(cfg)[:12]}")
-    print(f"{'seed':>5} {'final':>6} {'conv':>5} {'greedy':>6} {'len':>4} {'turns':>5} {'best':>4} "
-          f"{'bturn':>5} {'steps/s':>8}")
+    print(
+        f"{cfg.label} + {cfg.sampler.name} on {cfg.env.map} (oracle: {r0.optimal_length} moves, "
+        f"{r0.optimal_turns} turns), {cfg.train.epochs} epochs x {cfg.train.epoch_steps} steps, "
+        f"config {agents.config_hash(cfg)[:12]}"
+    )
+    print(
+        f"{'seed':>5} {'final':>6} {'conv':>5} {'greedy':>6} {'len':>4} {'turns':>5} {'best':>4} "
+        f"{'bturn':>5} {'steps/s':>8}"
+    )
     for r in results:
-        print(f"{r.seed:>5} {r.final_success:>6.3f} {r.convergence_epoch:>5} {str(r.greedy_success):>6} "
-              f"{_fmt(r.path_length):>4} {_fmt(r.turns):>5} {_fmt(r.best_path_length):>4} {_fmt(r.best_turns):>5} "
-              f"{r.steps_per_s:>8.0f}")
+        print(
+            f"{r.seed:>5} {r.final_success:>6.3f} {r.convergence_epoch:>5} {str(r.greedy_success):>6} "
+            f"{_fmt(r.path_length):>4} {_fmt(r.turns):>5} {_fmt(r.best_path_length):>4} {_fmt(r.best_turns):>5} "
+            f"{r.steps_per_s:>8.0f}"
+        )

@@ -41,13 +41,30 @@ def run(
     if executor == "local":
         from perdpp.bench.executors.local import run_local
 
-        return run_local(store_path, tasks, runner=runner, provenance=provenance, workers=workers,
-                         lease_s=lease_s, bar=bar, session=session)
+        return run_local(
+            store_path,
+            tasks,
+            runner=runner,
+            provenance=provenance,
+            workers=workers,
+            lease_s=lease_s,
+            bar=bar,
+            session=session,
+        )
     if executor == "ray":
         from perdpp.bench.executors.ray_driver import run_ray
 
-        return run_ray(store_path, tasks, runner=runner, provenance=provenance, address=address,
-                       lease_s=lease_s, bar=bar, init_kwargs=ray_init, session=session)
+        return run_ray(
+            store_path,
+            tasks,
+            runner=runner,
+            provenance=provenance,
+            address=address,
+            lease_s=lease_s,
+            bar=bar,
+            init_kwargs=ray_init,
+            session=session,
+        )
     raise ValueError(f"unknown executor {executor!r} (valid: {', '.join(EXECUTORS)})")
 
 

@@ -17,7 +17,7 @@ from typing import Any
 from perdpp.bench import executors
 from perdpp.bench.executors.provenance import collect
 from perdpp.bench.executors.runner import DEFAULT_RUNNER, GroupTask, Runner
-from perdpp.bench.grid import Cell, Experiment
+from perdpp.bench.grid import Experiment
 from perdpp.bench.progress import ProgressBar
 from perdpp.bench.store import DEFAULT_LEASE_S, CellRecord, Provenance, Store, new_session
 
@@ -40,11 +40,19 @@ class BenchOutcome:
 
 def register(store: Store, exp: Experiment) -> None:
     """Record ``exp`` and its cells in the store (existing cells keep their state)."""
-    records = [CellRecord(c.key, c.config_hash, c.seed, c.agent, c.sampler, c.map, c.config, c.label, c.variant)
-               for c in exp.cells]
+    records = [
+        CellRecord(c.key, c.config_hash, c.seed, c.agent, c.sampler, c.map, c.config, c.label, c.variant)
+        for c in exp.cells
+    ]
     spec = exp.spec
-    store.register_experiment(spec.name, records, source=spec.source, description=spec.description,
-                              protocol=spec.protocol, spec=spec.to_dict())
+    store.register_experiment(
+        spec.name,
+        records,
+        source=spec.source,
+        description=spec.description,
+        protocol=spec.protocol,
+        spec=spec.to_dict(),
+    )
 
 
 #: Rough per-env-step cost relative to one-step DQN, measured on 2 cores with
@@ -73,8 +81,17 @@ def tasks_for(exp: Experiment, states: dict[str, str]) -> list[GroupTask]:
         if not todo:
             continue
         first = g.first
-        tasks.append(GroupTask(g.config_hash, first.config, first.agent, first.sampler,
-                               [c.seed for c in todo], [c.key for c in todo], list(first.eval_maps)))
+        tasks.append(
+            GroupTask(
+                g.config_hash,
+                first.config,
+                first.agent,
+                first.sampler,
+                [c.seed for c in todo],
+                [c.key for c in todo],
+                list(first.eval_maps),
+            )
+        )
     return sorted(tasks, key=estimated_cost, reverse=True)  # stable: grid order among equals
 
 
@@ -107,8 +124,11 @@ def run_experiment(
         else:
             stale = store.stale_cells(_map_digests(exp))
             if stale:
-                print(f"perdpp bench: {len(stale)} finished cell(s) were trained on an older version of their "
-                      "map file; running them again", file=sys.stderr)
+                print(
+                    f"perdpp bench: {len(stale)} finished cell(s) were trained on an older version of their "
+                    "map file; running them again",
+                    file=sys.stderr,
+                )
                 store.reset_cells(stale)
         states = store.cell_states(keys)
     finally:
@@ -119,9 +139,19 @@ def run_experiment(
     session = new_session()
     if tasks:
         bar = ProgressBar(len(keys), done_before, enabled=progress)
-        report = executors.run(executor, store_path, tasks, provenance=provenance or collect(), runner=runner,
-                               workers=workers, address=address, lease_s=lease_s, bar=bar, ray_init=ray_init,
-                               session=session)
+        report = executors.run(
+            executor,
+            store_path,
+            tasks,
+            provenance=provenance or collect(),
+            runner=runner,
+            workers=workers,
+            address=address,
+            lease_s=lease_s,
+            bar=bar,
+            ray_init=ray_init,
+            session=session,
+        )
     store = Store(store_path, create=False)
     try:
         done_after = sum(1 for s in store.cell_states(keys).values() if s == "done")

@@ -104,8 +104,10 @@ def _run_children(
     for i, code in enumerate(codes):
         if code < 0 and all_done:
             # Its cells were taken over by the others: nothing to resume.
-            print(f"perdpp bench: worker {i} was killed by signal {-code}; the other workers finished its cells",
-                  file=sys.stderr)
+            print(
+                f"perdpp bench: worker {i} was killed by signal {-code}; the other workers finished its cells",
+                file=sys.stderr,
+            )
         elif code < 0:
             report.failures.append(f"worker {i} was killed by signal {-code}; rerun the same command to resume")
         elif code != 0:

@@ -98,8 +98,11 @@ def run_ray(
             while True:
                 states = store.cell_states(keys)
                 busy = {k for t in inflight.values() for k in t.cell_keys}
-                pending = [i for i, t in enumerate(tasks) if i not in given_up
-                           and any(states.get(k) != "done" and k not in busy for k in t.cell_keys)]
+                pending = [
+                    i
+                    for i, t in enumerate(tasks)
+                    if i not in given_up and any(states.get(k) != "done" and k not in busy for k in t.cell_keys)
+                ]
                 for i in pending:
                     if len(inflight) >= slots:
                         break
@@ -107,14 +110,18 @@ def run_ray(
                     got = set(store.claim(owner, [k for k in t.cell_keys if k not in busy], lease_s))
                     if not got:
                         continue
-                    sub = replace(t, seeds=[s for s, k in zip(t.seeds, t.cell_keys) if k in got],
-                                  cell_keys=[k for k in t.cell_keys if k in got])
+                    sub = replace(
+                        t,
+                        seeds=[s for s, k in zip(t.seeds, t.cell_keys) if k in got],
+                        cell_keys=[k for k in t.cell_keys if k in got],
+                    )
                     inflight[remote.remote(name, sub.to_dict())] = sub
                     busy |= got
                 leases.set(sorted(busy))
                 if not inflight:
-                    if not any(states.get(k) != "done" for i, t in enumerate(tasks) if i not in given_up
-                               for k in t.cell_keys):
+                    if not any(
+                        states.get(k) != "done" for i, t in enumerate(tasks) if i not in given_up for k in t.cell_keys
+                    ):
                         return report
                     time.sleep(1.0)  # the rest is held by another live bench: wait for it
                     continue
@@ -126,8 +133,10 @@ def run_ray(
                     except Exception as exc:  # a task error: release its cells, keep going
                         store.release(owner, sub.cell_keys, error=str(exc)[-4000:])
                         given_up.add(next(i for i, t in enumerate(tasks) if sub.cell_keys[0] in t.cell_keys))
-                        report.failures.append(f"{sub.agent}+{sub.sampler} {sub.config.get('env.map')} "
-                                               f"seeds {sub.seeds}: {str(exc).strip().splitlines()[-1]}")
+                        report.failures.append(
+                            f"{sub.agent}+{sub.sampler} {sub.config.get('env.map')} "
+                            f"seeds {sub.seeds}: {str(exc).strip().splitlines()[-1]}"
+                        )
                         continue
                     prov = replace(provenance, packages=versions, machine=machine)
                     for key, result in zip(sub.cell_keys, results):

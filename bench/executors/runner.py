@@ -82,8 +82,10 @@ def train_group(task: GroupTask, progress: Progress = _no_progress) -> list[dict
     cfg = agent_config.from_flat(task.config)
     got = agent_config.config_hash(cfg)
     if got != task.config_hash:
-        raise RuntimeError(f"config hash mismatch: planned {task.config_hash[:12]}, rebuilt {got[:12]} "
-                           "(the worker runs different agents code from the driver)")
+        raise RuntimeError(
+            f"config hash mismatch: planned {task.config_hash[:12]}, rebuilt {got[:12]} "
+            "(the worker runs different agents code from the driver)"
+        )
     kind = task_kind(cfg)
     if task.eval_maps and not kind.heldout_eval:
         raise ValueError(f"held-out evaluation maps do not apply to env.kind={kind.name} configurations")
@@ -100,8 +102,9 @@ def train_group(task: GroupTask, progress: Progress = _no_progress) -> list[dict
     return results
 
 
-def _evaluate_heldout(cfg: ExperimentConfig, trained: TrainedGroup, results: list[dict[str, Any]],
-                      eval_maps: list[str]) -> None:
+def _evaluate_heldout(
+    cfg: ExperimentConfig, trained: TrainedGroup, results: list[dict[str, Any]], eval_maps: list[str]
+) -> None:
     """Greedy rollouts of each trained seed on held-out maps, added to its result.
 
     Each result gains ``heldout`` (one record per map: success, length, turns,
@@ -114,12 +117,18 @@ def _evaluate_heldout(cfg: ExperimentConfig, trained: TrainedGroup, results: lis
     for mp in eval_maps:
         ev = evaluate_networks(cfg, trained.networks, map=mp)
         for rec in ev["seeds"]:
-            per_seed[int(rec["seed"])].append({
-                "map": ev["map"], "map_digest": ev["map_digest"], "success": rec["success_rate"],
-                "length": rec["mean_length"], "turns": rec["mean_turns"],
-                "optimal_length": ev["optimal_length"], "optimal_turns": ev["optimal_turns"],
-                "path": rec["path"],
-            })
+            per_seed[int(rec["seed"])].append(
+                {
+                    "map": ev["map"],
+                    "map_digest": ev["map_digest"],
+                    "success": rec["success_rate"],
+                    "length": rec["mean_length"],
+                    "turns": rec["mean_turns"],
+                    "optimal_length": ev["optimal_length"],
+                    "optimal_turns": ev["optimal_turns"],
+                    "path": rec["path"],
+                }
+            )
     for r in results:
         recs = per_seed[int(r["seed"])]
         r["heldout"] = recs

@@ -31,17 +31,28 @@ def build_wheel(out_dir: str | Path) -> Path:
     """Build the suite's wheel from the checkout into ``out_dir`` (offline: no build isolation)."""
     root = source_root()
     if root is None:
-        raise ValueError("--ship-wheel: the suite is not running from a source checkout; build a wheel there "
-                         "(pip wheel --no-deps .) and pass --ship-wheel PATH")
+        raise ValueError(
+            "--ship-wheel: the suite is not running from a source checkout; build a wheel there "
+            "(pip wheel --no-deps .) and pass --ship-wheel PATH"
+        )
     out = Path(out_dir).resolve()
     out.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory() as tmp:
         # setuptools writes build/ beside the sources: build a copy, leaving the checkout as it is.
         src = Path(tmp) / "src"
-        shutil.copytree(root, src, ignore=shutil.ignore_patterns(
-            ".venv", ".git", "build", "results", "leaderboards", "__pycache__", "*.egg-info", ".hypothesis"))
-        proc = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
-                               "-w", str(out), str(src)], capture_output=True, text=True, timeout=600)
+        shutil.copytree(
+            root,
+            src,
+            ignore=shutil.ignore_patterns(
+                ".venv", ".git", "build", "results", "leaderboards", "__pycache__", "*.egg-info", ".hypothesis"
+            ),
+        )
+        proc = subprocess.run(
+            [sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q", "-w", str(out), str(src)],
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
     if proc.returncode != 0:
         last = (proc.stderr.strip().splitlines() or ["pip wheel failed"])[-1]
         raise ValueError(f"--ship-wheel: building the wheel failed: {last}")

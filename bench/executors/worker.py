@@ -121,8 +121,11 @@ def work(
     try:
         while True:
             states = store.cell_states(k for t in tasks for k in t.cell_keys)
-            open_tasks = [t for t in tasks if t.config_hash + repr(t.seeds) not in given_up
-                          and any(states.get(k) != "done" for k in t.cell_keys)]
+            open_tasks = [
+                t
+                for t in tasks
+                if t.config_hash + repr(t.seeds) not in given_up and any(states.get(k) != "done" for k in t.cell_keys)
+            ]
             if not open_tasks:
                 return report
             progressed = False
@@ -132,9 +135,13 @@ def work(
                     continue
                 progressed = True
                 sub = GroupTask(
-                    task.config_hash, task.config, task.agent, task.sampler,
+                    task.config_hash,
+                    task.config,
+                    task.agent,
+                    task.sampler,
                     [s for s, k in zip(task.seeds, task.cell_keys) if k in got],
-                    [k for k in task.cell_keys if k in got], task.eval_maps,
+                    [k for k in task.cell_keys if k in got],
+                    task.eval_maps,
                 )
                 try:
                     with Heartbeat(store, owner, sub.cell_keys, lease_s) as beat:
@@ -153,8 +160,10 @@ def work(
                     err = traceback.format_exc()
                     store.release(owner, sub.cell_keys, error=err[-4000:])
                     given_up.add(task.config_hash + repr(task.seeds))
-                    report.failures.append(f"{sub.agent}+{sub.sampler} {sub.config.get('env.map')} "
-                                           f"seeds {sub.seeds}: {err.strip().splitlines()[-1]}")
+                    report.failures.append(
+                        f"{sub.agent}+{sub.sampler} {sub.config.get('env.map')} "
+                        f"seeds {sub.seeds}: {err.strip().splitlines()[-1]}"
+                    )
                     print(err, file=sys.stderr)
                     continue
                 for key, result in zip(sub.cell_keys, results):

@@ -38,9 +38,16 @@ DEFAULT_OUT = "results/leaderboards"
 # The names below load their modules on first use: the page model reads the result
 # types of perdpp.agents (torch), and ``perdpp leaderboard --help`` must not pay for that.
 _EXPORTS = {
-    "FigureDir": "model", "Page": "model", "Row": "model", "UnknownMetric": "model", "build_page": "model",
-    "collect": "model", "render_page": "pages", "write_leaderboards": "pages",
-    "ordering_verdict": "paper", "value_verdict": "paper",
+    "FigureDir": "model",
+    "Page": "model",
+    "Row": "model",
+    "UnknownMetric": "model",
+    "build_page": "model",
+    "collect": "model",
+    "render_page": "pages",
+    "write_leaderboards": "pages",
+    "ordering_verdict": "paper",
+    "value_verdict": "paper",
 }
 
 __all__ = ["DEFAULT_OUT", *_EXPORTS]

@@ -37,8 +37,16 @@ EXPERIMENT = "elastic"
 #: given the chosen configuration with ``--set`` under the second name.
 FOLLOW_UPS = ("elastic-pded", "elastic-pded-chosen")
 #: The page's sections in order: the rules come before any result.
-PAGE_SECTIONS = ("header", "elastic_rules", "elastic_default", "elastic_cause", "elastic_configs", "elastic_curves",
-                 "sweep", "elastic")
+PAGE_SECTIONS = (
+    "header",
+    "elastic_rules",
+    "elastic_default",
+    "elastic_cause",
+    "elastic_configs",
+    "elastic_curves",
+    "sweep",
+    "elastic",
+)
 #: The experiment that compares Elastic DQN with fixed n-step returns and other rewards
 #: (the ``elastic-cause`` preset): its rows appear on the elastic page as the cause section.
 CAUSE = "elastic-cause"
@@ -65,7 +73,10 @@ class Setting:
 
     def order(self) -> tuple[int, int, int]:
         """The text's tie-break order: rule (table first), then the cap (smallest first), then noise."""
-        rank = (lambda seq, v: seq.index(v) if v in seq else len(seq))
+
+        def rank(seq: tuple[str, ...], v: str) -> int:
+            return seq.index(v) if v in seq else len(seq)
+
         return (rank(RULE_ORDER, self.rule), int(self.max_d), rank(NOISE_ORDER, self.noise))
 
     def text(self) -> str:
@@ -110,8 +121,7 @@ STEP_TEST = [
 ]
 
 DEFAULT_RULE = [
-    "The default is the configuration that, with uniform replay, passes the step-length test on all three "
-    "maps.",
+    "The default is the configuration that, with uniform replay, passes the step-length test on all three maps.",
     "When several pass, the text alone breaks the tie: the Table 3.1 reading (`rule=table`) before the "
     "section 2.4 reading (`rule=section`); then the smallest cap (`elastic.max_d`); then noise `different` "
     "before `same` before `own-cluster`.",
@@ -238,19 +248,22 @@ class Choice:
         """One sentence: which configuration and why."""
         where = ", ".join(self.maps)
         if not self.by_rule:
-            return (f"No configuration passes the step-length test on all of {where}: the Table 3.1 reading "
-                    f"stays the default ({self.setting.text()}).")
+            return (
+                f"No configuration passes the step-length test on all of {where}: the Table 3.1 reading "
+                f"stays the default ({self.setting.text()})."
+            )
         if len(self.candidates) == 1:
             return f"{self.setting.text()} is the only configuration that passes the step-length test on {where}."
-        return (f"{len(self.candidates)} configurations pass the step-length test on all of {where}; the text's "
-                f"tie-break (rule table first, then the smallest cap, then noise different, same, own-cluster) "
-                f"picks {self.setting.text()}.")
+        return (
+            f"{len(self.candidates)} configurations pass the step-length test on all of {where}; the text's "
+            f"tie-break (rule table first, then the smallest cap, then noise different, same, own-cluster) "
+            f"picks {self.setting.text()}."
+        )
 
 
 def choose_default(passes: Mapping[Setting, Mapping[str, bool]], maps: Sequence[str]) -> Choice:
     """The default from each configuration's per-map verdicts (a map a configuration lacks fails it)."""
-    ok = sorted((s for s, by_map in passes.items() if all(by_map.get(m, False) for m in maps)),
-                key=Setting.order)
+    ok = sorted((s for s, by_map in passes.items() if all(by_map.get(m, False) for m in maps)), key=Setting.order)
     if not ok:
         return Choice(TABLE_3_1, False, (), tuple(maps))
     return Choice(ok[0], True, tuple(ok), tuple(maps))
@@ -269,8 +282,9 @@ def groups(runs: Iterable[Mapping[str, Any]]) -> dict[tuple[Setting, str], dict[
     return {k: out[k] for k in keys}
 
 
-def tests(runs: Iterable[Mapping[str, Any]], *, reps: int = stats.DEFAULT_REPS
-          ) -> dict[tuple[Setting, str], dict[str, StepTest]]:
+def tests(
+    runs: Iterable[Mapping[str, Any]], *, reps: int = stats.DEFAULT_REPS
+) -> dict[tuple[Setting, str], dict[str, StepTest]]:
     """The test per (configuration, sampler) and map, in :func:`groups` order."""
     return {k: {m: run_test(rs, reps=reps) for m, rs in by_map.items()} for k, by_map in groups(runs).items()}
 
@@ -297,8 +311,11 @@ def map_order(page: Page) -> Callable[[str], tuple[int, str]]:
 def page_choice(page: Page, results: Mapping[tuple[Setting, str], Mapping[str, StepTest]] | None = None) -> Choice:
     """The rule's outcome on a page (``results``: :func:`tests` of its runs, computed when not given)."""
     results = tests(page.runs, reps=page.reps) if results is None else results
-    passes = {s: {m: t.passed for m, t in by_map.items()} for (s, sampler), by_map in results.items()
-              if sampler == CHOOSING_SAMPLER}
+    passes = {
+        s: {m: t.passed for m, t in by_map.items()}
+        for (s, sampler), by_map in results.items()
+        if sampler == CHOOSING_SAMPLER
+    }
     return choose_default(passes, study_maps(page))
 
 

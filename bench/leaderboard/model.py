@@ -129,8 +129,7 @@ class FigureDir:
         return [f"![{alt}]({self.rel}/{file.name})", ""]
 
 
-def build_page(name: str, meta: dict[str, Any], everything: list[dict[str, Any]], reps: int,
-               source: str = "") -> Page:
+def build_page(name: str, meta: dict[str, Any], everything: list[dict[str, Any]], reps: int, source: str = "") -> Page:
     """Group runs (in grid order) into rows per map, keeping the grid's order."""
     multi = [r for r in everything if task_kind(r) == "multi"]
     runs = [r for r in everything if task_kind(r) != "multi"]

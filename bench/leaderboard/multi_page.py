@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import platform
 from collections.abc import Iterable, Sequence
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
@@ -55,17 +55,27 @@ def train_commands(groups: Groups) -> list[str]:
         flat = r.get("config", {})
         defaults = agent_config.build(agent, str(r["sampler"])).flat()
         own = ("env.map", "env.kind", "env.agents", "env.placement_seed")  # spelled as flags below
-        sets = [f"--set {k}={_cli_value(v)}" for k, v in sorted(flat.items())
-                if k in defaults and defaults[k] != v and k not in own]
-        sampler = "" if agent_config.build(agent).flat()["sampler.name"] == r["sampler"] else f" --sampler {r['sampler']}"
+        sets = [
+            f"--set {k}={_cli_value(v)}"
+            for k, v in sorted(flat.items())
+            if k in defaults and defaults[k] != v and k not in own
+        ]
+        sampler = (
+            "" if agent_config.build(agent).flat()["sampler.name"] == r["sampler"] else f" --sampler {r['sampler']}"
+        )
         seeds = ",".join(str(x["seed"]) for x in g)
         task = f" --map {flat.get('env.map', mp)}"
         if flat.get("env.agents"):
             task += f" --num-agents {flat['env.agents']}"
         if flat.get("env.placement_seed"):
             task += f" --placement-seed {flat['env.placement_seed']}"
-        out.append(" ".join(filter(None, [f"perdpp train --env multi --agent {agent}{sampler}{task} "
-                                          f"--seeds {seeds}", *sets, "--json"])))
+        out.append(
+            " ".join(
+                filter(
+                    None, [f"perdpp train --env multi --agent {agent}{sampler}{task} --seeds {seeds}", *sets, "--json"]
+                )
+            )
+        )
     return out
 
 
@@ -89,7 +99,7 @@ def render(rows: list[dict[str, Any]], *, command: str = "", reps: int = stats.D
         "",
         ABOUT,
         "",
-        f"- **Generated:** {datetime.now(timezone.utc):%Y-%m-%d %H:%M} UTC by `perdpp leaderboard --multi`",
+        f"- **Generated:** {datetime.now(UTC):%Y-%m-%d %H:%M} UTC by `perdpp leaderboard --multi`",
         f"- **Commit:** `{commit[:10]}`{' (dirty)' if dirty else ''}",
         f"- **Results revision:** {revision.RESULTS_REVISION}",
         "- **Versions:** " + ", ".join(f"{k} {v}" for k, v in sorted(versions.items())),
@@ -109,8 +119,9 @@ def render(rows: list[dict[str, Any]], *, command: str = "", reps: int = stats.D
     return "\n".join(lines)
 
 
-def write(files: Sequence[str | Path], out_dir: str | Path, *, command: str = "",
-          reps: int = stats.DEFAULT_REPS) -> Path:
+def write(
+    files: Sequence[str | Path], out_dir: str | Path, *, command: str = "", reps: int = stats.DEFAULT_REPS
+) -> Path:
     """Read ``files`` and write ``<out_dir>/multi.md``; returns its path."""
     page = render(read_results(files), command=command, reps=reps)
     out = Path(out_dir)

@@ -22,9 +22,11 @@ Figure = Callable[[str, dict[str, list[dict[str, Any]]]], list[str]]
 
 Groups = dict[tuple[str, str], list[dict[str, Any]]]
 
-ABOUT = ("Parameter-shared agents (one Q-network and one replay buffer per seed; every agent's transitions go "
-         "into it; the agent's identity is part of its observation) on the PettingZoo multi-agent maze "
-         "(`envs.multi`). Joint success = every agent reached its own goal in that episode.")
+ABOUT = (
+    "Parameter-shared agents (one Q-network and one replay buffer per seed; every agent's transitions go "
+    "into it; the agent's identity is part of its observation) on the PettingZoo multi-agent maze "
+    "(`envs.multi`). Joint success = every agent reached its own goal in that episode."
+)
 
 
 def row_label(r: dict[str, Any]) -> str:

@@ -14,7 +14,6 @@ from perdpp.bench.leaderboard.format import slug, table
 from perdpp.bench.leaderboard.model import FigureDir, Page, collect
 from perdpp.bench.store import Store
 
-
 #: Sections a named experiment's page shows after the header and before its task kinds' sections:
 #: the replay crossings name their comparisons before any result.
 EXPERIMENT_SECTIONS: dict[str, tuple[str, ...]] = {
@@ -128,12 +127,23 @@ def write_leaderboards(
         else:
             commits = sorted({r["git_commit"][:8] for r in store.runs(exp["name"])})
         st = status.get(exp["name"])
-        index_rows.append([f"[{exp['name']}]({page_path.name})", (exp.get("description") or "").split(". ")[0],
-                           f"{st.done}/{st.total}" if st else "-", ", ".join(f"`{c}`" for c in commits) or "-"])
+        index_rows.append(
+            [
+                f"[{exp['name']}]({page_path.name})",
+                (exp.get("description") or "").split(". ")[0],
+                f"{st.done}/{st.total}" if st else "-",
+                ", ".join(f"`{c}`" for c in commits) or "-",
+            ]
+        )
     index_rows = _kept_index_rows(out / "index.md", {e["name"] for e in store.experiments()}) + index_rows
-    now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    index = ["# perdpp-bench leaderboards", "", f"Generated {now} from `{label}` by `perdpp leaderboard`.",
-             f"Results revision of this code: {revision.RESULTS_REVISION} (each page names its runs' revisions).", ""]
+    now = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
+    index = [
+        "# perdpp-bench leaderboards",
+        "",
+        f"Generated {now} from `{label}` by `perdpp leaderboard`.",
+        f"Results revision of this code: {revision.RESULTS_REVISION} (each page names its runs' revisions).",
+        "",
+    ]
     index += table(["experiment", "what", "cells done", "commits"], index_rows)
     idx = out / "index.md"
     idx.write_text("\n".join(index) + "\n", encoding="utf-8")

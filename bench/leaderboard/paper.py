@@ -24,15 +24,21 @@ from perdpp.bench import stats
 #: The paper's published results (ANCHORS.md; arXiv 2503.07411, Tables 3.2-3.4):
 #: final success %, convergence epoch, best greedy path length and turns.
 PAPER: dict[str, dict[str, dict[str, float]]] = {
-    "map1": {"dqn": {"success": 51.9, "epoch": 63, "length": 27, "turns": 6},
-             "elastic": {"success": 54.1, "epoch": 62, "length": 25, "turns": 10},
-             "pded": {"success": 56.7, "epoch": 50, "length": 23, "turns": 7}},
-    "map2": {"dqn": {"success": 66.2, "epoch": 47, "length": 28, "turns": 6},
-             "elastic": {"success": 69.1, "epoch": 53, "length": 28, "turns": 11},
-             "pded": {"success": 70.6, "epoch": 46, "length": 25, "turns": 6}},
-    "map3": {"dqn": {"success": 55.0, "epoch": 78, "length": 23, "turns": 16},
-             "elastic": {"success": 64.3, "epoch": 76, "length": 22, "turns": 15},
-             "pded": {"success": 64.2, "epoch": 58, "length": 19, "turns": 8}},
+    "map1": {
+        "dqn": {"success": 51.9, "epoch": 63, "length": 27, "turns": 6},
+        "elastic": {"success": 54.1, "epoch": 62, "length": 25, "turns": 10},
+        "pded": {"success": 56.7, "epoch": 50, "length": 23, "turns": 7},
+    },
+    "map2": {
+        "dqn": {"success": 66.2, "epoch": 47, "length": 28, "turns": 6},
+        "elastic": {"success": 69.1, "epoch": 53, "length": 28, "turns": 11},
+        "pded": {"success": 70.6, "epoch": 46, "length": 25, "turns": 6},
+    },
+    "map3": {
+        "dqn": {"success": 55.0, "epoch": 78, "length": 23, "turns": 16},
+        "elastic": {"success": 64.3, "epoch": 76, "length": 22, "turns": 15},
+        "pded": {"success": 64.2, "epoch": 58, "length": 19, "turns": 8},
+    },
 }
 
 
@@ -51,8 +57,7 @@ PAPER_NAMES = {"dqn": "DQN", "elastic": "Elastic DQN", "pded": "PER-DPP-Elastic 
 PAPER_ROWS = {"dqn": "dqn+uniform", "elastic": "elastic+uniform", "pded": "pded"}
 
 #: The paper protocol as the ``paper`` preset runs it.
-PAPER_PROTOCOL = {"train.epochs": 100, "train.epoch_steps": 500, "env.max_episode_steps": 100,
-                  "train.final_window": 10}
+PAPER_PROTOCOL = {"train.epochs": 100, "train.epoch_steps": 500, "env.max_episode_steps": 100, "train.final_window": 10}
 
 
 def value_verdict(paper_value: float, ci: stats.Interval) -> str:
@@ -142,7 +147,7 @@ def ranked_poi(x: np.ndarray, y: np.ndarray, *, reps: int = stats.DEFAULT_REPS, 
     comparison and makes ``inf`` (never, no path) a rank like any other.
     """
     _, ranks = np.unique(np.concatenate([x, y]), return_inverse=True)
-    return stats.probability_of_improvement(ranks[: len(x)], ranks[len(x):], reps=reps, seed=seed)
+    return stats.probability_of_improvement(ranks[: len(x)], ranks[len(x) :], reps=reps, seed=seed)
 
 
 def shifted(x: np.ndarray, y: np.ndarray, gap: float) -> np.ndarray:
@@ -156,8 +161,16 @@ def shifted(x: np.ndarray, y: np.ndarray, gap: float) -> np.ndarray:
     return x + (float(np.median(fy)) + gap - float(np.median(fx)))
 
 
-def power(x: np.ndarray, y: np.ndarray, n: int, *, resamples: int | None = None, reps: int | None = None,
-          confidence: float = stats.DEFAULT_CONFIDENCE, seed: int = 0) -> float:
+def power(
+    x: np.ndarray,
+    y: np.ndarray,
+    n: int,
+    *,
+    resamples: int | None = None,
+    reps: int | None = None,
+    confidence: float = stats.DEFAULT_CONFIDENCE,
+    seed: int = 0,
+) -> float:
     """The share of ``resamples`` experiments of ``n`` seeds per side whose P(X > Y) CI lies above 0.5.
 
     Each experiment draws ``n`` seeds with replacement from ``x`` and from ``y``, and its CI is the
@@ -179,7 +192,7 @@ def power(x: np.ndarray, y: np.ndarray, n: int, *, resamples: int | None = None,
     tail = (1.0 - confidence) / 2.0 * 100.0
     hits = 0
     for start in range(0, resamples, 50):
-        px, py = ox[start:start + 50] / n, oy[start:start + 50] / n
+        px, py = ox[start : start + 50] / n, oy[start : start + 50] / n
         bx = rng.multinomial(n, px, size=(reps, len(px)))
         by = rng.multinomial(n, py, size=(reps, len(py)))
         poi = np.einsum("brm,brm->br", bx @ comp, by) / float(n * n)
@@ -187,8 +200,9 @@ def power(x: np.ndarray, y: np.ndarray, n: int, *, resamples: int | None = None,
     return hits / resamples
 
 
-def seeds_for_power(x: np.ndarray, y: np.ndarray, gap: float, *, target: float = POWER,
-                    sizes: tuple[int, ...] | None = None, **kw: Any) -> int | None:
+def seeds_for_power(
+    x: np.ndarray, y: np.ndarray, gap: float, *, target: float = POWER, sizes: tuple[int, ...] | None = None, **kw: Any
+) -> int | None:
     """The fewest seeds per cell (of ``sizes``) at which an effect of ``gap`` is resolved with ``target`` power.
 
     "X better than Y" by ``gap`` (in the measure's units, higher is better): our per-seed values
@@ -215,16 +229,19 @@ class Measure:
     higher_better: bool
 
 
-MEASURES: dict[str, Measure] = {m.name: m for m in (
-    Measure("final_success", "final success (mean of the last 10 epochs)", "points", True),
-    Measure("convergence_epoch", "convergence epoch (never: no positive success)", "epochs", False),
-    Measure("best_path_length", "best greedy path length (no path: last)", "moves", False),
-    Measure("best_turns", "best greedy path turns (seeds with a path)", "turns", False),
-    Measure("early_success", f"mean success over epochs 1-{EARLY_RISE_EPOCHS}", "points", True),
-    Measure("first_success", f"mean success over epochs 1-{NO_EARLY_RISE_EPOCHS}", "points", True),
-    Measure("step_early", "mean stored step d+1, first tenth of the epochs", "steps", True),
-    Measure("step_late", "mean stored step d+1, last tenth of the epochs", "steps", True),
-)}
+MEASURES: dict[str, Measure] = {
+    m.name: m
+    for m in (
+        Measure("final_success", "final success (mean of the last 10 epochs)", "points", True),
+        Measure("convergence_epoch", "convergence epoch (never: no positive success)", "epochs", False),
+        Measure("best_path_length", "best greedy path length (no path: last)", "moves", False),
+        Measure("best_turns", "best greedy path turns (seeds with a path)", "turns", False),
+        Measure("early_success", f"mean success over epochs 1-{EARLY_RISE_EPOCHS}", "points", True),
+        Measure("first_success", f"mean success over epochs 1-{NO_EARLY_RISE_EPOCHS}", "points", True),
+        Measure("step_early", "mean stored step d+1, first tenth of the epochs", "steps", True),
+        Measure("step_late", "mean stored step d+1, last tenth of the epochs", "steps", True),
+    )
+}
 
 
 @dataclass(frozen=True)
@@ -256,40 +273,94 @@ def paper_orderings() -> list[Ordering]:
         n = m[-1]
         ranked = sorted(algs, key=lambda a: -PAPER[m][a]["success"])
         for i, a in enumerate(ranked):
-            for b in ranked[i + 1:]:
+            for b in ranked[i + 1 :]:
                 pa, pb = PAPER[m][a]["success"], PAPER[m][b]["success"]
                 if pa - pb >= MIN_SUCCESS_GAP - 1e-9:
-                    out.append(Ordering(f"Map {n}: {_name(a)} > {_name(b)} final success ({pa:.1f} vs {pb:.1f})",
-                                        "section 3.4", "final_success", (m, a), (m, b), round((pa - pb) / 100.0, 6)))
+                    out.append(
+                        Ordering(
+                            f"Map {n}: {_name(a)} > {_name(b)} final success ({pa:.1f} vs {pb:.1f})",
+                            "section 3.4",
+                            "final_success",
+                            (m, a),
+                            (m, b),
+                            round((pa - pb) / 100.0, 6),
+                        )
+                    )
     for m in PAPER:
         n = m[-1]
         for b in ("dqn", "elastic"):
             pa, pb = PAPER[m]["pded"]["epoch"], PAPER[m][b]["epoch"]
-            out.append(Ordering(f"Map {n}: PDED converges before {_name(b)} (epoch {pa:.0f} vs {pb:.0f})",
-                                "section 3.4", "convergence_epoch", (m, "pded"), (m, b), pb - pa))
+            out.append(
+                Ordering(
+                    f"Map {n}: PDED converges before {_name(b)} (epoch {pa:.0f} vs {pb:.0f})",
+                    "section 3.4",
+                    "convergence_epoch",
+                    (m, "pded"),
+                    (m, b),
+                    pb - pa,
+                )
+            )
     for m in PAPER:
         n = m[-1]
         table = "Table 3.4" if m == "map3" else "Table 3.3"
         for b in ("dqn", "elastic"):
             pa, pb = PAPER[m]["pded"]["length"], PAPER[m][b]["length"]
-            out.append(Ordering(f"Map {n}: PDED's path shorter than {_name(b)}'s ({pa:.0f} vs {pb:.0f} moves)",
-                                table, "best_path_length", (m, "pded"), (m, b), pb - pa))
-    turns = [("map3", "pded", "dqn"), ("map3", "pded", "elastic"), ("map1", "dqn", "elastic"),
-             ("map2", "dqn", "elastic"), ("map1", "pded", "elastic"), ("map2", "pded", "elastic")]
+            out.append(
+                Ordering(
+                    f"Map {n}: PDED's path shorter than {_name(b)}'s ({pa:.0f} vs {pb:.0f} moves)",
+                    table,
+                    "best_path_length",
+                    (m, "pded"),
+                    (m, b),
+                    pb - pa,
+                )
+            )
+    turns = [
+        ("map3", "pded", "dqn"),
+        ("map3", "pded", "elastic"),
+        ("map1", "dqn", "elastic"),
+        ("map2", "dqn", "elastic"),
+        ("map1", "pded", "elastic"),
+        ("map2", "pded", "elastic"),
+    ]
     for m, a, b in turns:
         pa, pb = PAPER[m][a]["turns"], PAPER[m][b]["turns"]
-        text = (f"Map {m[-1]}: {_name(b)} more turns than {_name(a)} ({pb:.0f} vs {pa:.0f})" if a == "dqn" else
-                f"Map {m[-1]}: {_name(a)} fewer turns than {_name(b)} ({pa:.0f} vs {pb:.0f})")
-        out.append(Ordering(text, "Table 3.4" if m == "map3" else "Table 3.3", "best_turns", (m, a), (m, b),
-                            pb - pa))
+        text = (
+            f"Map {m[-1]}: {_name(b)} more turns than {_name(a)} ({pb:.0f} vs {pa:.0f})"
+            if a == "dqn"
+            else f"Map {m[-1]}: {_name(a)} fewer turns than {_name(b)} ({pa:.0f} vs {pb:.0f})"
+        )
+        out.append(Ordering(text, "Table 3.4" if m == "map3" else "Table 3.3", "best_turns", (m, a), (m, b), pb - pa))
     for m in ("map1", "map2"):
-        out.append(Ordering(f"Map {m[-1]}: Elastic DQN rises more slowly than DQN early", "section 3.4",
-                            "early_success", (m, "dqn"), (m, "elastic")))
+        out.append(
+            Ordering(
+                f"Map {m[-1]}: Elastic DQN rises more slowly than DQN early",
+                "section 3.4",
+                "early_success",
+                (m, "dqn"),
+                (m, "elastic"),
+            )
+        )
     for m in ("map1", "map2"):
-        out.append(Ordering(f"DQN shows no early rise on Map 3 (below Map {m[-1]})", "section 3.4",
-                            "first_success", (m, "dqn"), ("map3", "dqn")))
+        out.append(
+            Ordering(
+                f"DQN shows no early rise on Map 3 (below Map {m[-1]})",
+                "section 3.4",
+                "first_success",
+                (m, "dqn"),
+                ("map3", "dqn"),
+            )
+        )
     for m in PAPER:
         for a in ("elastic", "pded"):
-            out.append(Ordering(f"Map {m[-1]}: {_name(a)}'s elastic step is large early and decreases",
-                                "section 3.4", "step_early", (m, a), (m, a), second_measure="step_late"))
+            out.append(
+                Ordering(
+                    f"Map {m[-1]}: {_name(a)}'s elastic step is large early and decreases",
+                    "section 3.4",
+                    "step_early",
+                    (m, a),
+                    (m, a),
+                    second_measure="step_late",
+                )
+            )
     return out

@@ -81,8 +81,9 @@ class Nested:
         return Nested({s: m for s, m in self.data.items() if s in keep})
 
 
-def nested(runs: Iterable[dict[str, Any]], score: Callable[[dict[str, Any]], float | None], *,
-           by_step: bool = False) -> Nested:
+def nested(
+    runs: Iterable[dict[str, Any]], score: Callable[[dict[str, Any]], float | None], *, by_step: bool = False
+) -> Nested:
     """``score(run)`` per run, as stratum -> map -> values; runs scoring None are left out.
 
     ``by_step``: each step mechanism's runs are strata of their own (``"nstep sparse16"``), so
@@ -112,8 +113,9 @@ def _draw(rng: np.random.Generator, mat: np.ndarray, reps: int, maps_idx: np.nda
     return mat[mi[:, :, None], si]
 
 
-def iqm_ci(scores: Nested, *, reps: int = stats.DEFAULT_REPS, seed: int = 0,
-           confidence: float = stats.DEFAULT_CONFIDENCE) -> stats.Interval:
+def iqm_ci(
+    scores: Nested, *, reps: int = stats.DEFAULT_REPS, seed: int = 0, confidence: float = stats.DEFAULT_CONFIDENCE
+) -> stats.Interval:
     """IQM of every run's score pooled, with the nested stratified-bootstrap CI.
 
     NaN interval when there are no scores; the point alone when no stratum has two runs.
@@ -139,8 +141,9 @@ def _p_greater(x: np.ndarray, y: np.ndarray) -> np.ndarray:
     return (diff > 0).mean(axis=(-2, -1)) + 0.5 * (diff == 0).mean(axis=(-2, -1))
 
 
-def poi(x: Nested, y: Nested, *, reps: int = stats.DEFAULT_REPS, seed: int = 0,
-        confidence: float = stats.DEFAULT_CONFIDENCE) -> stats.Interval:
+def poi(
+    x: Nested, y: Nested, *, reps: int = stats.DEFAULT_REPS, seed: int = 0, confidence: float = stats.DEFAULT_CONFIDENCE
+) -> stats.Interval:
     """Probability of improvement of X over Y: per map, the chance a random seed of X beats one of Y
     (ties half); averaged over the maps of a stratum, then over strata.
 

@@ -17,8 +17,7 @@ def profile_table(title: str, fn: Callable[[], object], top: int = 15) -> list[s
     stats = pstats.Stats(prof)
     total = sum(v[2] for v in stats.stats.values()) or 1.0  # type: ignore[attr-defined]
     rows = sorted(stats.stats.items(), key=lambda kv: kv[1][2], reverse=True)[:top]  # type: ignore[attr-defined]
-    out = [f"## Profile: {title} (cProfile, own time)", "",
-           "| function | calls | own s | share |", "|---|---|---|---|"]
+    out = [f"## Profile: {title} (cProfile, own time)", "", "| function | calls | own s | share |", "|---|---|---|---|"]
     for (file, line, name), (_, ncalls, tottime, _, _) in rows:
         where = f"{Path(file).name}:{line}({name})" if line else name
         out.append(f"| `{where}` | {ncalls} | {tottime:.2f} | {tottime / total:.0%} |")

@@ -62,11 +62,15 @@ def sb3_rate(workers: int, steps: int) -> dict[str, Any] | None:
     wall = time.perf_counter() - t0
     if any(r is None for r in results):
         return None
-    return {"processes": workers, "steps_each": steps, "wall_s": wall,
-            "per_process_steps_per_s": [r["steps_per_s"] for r in results],
-            # Each process's own learn() time: the aggregate is the sum of the processes' rates
-            # (pool start-up and imports are not SB3's training time).
-            "steps_per_s": sum(r["steps_per_s"] for r in results)}
+    return {
+        "processes": workers,
+        "steps_each": steps,
+        "wall_s": wall,
+        "per_process_steps_per_s": [r["steps_per_s"] for r in results],
+        # Each process's own learn() time: the aggregate is the sum of the processes' rates
+        # (pool start-up and imports are not SB3's training time).
+        "steps_per_s": sum(r["steps_per_s"] for r in results),
+    }
 
 
 def grid_run(preset: str, workers: int, store_path: Path) -> dict[str, Any]:
@@ -88,8 +92,15 @@ def grid_run(preset: str, workers: int, store_path: Path) -> dict[str, Any]:
         store.close()
     cells = {f"{r['config_hash']}:{r['seed']}": float(r["result"]["final_success"]) for r in runs}
     steps = sum(int(r["result"]["env_steps"]) for r in runs)
-    return {"preset": preset, "workers": workers, "cells": len(runs), "env_steps": steps, "wall_s": wall,
-            "steps_per_s": steps / wall, "final_success": cells}
+    return {
+        "preset": preset,
+        "workers": workers,
+        "cells": len(runs),
+        "env_steps": steps,
+        "wall_s": wall,
+        "steps_per_s": steps / wall,
+        "final_success": cells,
+    }
 
 
 def compare_csv(cells: dict[str, float], csv_path: Path) -> dict[str, Any] | None:
@@ -100,8 +111,12 @@ def compare_csv(cells: dict[str, float], csv_path: Path) -> dict[str, Any] | Non
         committed = {f"{r['config_hash']}:{r['seed']}": float(r["final_success"]) for r in csv.DictReader(fh)}
     shared = sorted(set(committed) & set(cells))
     same = [k for k in shared if committed[k] == cells[k]]
-    return {"csv": str(csv_path), "shared": len(shared), "identical": len(same),
-            "differ": [k for k in shared if committed[k] != cells[k]][:10]}
+    return {
+        "csv": str(csv_path),
+        "shared": len(shared),
+        "identical": len(same),
+        "differ": [k for k in shared if committed[k] != cells[k]][:10],
+    }
 
 
 def measure(quick: bool, out_dir: Path) -> dict[str, Any]:
@@ -118,13 +133,19 @@ def measure(quick: bool, out_dir: Path) -> dict[str, Any]:
     sb3 = None if before is None or after is None else (before["steps_per_s"] + after["steps_per_s"]) / 2
     check = compare_csv(grid.pop("final_success"), out_dir / "data" / f"{preset}.csv")
     return {
-        "date": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
-        "commit": f"{commit[:10]}{' (dirty)' if dirty else ''}", "quick": quick,
+        "date": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC"),
+        "commit": f"{commit[:10]}{' (dirty)' if dirty else ''}",
+        "quick": quick,
         "machine": f"{machine_info()['cpu']}, {os.cpu_count()} cores, {platform.system()} {platform.release()}",
         "load_at_end": list(load),
         "versions": {k: version_of(k) for k in ("torch", "numpy", "numba", "scikit-learn", "stable-baselines3")},
-        "sb3_before": before, "sb3_after": after, "sb3_steps_per_s": sb3, "grid": grid,
-        "ratio": None if sb3 is None else grid["steps_per_s"] / sb3, "target": TARGET, "reproduced": check,
+        "sb3_before": before,
+        "sb3_after": after,
+        "sb3_steps_per_s": sb3,
+        "grid": grid,
+        "ratio": None if sb3 is None else grid["steps_per_s"] / sb3,
+        "target": TARGET,
+        "reproduced": check,
         "command": COMMAND,
     }
 
@@ -132,14 +153,18 @@ def measure(quick: bool, out_dir: Path) -> dict[str, Any]:
 def speed_sentence(m: dict[str, Any]) -> str:
     """One line with the measurement's figures (the paper page quotes it)."""
     g = m["grid"]
-    text = (f"the `{g['preset']}` preset from nothing with `--workers {g['workers']}`: {g['cells']} runs, "
-            f"{g['env_steps']:,} env steps in {g['wall_s'] / 60:.1f} min of wall time ({g['steps_per_s']:,.0f} "
-            "env steps/s)")
+    text = (
+        f"the `{g['preset']}` preset from nothing with `--workers {g['workers']}`: {g['cells']} runs, "
+        f"{g['env_steps']:,} env steps in {g['wall_s'] / 60:.1f} min of wall time ({g['steps_per_s']:,.0f} "
+        "env steps/s)"
+    )
     if m.get("sb3_steps_per_s"):
-        text += (f"; Stable-Baselines3 DQN on the same {g['workers']} cores in the same run "
-                 f"{m['sb3_before']['steps_per_s']:,.0f} env steps/s before the grid and "
-                 f"{m['sb3_after']['steps_per_s']:,.0f} after: the grid trains {m['ratio']:.1f}x faster "
-                 f"(target >= {m['target']:g}x: {'met' if m['ratio'] >= m['target'] else 'not met'})")
+        text += (
+            f"; Stable-Baselines3 DQN on the same {g['workers']} cores in the same run "
+            f"{m['sb3_before']['steps_per_s']:,.0f} env steps/s before the grid and "
+            f"{m['sb3_after']['steps_per_s']:,.0f} after: the grid trains {m['ratio']:.1f}x faster "
+            f"(target >= {m['target']:g}x: {'met' if m['ratio'] >= m['target'] else 'not met'})"
+        )
     return text + f" ({m['date']}, commit `{m['commit']}`, `{m['command']}`)."
 
 
@@ -164,18 +189,30 @@ def page(m: dict[str, Any]) -> str:
     for key, label in (("sb3_before", "SB3 DQN before"), ("sb3_after", "SB3 DQN after")):
         s = m.get(key)
         if s:
-            lines.append(f"| {label} ({s['processes']} processes) | {s['processes'] * s['steps_each']:,} | "
-                         f"{s['wall_s']:.1f} | {s['steps_per_s']:,.0f} |")
-    lines.append(f"| `{g['preset']}` preset, {g['cells']} runs, --workers {g['workers']} | {g['env_steps']:,} | "
-                 f"{g['wall_s']:.1f} | {g['steps_per_s']:,.0f} |")
+            lines.append(
+                f"| {label} ({s['processes']} processes) | {s['processes'] * s['steps_each']:,} | "
+                f"{s['wall_s']:.1f} | {s['steps_per_s']:,.0f} |"
+            )
+    lines.append(
+        f"| `{g['preset']}` preset, {g['cells']} runs, --workers {g['workers']} | {g['env_steps']:,} | "
+        f"{g['wall_s']:.1f} | {g['steps_per_s']:,.0f} |"
+    )
     lines += ["", f"Result: {speed_sentence(m)}", ""]
     rep = m.get("reproduced")
     if rep is not None:
-        lines += [f"Reproducibility: of the {rep['shared']} cells also in `{Path(rep['csv']).name}`, "
-                  f"{rep['identical']} have the same final success in this fresh run"
-                  + (f"; differing (first ten): {', '.join(rep['differ'])}. Runs reproduce bit for bit on the "
-                     "CPU model that made them, not across models: compare this page's machine with the "
-                     "paper page's" if rep["differ"] else "") + ".", ""]
+        lines += [
+            f"Reproducibility: of the {rep['shared']} cells also in `{Path(rep['csv']).name}`, "
+            f"{rep['identical']} have the same final success in this fresh run"
+            + (
+                f"; differing (first ten): {', '.join(rep['differ'])}. Runs reproduce bit for bit on the "
+                "CPU model that made them, not across models: compare this page's machine with the "
+                "paper page's"
+                if rep["differ"]
+                else ""
+            )
+            + ".",
+            "",
+        ]
     return "\n".join(lines)
 
 

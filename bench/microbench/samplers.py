@@ -100,8 +100,15 @@ class TianshouPER:
 
         self._Batch = Batch
         self.buf = PrioritizedReplayBuffer(capacity, alpha=ALPHA, beta=BETA)
-        self.one = Batch(obs=data["obs"][0], act=int(data["act"][0]), rew=float(data["rew"][0]),
-                         terminated=False, truncated=False, obs_next=data["next_obs"][0], info={})
+        self.one = Batch(
+            obs=data["obs"][0],
+            act=int(data["act"][0]),
+            rew=float(data["rew"][0]),
+            terminated=False,
+            truncated=False,
+            obs_next=data["next_obs"][0],
+            info={},
+        )
         self.buf.add(self.one)
         # Filling 1e6 transitions through add() takes ~30 s; writing the
         # preallocated arrays and the tree directly gives the same state.
@@ -135,17 +142,32 @@ class CpprbPER:
     def __init__(self, capacity: int, data: dict[str, np.ndarray]) -> None:
         import cpprb
 
-        env = {"obs": {"shape": OBS_DIM}, "act": {"dtype": np.int64}, "rew": {},
-               "next_obs": {"shape": OBS_DIM}, "done": {}}
+        env = {
+            "obs": {"shape": OBS_DIM},
+            "act": {"dtype": np.int64},
+            "rew": {},
+            "next_obs": {"shape": OBS_DIM},
+            "done": {},
+        }
         self.buf = cpprb.PrioritizedReplayBuffer(capacity, env, alpha=ALPHA)
         chunk = 100_000
         for i in range(0, capacity, chunk):
             s = slice(i, i + chunk)
-            self.buf.add(obs=data["obs"][s], act=data["act"][s], rew=data["rew"][s],
-                         next_obs=data["next_obs"][s], done=data["done"][s])
+            self.buf.add(
+                obs=data["obs"][s],
+                act=data["act"][s],
+                rew=data["rew"][s],
+                next_obs=data["next_obs"][s],
+                done=data["done"][s],
+            )
         self.buf.update_priorities(np.arange(capacity), data["prio"][:capacity])
-        self.one = {"obs": data["obs"][0], "act": int(data["act"][0]), "rew": float(data["rew"][0]),
-                    "next_obs": data["next_obs"][0], "done": 0.0}
+        self.one = {
+            "obs": data["obs"][0],
+            "act": int(data["act"][0]),
+            "rew": float(data["rew"][0]),
+            "next_obs": data["next_obs"][0],
+            "done": 0.0,
+        }
 
     def add_one(self) -> None:
         self.buf.add(**self.one)
@@ -193,8 +215,10 @@ def per_op(adapter: Any, op: str, td: np.ndarray) -> Callable[[], None]:
         handle = adapter.sample(256)
         return lambda: adapter.update(handle, td)
     if op == "sample256+update256":
+
         def both() -> None:
             adapter.update(adapter.sample(256), td)
+
         return both
     raise ValueError(f"unknown op {op!r}")
 
@@ -305,16 +329,30 @@ def bench_greedy(cases: tuple[tuple[int, int], ...], calls: int) -> list[dict[st
         ref_us = ours_us = kern_us = 0.0
         ref_t, ours_t, kern_t = [], [], []
         for _ in range(5):  # interleave to share the machine's load alike
-            ref_t.append(min(_median_us(lambda: reference_greedy_map(x, m, h), ref_n),
-                             _single_thread(lambda: _median_us(lambda: reference_greedy_map(x, m, h), ref_n))))
+            ref_t.append(
+                min(
+                    _median_us(lambda: reference_greedy_map(x, m, h), ref_n),
+                    _single_thread(lambda: _median_us(lambda: reference_greedy_map(x, m, h), ref_n)),
+                )
+            )
             ours_t.append(_median_us(lambda: samplers.greedy_map(x, m, bandwidth=h), calls))
             kern_t.append(_median_us(lambda: greedy_map_t(xt, q, m, h, 1e-10, out), calls))
         ref_us, ours_us, kern_us = float(np.median(ref_t)), float(np.median(ours_t)), float(np.median(kern_t))
         ours = samplers.greedy_map(x, m, bandwidth=h)
         ref = reference_greedy_map(x, m, h)
         agree = next((i for i in range(min(len(ours), len(ref))) if ours[i] != ref[i]), min(len(ours), len(ref)))
-        rows.append({"K": k, "m": m, "reference_us": ref_us, "ours_us": ours_us, "kernel_us": kern_us,
-                     "ratio": ours_us / ref_us, "agree": agree, "ref_len": len(ref)})
+        rows.append(
+            {
+                "K": k,
+                "m": m,
+                "reference_us": ref_us,
+                "ours_us": ours_us,
+                "kernel_us": kern_us,
+                "ratio": ours_us / ref_us,
+                "agree": agree,
+                "ref_len": len(ref),
+            }
+        )
     return rows
 
 
@@ -409,8 +447,9 @@ def compile_times() -> dict[str, dict[str, float]]:
     with tempfile.TemporaryDirectory(prefix="perdpp-numba-") as cache:
         env = dict(os.environ, NUMBA_CACHE_DIR=cache)
         for label in ("cold", "warm"):
-            proc = subprocess.run([sys.executable, "-c", _COMPILE_SCRIPT], env=env, capture_output=True,
-                                  text=True, check=True, cwd=REPO)
+            proc = subprocess.run(
+                [sys.executable, "-c", _COMPILE_SCRIPT], env=env, capture_output=True, text=True, check=True, cwd=REPO
+            )
             out[label] = json.loads(proc.stdout.strip().splitlines()[-1])
     return out
 
@@ -428,12 +467,12 @@ def machine_info() -> dict[str, str]:
     dirty_all = bool(git("status", "--porcelain"))
     dirty_mine = bool(git("status", "--porcelain", "--", "samplers", "bench/microbench/samplers.py"))
     return {
-        "date (UTC)": _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M"),
+        "date (UTC)": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M"),
         "machine": f"{platform.system()} {platform.machine()}, {cpu}, {os.cpu_count()} logical CPUs",
         "python": platform.python_version(),
         "versions": ", ".join(f"{d} {version_of(d)}" for d in ("numpy", "numba", "cpprb", "tianshou")),
         "commit": f"{commit[:12]} (working tree dirty: {'yes' if dirty_all else 'no'}; "
-                  f"samplers/ dirty: {'yes' if dirty_mine else 'no'})",
+        f"samplers/ dirty: {'yes' if dirty_mine else 'no'})",
         "load average at start": " ".join(f"{x:.2f}" for x in os.getloadavg()),
     }
 
@@ -444,24 +483,40 @@ def _fmt(x: float | None) -> str:
     return f"{x:.1f}" if x < 1000 else f"{x:,.0f}"
 
 
-def render(info: dict[str, str], per: dict[tuple[int, str, str], float], greedy: list[dict[str, Any]],
-           profile: dict[str, float], compile_s: dict[str, dict[str, float]], quick: bool,
-           command: str) -> str:
+def render(
+    info: dict[str, str],
+    per: dict[tuple[int, str, str], float],
+    greedy: list[dict[str, Any]],
+    profile: dict[str, float],
+    compile_s: dict[str, dict[str, float]],
+    quick: bool,
+    command: str,
+) -> str:
     """The markdown page."""
     libs = [lib for lib in PEERS if any(key[1] == lib for key in per)]
     caps = sorted({key[0] for key in per})
     lines = ["# Samplers microbenchmark", ""]
-    lines.append(f"Generated by `{command}` (`bench/microbench/samplers.py`)."
-                 + (" **Quick run: fewer sizes and repetitions, not for reporting.**" if quick else ""))
+    lines.append(
+        f"Generated by `{command}` (`bench/microbench/samplers.py`)."
+        + (" **Quick run: fewer sizes and repetitions, not for reporting.**" if quick else "")
+    )
     lines += ["", "## Machine", ""]
     lines += [f"- {k}: {v}" for k, v in info.items()]
-    lines += ["", "Medians of per-call wall time in microseconds, libraries interleaved in rounds in one "
-              "process; numba kernels warmed before timing. The machine is shared: compare ratios "
-              "from one run, not absolute numbers across runs.", ""]
-    lines += ["## Prioritized replay", "",
-              f"Proportional PER, obs dim {OBS_DIM} (float32), alpha {ALPHA}, beta {BETA}; buffers full; "
-              "`sample` returns the gathered data (obs, action, reward, next obs, done, weights, indices) "
-              "in every library; `update` sets 256 priorities.", ""]
+    lines += [
+        "",
+        "Medians of per-call wall time in microseconds, libraries interleaved in rounds in one "
+        "process; numba kernels warmed before timing. The machine is shared: compare ratios "
+        "from one run, not absolute numbers across runs.",
+        "",
+    ]
+    lines += [
+        "## Prioritized replay",
+        "",
+        f"Proportional PER, obs dim {OBS_DIM} (float32), alpha {ALPHA}, beta {BETA}; buffers full; "
+        "`sample` returns the gathered data (obs, action, reward, next obs, done, weights, indices) "
+        "in every library; `update` sets 256 priorities.",
+        "",
+    ]
     header = "| capacity | operation | " + " | ".join(PEERS[l][1].label for l in libs)
     peers = [l for l in libs if l != "ours"]
     header += "".join(f" | ours / {p}" for p in peers) + " |"
@@ -474,39 +529,58 @@ def render(info: dict[str, str], per: dict[tuple[int, str, str], float], greedy:
                 row += f" | {per[(cap, 'ours', op)] / per[(cap, p, op)]:.2f}x"
             lines.append(row + " |")
     big = max(caps)
-    lines += ["", f"Target: sample(256) + update(256) at capacity {big:,}, data gather included, "
-              "in at most 0.40x tianshou's time and 0.25x cpprb's."]
+    lines += [
+        "",
+        f"Target: sample(256) + update(256) at capacity {big:,}, data gather included, "
+        "in at most 0.40x tianshou's time and 0.25x cpprb's.",
+    ]
     for p, target in (("tianshou", 0.40), ("cpprb", 0.25)):
         if (big, p, "sample256+update256") in per:
             r = per[(big, "ours", "sample256+update256")] / per[(big, p, "sample256+update256")]
             lines.append(f"- vs {p}: **{r:.2f}x** ({'met' if r <= target else 'not met'}; target {target:.2f}x)")
         else:
             lines.append(f"- vs {p}: not installed, skipped")
-    lines += ["", "## Greedy MAP (DPP)", "",
-              f"`samplers.greedy_map(features, m, bandwidth=h)` on K x {GREEDY_D} standard-normal features "
-              "vs `reference_greedy_map` (the authors' method in numpy: full kernel by the Gram trick and one "
-              "vectorised exp, then the vectorised incremental Cholesky update; the faster of default and "
-              "single-threaded BLAS). Both get the same explicit "
-              "bandwidth (median pairwise distance), so neither pays for the heuristic. `kernel` is the numba "
-              "kernel alone (no argument checks); `same picks` counts leading selections identical to the "
-              "reference (the reference's Gram-trick kernel differs by round-off, so late near-ties may split).",
-              "", "| K | m | numpy reference | ours (API) | ours (kernel) | ours / reference | same picks |",
-              "|---|---|---|---|---|---|---|"]
+    lines += [
+        "",
+        "## Greedy MAP (DPP)",
+        "",
+        f"`samplers.greedy_map(features, m, bandwidth=h)` on K x {GREEDY_D} standard-normal features "
+        "vs `reference_greedy_map` (the authors' method in numpy: full kernel by the Gram trick and one "
+        "vectorised exp, then the vectorised incremental Cholesky update; the faster of default and "
+        "single-threaded BLAS). Both get the same explicit "
+        "bandwidth (median pairwise distance), so neither pays for the heuristic. `kernel` is the numba "
+        "kernel alone (no argument checks); `same picks` counts leading selections identical to the "
+        "reference (the reference's Gram-trick kernel differs by round-off, so late near-ties may split).",
+        "",
+        "| K | m | numpy reference | ours (API) | ours (kernel) | ours / reference | same picks |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for r in greedy:
-        lines.append(f"| {r['K']} | {r['m']} | {_fmt(r['reference_us'])} | {_fmt(r['ours_us'])} | "
-                     f"{_fmt(r['kernel_us'])} | {r['ratio']:.3f}x | {r['agree']}/{r['ref_len']} |")
+        lines.append(
+            f"| {r['K']} | {r['m']} | {_fmt(r['reference_us'])} | {_fmt(r['ours_us'])} | "
+            f"{_fmt(r['kernel_us'])} | {r['ratio']:.3f}x | {r['agree']}/{r['ref_len']} |"
+        )
     tgt = [r for r in greedy if r["K"] == 1024 and r["m"] == 64]
     if tgt:
         r = tgt[0]["ratio"]
-        lines += ["", f"Target: at most 0.05x of the reference at K = 1024, m = 64: **{r:.3f}x** "
-                  f"({'met' if r <= 0.05 else 'not met'})."]
+        lines += [
+            "",
+            f"Target: at most 0.05x of the reference at K = 1024, m = 64: **{r:.3f}x** "
+            f"({'met' if r <= 0.05 else 'not met'}).",
+        ]
     if profile:
         lines += ["", "Where the time goes at K = 1024, m = 64 (each stage run m times, microseconds):", ""]
         lines += [f"- {k}: {_fmt(v)}" for k, v in profile.items()]
-    lines += ["", "## numba compile time", "",
-              "A fresh process with an empty `NUMBA_CACHE_DIR` (cold: compile + run), then again with the "
-              "cache it filled (warm: load + run). Seconds; the difference is the compile cost a first run pays.",
-              "", "| stage | cold | warm |", "|---|---|---|"]
+    lines += [
+        "",
+        "## numba compile time",
+        "",
+        "A fresh process with an empty `NUMBA_CACHE_DIR` (cold: compile + run), then again with the "
+        "cache it filled (warm: load + run). Seconds; the difference is the compile cost a first run pays.",
+        "",
+        "| stage | cold | warm |",
+        "|---|---|---|",
+    ]
     for stage in compile_s.get("cold", {}):
         lines.append(f"| {stage} | {compile_s['cold'][stage]:.2f} | {compile_s['warm'].get(stage, float('nan')):.2f} |")
     if compile_s:

@@ -36,16 +36,27 @@ PAGE = "microbench-sb3"
 TRAIN_FREQS = (4, 1)
 BUFFERS = ("uniform", "per", "per_dpp")
 TARGET = 1.3  # PER time per env step / uniform time per env step, at most
-SETTINGS = dict(learning_rate=1e-3, buffer_size=50_000, learning_starts=100, batch_size=32, gamma=0.9,
-                target_update_interval=500, exploration_fraction=0.4, max_grad_norm=10,
-                policy_kwargs={"net_arch": [64, 64]}, device="cpu", verbose=0, seed=0)
+SETTINGS = dict(
+    learning_rate=1e-3,
+    buffer_size=50_000,
+    learning_starts=100,
+    batch_size=32,
+    gamma=0.9,
+    target_update_interval=500,
+    exploration_fraction=0.4,
+    max_grad_norm=10,
+    policy_kwargs={"net_arch": [64, 64]},
+    device="cpu",
+    verbose=0,
+    seed=0,
+)
 
 
 def _model(buffer: str, train_freq: int) -> Any:
     from stable_baselines3 import DQN
 
     from perdpp import envs
-    from perdpp.integrations.sb3 import PERDPPReplayBuffer, PERDQN, PERReplayBuffer
+    from perdpp.integrations.sb3 import PERDQN, PERDPPReplayBuffer, PERReplayBuffer
 
     env = envs.MazeEnv(map="map1", max_episode_steps=100)
     if buffer == "uniform":
@@ -55,18 +66,26 @@ def _model(buffer: str, train_freq: int) -> Any:
 
 
 def run_one(buffer: str, train_freq: int, steps: int) -> dict[str, Any]:
-    """One fresh ``learn(steps)``: ``{"steps", "steps_per_s", "us_per_step", "cpu_us_per_step", "wall_s", "updates"}``."""
+    """One fresh ``learn(steps)``: ``{"steps", "steps_per_s", "us_per_step", "cpu_us_per_step", "wall_s",
+    "updates"}``."""
     torch.set_num_threads(1)
     model = _model(buffer, train_freq)
     t0, c0 = time.perf_counter(), time.process_time()
     model.learn(total_timesteps=steps)
     wall, cpu = time.perf_counter() - t0, time.process_time() - c0
-    return {"steps": steps, "steps_per_s": steps / wall, "us_per_step": 1e6 * wall / steps,
-            "cpu_us_per_step": 1e6 * cpu / steps, "wall_s": wall, "updates": int(model._n_updates)}
+    return {
+        "steps": steps,
+        "steps_per_s": steps / wall,
+        "us_per_step": 1e6 * wall / steps,
+        "cpu_us_per_step": 1e6 * cpu / steps,
+        "wall_s": wall,
+        "updates": int(model._n_updates),
+    }
 
 
-def measure(quick: bool = False, steps: int | None = None,
-            repeats: int | None = None) -> dict[tuple[int, str], list[dict[str, Any]]]:
+def measure(
+    quick: bool = False, steps: int | None = None, repeats: int | None = None
+) -> dict[tuple[int, str], list[dict[str, Any]]]:
     """Interleaved repeats of every row: ``{(train_freq, buffer): [measurement, ...]}``."""
     steps = steps if steps is not None else (1000 if quick else 3000)
     repeats = repeats if repeats is not None else (1 if quick else 5)
@@ -75,19 +94,21 @@ def measure(quick: bool = False, steps: int | None = None,
     out: dict[tuple[int, str], list[dict[str, Any]]] = {(f, b): [] for f in TRAIN_FREQS for b in BUFFERS}
     keys = list(out)
     for r in range(repeats):
-        for key in keys[r % len(keys):] + keys[:r % len(keys)]:  # rotated: no row always runs first
+        for key in keys[r % len(keys) :] + keys[: r % len(keys)]:  # rotated: no row always runs first
             out[key].append(run_one(key[1], key[0], steps))
     return out
 
 
-def medians(data: dict[tuple[int, str], list[dict[str, Any]]],
-            field: str = "cpu_us_per_step") -> dict[tuple[int, str], float]:
+def medians(
+    data: dict[tuple[int, str], list[dict[str, Any]]], field: str = "cpu_us_per_step"
+) -> dict[tuple[int, str], float]:
     """Median microseconds per env step of each row (``field``: ``cpu_us_per_step`` or ``us_per_step``, wall)."""
     return {k: statistics.median(m[field] for m in v) for k, v in data.items()}
 
 
-def ratios(data: dict[tuple[int, str], list[dict[str, Any]]],
-           field: str = "cpu_us_per_step") -> dict[tuple[int, str], float]:
+def ratios(
+    data: dict[tuple[int, str], list[dict[str, Any]]], field: str = "cpu_us_per_step"
+) -> dict[tuple[int, str], float]:
     """Median time per env step of each row over the uniform row's at the same ``train_freq``."""
     med = medians(data, field)
     return {k: v / med[(k[0], "uniform")] for k, v in med.items()}
@@ -102,7 +123,7 @@ def page(data: dict[tuple[int, str], list[dict[str, Any]]], quick: bool) -> str:
     lines = [
         "# Stable-Baselines3 DQN with the suite's PER and PER-DPP buffers",
         "",
-        f"- date: {_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}; "
+        f"- date: {_dt.datetime.now(_dt.UTC).strftime('%Y-%m-%d %H:%M UTC')}; "
         f"commit {commit[:7]}{' (dirty)' if dirty else ''}",
         f"- machine: {machine_info()['cpu']}, {os.cpu_count()} cores, {platform.system()} {platform.release()}; "
         f"load average at the end {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} (other jobs share the cores: "
@@ -127,18 +148,25 @@ def page(data: dict[tuple[int, str], list[dict[str, Any]]], quick: bool) -> str:
     for key, us in cpu.items():
         freq, buffer = key
         is_per = buffer == "per"
-        lines.append(f"| {freq} | {buffer} | {1e6 / wall[key]:,.0f} | {wall[key]:,.0f} | {wall_rat[key]:.2f} "
-                     f"| {us:,.0f} | {rat[key]:.2f} | {f'<= {TARGET:g}x' if is_per else ''} | "
-                     f"{('yes' if rat[key] <= TARGET else 'no') if is_per else ''} |")
-    lines += ["", "Gradient updates per run (identical across buffers at one train_freq): "
-              + ", ".join(f"train_freq {f}: {data[(f, 'uniform')][0]['updates']}" for f in TRAIN_FREQS), ""]
+        lines.append(
+            f"| {freq} | {buffer} | {1e6 / wall[key]:,.0f} | {wall[key]:,.0f} | {wall_rat[key]:.2f} "
+            f"| {us:,.0f} | {rat[key]:.2f} | {f'<= {TARGET:g}x' if is_per else ''} | "
+            f"{('yes' if rat[key] <= TARGET else 'no') if is_per else ''} |"
+        )
+    lines += [
+        "",
+        "Gradient updates per run (identical across buffers at one train_freq): "
+        + ", ".join(f"train_freq {f}: {data[(f, 'uniform')][0]['updates']}" for f in TRAIN_FREQS),
+        "",
+    ]
     return "\n".join(lines)
 
 
 def profile_rows(buffer: str, train_freq: int, steps: int, top: int = 15) -> list[str]:
     """Markdown rows: the ``top`` functions by own time (cProfile) of one run."""
-    return profile_table(f"{buffer}, train_freq {train_freq}, {steps} steps",
-                         lambda: run_one(buffer, train_freq, steps), top)
+    return profile_table(
+        f"{buffer}, train_freq {train_freq}, {steps} steps", lambda: run_one(buffer, train_freq, steps), top
+    )
 
 
 def run(out: Path, quick: bool = False) -> str:

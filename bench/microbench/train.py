@@ -27,9 +27,19 @@ from perdpp import agents
 from perdpp.bench.executors.provenance import git_info, machine_info, version_of
 from perdpp.bench.microbench._profiling import profile_table
 
-COMMON = {"env.map": "map1", "env.max_episode_steps": 100, "agent.batch_size": 32, "agent.train_freq": 1,
-          "agent.hidden": "64,64", "agent.learning_starts": 100, "agent.lr": 1e-3, "agent.gamma": 0.9,
-          "agent.target_period": 500, "sampler.capacity": 50000, "train.epoch_steps": 500}
+COMMON = {
+    "env.map": "map1",
+    "env.max_episode_steps": 100,
+    "agent.batch_size": 32,
+    "agent.train_freq": 1,
+    "agent.hidden": "64,64",
+    "agent.learning_starts": 100,
+    "agent.lr": 1e-3,
+    "agent.gamma": 0.9,
+    "agent.target_period": 500,
+    "sampler.capacity": 50000,
+    "train.epoch_steps": 500,
+}
 
 
 def _ours(agent: str, seeds: int, steps: int, **extra: object) -> dict[str, Any]:
@@ -53,9 +63,24 @@ def _sb3(steps: int) -> dict[str, Any] | None:
 
     torch.set_num_threads(1)
     env = envs.MazeEnv(map="map1", max_episode_steps=100)
-    model = DQN("MlpPolicy", env, learning_rate=1e-3, buffer_size=50000, learning_starts=100, batch_size=32,
-                gamma=0.9, train_freq=1, gradient_steps=1, target_update_interval=500, exploration_fraction=0.4,
-                max_grad_norm=10, policy_kwargs={"net_arch": [64, 64]}, device="cpu", verbose=0, seed=0)
+    model = DQN(
+        "MlpPolicy",
+        env,
+        learning_rate=1e-3,
+        buffer_size=50000,
+        learning_starts=100,
+        batch_size=32,
+        gamma=0.9,
+        train_freq=1,
+        gradient_steps=1,
+        target_update_interval=500,
+        exploration_fraction=0.4,
+        max_grad_norm=10,
+        policy_kwargs={"net_arch": [64, 64]},
+        device="cpu",
+        verbose=0,
+        seed=0,
+    )
     t0 = time.perf_counter()
     model.learn(total_timesteps=steps)
     wall = time.perf_counter() - t0
@@ -67,9 +92,16 @@ def _git() -> str:
     return f"{commit[:7]}{' (dirty)' if dirty else ''}"
 
 
-ROWS = (("sb3 dqn", "sb3", 1), ("dqn S=1", "dqn", 1), ("dqn S=10", "dqn", 10), ("elastic S=1", "elastic", 1),
-        ("elastic S=10", "elastic", 10), ("pded S=1", "pded", 1), ("pded S=10", "pded", 10),
-        ("pded S=10, refit_every=20", "pded-k20", 10))
+ROWS = (
+    ("sb3 dqn", "sb3", 1),
+    ("dqn S=1", "dqn", 1),
+    ("dqn S=10", "dqn", 10),
+    ("elastic S=1", "elastic", 1),
+    ("elastic S=10", "elastic", 10),
+    ("pded S=1", "pded", 1),
+    ("pded S=10", "pded", 10),
+    ("pded S=10, refit_every=20", "pded-k20", 10),
+)
 
 #: Throughput targets as multiples of SB3 DQN's env steps per second.
 TARGETS = {"dqn S=1": 4.0, "dqn S=10": 15.0, "elastic S=10": 10.0, "pded S=10": 6.0}
@@ -115,7 +147,7 @@ def page(data: dict[str, list[dict[str, Any]]], quick: bool) -> str:
     lines = [
         "# Training throughput: agents vs Stable-Baselines3 DQN",
         "",
-        f"- date: {_dt.datetime.now(_dt.timezone.utc).strftime('%Y-%m-%d %H:%M UTC')}; commit {_git()}",
+        f"- date: {_dt.datetime.now(_dt.UTC).strftime('%Y-%m-%d %H:%M UTC')}; commit {_git()}",
         f"- machine: {machine_info()['cpu']}, {os.cpu_count()} cores, {platform.system()} {platform.release()}; "
         f"load average at the end {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} (other jobs share the cores: "
         "compare ratios, not absolute figures)",
@@ -130,9 +162,13 @@ def page(data: dict[str, list[dict[str, Any]]], quick: bool) -> str:
         f"- {'QUICK run (smoke test, not for reporting)' if quick else 'full run'}: "
         f"{len(data.get('sb3 dqn', data.get('dqn S=1', [0])))} interleaved repeat(s) per row; medians.",
         "- compile time apart: numba kernels are cached on disk (cache=True) and warmed once before the rows; "
-        + (f"two short runs (pded S=2 and dqn S=1, 500 steps) took {warm['wall_s']:.1f} s the first time and "
-           f"{warm['again_s']:.1f} s again: {warm['wall_s'] - warm['again_s']:.1f} s of one-off compile/cache load "
-           "and first calls, in no row." if warm else "no warm-up recorded."),
+        + (
+            f"two short runs (pded S=2 and dqn S=1, 500 steps) took {warm['wall_s']:.1f} s the first time and "
+            f"{warm['again_s']:.1f} s again: {warm['wall_s'] - warm['again_s']:.1f} s of one-off compile/cache load "
+            "and first calls, in no row."
+            if warm
+            else "no warm-up recorded."
+        ),
         "- command: `perdpp microbench train --out leaderboards/`",
         "",
         "`x SB3` is the median row over the median SB3 run; `per repeat` the range of row / SB3 within each "
@@ -150,23 +186,38 @@ def page(data: dict[str, list[dict[str, Any]]], quick: bool) -> str:
         spread = f"{min(per):.2f}-{max(per):.2f}" if per else ""
         tgt = targets.get(name)
         met = "" if tgt is None or ratio is None else ("yes" if ratio >= tgt else "no")
-        lines.append(f"| {name} | {med[name]:,.0f} | {'' if ratio is None else f'{ratio:.2f}'} | {spread} | "
-                     f"{'' if tgt is None else f'>= {tgt:g}x'} | {met} |")
+        lines.append(
+            f"| {name} | {med[name]:,.0f} | {'' if ratio is None else f'{ratio:.2f}'} | {spread} | "
+            f"{'' if tgt is None else f'>= {tgt:g}x'} | {met} |"
+        )
     if sb3 is None:
-        lines += ["", "stable-baselines3 is not installed (`pip install stable-baselines3`, the `peers` extra): "
-                  "no ratios."]
-    lines += ["", "## Where the time goes (seconds, median run of each row)", "",
-              "| row | wall | env | learner | sampler | clustering | other |", "|---|---|---|---|---|---|---|"]
+        lines += [
+            "",
+            "stable-baselines3 is not installed (`pip install stable-baselines3`, the `peers` extra): no ratios.",
+        ]
+    lines += [
+        "",
+        "## Where the time goes (seconds, median run of each row)",
+        "",
+        "| row | wall | env | learner | sampler | clustering | other |",
+        "|---|---|---|---|---|---|---|",
+    ]
     for name, v in data.items():
         if "timing" not in v[0] or "steps_per_s" not in v[0]:
             continue
         m = sorted(v, key=lambda x: x["steps_per_s"])[len(v) // 2]
         t = m["timing"]
-        lines.append(f"| {name} | {m['wall_s']:.2f} | {t['env_s']:.2f} | {t['learner_s']:.2f} | {t['sampler_s']:.2f} "
-                     f"| {t['clustering_s']:.2f} | {t['other_s']:.2f} |")
-    lines += ["", "learner = acting forward passes + updates (+ the TD errors per_dpp asks for); sampler = add, "
-              "sample, priority updates; clustering = memory bank, HDBSCAN refits, nearest-neighbour labels; other = "
-              "segmenter, episode records, end-of-epoch greedy rollouts.", ""]
+        lines.append(
+            f"| {name} | {m['wall_s']:.2f} | {t['env_s']:.2f} | {t['learner_s']:.2f} | {t['sampler_s']:.2f} "
+            f"| {t['clustering_s']:.2f} | {t['other_s']:.2f} |"
+        )
+    lines += [
+        "",
+        "learner = acting forward passes + updates (+ the TD errors per_dpp asks for); sampler = add, "
+        "sample, priority updates; clustering = memory bank, HDBSCAN refits, nearest-neighbour labels; other = "
+        "segmenter, episode records, end-of-epoch greedy rollouts.",
+        "",
+    ]
     return "\n".join(lines)
 
 

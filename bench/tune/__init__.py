@@ -16,9 +16,18 @@ from typing import Any
 
 # Optuna loads only when something of the search is used (``perdpp tune --help`` stays light).
 _LAZY = {
-    "DEFAULT": "space", "EXTRAS": "space", "ParamSpec": "space", "Space": "space", "build_space": "space",
-    "parse_extras": "space", "read_space_file": "space", "TuneSpec": "spec", "DEFAULT_STORAGE": "defaults",
-    "TuneResult": "study", "best_params": "study", "run_tune": "study",
+    "DEFAULT": "space",
+    "EXTRAS": "space",
+    "ParamSpec": "space",
+    "Space": "space",
+    "build_space": "space",
+    "parse_extras": "space",
+    "read_space_file": "space",
+    "TuneSpec": "spec",
+    "DEFAULT_STORAGE": "defaults",
+    "TuneResult": "study",
+    "best_params": "study",
+    "run_tune": "study",
 }
 
 

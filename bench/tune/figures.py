@@ -25,13 +25,21 @@ from optuna.trial import FrozenTrial, TrialState  # noqa: E402
 def history(trials: Sequence[FrozenTrial], out: Path, title: str) -> Path:
     """Optimisation history as PNG at ``out``."""
     fig, ax = plt.subplots(figsize=(7, 4), dpi=110)
-    done = sorted((t for t in trials if t.state in (TrialState.COMPLETE, TrialState.PRUNED) and t.value is not None),
-                  key=lambda t: t.number)
+    done = sorted(
+        (t for t in trials if t.state in (TrialState.COMPLETE, TrialState.PRUNED) and t.value is not None),
+        key=lambda t: t.number,
+    )
     comp = [t for t in done if t.state == TrialState.COMPLETE]
     pruned = [t for t in done if t.state == TrialState.PRUNED]
     if pruned:
-        ax.scatter([t.number for t in pruned], [t.value for t in pruned], marker="x", color="0.6", s=22,
-                   label="pruned (running value when stopped)")
+        ax.scatter(
+            [t.number for t in pruned],
+            [t.value for t in pruned],
+            marker="x",
+            color="0.6",
+            s=22,
+            label="pruned (running value when stopped)",
+        )
     if comp:
         ax.scatter([t.number for t in comp], [t.value for t in comp], color="tab:blue", s=22, label="complete")
         xs = [t.number for t in comp]

@@ -92,8 +92,10 @@ class Objective:
             outcome = self.trainer.train(self.agent, self.overrides(params, map_name), self.seeds, run.on_epoch)
             success = np.asarray(outcome.success, dtype=np.float64)
             if success.shape != (len(self.seeds), self.epochs):
-                raise RuntimeError(f"trainer returned curves of shape {success.shape} for "
-                                   f"{len(self.seeds)} seeds x {self.epochs} epochs")
+                raise RuntimeError(
+                    f"trainer returned curves of shape {success.shape} for "
+                    f"{len(self.seeds)} seeds x {self.epochs} epochs"
+                )
             # Epochs the trainer did not report as they happened are reported now, so
             # the pruner sees the whole map at once (coarser, still correct).
             run.finish_map(success, last=m == len(self.maps) - 1)

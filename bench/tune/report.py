@@ -19,21 +19,29 @@ from optuna.trial import TrialState
 
 from perdpp.bench.tune import figures
 from perdpp.bench.tune.space import ParamSpec
-from perdpp.bench.tune.study import ATTR, RUN_ATTR, load_existing
 from perdpp.bench.tune.storage import DEFAULT_STORAGE
+from perdpp.bench.tune.study import ATTR, RUN_ATTR, load_existing
 
-OBJECTIVE_DOC = ("mean over maps and seeds of the area under the per-epoch success-rate curve, normalised by "
-                 "the number of epochs (= the mean success rate over training, in [0, 1]; higher is better). "
-                 "Final convergence success (the paper's: mean success rate of the last epochs) is shown beside it.")
+OBJECTIVE_DOC = (
+    "mean over maps and seeds of the area under the per-epoch success-rate curve, normalised by "
+    "the number of epochs (= the mean success rate over training, in [0, 1]; higher is better). "
+    "Final convergence success (the paper's: mean success rate of the last epochs) is shown beside it."
+)
 
 
 def _commit() -> str:
     """``abc1234`` or ``abc1234 (dirty)``; ``unknown`` outside a git checkout."""
     try:
-        sha = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True,
-                             check=True, timeout=10).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
-                               text=True, check=True, timeout=10).stdout.strip()
+        sha = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True, check=True, timeout=10
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            check=True,
+            timeout=10,
+        ).stdout.strip()
     except (OSError, subprocess.SubprocessError):
         return "unknown"
     return f"{sha} (dirty)" if dirty else sha
@@ -62,7 +70,8 @@ def importances(study: optuna.Study) -> tuple[dict[str, float], str | None]:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             imp = optuna.importance.get_param_importances(
-                study, evaluator=optuna.importance.FanovaImportanceEvaluator(seed=0))
+                study, evaluator=optuna.importance.FanovaImportanceEvaluator(seed=0)
+            )
     except (ValueError, RuntimeError) as exc:
         return {}, str(exc).splitlines()[0]
     return dict(imp), None
@@ -82,7 +91,7 @@ def render(study: optuna.Study, storage: str, figs: Mapping[str, str], top: int 
     by_state = {s: sum(t.state == s for t in trials) for s in TrialState}
     complete = sorted((t for t in trials if t.state == TrialState.COMPLETE), key=lambda t: -float(t.value or 0.0))
     retried = sum("retry_of" in t.user_attrs or bool(t.system_attrs.get("retry_history")) for t in trials)
-    now = dt.datetime.now(dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    now = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     fixed = sig.get("fixed") or {}
     lines = [
         f"# Tuning: study `{study.study_name}`",
@@ -91,7 +100,8 @@ def render(study: optuna.Study, storage: str, figs: Mapping[str, str], top: int 
         "",
         f"- Agent `{sig.get('agent', '?')}` on {', '.join(map(str, sig.get('maps', [])))}; "  # type: ignore[arg-type]
         f"tuning seeds {_seeds(sig.get('seeds', []))}; {sig.get('epochs', '?')} epochs per map per trial"  # type: ignore[arg-type]
-        + (f"; fixed: {', '.join(f'`{k}={v}`' for k, v in fixed.items())}" if fixed else "") + ".",  # type: ignore[union-attr]
+        + (f"; fixed: {', '.join(f'`{k}={v}`' for k, v in fixed.items())}" if fixed else "")
+        + ".",  # type: ignore[union-attr]
         f"- Objective (maximised): {OBJECTIVE_DOC}",
         f"- Trials: {by_state[TrialState.COMPLETE] + by_state[TrialState.PRUNED]} finished "
         f"({by_state[TrialState.COMPLETE]} complete, {by_state[TrialState.PRUNED]} pruned), "
@@ -105,43 +115,73 @@ def render(study: optuna.Study, storage: str, figs: Mapping[str, str], top: int 
     ]
     if complete:
         best = complete[0]
-        lines += [f"Trial {best.number}: objective **{best.value:.4f}**, final convergence success "
-                  f"{_fmt(best.user_attrs.get('final_success', float('nan')))}.", "",
-                  "| key | value | searched range |", "|---|---|---|"]
+        lines += [
+            f"Trial {best.number}: objective **{best.value:.4f}**, final convergence success "
+            f"{_fmt(best.user_attrs.get('final_success', float('nan')))}.",
+            "",
+            "| key | value | searched range |",
+            "|---|---|---|",
+        ]
         lines += [f"| `{k}` | {_fmt(best.params.get(k, '-'))} | {ranges.get(k, '-')} |" for k in keys]
-        lines += ["", f"Use them with `perdpp bench ... --params best:{study.study_name}` "
-                  f"(or `bench.tune.best_params({study.study_name!r}, {storage!r})`)."]
+        lines += [
+            "",
+            f"Use them with `perdpp bench ... --params best:{study.study_name}` "
+            f"(or `bench.tune.best_params({study.study_name!r}, {storage!r})`).",
+        ]
     else:
         lines.append("No complete trial yet.")
     lines += ["", f"## Top {min(top, len(complete))} trials", ""]
     if complete:
         maps = list(sig.get("maps", []))  # type: ignore[arg-type]
-        head = ["trial", "objective", "final success", *[f"AUC {m}" for m in maps], *[f"`{k}`" for k in keys],
-                "seconds"]
+        head = [
+            "trial",
+            "objective",
+            "final success",
+            *[f"AUC {m}" for m in maps],
+            *[f"`{k}`" for k in keys],
+            "seconds",
+        ]
         lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for t in complete[:top]:
             auc_map: Mapping[str, float] = t.user_attrs.get("auc_by_map", {})
             secs = t.duration.total_seconds() if t.duration is not None else float("nan")
-            row = [str(t.number), f"{t.value:.4f}", _fmt(t.user_attrs.get("final_success", float("nan"))),
-                   *[_fmt(auc_map.get(m, float("nan"))) for m in maps], *[_fmt(t.params.get(k, "-")) for k in keys],
-                   f"{secs:.1f}"]
+            row = [
+                str(t.number),
+                f"{t.value:.4f}",
+                _fmt(t.user_attrs.get("final_success", float("nan"))),
+                *[_fmt(auc_map.get(m, float("nan"))) for m in maps],
+                *[_fmt(t.params.get(k, "-")) for k in keys],
+                f"{secs:.1f}",
+            ]
             lines.append("| " + " | ".join(row) + " |")
     lines += ["", "## Parameter importances", ""]
     imp, why = importances(study)
     if imp:
-        lines += ["fANOVA (Optuna's default evaluator, seed 0) over the complete trials: the share of the "
-                  "objective's variance each key explains.", "", "| key | importance |", "|---|---|"]
+        lines += [
+            "fANOVA (Optuna's default evaluator, seed 0) over the complete trials: the share of the "
+            "objective's variance each key explains.",
+            "",
+            "| key | importance |",
+            "|---|---|",
+        ]
         lines += [f"| `{k}` | {v:.3f} |" for k, v in imp.items()]
     else:
         lines.append(f"Not available: {why}.")
-    lines += ["", "## Figures", "",
-              f"![optimisation history]({figs['history']})", "",
-              f"![parallel coordinates]({figs['parallel']})", ""]
+    lines += [
+        "",
+        "## Figures",
+        "",
+        f"![optimisation history]({figs['history']})",
+        "",
+        f"![parallel coordinates]({figs['parallel']})",
+        "",
+    ]
     return "\n".join(lines)
 
 
-def write_report(study_name: str, storage: str | None = None, out: str | Path = "results/leaderboards",
-                 top: int = 10) -> Path:
+def write_report(
+    study_name: str, storage: str | None = None, out: str | Path = "results/leaderboards", top: int = 10
+) -> Path:
     """Write ``OUT/tuning.md`` and its figures ``OUT/tuning_history.png``, ``OUT/tuning_parallel.png``.
 
     ``ValueError`` (one line) when the storage or the study does not exist.
@@ -152,7 +192,8 @@ def write_report(study_name: str, storage: str | None = None, out: str | Path = 
     out_dir.mkdir(parents=True, exist_ok=True)
     trials = study.get_trials(deepcopy=False)
     keys = [d["key"] for d in study.user_attrs.get(ATTR, {}).get("space", [])] or sorted(
-        {k for t in trials for k in t.params})
+        {k for t in trials for k in t.params}
+    )
     title = f"study {study_name}"
     hist = figures.history(trials, out_dir / "tuning_history.png", title)
     par = figures.parallel(trials, keys, out_dir / "tuning_parallel.png", title)
@@ -165,6 +206,9 @@ def write_report(study_name: str, storage: str | None = None, out: str | Path = 
 def _pruner_text(run: Mapping[str, object]) -> str:
     """The pruner and, when they were given, its warm-up and startup settings."""
     text = str(run.get("pruner", "?"))
-    extra = [f"{label} {run[key]}" for key, label in (("pruner_warmup", "warm-up"), ("pruner_startup", "startup"))
-             if run.get(key) is not None and not (key == "pruner_startup" and run[key] == 5)]
+    extra = [
+        f"{label} {run[key]}"
+        for key, label in (("pruner_warmup", "warm-up"), ("pruner_startup", "startup"))
+        if run.get(key) is not None and not (key == "pruner_startup" and run[key] == 5)
+    ]
     return f"{text} ({', '.join(extra)})" if extra else text

@@ -117,20 +117,34 @@ class ParamSpec:
             return optuna.distributions.CategoricalDistribution(list(self.choices))
         if self.kind == "int":
             return optuna.distributions.IntDistribution(
-                int(self.low), int(self.high), log=self.log, step=int(self.step or 1))  # type: ignore[arg-type]
+                int(self.low), int(self.high), log=self.log, step=int(self.step or 1)
+            )  # type: ignore[arg-type]
         return optuna.distributions.FloatDistribution(
-            float(self.low), float(self.high), log=self.log,  # type: ignore[arg-type]
-            step=None if self.step is None else float(self.step))
+            float(self.low),
+            float(self.high),
+            log=self.log,  # type: ignore[arg-type]
+            step=None if self.step is None else float(self.step),
+        )
 
     def suggest(self, trial: optuna.Trial) -> Scalar:
         """Draw (or, for an enqueued retry, replay) this parameter's value in ``trial``."""
         if self.kind == "categorical":
             return trial.suggest_categorical(self.key, list(self.choices))  # type: ignore[arg-type]
         if self.kind == "int":
-            return trial.suggest_int(self.key, int(self.low), int(self.high),  # type: ignore[arg-type]
-                                     step=int(self.step or 1), log=self.log)
-        return trial.suggest_float(self.key, float(self.low), float(self.high),  # type: ignore[arg-type]
-                                   step=None if self.step is None else float(self.step), log=self.log)
+            return trial.suggest_int(
+                self.key,
+                int(self.low),
+                int(self.high),  # type: ignore[arg-type]
+                step=int(self.step or 1),
+                log=self.log,
+            )
+        return trial.suggest_float(
+            self.key,
+            float(self.low),
+            float(self.high),  # type: ignore[arg-type]
+            step=None if self.step is None else float(self.step),
+            log=self.log,
+        )
 
     def midpoint(self) -> Scalar:
         """A value inside the range, used to validate the configuration before any trial runs."""
@@ -150,32 +164,58 @@ class ParamSpec:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-able form, stored in the study so a resumed run can check it searches the same space."""
-        return {"key": self.key, "kind": self.kind, "low": self.low, "high": self.high, "log": self.log,
-                "step": self.step, "choices": list(self.choices)}
+        return {
+            "key": self.key,
+            "kind": self.kind,
+            "low": self.low,
+            "high": self.high,
+            "log": self.log,
+            "step": self.step,
+            "choices": list(self.choices),
+        }
 
     @classmethod
     def from_dict(cls, d: Mapping[str, Any]) -> ParamSpec:
         """Inverse of ``to_dict``."""
-        return cls(key=d["key"], kind=d["kind"], low=d.get("low"), high=d.get("high"), log=bool(d.get("log")),
-                   step=d.get("step"), choices=tuple(d.get("choices") or ()))
+        return cls(
+            key=d["key"],
+            kind=d["kind"],
+            low=d.get("low"),
+            high=d.get("high"),
+            log=bool(d.get("log")),
+            step=d.get("step"),
+            choices=tuple(d.get("choices") or ()),
+        )
 
 
 DEFAULT: tuple[ParamSpec, ...] = (
-    ParamSpec("sampler.candidate_multiple", "int", 1, 16,
-              doc="K = c * B PER candidates before the DPP picks B; 1 is plain PER"),
+    ParamSpec(
+        "sampler.candidate_multiple",
+        "int",
+        1,
+        16,
+        doc="K = c * B PER candidates before the DPP picks B; 1 is plain PER",
+    ),
     ParamSpec("sampler.alpha", "float", 0.0, 1.0, doc="PER priority exponent: 0 uniform, 1 proportional"),
     ParamSpec("sampler.beta0", "float", 0.0, 1.0, doc="initial IS-weight exponent, annealed linearly to 1"),
 )
 
 EXTRAS: dict[str, tuple[ParamSpec, ...]] = {
     "lr": (ParamSpec("agent.lr", "float", 1e-4, 3e-3, log=True, doc="Adam learning rate"),),
-    "target_period": (ParamSpec("agent.target_period", "int", 50, 2000, log=True,
-                                doc="gradient updates between target-network copies"),),
-    "bandwidth_scale": (ParamSpec("sampler.bandwidth", "float", 0.1, 10.0, log=True,
-                                  doc="DPP Gaussian kernel bandwidth in feature units"),),
+    "target_period": (
+        ParamSpec(
+            "agent.target_period", "int", 50, 2000, log=True, doc="gradient updates between target-network copies"
+        ),
+    ),
+    "bandwidth_scale": (
+        ParamSpec(
+            "sampler.bandwidth", "float", 0.1, 10.0, log=True, doc="DPP Gaussian kernel bandwidth in feature units"
+        ),
+    ),
     "eps_schedule": (
-        ParamSpec("agent.eps_decay_steps", "int", 1000, 20000, log=True,
-                  doc="env steps over which epsilon decays linearly"),
+        ParamSpec(
+            "agent.eps_decay_steps", "int", 1000, 20000, log=True, doc="env steps over which epsilon decays linearly"
+        ),
         ParamSpec("agent.eps_end", "float", 0.01, 0.2, doc="final exploration probability"),
     ),
 }
@@ -259,8 +299,9 @@ def read_space_file(path: str | Path) -> dict[str, dict[str, Any]]:
     except OSError as exc:
         raise ValueError(f"--space {p}: cannot read ({exc.strerror or exc})") from None
     except UnicodeDecodeError as exc:
-        raise ValueError(f"--space {p}: not a TOML file (not UTF-8 text: byte {exc.start} is "
-                         f"0x{exc.object[exc.start]:02x})") from None
+        raise ValueError(
+            f"--space {p}: not a TOML file (not UTF-8 text: byte {exc.start} is 0x{exc.object[exc.start]:02x})"
+        ) from None
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
@@ -278,9 +319,13 @@ def _kind_of(key_type: str, fields: Mapping[str, Any]) -> Kind:
     raise ValueError(f"search space: {key_type} key needs choices, not a numeric range")
 
 
-def build_space(key_types: Mapping[str, str], extras: Iterable[str] = (),
-                overrides: Mapping[str, Mapping[str, Any]] | None = None, where: str = "--space",
-                unused: tuple[str, frozenset[str]] = ("", frozenset())) -> Space:
+def build_space(
+    key_types: Mapping[str, str],
+    extras: Iterable[str] = (),
+    overrides: Mapping[str, Mapping[str, Any]] | None = None,
+    where: str = "--space",
+    unused: tuple[str, frozenset[str]] = ("", frozenset()),
+) -> Space:
     """The default space, plus the named extras, with the ranges of ``overrides`` applied.
 
     ``key_types`` maps every valid configuration key to its type name (``"int"``,
@@ -300,13 +345,16 @@ def build_space(key_types: Mapping[str, str], extras: Iterable[str] = (),
     named = bool(params) or any(f.get("enabled", True) is not False for f in (overrides or {}).values())
     if not named:
         skipped = ", ".join(p.key for p in DEFAULT)
-        raise ValueError(f"search space: {who} uses none of the default parameters ({skipped}); name what to "
-                         f"search with --extra ({', '.join(extra_names())}) or --space FILE")
+        raise ValueError(
+            f"search space: {who} uses none of the default parameters ({skipped}); name what to "
+            f"search with --extra ({', '.join(extra_names())}) or --space FILE"
+        )
     catalogue = {p.key: p for specs in (DEFAULT, *EXTRAS.values()) for p in specs}
     for key, fields in (overrides or {}).items():
         if key not in key_types:
-            raise ValueError(f"{where}: unknown parameter {key!r} (not a configuration key; "
-                             f"perdpp config --list shows them)")
+            raise ValueError(
+                f"{where}: unknown parameter {key!r} (not a configuration key; perdpp config --list shows them)"
+            )
         if fields.get("enabled", True) is False:
             params.pop(key, None)
             continue
@@ -327,8 +375,14 @@ def build_space(key_types: Mapping[str, str], extras: Iterable[str] = (),
         log = fields.get("log", base.log)
         if not isinstance(log, bool):
             raise ValueError(f"{where}: {key}: log must be true or false")
-        params[key] = replace(base, low=fields.get("low", base.low), high=fields.get("high", base.high),
-                              log=log, step=fields.get("step", base.step), choices=tuple(choices))
+        params[key] = replace(
+            base,
+            low=fields.get("low", base.low),
+            high=fields.get("high", base.high),
+            log=log,
+            step=fields.get("step", base.step),
+            choices=tuple(choices),
+        )
     for p in params.values():
         if p.key not in key_types:
             raise ValueError(f"search space: parameter {p.key!r} is not a configuration key of this trainer")

@@ -6,11 +6,10 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from perdpp.bench.tune.space import Space
 from perdpp.bench.refs import canonical_ref
+from perdpp.bench.tune.defaults import PRUNERS  # noqa: F401 - re-exported
+from perdpp.bench.tune.space import Space
 from perdpp.bench.tune.trainer import DEFAULT_TRAINER
-
-from perdpp.bench.tune.defaults import PRUNERS  # noqa: E402 - re-exported
 
 
 @dataclass(frozen=True)
@@ -60,8 +59,15 @@ class TuneSpec:
 
 def signature_mismatch(stored: Mapping[str, Any], current: Mapping[str, Any]) -> str | None:
     """The first field in which a stored study signature differs from this run's, as a phrase."""
-    flags = {"agent": "--agent", "maps": "--maps", "seeds": "--seeds", "epochs": "--epochs",
-             "space": "the search space (--space/--extra)", "fixed": "--set", "trainer": "--trainer"}
+    flags = {
+        "agent": "--agent",
+        "maps": "--maps",
+        "seeds": "--seeds",
+        "epochs": "--epochs",
+        "space": "the search space (--space/--extra)",
+        "fixed": "--set",
+        "trainer": "--trainer",
+    }
     for key, flag in flags.items():
         if key == "trainer" and _same_ref(stored.get(key), current.get(key)):
             continue

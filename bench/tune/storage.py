@@ -35,6 +35,7 @@ from typing import Literal
 import optuna
 
 from perdpp.bench.tune.defaults import DEFAULT_STORAGE  # noqa: E402 - re-exported
+
 HEARTBEAT_S = 30  # how often a running trial's worker proves it is alive (RDB only)
 GRACE_S = 120  # silence after which that trial counts as dead and is retried
 MAX_RETRY = 2  # retries of one trial's parameters before it is left failed
@@ -54,12 +55,12 @@ def _rdb_url(url: str) -> str:
     binary wheel, so fall back to it rather than fail on a missing module.
     """
     if url.startswith("postgres://"):
-        url = "postgresql://" + url[len("postgres://"):]
+        url = "postgresql://" + url[len("postgres://") :]
     if url.startswith("postgresql://"):
         if importlib.util.find_spec("psycopg") is None:
             if importlib.util.find_spec("psycopg2") is None:
                 raise ValueError("--storage: no PostgreSQL driver installed (pip install psycopg2-binary)")
-            url = "postgresql+psycopg2://" + url[len("postgresql://"):]
+            url = "postgresql+psycopg2://" + url[len("postgresql://") :]
     return url
 
 
@@ -117,16 +118,21 @@ def check_journal(path: str, repair: bool) -> None:
             try:
                 json.loads(line)
             except ValueError:
-                raise ValueError(f"--storage {path}: line {number} is a damaged record (not JSON); the "
-                                 f"trials recorded before it survive if the file is cut there") from None
+                raise ValueError(
+                    f"--storage {path}: line {number} is a damaged record (not JSON); the "
+                    f"trials recorded before it survive if the file is cut there"
+                ) from None
         if end < len(data) and repair:
             try:
                 os.truncate(path, end)
             except OSError as exc:
-                raise ValueError(f"--storage {path}: cannot cut off a torn last record "
-                                 f"({exc.strerror or exc})") from None
-            print(f"perdpp tune: {path}: cut off a torn last record ({len(data) - end} bytes of an "
-                  f"interrupted write)", file=sys.stderr)
+                raise ValueError(
+                    f"--storage {path}: cannot cut off a torn last record ({exc.strerror or exc})"
+                ) from None
+            print(
+                f"perdpp tune: {path}: cut off a torn last record ({len(data) - end} bytes of an interrupted write)",
+                file=sys.stderr,
+            )
 
 
 def open_storage(target: str, workers: int = 1, repair: bool = False) -> optuna.storages.BaseStorage:
@@ -137,8 +143,9 @@ def open_storage(target: str, workers: int = 1, repair: bool = False) -> optuna.
     """
     if kind(target) == "rdb":
         if target.startswith("sqlite") and workers > 1:
-            raise ValueError(f"--storage {target}: SQLite is unsafe with several workers "
-                             f"(use a journal file or PostgreSQL)")
+            raise ValueError(
+                f"--storage {target}: SQLite is unsafe with several workers (use a journal file or PostgreSQL)"
+            )
         url = _rdb_url(target)
         with warnings.catch_warnings():
             # The heartbeat arguments are marked experimental; they are the documented way.
@@ -150,7 +157,8 @@ def open_storage(target: str, workers: int = 1, repair: bool = False) -> optuna.
                     heartbeat_interval=HEARTBEAT_S,
                     grace_period=GRACE_S,
                     heartbeat_stale_trial_callback=optuna.storages.RetryHeartbeatStaleTrialCallback(
-                        max_retry=MAX_RETRY),
+                        max_retry=MAX_RETRY
+                    ),
                 )
             except Exception as exc:  # noqa: BLE001 - drivers raise their own types; the user needs one line
                 first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__

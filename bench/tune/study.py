@@ -60,8 +60,15 @@ def check_config(spec: TuneSpec, trainer: Trainer) -> None:
     middles, so a range reaching outside what the configuration accepts (say, beta0 up
     to 2) is refused here rather than as failed trials later.
     """
-    objective = Objective(trainer=trainer, agent=spec.agent, maps=spec.maps, seeds=spec.seeds,
-                          space=spec.space, epochs=spec.epochs, fixed=spec.fixed_dict)
+    objective = Objective(
+        trainer=trainer,
+        agent=spec.agent,
+        maps=spec.maps,
+        seeds=spec.seeds,
+        space=spec.space,
+        epochs=spec.epochs,
+        fixed=spec.fixed_dict,
+    )
     mid = spec.space.midpoint()
     for map_name in spec.maps:
         trainer.check(spec.agent, objective.overrides(mid, map_name))
@@ -79,17 +86,25 @@ def open_study(spec: TuneSpec) -> optuna.Study:
     if spec.study in names:
         # Checked before anything is written: a refused run leaves the storage as it was
         # (``create_study(load_if_exists=True)`` appends a record even for a study that exists).
-        study = optuna.load_study(study_name=spec.study, storage=storage, sampler=make_sampler(spec, 0),
-                                  pruner=make_pruner(spec))
+        study = optuna.load_study(
+            study_name=spec.study, storage=storage, sampler=make_sampler(spec, 0), pruner=make_pruner(spec)
+        )
         stored = study.user_attrs.get(ATTR)
         if stored is not None:
             diff = signature_mismatch(stored, current)
             if diff is not None:
-                raise ValueError(f"study {spec.study!r} tunes another objective: {diff}; "
-                                 f"rerun with the study's options or pick another --study")
+                raise ValueError(
+                    f"study {spec.study!r} tunes another objective: {diff}; "
+                    f"rerun with the study's options or pick another --study"
+                )
     else:
-        study = optuna.create_study(storage=storage, study_name=spec.study, direction="maximize",
-                                    sampler=make_sampler(spec, 0), pruner=make_pruner(spec))
+        study = optuna.create_study(
+            storage=storage,
+            study_name=spec.study,
+            direction="maximize",
+            sampler=make_sampler(spec, 0),
+            pruner=make_pruner(spec),
+        )
     if study.user_attrs.get(ATTR) is None:
         study.set_user_attr(ATTR, current)
     return study
@@ -112,8 +127,7 @@ def _spawn(spec: TuneSpec, on_death: Callable[[], None]) -> list[int]:
     procs = []
     try:
         for i in range(spec.workers):
-            proc = subprocess.Popen([sys.executable, "-m", "perdpp.bench.tune.child"], stdin=subprocess.PIPE,
-                                    env=env)
+            proc = subprocess.Popen([sys.executable, "-m", "perdpp.bench.tune.child"], stdin=subprocess.PIPE, env=env)
             procs.append(proc)
             assert proc.stdin is not None
             proc.stdin.write(pickle.dumps((spec, i, os.getpid())))
@@ -164,8 +178,10 @@ def prepare(spec: TuneSpec, trainer: Trainer | None = None) -> Prepared:
             raise ValueError("--pruner-warmup: there is no pruner (--pruner none)")
         low = 0 if spec.pruner == "median" else 1
         if not low <= spec.pruner_warmup < total:
-            raise ValueError(f"--pruner-warmup: must be in [{low}, {total - 1}] (epochs over all maps of a trial), "
-                             f"got {spec.pruner_warmup}")
+            raise ValueError(
+                f"--pruner-warmup: must be in [{low}, {total - 1}] (epochs over all maps of a trial), "
+                f"got {spec.pruner_warmup}"
+            )
     if spec.pruner_startup != 5 and spec.pruner != "median":
         raise ValueError(f"--pruner-startup: only the median pruner has startup trials (--pruner {spec.pruner})")
     if spec.pruner_startup < 0:
@@ -174,9 +190,17 @@ def prepare(spec: TuneSpec, trainer: Trainer | None = None) -> Prepared:
     check_config(spec, trainer)
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     study = open_study(spec)
-    study.set_user_attr(RUN_ATTR, {"pruner": spec.pruner, "pruner_warmup": spec.pruner_warmup,
-                                   "pruner_startup": spec.pruner_startup, "sampler_seed": spec.sampler_seed,
-                                   "workers": spec.workers, "trials": spec.trials})
+    study.set_user_attr(
+        RUN_ATTR,
+        {
+            "pruner": spec.pruner,
+            "pruner_warmup": spec.pruner_warmup,
+            "pruner_startup": spec.pruner_startup,
+            "sampler_seed": spec.sampler_seed,
+            "workers": spec.workers,
+            "trials": spec.trials,
+        },
+    )
     return Prepared(study, recover(study, spec.storage), trainer)
 
 
@@ -188,6 +212,7 @@ def execute(spec: TuneSpec, prepared: Prepared) -> TuneResult:
         if spec.workers == 1:
             run_worker(spec, 0, prepared.trainer)
         else:
+
             def on_death() -> None:
                 late = recover(prepared.study, spec.storage)
                 prepared.recovery.failed += late.failed
@@ -216,11 +241,17 @@ def summarise(study: optuna.Study, recovery: Recovery, exits: list[int]) -> Tune
 
     complete = [t for t in trials if t.state == TrialState.COMPLETE]
     best = max(complete, key=lambda t: t.value) if complete else None  # type: ignore[arg-type, return-value]
-    return TuneResult(study=study.study_name, complete=len(complete), pruned=count(TrialState.PRUNED),
-                      failed=count(TrialState.FAIL), running=count(TrialState.RUNNING),
-                      best_value=None if best is None else best.value,
-                      best_params={} if best is None else dict(best.params), recovery=recovery,
-                      worker_exits=exits)
+    return TuneResult(
+        study=study.study_name,
+        complete=len(complete),
+        pruned=count(TrialState.PRUNED),
+        failed=count(TrialState.FAIL),
+        running=count(TrialState.RUNNING),
+        best_value=None if best is None else best.value,
+        best_params={} if best is None else dict(best.params),
+        recovery=recovery,
+        worker_exits=exits,
+    )
 
 
 def best_params(study_name: str, storage: str | None = None) -> dict[str, object]:

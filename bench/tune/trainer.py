@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Protocol, runtime_checkable
 import numpy as np
 
 from perdpp.bench.refs import import_module
-from perdpp.bench.tune.defaults import DEFAULT_TRAINER  # re-exported
+from perdpp.bench.tune.defaults import DEFAULT_TRAINER  # noqa: F401 - re-exported
 
 if TYPE_CHECKING:  # the hook type lives with the training loop; the tuner imports torch only to train
     from perdpp.agents.loop import EpochHook
@@ -58,8 +58,9 @@ class Trainer(Protocol):
         them (``"the uniform sampler"``); searching such a key would train the same thing twice."""
         ...
 
-    def train(self, agent: str, overrides: Mapping[str, object], seeds: Sequence[int],
-              on_epoch: EpochHook) -> TrainOutcome:
+    def train(
+        self, agent: str, overrides: Mapping[str, object], seeds: Sequence[int], on_epoch: EpochHook
+    ) -> TrainOutcome:
         """Train ``seeds`` of one configuration; call ``on_epoch`` after each epoch where possible.
 
         An exception raised by ``on_epoch`` (Optuna's ``TrialPruned``) must propagate.
@@ -77,7 +78,6 @@ class AgentsTrainer:
 
     def check(self, agent: str, overrides: Mapping[str, object]) -> None:
         from perdpp.agents.config import build
-        from perdpp.agents.loop import train_group
         from perdpp.agents.tasks import task_kind
         from perdpp.bench.limits import check_config
 
@@ -85,8 +85,10 @@ class AgentsTrainer:
         check_config(cfg)
         kind = task_kind(cfg)
         if not kind.tunable:
-            raise ValueError(f"config key env.kind: perdpp tune does not tune env.kind={kind.name} "
-                             "(it tunes the single-agent maze, env.kind=single)")
+            raise ValueError(
+                f"config key env.kind: perdpp tune does not tune env.kind={kind.name} "
+                "(it tunes the single-agent maze, env.kind=single)"
+            )
         kind.load_map(cfg)  # the config only knows it is a string; training would fail late
 
     def epochs(self, agent: str, overrides: Mapping[str, object]) -> int:
@@ -105,8 +107,9 @@ class AgentsTrainer:
         keys = frozenset(f"sampler.{f.name}" for f in fields(SamplerConfig) if f.name not in used)
         return f"the {cfg.sampler.name} sampler", keys
 
-    def train(self, agent: str, overrides: Mapping[str, object], seeds: Sequence[int],
-              on_epoch: EpochHook) -> TrainOutcome:
+    def train(
+        self, agent: str, overrides: Mapping[str, object], seeds: Sequence[int], on_epoch: EpochHook
+    ) -> TrainOutcome:
         from perdpp.agents.config import build
         from perdpp.agents.loop import train_group
         from perdpp.agents.tasks import task_kind

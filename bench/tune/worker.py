@@ -77,8 +77,13 @@ class TrialSeededTPE(optuna.samplers.BaseSampler):
     def sample_relative(self, study: optuna.Study, trial: FrozenTrial, search_space: dict) -> dict:
         return self._tpe.sample_relative(study, trial, search_space)
 
-    def sample_independent(self, study: optuna.Study, trial: FrozenTrial, param_name: str,
-                           param_distribution: optuna.distributions.BaseDistribution) -> object:
+    def sample_independent(
+        self,
+        study: optuna.Study,
+        trial: FrozenTrial,
+        param_name: str,
+        param_distribution: optuna.distributions.BaseDistribution,
+    ) -> object:
         if self._in_startup(study):
             seed = np.random.SeedSequence([self._seed, trial.number, zlib.crc32(param_name.encode())])
             draw = optuna.samplers.RandomSampler(seed=int(seed.generate_state(1)[0]))
@@ -88,8 +93,9 @@ class TrialSeededTPE(optuna.samplers.BaseSampler):
     def before_trial(self, study: optuna.Study, trial: FrozenTrial) -> None:
         self._tpe.before_trial(study, trial)
 
-    def after_trial(self, study: optuna.Study, trial: FrozenTrial, state: TrialState,
-                    values: Sequence[float] | None) -> None:
+    def after_trial(
+        self, study: optuna.Study, trial: FrozenTrial, state: TrialState, values: Sequence[float] | None
+    ) -> None:
         self._tpe.after_trial(study, trial, state, values)
 
     def reseed_rng(self) -> None:
@@ -98,8 +104,9 @@ class TrialSeededTPE(optuna.samplers.BaseSampler):
 
 def make_sampler(spec: TuneSpec, index: int) -> optuna.samplers.BaseSampler:
     """Seeded TPE (``TrialSeededTPE``); random startup trials are a third of a small study, at most 10."""
-    return TrialSeededTPE(seed=spec.sampler_seed, tpe_seed=sampler_seed(spec, index),
-                          n_startup_trials=min(10, max(2, spec.trials // 3)))
+    return TrialSeededTPE(
+        seed=spec.sampler_seed, tpe_seed=sampler_seed(spec, index), n_startup_trials=min(10, max(2, spec.trials // 3))
+    )
 
 
 def make_pruner(spec: TuneSpec) -> optuna.pruners.BasePruner:
@@ -124,8 +131,12 @@ def make_pruner(spec: TuneSpec) -> optuna.pruners.BasePruner:
 
 def load(spec: TuneSpec, index: int = 0) -> optuna.Study:
     """The study, opened with this worker's sampler and the spec's pruner."""
-    return optuna.load_study(study_name=spec.study, storage=open_storage(spec.storage, spec.workers),
-                             sampler=make_sampler(spec, index), pruner=make_pruner(spec))
+    return optuna.load_study(
+        study_name=spec.study,
+        storage=open_storage(spec.storage, spec.workers),
+        sampler=make_sampler(spec, index),
+        pruner=make_pruner(spec),
+    )
 
 
 def _die_after(index: int) -> int | None:
@@ -145,8 +156,12 @@ def _printer(spec: TuneSpec, index: int) -> Callable[[optuna.Study, FrozenTrial]
             return
         value = "" if trial.value is None else f" {trial.value:.4f}"
         params = " ".join(f"{k}={_fmt(v)}" for k, v in trial.params.items())
-        print(f"tune: trial {trial.number} {trial.state.name.lower()}{value} "
-              f"[{finished(study)}/{spec.trials}, worker {index}] {params}", file=sys.stderr, flush=True)
+        print(
+            f"tune: trial {trial.number} {trial.state.name.lower()}{value} "
+            f"[{finished(study)}/{spec.trials}, worker {index}] {params}",
+            file=sys.stderr,
+            flush=True,
+        )
 
     return report
 
@@ -160,8 +175,16 @@ def run_worker(spec: TuneSpec, index: int = 0, trainer: Trainer | None = None) -
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     trainer = trainer if trainer is not None else load_trainer(spec.trainer)
     study = load(spec, index)
-    objective = Objective(trainer=trainer, agent=spec.agent, maps=spec.maps, seeds=spec.seeds,
-                          space=spec.space, epochs=spec.epochs, fixed=spec.fixed_dict, die_after=_die_after(index))
+    objective = Objective(
+        trainer=trainer,
+        agent=spec.agent,
+        maps=spec.maps,
+        seeds=spec.seeds,
+        space=spec.space,
+        epochs=spec.epochs,
+        fixed=spec.fixed_dict,
+        die_after=_die_after(index),
+    )
     printer = _printer(spec, index)
     ran = 0
     with _quiet_interrupt():
@@ -175,8 +198,10 @@ def run_worker(spec: TuneSpec, index: int = 0, trainer: Trainer | None = None) -
 def _quiet_interrupt() -> Iterator[None]:
     """Ctrl-C in the main thread: quiet Optuna (it would log the stopped trial with a
     traceback) before ``KeyboardInterrupt`` unwinds; the command prints one line."""
-    if threading.current_thread() is not threading.main_thread() or \
-            signal.getsignal(signal.SIGINT) is not signal.default_int_handler:
+    if (
+        threading.current_thread() is not threading.main_thread()
+        or signal.getsignal(signal.SIGINT) is not signal.default_int_handler
+    ):
         yield  # a worker process (its parent handles Ctrl-C) or a caller with its own handler
         return
 

@@ -42,7 +42,7 @@ MULTI_MAPS: tuple[str, ...] = ("multi_pair", "multi_cross")
 DEFAULT_AGENTS = 3
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _named(name: str) -> MultiMap:
     text = resources.files("perdpp.envs").joinpath("maps", f"{name}.txt").read_text(encoding="utf-8")
     return parse_multi_map(text, source=f"envs/maps/{name}.txt", name=name)
@@ -57,9 +57,15 @@ def _from_single(maze: MazeMap, k: int | None, placement_seed: int) -> MultiMap:
     if isinstance(placement_seed, bool) or not isinstance(placement_seed, (int, np.integer)) or placement_seed < 0:
         raise ValueError(f"placement_seed must be a non-negative integer, got {placement_seed!r}")
     placed = place_agents(maze, DEFAULT_AGENTS if k is None else k, np.random.default_rng(int(placement_seed)))
-    return MultiMap(name=f"{placed.name}@{int(placement_seed)}", grid=placed.grid, starts=placed.starts,
-                    goals=placed.goals, labels=placed.labels, source=placed.source,
-                    placement_seed=int(placement_seed))
+    return MultiMap(
+        name=f"{placed.name}@{int(placement_seed)}",
+        grid=placed.grid,
+        starts=placed.starts,
+        goals=placed.goals,
+        labels=placed.labels,
+        source=placed.source,
+        placement_seed=int(placement_seed),
+    )
 
 
 def _take(maze: MultiMap, k: int | None) -> MultiMap:
@@ -68,8 +74,9 @@ def _take(maze: MultiMap, k: int | None) -> MultiMap:
     return maze.first(check_agent_count(k, maze.num_agents, f"map {maze.name!r} ({maze.num_agents} letter pairs)"))
 
 
-def load_multi_map(spec: str | os.PathLike[str] | MultiMap | MazeMap, k: int | None = None,
-                   placement_seed: int = 0) -> MultiMap:
+def load_multi_map(
+    spec: str | os.PathLike[str] | MultiMap | MazeMap, k: int | None = None, placement_seed: int = 0
+) -> MultiMap:
     """A :class:`MultiMap` from a name, a path or a map object (rules in the module docstring).
 
     Raises:

@@ -118,8 +118,12 @@ class MultiMazeEnv(ParallelEnv[str, np.ndarray, np.int64]):
     - v0: initial version.
     """
 
-    metadata = {"render_modes": list(RENDER_MODES), "name": "perdpp_multimaze_v0", "render_fps": 4,
-                "is_parallelizable": True}
+    metadata = {
+        "render_modes": list(RENDER_MODES),
+        "name": "perdpp_multimaze_v0",
+        "render_fps": 4,
+        "is_parallelizable": True,
+    }
 
     def __init__(
         self,
@@ -135,7 +139,9 @@ class MultiMazeEnv(ParallelEnv[str, np.ndarray, np.int64]):
         self.redraw = placement_seed is None
         self.maze: MultiMap = load_multi_map(map, k, 0 if placement_seed is None else placement_seed)
         # Redraws place agents on the grid alone; the task name says they change each reset.
-        stem = self.maze.name.rsplit("@", 1)[0] if "@" in self.maze.name else f"{self.maze.name}+k{self.maze.num_agents}"
+        stem = (
+            self.maze.name.rsplit("@", 1)[0] if "@" in self.maze.name else f"{self.maze.name}+k{self.maze.num_agents}"
+        )
         self._redraw_name = f"{stem}@reset"
         self._grid_maze = self.maze.agent_maze(0)  # the grid as a single-agent map (placement caches by it)
         self.max_episode_steps = check_max_episode_steps(max_episode_steps)
@@ -203,15 +209,24 @@ class MultiMazeEnv(ParallelEnv[str, np.ndarray, np.int64]):
             "conflicts": int(self._conflicts[i]),
         }
 
-    def reset(self, seed: int | None = None, options: dict[str, Any] | None = None
-              ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
+    def reset(
+        self, seed: int | None = None, options: dict[str, Any] | None = None
+    ) -> tuple[dict[str, np.ndarray], dict[str, dict[str, Any]]]:
         """Start an episode: every agent at its start; ``seed`` reseeds ``self.np_random``."""
         if seed is not None:
             self.np_random, _ = seeding.np_random(seed)
         if self.redraw:
             placed = place_agents(self._grid_maze, self.maze.num_agents, self.np_random)
-            self._set_task(MultiMap(name=self._redraw_name, grid=placed.grid, starts=placed.starts,
-                                    goals=placed.goals, labels=placed.labels, source=placed.source))
+            self._set_task(
+                MultiMap(
+                    name=self._redraw_name,
+                    grid=placed.grid,
+                    starts=placed.starts,
+                    goals=placed.goals,
+                    labels=placed.labels,
+                    source=placed.source,
+                )
+            )
         self._pos[:] = self.maze.starts
         self._on_grid[:] = True
         self._steps = 0
@@ -229,9 +244,24 @@ class MultiMazeEnv(ParallelEnv[str, np.ndarray, np.int64]):
         self._s1[0] = 0
         self._a1[0] = action
         terminated, truncated, success, collision, ended = self._f1
-        step_batch(self._grid, self._tables[i], self._goal_rows[i], self._reward_table, _NO_LIMIT,
-                   self._a1, self._skip1, self._p1, self._s1, self._o1, self._r1,
-                   terminated, truncated, success, collision, ended)
+        step_batch(
+            self._grid,
+            self._tables[i],
+            self._goal_rows[i],
+            self._reward_table,
+            _NO_LIMIT,
+            self._a1,
+            self._skip1,
+            self._p1,
+            self._s1,
+            self._o1,
+            self._r1,
+            terminated,
+            truncated,
+            success,
+            collision,
+            ended,
+        )
         dest, reward = self._p1[0].copy(), float(self._r1[0])
         if collision[0]:
             return LEAVE, dest, reward, False
@@ -239,9 +269,9 @@ class MultiMazeEnv(ParallelEnv[str, np.ndarray, np.int64]):
             return STAY, dest, reward, False
         return MOVE, dest, reward, bool(success[0])
 
-    def step(self, actions: dict[str, Any]) -> tuple[
-        dict[str, np.ndarray], dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict[str, Any]]
-    ]:
+    def step(
+        self, actions: dict[str, Any]
+    ) -> tuple[dict[str, np.ndarray], dict[str, float], dict[str, bool], dict[str, bool], dict[str, dict[str, Any]]]:
         """Move every agent in ``self.agents`` at once; see the class docstring for the rule.
 
         Returns observations, rewards, terminations, truncations and infos for the
@@ -251,8 +281,9 @@ class MultiMazeEnv(ParallelEnv[str, np.ndarray, np.int64]):
         if set(actions) != set(live):
             missing = sorted(set(live) - set(actions))
             extra = sorted(set(actions) - set(live))
-            raise ValueError(f"step needs one action for each agent in self.agents; missing {missing}, "
-                             f"not on the grid {extra}")
+            raise ValueError(
+                f"step needs one action for each agent in self.agents; missing {missing}, not on the grid {extra}"
+            )
         idx = [self._index[a] for a in live]
         n = len(idx)
         kinds = np.empty(n, dtype=np.int64)

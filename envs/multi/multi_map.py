@@ -106,9 +106,11 @@ class MultiMap:
     def agent_maze(self, i: int) -> MazeMap:
         """Agent ``i`` alone on the grid, as a single-agent :class:`envs.MazeMap` (for the oracle)."""
         return MazeMap(
-            name=f"{self.name}:{self.labels[i]}", grid=self.grid,
+            name=f"{self.name}:{self.labels[i]}",
+            grid=self.grid,
             start=(int(self.starts[i, 0]), int(self.starts[i, 1])),
-            goal=(int(self.goals[i, 0]), int(self.goals[i, 1])), source=self.source,
+            goal=(int(self.goals[i, 0]), int(self.goals[i, 1])),
+            source=self.source,
         )
 
     def first(self, k: int) -> MultiMap:
@@ -117,8 +119,9 @@ class MultiMap:
             raise ValueError(f"k must be in 1..{self.num_agents} for map {self.name!r}, got {k}")
         if k == self.num_agents:
             return self
-        return MultiMap(self.name, self.grid, self.starts[:k], self.goals[:k], self.labels[:k], self.source,
-                        self.placement_seed)
+        return MultiMap(
+            self.name, self.grid, self.starts[:k], self.goals[:k], self.labels[:k], self.source, self.placement_seed
+        )
 
     def to_text(self) -> str:
         """The map in the letters format (no comments), newline-terminated."""
@@ -185,8 +188,9 @@ def parse_multi_map(text: str, source: str = "<string>", name: str | None = None
             if ch in seen:
                 _, _, l0, c0 = seen[ch]
                 kind = "start" if ch in STARTS else "goal"
-                raise ValueError(f"{_where(source, lineno, c + 1)}: {kind} {ch!r} appears twice "
-                                 f"(first at line {l0}, column {c0})")
+                raise ValueError(
+                    f"{_where(source, lineno, c + 1)}: {kind} {ch!r} appears twice (first at line {l0}, column {c0})"
+                )
             seen[ch] = (r, c, lineno, c + 1)
     for ch, (_, _, lineno, col) in sorted(seen.items(), key=lambda kv: (kv[1][2], kv[1][3])):
         partner = ch.lower() if ch in STARTS else ch.upper()
@@ -213,6 +217,8 @@ def parse_multi_map(text: str, source: str = "<string>", name: str | None = None
         dist = bfs_distances(base.grid, (int(starts[i, 0]), int(starts[i, 1])))
         if dist[goals[i, 0], goals[i, 1]] == UNREACHABLE:
             _, _, lineno, col = seen[ch.lower()]
-            raise ValueError(f"{_where(source, lineno, col)}: goal {ch.lower()!r} {tuple(int(v) for v in goals[i])} "
-                             f"(row, col) is unreachable from start {ch!r} {tuple(int(v) for v in starts[i])}")
+            raise ValueError(
+                f"{_where(source, lineno, col)}: goal {ch.lower()!r} {tuple(int(v) for v in goals[i])} "
+                f"(row, col) is unreachable from start {ch!r} {tuple(int(v) for v in starts[i])}"
+            )
     return MultiMap(name=base.name, grid=base.grid, starts=starts, goals=goals, labels=tuple(labels), source=source)

@@ -40,8 +40,9 @@ def obs_size(k: int) -> int:
     return ID_START + k
 
 
-def observe_agents(tables: list[np.ndarray], width: int, positions: np.ndarray, on_grid: np.ndarray,
-                   which: list[int], out: np.ndarray) -> None:
+def observe_agents(
+    tables: list[np.ndarray], width: int, positions: np.ndarray, on_grid: np.ndarray, which: list[int], out: np.ndarray
+) -> None:
     """Write the observations of agents ``which`` into ``out[which]``.
 
     Args:

@@ -63,8 +63,11 @@ def place_agents(maze: MazeMap, k: int, rng: np.random.Generator) -> MultiMap:
             paired within connected components, are needed).
     """
     most = capacity(maze)
-    k = check_agent_count(k, min(most, len(string.ascii_uppercase)),
-                          f"map {maze.name!r} ({most} start/goal pairs of free cells, 26 letters)")
+    k = check_agent_count(
+        k,
+        min(most, len(string.ascii_uppercase)),
+        f"map {maze.name!r} ({most} start/goal pairs of free cells, 26 letters)",
+    )
     comp = _components(maze)
     cells = np.argwhere(comp >= 0)  # row-major: a fixed order to draw from
     cell_comp = comp[cells[:, 0], cells[:, 1]]
@@ -81,5 +84,6 @@ def place_agents(maze: MazeMap, k: int, rng: np.random.Generator) -> MultiMap:
         unused[g] = False
         starts[i], goals[i] = cells[s], cells[g]
     labels = tuple(string.ascii_uppercase[:k])
-    return MultiMap(name=f"{maze.name}+k{k}", grid=maze.grid, starts=starts, goals=goals, labels=labels,
-                    source=maze.source)
+    return MultiMap(
+        name=f"{maze.name}+k{k}", grid=maze.grid, starts=starts, goals=goals, labels=labels, source=maze.source
+    )

@@ -21,24 +21,27 @@ def _err(capsys: pytest.CaptureFixture[str], argv: list[str]) -> str:
     return lines[0]
 
 
-@pytest.mark.parametrize("argv,match", [
-    (["train", "--agent", "dqnn"], "unknown agent 'dqnn'"),
-    (["train", "--agent", "dqn", "--sampler", "magic"], "sampler.name"),
-    (["train", "--agent", "dqn", "--set", "agent.lrr=1"], "agent.lrr"),
-    (["train", "--agent", "dqn", "--set", "agent.lr=fast"], "agent.lr: bad value"),
-    (["train", "--agent", "dqn", "--set", "agent.lr"], "KEY=VALUE"),
-    (["train", "--agent", "dqn", "--seeds", "5-3"], "--seeds"),
-    (["train", "--agent", "dqn", "--epochs", "0"], "--epochs"),
-    (["train", "--agent", "dqn", "--epochs", "x"], "invalid int"),
-    (["train", "--agent", "dqn", "--map", "nomap"], "--map"),
-    (["train", "--agent", "dqn", "--map", "/no/such/file.txt"], "--map"),
-    (["train"], "--agent"),
-    (["train", "--agent", "dqn", "--bogus"], "unrecognized"),
-    (["eval", "/no/such/dir"], "not a saved run"),
-    (["eval", "/tmp", "--episodes", "0"], "--episodes"),
-    (["config"], "--list"),
-    (["config", "--agent", "pded", "--set", "elastic.rule=zig"], "elastic.rule"),
-])
+@pytest.mark.parametrize(
+    "argv,match",
+    [
+        (["train", "--agent", "dqnn"], "unknown agent 'dqnn'"),
+        (["train", "--agent", "dqn", "--sampler", "magic"], "sampler.name"),
+        (["train", "--agent", "dqn", "--set", "agent.lrr=1"], "agent.lrr"),
+        (["train", "--agent", "dqn", "--set", "agent.lr=fast"], "agent.lr: bad value"),
+        (["train", "--agent", "dqn", "--set", "agent.lr"], "KEY=VALUE"),
+        (["train", "--agent", "dqn", "--seeds", "5-3"], "--seeds"),
+        (["train", "--agent", "dqn", "--epochs", "0"], "--epochs"),
+        (["train", "--agent", "dqn", "--epochs", "x"], "invalid int"),
+        (["train", "--agent", "dqn", "--map", "nomap"], "--map"),
+        (["train", "--agent", "dqn", "--map", "/no/such/file.txt"], "--map"),
+        (["train"], "--agent"),
+        (["train", "--agent", "dqn", "--bogus"], "unrecognized"),
+        (["eval", "/no/such/dir"], "not a saved run"),
+        (["eval", "/tmp", "--episodes", "0"], "--episodes"),
+        (["config"], "--list"),
+        (["config", "--agent", "pded", "--set", "elastic.rule=zig"], "elastic.rule"),
+    ],
+)
 def test_user_errors_exit_2(capsys: pytest.CaptureFixture[str], argv: list[str], match: str) -> None:
     assert match in _err(capsys, argv)
 
@@ -57,14 +60,41 @@ def test_config_list_every_key(capsys: pytest.CaptureFixture[str]) -> None:
 
 def test_train_json_save_eval_png(capsys: pytest.CaptureFixture[str], tmp_path: Path, small_map: str) -> None:
     save = tmp_path / "run"
-    argv = ["train", "--agent", "dqn", "--map", small_map, "--seeds", "0,2", "--epochs", "2", "--json", "--quiet",
-            "--save", str(save), *FAST]
+    argv = [
+        "train",
+        "--agent",
+        "dqn",
+        "--map",
+        small_map,
+        "--seeds",
+        "0,2",
+        "--epochs",
+        "2",
+        "--json",
+        "--quiet",
+        "--save",
+        str(save),
+        *FAST,
+    ]
     assert main(argv) == 0
     lines = capsys.readouterr().out.strip().splitlines()
     rows = [json.loads(line) for line in lines]
     assert [r["seed"] for r in rows] == [0, 2]
-    for key in ("final_success", "convergence_epoch", "greedy_success", "path_length", "turns", "best_path_length",
-                "best_turns", "optimal_length", "optimal_turns", "env_steps", "wall_s", "steps_per_s", "curve"):
+    for key in (
+        "final_success",
+        "convergence_epoch",
+        "greedy_success",
+        "path_length",
+        "turns",
+        "best_path_length",
+        "best_turns",
+        "optimal_length",
+        "optimal_turns",
+        "env_steps",
+        "wall_s",
+        "steps_per_s",
+        "curve",
+    ):
         assert key in rows[0]
     assert len(rows[0]["curve"]) == 2 and rows[0]["env_steps"] == 80
     png = tmp_path / "paths.png"
@@ -77,8 +107,20 @@ def test_train_json_save_eval_png(capsys: pytest.CaptureFixture[str], tmp_path: 
 
 
 def test_train_groups_give_same_results(capsys: pytest.CaptureFixture[str], small_map: str) -> None:
-    base = ["train", "--agent", "dqn", "--map", small_map, "--seeds", "0-2", "--epochs", "1", "--json", "--quiet",
-            *FAST]
+    base = [
+        "train",
+        "--agent",
+        "dqn",
+        "--map",
+        small_map,
+        "--seeds",
+        "0-2",
+        "--epochs",
+        "1",
+        "--json",
+        "--quiet",
+        *FAST,
+    ]
     assert main(base) == 0
     one = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
     assert main([*base, "--group-size", "1"]) == 0

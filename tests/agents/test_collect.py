@@ -13,8 +13,17 @@ from perdpp.agents.collect import STEP_MECHANISMS, NStep, OneStep, max_stored_st
 def _step(col: NStep | OneStep, t: int, reward: float, *, terminated: bool = False, truncated: bool = False):
     obs = np.full((1, 2), float(t), np.float32)
     feat = torch.zeros(1, 8)
-    return col.step(np.array([True]), obs, np.array([t % 8]), np.array([reward]), obs + 1,
-                    np.array([terminated]), np.array([truncated]), feat, feat)
+    return col.step(
+        np.array([True]),
+        obs,
+        np.array([t % 8]),
+        np.array([reward]),
+        obs + 1,
+        np.array([terminated]),
+        np.array([truncated]),
+        feat,
+        feat,
+    )
 
 
 def test_nstep_returns_match_a_hand_computed_discounted_sum() -> None:

@@ -12,13 +12,37 @@ from perdpp.agents.config import KEYS, build, config_hash, from_flat
 def test_keys_documented_and_unique() -> None:
     names = [k.key for k in KEYS]
     assert len(names) == len(set(names))
-    for required in ("agent.lr", "agent.gamma", "agent.target_period", "agent.batch_size", "agent.hidden",
-                     "agent.eps_start", "agent.eps_end", "agent.eps_decay_steps", "agent.learning_starts",
-                     "agent.train_freq", "agent.loss", "agent.double", "agent.n_step", "elastic.rule",
-                     "elastic.bank_size", "elastic.min_cluster_size", "elastic.refit_every", "elastic.noise",
-                     "elastic.max_d", "elastic.features", "sampler.name", "sampler.capacity", "sampler.alpha",
-                     "sampler.beta0", "sampler.candidate_multiple", "env.map", "env.max_episode_steps",
-                     "train.epochs", "train.epoch_steps"):
+    for required in (
+        "agent.lr",
+        "agent.gamma",
+        "agent.target_period",
+        "agent.batch_size",
+        "agent.hidden",
+        "agent.eps_start",
+        "agent.eps_end",
+        "agent.eps_decay_steps",
+        "agent.learning_starts",
+        "agent.train_freq",
+        "agent.loss",
+        "agent.double",
+        "agent.n_step",
+        "elastic.rule",
+        "elastic.bank_size",
+        "elastic.min_cluster_size",
+        "elastic.refit_every",
+        "elastic.noise",
+        "elastic.max_d",
+        "elastic.features",
+        "sampler.name",
+        "sampler.capacity",
+        "sampler.alpha",
+        "sampler.beta0",
+        "sampler.candidate_multiple",
+        "env.map",
+        "env.max_episode_steps",
+        "train.epochs",
+        "train.epoch_steps",
+    ):
         assert required in names
     assert all(k.doc and k.type for k in KEYS)
 
@@ -32,8 +56,16 @@ def test_flat_is_json_and_complete() -> None:
 
 
 def test_string_values_parsed_by_type() -> None:
-    cfg = build("nstep", overrides={"agent.lr": "3e-4", "agent.n_step": "5", "agent.double": "true",
-                                    "agent.hidden": "128,32", "elastic.rule": "section"})
+    cfg = build(
+        "nstep",
+        overrides={
+            "agent.lr": "3e-4",
+            "agent.n_step": "5",
+            "agent.double": "true",
+            "agent.hidden": "128,32",
+            "elastic.rule": "section",
+        },
+    )
     assert cfg.agent.lr == 3e-4 and cfg.agent.n_step == 5 and cfg.agent.double is True
     assert cfg.agent.hidden == (128, 32) and cfg.elastic.rule == "section"
 
@@ -53,18 +85,21 @@ def test_hash_stable_and_sensitive() -> None:
     assert len(config_hash(build("dqn"))) == 64
 
 
-@pytest.mark.parametrize("key,value,match", [
-    ("agent.lrr", 1, "unknown config key 'agent.lrr'.*agent.lr"),
-    ("nope", 1, "unknown config key 'nope'"),
-    ("agent.lr", "fast", "agent.lr: bad value 'fast'"),
-    ("agent.lr", -1, "agent.lr: bad value"),
-    ("agent.batch_size", "3.5", "agent.batch_size: bad value"),
-    ("agent.double", "maybe", "agent.double: bad value.*true or false"),
-    ("elastic.rule", "sideways", "elastic.rule: bad value 'sideways' \\(valid: table, section\\)"),
-    ("agent.hidden", "64,-1", "agent.hidden: bad value"),
-    ("sampler.name", "magic", "sampler.name: unknown sampler 'magic'"),
-    ("train.epoch_steps", 50, "train.epoch_steps: 50 is below env.max_episode_steps"),
-])
+@pytest.mark.parametrize(
+    "key,value,match",
+    [
+        ("agent.lrr", 1, "unknown config key 'agent.lrr'.*agent.lr"),
+        ("nope", 1, "unknown config key 'nope'"),
+        ("agent.lr", "fast", "agent.lr: bad value 'fast'"),
+        ("agent.lr", -1, "agent.lr: bad value"),
+        ("agent.batch_size", "3.5", "agent.batch_size: bad value"),
+        ("agent.double", "maybe", "agent.double: bad value.*true or false"),
+        ("elastic.rule", "sideways", "elastic.rule: bad value 'sideways' \\(valid: table, section\\)"),
+        ("agent.hidden", "64,-1", "agent.hidden: bad value"),
+        ("sampler.name", "magic", "sampler.name: unknown sampler 'magic'"),
+        ("train.epoch_steps", 50, "train.epoch_steps: 50 is below env.max_episode_steps"),
+    ],
+)
 def test_bad_keys_and_values(key: str, value: object, match: str) -> None:
     with pytest.raises(ValueError, match=match):
         build("dqn", overrides={key: value})
@@ -167,6 +202,7 @@ def test_a_key_outside_the_frozen_set_enters_the_hash_only_off_its_default(monke
     blob = {k: v for k, v in cfg.flat().items() if k in config_mod._HASHED_ALWAYS}  # every other key is at default
     import hashlib
     import json
+
     assert dropped == hashlib.sha256(json.dumps(blob, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
     off = config_mod.build("elastic", None, {"elastic.max_d": 8})
     assert config_mod.config_hash(off) != dropped

@@ -14,8 +14,14 @@ from perdpp.agents.task_env import greedy_rollouts
 from perdpp.agents.value_probe import ValueProbe
 from perdpp.bench.commands.export import DIAGNOSTIC_COLUMNS
 
-SMALL = {"env.max_episode_steps": 30, "train.epochs": 3, "train.epoch_steps": 200, "agent.learning_starts": 100,
-         "agent.eps_decay_steps": 400, "agent.target_period": 50}
+SMALL = {
+    "env.max_episode_steps": 30,
+    "train.epochs": 3,
+    "train.epoch_steps": 200,
+    "agent.learning_starts": 100,
+    "agent.eps_decay_steps": 400,
+    "agent.target_period": 50,
+}
 DIAGNOSTICS = ("q_mean_abs", "q_max_abs", "target_gap", "td_mean_abs", "cap_share", "clusters", "greedy_cycle")
 
 
@@ -78,6 +84,7 @@ def test_greedy_cycle_flag() -> None:
             q = torch.zeros(obs.shape[0], 1, 8)
             q[:, 0, action] = 1.0
             return q, None
+
         return q_values
 
     # Some fixed action from the start walks into a wall or the border: the agent stays, a loop of length 1.
@@ -111,7 +118,9 @@ def test_potential_reward_reaches_the_training_env(small_map: str) -> None:
     assert task.env.rewards == envs.Rewards(shaping=100.0, shaping_gamma=0.8)
     paper = agents.build("dqn", None, {**SMALL, "env.map": small_map})
     assert MazeTask(paper, 1).env.rewards == envs.Rewards()
-    assert agents.config_hash(paper) == agents.config_hash(agents.build("dqn", None, {**SMALL, "env.map": small_map,
-                                                                                     "env.reward": "paper"}))
-    assert agents.config_hash(cfg) != agents.config_hash(agents.build("dqn", None, {**SMALL, "env.map": small_map,
-                                                                                   "agent.gamma": 0.8}))
+    assert agents.config_hash(paper) == agents.config_hash(
+        agents.build("dqn", None, {**SMALL, "env.map": small_map, "env.reward": "paper"})
+    )
+    assert agents.config_hash(cfg) != agents.config_hash(
+        agents.build("dqn", None, {**SMALL, "env.map": small_map, "agent.gamma": 0.8})
+    )

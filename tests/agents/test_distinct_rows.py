@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from candidate_batches import ACTIONS, OBS, candidates, rows_of, storage
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -13,6 +12,8 @@ from perdpp.agents import learner as learner_mod
 from perdpp.agents.config import AgentConfig
 from perdpp.agents.distinct_rows import distinct_rows
 from perdpp.agents.learner import Learner
+
+from candidate_batches import ACTIONS, OBS, candidates, rows_of, storage
 
 # Values whose bit patterns differ although some compare equal (0.0 and -0.0) or never compare equal (NaN).
 _SPECIAL = np.array([0.0, -0.0, 1.0, np.nan, -np.nan, np.inf, 1e-45], np.float32)
@@ -31,10 +32,18 @@ def _naive(x: np.ndarray) -> tuple[list[list[bytes]], np.ndarray]:
 
 
 @settings(max_examples=60, deadline=None)
-@given(seeds=st.integers(1, 4), k=st.integers(1, 130), d=st.integers(1, 12), pool=st.integers(1, 40),
-       block=st.sampled_from([1, 4, 16]), special=st.booleans(), seed=st.integers(0, 2**31 - 1))
-def test_rows_and_positions_equal_a_dictionary_of_row_bytes(seeds: int, k: int, d: int, pool: int, block: int,
-                                                            special: bool, seed: int) -> None:
+@given(
+    seeds=st.integers(1, 4),
+    k=st.integers(1, 130),
+    d=st.integers(1, 12),
+    pool=st.integers(1, 40),
+    block=st.sampled_from([1, 4, 16]),
+    special=st.booleans(),
+    seed=st.integers(0, 2**31 - 1),
+)
+def test_rows_and_positions_equal_a_dictionary_of_row_bytes(
+    seeds: int, k: int, d: int, pool: int, block: int, special: bool, seed: int
+) -> None:
     rng = np.random.default_rng(seed)
     base = rng.standard_normal((pool, d)).astype(np.float32)
     if special:
@@ -87,7 +96,9 @@ def test_the_candidate_pass_runs_on_the_distinct_observations(monkeypatch: pytes
         return rows, where
 
     monkeypatch.setattr(learner_mod, "distinct_rows", spy)
-    fast, plain = Learner(AgentConfig(), [0, 1], OBS, ACTIONS), Learner(AgentConfig(), [0, 1], OBS, ACTIONS,
-                                                                         shortcuts=False)
+    fast, plain = (
+        Learner(AgentConfig(), [0, 1], OBS, ACTIONS),
+        Learner(AgentConfig(), [0, 1], OBS, ACTIONS, shortcuts=False),
+    )
     _train_pair(fast, plain, 3, 6)
     assert seen and max(seen) <= 6  # six states: at most six distinct observations per seed

@@ -8,16 +8,17 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from sklearn_stable import sklearn_labels
-
 from perdpp.agents.discount import gamma_powers
 from perdpp.agents.elastic import ClusterBank, Segmenter, same_cluster
+
+from sklearn_stable import sklearn_labels
 
 G = 0.9
 
 
-def run(rule: str, same_seq: list[bool], *, max_d: int = 16, term_at: int | None = None,
-        trunc_at: int | None = None) -> list[tuple[int, int, float, int, bool]]:
+def run(
+    rule: str, same_seq: list[bool], *, max_d: int = 16, term_at: int | None = None, trunc_at: int | None = None
+) -> list[tuple[int, int, float, int, bool]]:
     """Drive one seed through len(same_seq) steps with obs = step index and reward = step + 1.
 
     Returns stored segments as (start obs, action, R, next obs, terminated); the next obs
@@ -27,11 +28,24 @@ def run(rule: str, same_seq: list[bool], *, max_d: int = 16, term_at: int | None
     out = []
     for t, same in enumerate(same_seq):
         seg.open(np.array([[t]], np.float32), np.array([t % 8]), np.zeros((1, 1), np.float32))
-        rows = seg.advance(np.array([t + 1.0]), np.array([[t + 1]], np.float32), np.array([t == term_at]),
-                           np.array([t == trunc_at]), np.array([same]))
+        rows = seg.advance(
+            np.array([t + 1.0]),
+            np.array([[t + 1]], np.float32),
+            np.array([t == term_at]),
+            np.array([t == trunc_at]),
+            np.array([same]),
+        )
         if rows is not None:
-            out.append((int(rows.obs[0, 0]), int(rows.actions[0]), float(rows.rewards[0]),
-                        int(rows.next_obs[0, 0]), bool(rows.terminated[0]), int(rows.steps[0])))
+            out.append(
+                (
+                    int(rows.obs[0, 0]),
+                    int(rows.actions[0]),
+                    float(rows.rewards[0]),
+                    int(rows.next_obs[0, 0]),
+                    bool(rows.terminated[0]),
+                    int(rows.steps[0]),
+                )
+            )
     return out
 
 
@@ -76,8 +90,9 @@ def test_segments_per_seed_are_independent() -> None:
     closed = []
     for t, same in enumerate([[False, True], [True, True]]):
         seg.open(np.full((2, 1), t, np.float32), np.zeros(2, np.int64), np.zeros((2, 1), np.float32))
-        rows = seg.advance(np.ones(2), np.full((2, 1), t + 1, np.float32), np.zeros(2, bool), np.zeros(2, bool),
-                           np.array(same))
+        rows = seg.advance(
+            np.ones(2), np.full((2, 1), t + 1, np.float32), np.zeros(2, bool), np.zeros(2, bool), np.array(same)
+        )
         closed.append(list(zip(rows.groups.tolist(), rows.steps.tolist())))
     assert closed == [[(1, 1)], [(0, 2), (1, 1)]]
 
@@ -152,8 +167,13 @@ def test_training_refits_label_as_sklearn(monkeypatch: pytest.MonkeyPatch) -> No
     port = elastic.cluster_labels
     fits = []
 
-    def checked(banks: np.ndarray, min_cluster_size: int, min_samples: int | None,
-                dist: np.ndarray | None = None, core: np.ndarray | None = None) -> np.ndarray:
+    def checked(
+        banks: np.ndarray,
+        min_cluster_size: int,
+        min_samples: int | None,
+        dist: np.ndarray | None = None,
+        core: np.ndarray | None = None,
+    ) -> np.ndarray:
         assert dist is not None and core is not None  # the bank's kept distances and core distances
         got = port(banks, min_cluster_size, min_samples, dist, core)
         ref = np.stack([sklearn_labels(b, min_cluster_size, min_samples) for b in banks])
@@ -162,16 +182,28 @@ def test_training_refits_label_as_sklearn(monkeypatch: pytest.MonkeyPatch) -> No
         return got
 
     monkeypatch.setattr(elastic, "cluster_labels", checked)
-    cfg = agents.build("pded", overrides={"env.map": "map2", "train.epochs": 1, "train.epoch_steps": 300,
-                                          "agent.learning_starts": 50, "elastic.bank_size": 128})
+    cfg = agents.build(
+        "pded",
+        overrides={
+            "env.map": "map2",
+            "train.epochs": 1,
+            "train.epoch_steps": 300,
+            "agent.learning_starts": 50,
+            "elastic.bank_size": 128,
+        },
+    )
     agents.train(cfg, [0, 1])
     assert len(fits) == 30 and max(fits) == 128
 
 
 @settings(max_examples=60, deadline=None)
-@given(rule=st.sampled_from(["table", "section"]), max_d=st.integers(1, 6),
-       steps=st.lists(st.tuples(st.booleans(), st.sampled_from(["go", "go", "go", "term", "trunc"])),
-                      min_size=1, max_size=40))
+@given(
+    rule=st.sampled_from(["table", "section"]),
+    max_d=st.integers(1, 6),
+    steps=st.lists(
+        st.tuples(st.booleans(), st.sampled_from(["go", "go", "go", "term", "trunc"])), min_size=1, max_size=40
+    ),
+)
 def test_segments_tile_the_trajectory_with_exact_returns(rule: str, max_d: int, steps: list) -> None:
     """Every env step lands in exactly one stored segment, whose return, length, bootstrap flag and end
     state are recomputed here from the raw trajectory alone (what a bookkeeping bug would break)."""
@@ -180,17 +212,29 @@ def test_segments_tile_the_trajectory_with_exact_returns(rule: str, max_d: int, 
     stored: list[tuple[int, int, float, int, bool]] = []
     for t, (same, event) in enumerate(steps):
         seg.open(np.array([[t]], np.float32), np.array([t % 8]), np.zeros((1, 1), np.float32))
-        rows = seg.advance(np.array([rewards[t]]), np.array([[t + 1]], np.float32), np.array([event == "term"]),
-                           np.array([event == "trunc"]), np.array([same]))
+        rows = seg.advance(
+            np.array([rewards[t]]),
+            np.array([[t + 1]], np.float32),
+            np.array([event == "term"]),
+            np.array([event == "trunc"]),
+            np.array([same]),
+        )
         if rows is not None:
-            stored.append((int(rows.obs[0, 0]), int(rows.steps[0]), float(rows.rewards[0]),
-                           int(rows.next_obs[0, 0]), bool(rows.terminated[0])))
+            stored.append(
+                (
+                    int(rows.obs[0, 0]),
+                    int(rows.steps[0]),
+                    float(rows.rewards[0]),
+                    int(rows.next_obs[0, 0]),
+                    bool(rows.terminated[0]),
+                )
+            )
     covered = []
     for start, k, ret, nxt, term in stored:
         assert 1 <= k <= max_d and nxt == start + k  # s' is the state k env steps after the start
-        assert ret == pytest.approx(disc(rewards[start:start + k]), rel=1e-6, abs=1e-5)  # gamma**i r_{t+i}
+        assert ret == pytest.approx(disc(rewards[start : start + k]), rel=1e-6, abs=1e-5)  # gamma**i r_{t+i}
         assert term == (steps[start + k - 1][1] == "term")  # only a terminal step drops the bootstrap
-        inner = [e for _, e in steps[start:start + k - 1]]
+        inner = [e for _, e in steps[start : start + k - 1]]
         assert "term" not in inner and "trunc" not in inner  # no segment runs across an episode end
         covered += range(start, start + k)
     last_end = covered[-1] + 1 if covered else 0
@@ -211,8 +255,15 @@ class _NumpySegmenter:
         self.k += 1
         close = (same if self.seg.rule == "table" else ~same) | terminated | truncated | (self.k >= self.seg.max_d)
         idx = np.flatnonzero(close)
-        out = (idx, self.seg.start_obs[idx].copy(), self.seg.start_act[idx].copy(), self.ret[idx].astype(np.float32),
-               np.asarray(next_obs[idx], np.float32), terminated[idx], self.k[idx].astype(np.int32))
+        out = (
+            idx,
+            self.seg.start_obs[idx].copy(),
+            self.seg.start_act[idx].copy(),
+            self.ret[idx].astype(np.float32),
+            np.asarray(next_obs[idx], np.float32),
+            terminated[idx],
+            self.k[idx].astype(np.int32),
+        )
         self.k[idx] = 0
         self.ret[idx] = 0.0
         return out
@@ -225,8 +276,11 @@ def test_advance_equals_the_numpy_expressions_bit_for_bit(seeds: int, rule: str,
     seg = Segmenter(seeds, obs_dim=3, feat_dim=2, gamma=float(rng.uniform(0.5, 0.999)), rule=rule, max_d=max_d)
     ref = _NumpySegmenter(seg)
     for _ in range(30):
-        seg.open(rng.standard_normal((seeds, 3)).astype(np.float32), rng.integers(0, 8, seeds),
-                 rng.standard_normal((seeds, 2)).astype(np.float32))
+        seg.open(
+            rng.standard_normal((seeds, 3)).astype(np.float32),
+            rng.integers(0, 8, seeds),
+            rng.standard_normal((seeds, 2)).astype(np.float32),
+        )
         rewards = rng.standard_normal(seeds) * 3
         next_obs = rng.standard_normal((seeds, 3))
         term, trunc, same = (rng.random(seeds) < p for p in (0.1, 0.05, 0.4))

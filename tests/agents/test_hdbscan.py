@@ -8,17 +8,15 @@ matter most.
 
 from __future__ import annotations
 
-
 import numpy as np
 import pytest
 import sklearn
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from sklearn.cluster import HDBSCAN
-
-from sklearn_stable import sklearn_labels
 
 from perdpp.agents.hdbscan import SKLEARN_VERSION, hdbscan_labels, hdbscan_labels_stack
+
+from sklearn_stable import sklearn_labels
 
 SETTINGS = settings(deadline=None, max_examples=150, suppress_health_check=[HealthCheck.too_slow])
 
@@ -64,7 +62,8 @@ def duplicate_banks(draw: st.DrawFn) -> tuple[np.ndarray, int, int | None]:
     d = draw(st.integers(1, 8))
     rng = np.random.default_rng(draw(st.integers(0, 2**32 - 1)))
     distinct = rng.integers(-2, 3, size=(draw(st.integers(1, 8)), d)).astype(np.float64) * draw(
-        st.sampled_from([1.0, 0.1, 0.37]))
+        st.sampled_from([1.0, 0.1, 0.37])
+    )
     x = distinct[rng.integers(0, distinct.shape[0], n)]
     return (x, *draw(params(n)))
 
@@ -127,14 +126,22 @@ def test_follows_the_installed_sklearn() -> None:
     """The port copies one release's code path; another release needs its _hdbscan sources re-read."""
     assert sklearn.__version__ == SKLEARN_VERSION, (
         f"agents.hdbscan follows scikit-learn {SKLEARN_VERSION}, installed is {sklearn.__version__}: compare "
-        "sklearn/cluster/_hdbscan (_linkage.pyx, _tree.pyx, hdbscan.py) and update the port and SKLEARN_VERSION")
+        "sklearn/cluster/_hdbscan (_linkage.pyx, _tree.pyx, hdbscan.py) and update the port and SKLEARN_VERSION"
+    )
 
 
 @SETTINGS
-@given(st.integers(8, 90), st.integers(1, 6), st.integers(1, 20), st.integers(0, 2**32 - 1),
-       st.sampled_from(["normal", "duplicates", "grid"]), st.integers(1, 4))
-def test_core_distances_updated_between_fits_equal_a_full_recompute(n: int, d: int, k: int, seed: int, kind: str,
-                                                                   fits: int) -> None:
+@given(
+    st.integers(8, 90),
+    st.integers(1, 6),
+    st.integers(1, 20),
+    st.integers(0, 2**32 - 1),
+    st.sampled_from(["normal", "duplicates", "grid"]),
+    st.integers(1, 4),
+)
+def test_core_distances_updated_between_fits_equal_a_full_recompute(
+    n: int, d: int, k: int, seed: int, kind: str, fits: int
+) -> None:
     """A ring of points overwritten a few at a time, as the elastic bank is: the updated core distances
     equal those computed from nothing, bit for bit, ties and duplicates included."""
     from perdpp.agents.hdbscan import core_distances_stack, distance_rows, update_core_distances

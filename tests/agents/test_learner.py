@@ -97,10 +97,14 @@ def test_is_weights_enter_the_loss(kind: str) -> None:
 def _batch(S: int, B: int, seed: int = 0) -> SimpleNamespace:
     rng = np.random.default_rng(seed)
     return SimpleNamespace(
-        obs=rng.random((S, B, 10), dtype=np.float32), next_obs=rng.random((S, B, 10), dtype=np.float32),
-        actions=rng.integers(0, 8, (S, B)), rewards=rng.normal(size=(S, B)).astype(np.float32),
-        steps=rng.integers(1, 4, (S, B)).astype(np.int32), terminated=rng.random((S, B)) < 0.2,
-        weights=rng.random((S, B), dtype=np.float32))
+        obs=rng.random((S, B, 10), dtype=np.float32),
+        next_obs=rng.random((S, B, 10), dtype=np.float32),
+        actions=rng.integers(0, 8, (S, B)),
+        rewards=rng.normal(size=(S, B)).astype(np.float32),
+        steps=rng.integers(1, 4, (S, B)).astype(np.int32),
+        terminated=rng.random((S, B)) < 0.2,
+        weights=rng.random((S, B), dtype=np.float32),
+    )
 
 
 def test_update_matches_autograd_dqn_step() -> None:
@@ -112,8 +116,13 @@ def test_update_matches_autograd_dqn_step() -> None:
     opt = torch.optim.Adam(leaves, lr=1e-2)
     with torch.no_grad():
         q_next, _ = qnet.forward(learner.target, torch.from_numpy(batch.next_obs))
-        y = td_targets(q_next, torch.from_numpy(batch.rewards), torch.from_numpy(batch.steps),
-                       torch.from_numpy(batch.terminated), 0.9)[0]
+        y = td_targets(
+            q_next,
+            torch.from_numpy(batch.rewards),
+            torch.from_numpy(batch.steps),
+            torch.from_numpy(batch.terminated),
+            0.9,
+        )[0]
     q, _ = qnet.forward([p.unsqueeze(0) for p in leaves], torch.from_numpy(batch.obs))
     q_sa = q[0].gather(1, torch.from_numpy(batch.actions[0]).unsqueeze(1)).squeeze(1)
     loss = (torch.from_numpy(batch.weights[0]) * torch.nn.functional.huber_loss(q_sa, y, reduction="none")).mean()
@@ -164,10 +173,30 @@ def test_fused_kernel_matches_torch_reference(double: bool, kind: str) -> None:
     grad_q = np.empty_like(q)
     td = np.empty((S, B), np.float32)
     loss = np.empty(S, np.float32)
-    _td_loss_kernel(q, qn, qo, double, b.actions, b.rewards, b.steps, b.terminated, b.weights, gpow,
-                    kind == "huber", grad_q, td, loss)
-    y = td_targets(torch.from_numpy(qn), torch.from_numpy(b.rewards), torch.from_numpy(b.steps),
-                   torch.from_numpy(b.terminated), 0.9, torch.from_numpy(qo) if double else None)
+    _td_loss_kernel(
+        q,
+        qn,
+        qo,
+        double,
+        b.actions,
+        b.rewards,
+        b.steps,
+        b.terminated,
+        b.weights,
+        gpow,
+        kind == "huber",
+        grad_q,
+        td,
+        loss,
+    )
+    y = td_targets(
+        torch.from_numpy(qn),
+        torch.from_numpy(b.rewards),
+        torch.from_numpy(b.steps),
+        torch.from_numpy(b.terminated),
+        0.9,
+        torch.from_numpy(qo) if double else None,
+    )
     q_sa = torch.from_numpy(q).gather(2, torch.from_numpy(b.actions).unsqueeze(2)).squeeze(2)
     ref_loss, ref_g = loss_and_grad(q_sa, y, torch.from_numpy(b.weights), kind)
     np.testing.assert_allclose(td, (q_sa - y).abs().numpy(), rtol=1e-5, atol=1e-5)
@@ -181,15 +210,20 @@ _SHAPES = [(10, 64), (1, 64), (64, 64), (1, 64), (64, 8), (1, 8)]
 
 
 @settings(deadline=None, max_examples=60)
-@given(seeds=st.integers(1, 4), log_scale=st.floats(-8.0, 2.0), max_norm=st.sampled_from([0.0, 1e-7, 0.5, 10.0, np.inf]),
-       seed=st.integers(0, 2**31), special=st.sampled_from(["none", "nan", "inf", "at_threshold"]))
+@given(
+    seeds=st.integers(1, 4),
+    log_scale=st.floats(-8.0, 2.0),
+    max_norm=st.sampled_from([0.0, 1e-7, 0.5, 10.0, np.inf]),
+    seed=st.integers(0, 2**31),
+    special=st.sampled_from(["none", "nan", "inf", "at_threshold"]),
+)
 def test_the_clip_kernel_equals_the_in_order_reference_bit_for_bit(seeds, log_scale, max_norm, seed, special) -> None:
     """The vectorised-bound fast path gives the in-order kernel's bits: far below, near and above the clip, and
     with non-finite gradients."""
     from perdpp.agents.learner import _flatten_clip_in_order, _flatten_clip_kernel
 
     rng = np.random.default_rng(seed)
-    grads = tuple((rng.normal(size=(seeds, r, c)) * 10.0 ** log_scale).astype(np.float32) for r, c in _SHAPES)
+    grads = tuple((rng.normal(size=(seeds, r, c)) * 10.0**log_scale).astype(np.float32) for r, c in _SHAPES)
     if special == "nan":
         grads[2][0, 3, 5] = np.nan
     elif special == "inf":
@@ -211,14 +245,20 @@ def test_an_update_from_candidate_rows_equals_a_fresh_forward_pass(double: bool)
     """PER-DPP's order (TD errors of K candidates, then an update on B of them): taking the update's
     forward pass from the candidates' gives the same networks and TD errors, bit for bit."""
     K, B, S = 128, 32, 3
-    reuse, fresh = Learner(AgentConfig(double=double), [0, 1, 2], 10, 8), Learner(AgentConfig(double=double),
-                                                                                    [0, 1, 2], 10, 8, shortcuts=False)
+    reuse, fresh = (
+        Learner(AgentConfig(double=double), [0, 1, 2], 10, 8),
+        Learner(AgentConfig(double=double), [0, 1, 2], 10, 8, shortcuts=False),
+    )
     rng = np.random.default_rng(4)
     for i in range(6):
         cand = _batch(S, K, seed=10 + i)
         rows = np.stack([rng.choice(K, size=B, replace=False) for _ in range(S)])
-        chosen = SimpleNamespace(**{k: np.ascontiguousarray(np.take_along_axis(
-            v, rows.reshape(rows.shape + (1,) * (v.ndim - 2)), axis=1)) for k, v in vars(cand).items()})
+        chosen = SimpleNamespace(
+            **{
+                k: np.ascontiguousarray(np.take_along_axis(v, rows.reshape(rows.shape + (1,) * (v.ndim - 2)), axis=1))
+                for k, v in vars(cand).items()
+            }
+        )
         assert np.array_equal(reuse.td_errors(cand), fresh.td_errors(cand))
         assert np.array_equal(reuse.update(chosen, rows), fresh.update(chosen))
     assert torch.equal(reuse.both, fresh.both) and np.array_equal(reuse.last_loss, fresh.last_loss)

@@ -19,10 +19,30 @@ from perdpp import agents
 from perdpp.agents.collect import first_update_step
 from perdpp.bench.cli import main
 
-TINY = ["--epochs", "2", "--set", "train.epoch_steps=60", "--set", "env.max_episode_steps=30",
-        "--set", "agent.learning_starts=20", "--set", "agent.batch_size=8", "--set", "agent.hidden=16",
-        "--set", "elastic.bank_size=16", "--set", "elastic.min_cluster_size=2", "--set", "elastic.refit_every=5",
-        "--set", "sampler.capacity=500", "--quiet", "--json"]
+TINY = [
+    "--epochs",
+    "2",
+    "--set",
+    "train.epoch_steps=60",
+    "--set",
+    "env.max_episode_steps=30",
+    "--set",
+    "agent.learning_starts=20",
+    "--set",
+    "agent.batch_size=8",
+    "--set",
+    "agent.hidden=16",
+    "--set",
+    "elastic.bank_size=16",
+    "--set",
+    "elastic.min_cluster_size=2",
+    "--set",
+    "elastic.refit_every=5",
+    "--set",
+    "sampler.capacity=500",
+    "--quiet",
+    "--json",
+]
 TIMING = {"wall_s", "steps_per_s", "timing", "clustering_s"}
 
 
@@ -37,8 +57,24 @@ def _timeless(x: object) -> object:
 def _train(agent: str, group_size: int, *extra: str) -> list[dict]:
     out = io.StringIO()
     with contextlib.redirect_stdout(out):
-        assert main(["train", "--agent", agent, "--map", "map1", "--seeds", "0-9", "--group-size", str(group_size),
-                     *TINY, *extra]) == 0
+        assert (
+            main(
+                [
+                    "train",
+                    "--agent",
+                    agent,
+                    "--map",
+                    "map1",
+                    "--seeds",
+                    "0-9",
+                    "--group-size",
+                    str(group_size),
+                    *TINY,
+                    *extra,
+                ]
+            )
+            == 0
+        )
     return [_timeless(json.loads(line)) for line in out.getvalue().splitlines()]
 
 

@@ -70,8 +70,17 @@ def ref_backward(flat: np.ndarray, layout: np.ndarray, acts: list[np.ndarray], g
     return grad
 
 
-def ref_adam(p: np.ndarray, m: np.ndarray, v: np.ndarray, g: np.ndarray, t: int, lr: float,
-             b1: float = 0.9, b2: float = 0.999, eps: float = 1e-8) -> None:
+def ref_adam(
+    p: np.ndarray,
+    m: np.ndarray,
+    v: np.ndarray,
+    g: np.ndarray,
+    t: int,
+    lr: float,
+    b1: float = 0.9,
+    b2: float = 0.999,
+    eps: float = 1e-8,
+) -> None:
     """Step ``t`` of Adam in place, elementwise, with the float32 constants ``Adam.step`` derives."""
     b1_t, b2_t = 1.0, 1.0
     for _ in range(t):
@@ -86,8 +95,9 @@ def ref_adam(p: np.ndarray, m: np.ndarray, v: np.ndarray, g: np.ndarray, t: int,
         p[idx] = F(p[idx] - F(step * F(mj / F(F(np.sqrt(vj) / c2) + feps))))
 
 
-def make_case(rng: np.random.Generator, obs: int, hidden: tuple[int, ...], actions: int, seeds: int,
-              rows: int) -> tuple[list[tuple[int, int]], np.ndarray, np.ndarray]:
+def make_case(
+    rng: np.random.Generator, obs: int, hidden: tuple[int, ...], actions: int, seeds: int, rows: int
+) -> tuple[list[tuple[int, int]], np.ndarray, np.ndarray]:
     """Shapes, random flat parameters (some exactly zero) and observations with zeros of both signs."""
     shapes = qnet.param_shapes(obs, hidden, actions)
     flat = rng.normal(0.0, 0.5, (seeds, sum(r * c for r, c in shapes))).astype(np.float32)
@@ -99,10 +109,17 @@ def make_case(rng: np.random.Generator, obs: int, hidden: tuple[int, ...], actio
 
 
 @settings(deadline=None, max_examples=25)
-@given(obs=st.integers(3, 10), hidden=st.sampled_from(HIDDEN), actions=st.integers(2, 8), seeds=st.integers(1, 3),
-       rows=st.integers(1, 9), seed=st.integers(0, 2**32 - 1))
-def test_forward_and_backward_match_scalar_order(obs: int, hidden: tuple[int, ...], actions: int, seeds: int,
-                                                 rows: int, seed: int) -> None:
+@given(
+    obs=st.integers(3, 10),
+    hidden=st.sampled_from(HIDDEN),
+    actions=st.integers(2, 8),
+    seeds=st.integers(1, 3),
+    rows=st.integers(1, 9),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_forward_and_backward_match_scalar_order(
+    obs: int, hidden: tuple[int, ...], actions: int, seeds: int, rows: int, seed: int
+) -> None:
     """Q-values, activations and every gradient are the documented float32 chains, bit for bit."""
     rng = np.random.default_rng(seed)
     shapes, flat, x = make_case(rng, obs, hidden, actions, seeds, rows)
@@ -118,8 +135,13 @@ def test_forward_and_backward_match_scalar_order(obs: int, hidden: tuple[int, ..
 
 
 @settings(deadline=None, max_examples=25)
-@given(seeds=st.integers(1, 3), n=st.integers(1, 40), steps=st.integers(1, 4), lr=st.sampled_from([1e-3, 0.1]),
-       seed=st.integers(0, 2**32 - 1))
+@given(
+    seeds=st.integers(1, 3),
+    n=st.integers(1, 40),
+    steps=st.integers(1, 4),
+    lr=st.sampled_from([1e-3, 0.1]),
+    seed=st.integers(0, 2**32 - 1),
+)
 def test_adam_matches_scalar_order(seeds: int, n: int, steps: int, lr: float, seed: int) -> None:
     """Parameters and both moments after each step are the documented float32 update, bit for bit."""
     rng = np.random.default_rng(seed)
@@ -147,8 +169,13 @@ def test_forward_rows_are_independent(rows: int, hidden: tuple[int, ...], seed: 
     assert bits_equal(part, full[:, idx])
 
 
-def torch_setup(seeds: tuple[int, ...] = (1, 2, 3), obs: int = 10, hidden: tuple[int, ...] = (64, 64),
-                actions: int = 8, rows: int = 32) -> tuple[list[tuple[int, int]], torch.Tensor, torch.Tensor]:
+def torch_setup(
+    seeds: tuple[int, ...] = (1, 2, 3),
+    obs: int = 10,
+    hidden: tuple[int, ...] = (64, 64),
+    actions: int = 8,
+    rows: int = 32,
+) -> tuple[list[tuple[int, int]], torch.Tensor, torch.Tensor]:
     """A torch-initialised network group and random observations."""
     shapes = qnet.param_shapes(obs, hidden, actions)
     flat = qnet.init_flat(list(seeds), obs, hidden, actions)

@@ -13,15 +13,22 @@ import torch
 
 from perdpp.bench.cli import main
 
-FAST = ["--set", "env.max_episode_steps=20", "--set", "train.epoch_steps=40", "--set", "agent.learning_starts=40",
-        "--set", "agent.hidden=8"]
+FAST = [
+    "--set",
+    "env.max_episode_steps=20",
+    "--set",
+    "train.epoch_steps=40",
+    "--set",
+    "agent.learning_starts=40",
+    "--set",
+    "agent.hidden=8",
+]
 
 
 @pytest.fixture(scope="module")
 def saved(tmp_path_factory: pytest.TempPathFactory) -> Path:
     d = tmp_path_factory.mktemp("run") / "run"
-    assert main(["train", "--agent", "dqn", "--seeds", "0,2", "--epochs", "1", "--quiet", "--save", str(d),
-                 *FAST]) == 0
+    assert main(["train", "--agent", "dqn", "--seeds", "0,2", "--epochs", "1", "--quiet", "--save", str(d), *FAST]) == 0
     return d
 
 
@@ -94,8 +101,9 @@ CASES: dict[str, tuple[Callable[[Path], None], str]] = {
 
 
 @pytest.mark.parametrize("case", sorted(CASES))
-def test_damaged_saved_run_is_one_line_exit_2(case: str, saved: Path, tmp_path: Path,
-                                             capsys: pytest.CaptureFixture[str]) -> None:
+def test_damaged_saved_run_is_one_line_exit_2(
+    case: str, saved: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
     d = tmp_path / "copy"
     shutil.copytree(saved, d)
     damage, message = CASES[case]
@@ -115,9 +123,9 @@ def test_intact_saved_run_still_evaluates(saved: Path, capsys: pytest.CaptureFix
 
 
 @pytest.mark.parametrize("kind", ["file", "run", "under a file"])
-def test_existing_save_target_is_refused_before_training(kind: str, saved: Path, tmp_path: Path,
-                                                         capsys: pytest.CaptureFixture[str],
-                                                         monkeypatch: pytest.MonkeyPatch) -> None:
+def test_existing_save_target_is_refused_before_training(
+    kind: str, saved: Path, tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
+) -> None:
     from perdpp import agents
 
     target = {"file": tmp_path / "f", "run": saved, "under a file": tmp_path / "f" / "run"}[kind]

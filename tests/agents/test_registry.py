@@ -13,7 +13,11 @@ from perdpp.agents import registry
 def test_builtins_and_defaults() -> None:
     assert set(agents.available()) >= {"dqn", "nstep", "elastic", "pded"}
     assert {n: agents.default_sampler(n) for n in ("dqn", "nstep", "elastic", "pded")} == {
-        "dqn": "uniform", "nstep": "uniform", "elastic": "uniform", "pded": "per_dpp"}
+        "dqn": "uniform",
+        "nstep": "uniform",
+        "elastic": "uniform",
+        "pded": "per_dpp",
+    }
     with pytest.raises(ValueError, match="unknown agent 'x'.*valid: .*dqn"):
         agents.make("x")
 
@@ -28,8 +32,9 @@ def test_every_agent_takes_every_sampler() -> None:
 
 def test_entry_point_agents(monkeypatch: pytest.MonkeyPatch) -> None:
     plugin = types.ModuleType("perdpp_test_plugin")
-    plugin.FAST_ELASTIC = registry.AgentSpec("fast_elastic", "elastic", "per", "elastic capped at 2 steps, PER",
-                                             {"elastic.max_d": 2})
+    plugin.FAST_ELASTIC = registry.AgentSpec(
+        "fast_elastic", "elastic", "per", "elastic capped at 2 steps, PER", {"elastic.max_d": 2}
+    )
     monkeypatch.setitem(sys.modules, "perdpp_test_plugin", plugin)
     ep = EntryPoint(name="fast_elastic", value="perdpp_test_plugin:FAST_ELASTIC", group="perdpp.agents")
     monkeypatch.setattr(registry, "entry_points", lambda group: [ep] if group == "perdpp.agents" else [])

@@ -25,7 +25,7 @@ def _naive_features(obs, next_obs, rewards, actions, mean, scale):
 
 def _naive_diversity(x, h, jitter):
     diff = x[:, None, :] - x[None, :, :]
-    sq = (diff ** 2).sum(-1)
+    sq = (diff**2).sum(-1)
     iu = np.triu_indices(x.shape[0], 1)
     spread = np.sqrt(sq[iu]).mean()
     sign, logdet = np.linalg.slogdet(np.exp(-sq / (2 * h * h)) + jitter * np.eye(x.shape[0]))
@@ -188,8 +188,14 @@ def test_close_epoch_resets_and_counts_only_held_transitions() -> None:
     rng = np.random.default_rng(0)
     n = 40
     for s in range(2):
-        g.add(np.full(n, s), rng.normal(size=(n, D)).astype(np.float32), rng.integers(0, A, n), rng.normal(size=n),
-              rng.normal(size=(n, D)).astype(np.float32), np.zeros(n, bool))
+        g.add(
+            np.full(n, s),
+            rng.normal(size=(n, D)).astype(np.float32),
+            rng.integers(0, A, n),
+            rng.normal(size=n),
+            rng.normal(size=(n, D)).astype(np.float32),
+            np.zeros(n, bool),
+        )
     diag = sd.SamplerDiagnostics(g.storage, A, diversity_every=1)
     assert diag.close_epoch() == [dict.fromkeys(sd.KEYS)] * 2
     for _ in range(10):
@@ -200,8 +206,14 @@ def test_close_epoch_resets_and_counts_only_held_transitions() -> None:
     # Rewrite every slot of group 0: the draws of the old transitions no longer count.
     b = g.sample(8)
     diag.observe(b)
-    g.add(np.zeros(50, dtype=np.int64), rng.normal(size=(50, D)).astype(np.float32), rng.integers(0, A, 50),
-          rng.normal(size=50), rng.normal(size=(50, D)).astype(np.float32), np.zeros(50, bool))
+    g.add(
+        np.zeros(50, dtype=np.int64),
+        rng.normal(size=(50, D)).astype(np.float32),
+        rng.integers(0, A, 50),
+        rng.normal(size=50),
+        rng.normal(size=(50, D)).astype(np.float32),
+        np.zeros(50, bool),
+    )
     assert np.all(g.storage.meta[0, :n, GENERATION] == 2)  # the 40 drawn-from slots, each rewritten once
     out = diag.close_epoch()
     assert out[0]["reuse_gini"] is None and out[0]["reuse_top1"] is None  # no held transition was drawn
@@ -209,13 +221,20 @@ def test_close_epoch_resets_and_counts_only_held_transitions() -> None:
 
 
 # A run whose first epoch ends before the first update: the keys are None there, floats after.
-TINY = {"env.max_episode_steps": 30, "train.epochs": 3, "train.epoch_steps": 100, "agent.learning_starts": 150,
-        "agent.eps_decay_steps": 300, "agent.target_period": 50}
+TINY = {
+    "env.max_episode_steps": 30,
+    "train.epochs": 3,
+    "train.epoch_steps": 100,
+    "agent.learning_starts": 150,
+    "agent.eps_decay_steps": 300,
+    "agent.target_period": 50,
+}
 
 
 @pytest.mark.parametrize("agent, sampler", [("dqn", "per"), ("pded", None)])
-def test_curves_carry_the_keys_and_training_is_unchanged(agent: str, sampler: str | None, small_map: str,
-                                                         monkeypatch: pytest.MonkeyPatch) -> None:
+def test_curves_carry_the_keys_and_training_is_unchanged(
+    agent: str, sampler: str | None, small_map: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
     cfg = agents.build(agent, sampler, {**TINY, "env.map": small_map})
     on = agents.train(cfg, [0, 1])
     for r in on:

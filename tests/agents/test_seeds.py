@@ -5,13 +5,16 @@ import pytest
 from perdpp.agents.seeds import parse_seeds, stream_seed
 
 
-@pytest.mark.parametrize("text,expected", [
-    ("0-9", list(range(10))),
-    ("0,3,5", [0, 3, 5]),
-    ("0-2,7,10-11", [0, 1, 2, 7, 10, 11]),
-    (" 4 ", [4]),
-    ("3-3", [3]),
-])
+@pytest.mark.parametrize(
+    "text,expected",
+    [
+        ("0-9", list(range(10))),
+        ("0,3,5", [0, 3, 5]),
+        ("0-2,7,10-11", [0, 1, 2, 7, 10, 11]),
+        (" 4 ", [4]),
+        ("3-3", [3]),
+    ],
+)
 def test_parse_seeds(text: str, expected: list[int]) -> None:
     assert parse_seeds(text) == expected
 

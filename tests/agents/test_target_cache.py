@@ -5,11 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-from candidate_batches import ACTIONS, OBS, candidates, rows_of, storage
 
 from perdpp.agents.config import AgentConfig
 from perdpp.agents.learner import Learner
 from perdpp.agents.target_cache import TargetCache
+
+from candidate_batches import ACTIONS, OBS, candidates, rows_of, storage
 
 
 def test_misses_listed_once_and_held_until_the_version_or_the_generation_changes() -> None:

@@ -11,8 +11,14 @@ from perdpp import agents
 from perdpp.agents.loop import train_group
 
 # A small budget on the 6x6 maze: 8 epochs of 300 steps, episodes of at most 30 steps.
-SMALL = {"env.max_episode_steps": 30, "train.epochs": 8, "train.epoch_steps": 300, "agent.learning_starts": 300,
-         "agent.eps_decay_steps": 1200, "agent.target_period": 100}
+SMALL = {
+    "env.max_episode_steps": 30,
+    "train.epochs": 8,
+    "train.epoch_steps": 300,
+    "agent.learning_starts": 300,
+    "agent.eps_decay_steps": 1200,
+    "agent.target_period": 100,
+}
 
 
 def _cfg(agent: str, small_map: str, sampler: str | None = None, **extra: object) -> agents.ExperimentConfig:
@@ -100,10 +106,31 @@ def test_elastic_active_on_map1_with_defaults() -> None:
 def test_result_fields_and_protocol(small_map: str) -> None:
     r = agents.train(_cfg("dqn", small_map, **{"train.epochs": 3, "train.final_window": 2}), [0])[0]
     d = r.to_dict()
-    for key in ("agent", "sampler", "map", "map_digest", "seed", "config", "final_success", "convergence_epoch",
-                "greedy_success", "path_length", "turns", "best_path_length", "best_turns", "optimal_length",
-                "optimal_turns", "env_steps", "wall_s", "steps_per_s", "final_path", "best_path", "timing", "d_hist",
-                "curve"):
+    for key in (
+        "agent",
+        "sampler",
+        "map",
+        "map_digest",
+        "seed",
+        "config",
+        "final_success",
+        "convergence_epoch",
+        "greedy_success",
+        "path_length",
+        "turns",
+        "best_path_length",
+        "best_turns",
+        "optimal_length",
+        "optimal_turns",
+        "env_steps",
+        "wall_s",
+        "steps_per_s",
+        "final_path",
+        "best_path",
+        "timing",
+        "d_hist",
+        "curve",
+    ):
         assert key in d
     rates = [c["success_rate"] for c in r.curve]
     assert r.final_success == pytest.approx(np.mean(rates[-2:]))

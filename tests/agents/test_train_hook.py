@@ -7,8 +7,13 @@ import pytest
 
 from perdpp import agents
 
-TINY = {"train.epochs": 3, "train.epoch_steps": 100, "agent.learning_starts": 50, "env.max_episode_steps": 50,
-        "train.final_window": 1}
+TINY = {
+    "train.epochs": 3,
+    "train.epoch_steps": 100,
+    "agent.learning_starts": 50,
+    "env.max_episode_steps": 50,
+    "train.final_window": 1,
+}
 
 
 def test_on_epoch_sees_each_epochs_success_rates() -> None:

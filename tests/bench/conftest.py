@@ -14,8 +14,16 @@ REPO = Path(__file__).resolve().parents[2]
 
 #: A training budget small enough for a cell to take well under a second.
 TINY = [
-    "--set", "train.epochs=2", "--set", "train.epoch_steps=100", "--set", "train.final_window=1",
-    "--set", "agent.learning_starts=50", "--set", "env.max_episode_steps=50",
+    "--set",
+    "train.epochs=2",
+    "--set",
+    "train.epoch_steps=100",
+    "--set",
+    "train.final_window=1",
+    "--set",
+    "agent.learning_starts=50",
+    "--set",
+    "env.max_episode_steps=50",
 ]
 
 
@@ -33,8 +41,14 @@ def file_digest(path: Path) -> str | None:
 def perdpp(*args: str, env: dict[str, str] | None = None, timeout: float = 300) -> subprocess.CompletedProcess[str]:
     """Run the CLI in a fresh process (as a user would), capturing output."""
     full_env = dict(os.environ, PYTHONHASHSEED="0", **(env or {}))
-    return subprocess.run([sys.executable, "-m", "perdpp.bench", *args], cwd=REPO, env=full_env, capture_output=True,
-                          text=True, timeout=timeout)
+    return subprocess.run(
+        [sys.executable, "-m", "perdpp.bench", *args],
+        cwd=REPO,
+        env=full_env,
+        capture_output=True,
+        text=True,
+        timeout=timeout,
+    )
 
 
 @pytest.fixture

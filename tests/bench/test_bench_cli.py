@@ -41,7 +41,12 @@ BAD = [
 
 @pytest.mark.parametrize(("extra", "match"), BAD)
 def test_bad_input_exits_2_and_leaves_store_untouched(
-    extra: list[str], match: str, tmp_path: Path, existing_store: Path, capsys: pytest.CaptureFixture[str], cli,
+    extra: list[str],
+    match: str,
+    tmp_path: Path,
+    existing_store: Path,
+    capsys: pytest.CaptureFixture[str],
+    cli,
     digest,
 ) -> None:
     import re
@@ -67,8 +72,21 @@ def test_invalid_toml_reports_file_and_line(tmp_path: Path, capsys: pytest.Captu
 
 def test_dry_run_prints_one_line_per_cell(tmp_path: Path, capsys: pytest.CaptureFixture[str], cli) -> None:
     store = tmp_path / "s.db"
-    code, out, _ = cli("bench", "--agents", "dqn,elastic", "--samplers", "uniform,per", "--maps", "map1,map2",
-                       "--seeds", "0-2", "--dry-run", "--store", str(store), capsys=capsys)
+    code, out, _ = cli(
+        "bench",
+        "--agents",
+        "dqn,elastic",
+        "--samplers",
+        "uniform,per",
+        "--maps",
+        "map1,map2",
+        "--seeds",
+        "0-2",
+        "--dry-run",
+        "--store",
+        str(store),
+        capsys=capsys,
+    )
     assert code == 0
     lines = out.strip().splitlines()
     assert len(lines) == 2 * 2 * 2 * 3
@@ -99,16 +117,24 @@ def test_resume_after_sigkill_keeps_finished_and_completes_rest(
     # A new session makes the bench and its workers one process group, which the
     # hook SIGKILLs as a whole: kill -9 of the bench, with a cell in flight in
     # the other worker.
-    proc = subprocess.run([sys.executable, "-m", "perdpp.bench", "bench", *grid, "--workers", "2"], cwd=REPO, env=env,
-                          capture_output=True, text=True, timeout=300, start_new_session=True)
+    proc = subprocess.run(
+        [sys.executable, "-m", "perdpp.bench", "bench", *grid, "--workers", "2"],
+        cwd=REPO,
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+        start_new_session=True,
+    )
     assert proc.returncode == -signal.SIGKILL, proc.stderr
     kept = _finished_at(store)
     assert 2 <= len(kept) < 6
     assert all(n == 1 for n in _runs_per_cell(store).values())
     code, out, _ = cli("status", "--store", str(store), "--json", capsys=capsys)
     # The dead bench's in-flight claim does not count as running.
-    assert json.loads(out)["experiments"] == [{"name": "adhoc", "done": len(kept), "running": 0, "failed": 0,
-                                                  "left": 6 - len(kept), "total": 6}]
+    assert json.loads(out)["experiments"] == [
+        {"name": "adhoc", "done": len(kept), "running": 0, "failed": 0, "left": 6 - len(kept), "total": 6}
+    ]
 
     code, _, err = cli("bench", *grid, capsys=capsys)
     assert code == 0, err
@@ -130,8 +156,9 @@ def test_two_concurrent_bench_processes_share_one_store(tmp_path: Path, tiny: li
     store = tmp_path / "conc.db"
     grid = ["--runs", "dqn:uniform,elastic:uniform", "--maps", "map1", "--seeds", "0-3", "--group-size", "1", *tiny]
     cmd = [sys.executable, "-m", "perdpp.bench", "bench", *grid, "--quiet", "--store", str(store)]
-    procs = [subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-             for _ in range(2)]
+    procs = [
+        subprocess.Popen(cmd, cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True) for _ in range(2)
+    ]
     outs = [p.communicate(timeout=300) for p in procs]
     assert all(p.returncode == 0 for p in procs), outs
     counts = _runs_per_cell(store)
@@ -142,12 +169,27 @@ def test_two_concurrent_bench_processes_share_one_store(tmp_path: Path, tiny: li
 
 def test_status_and_export(tmp_path: Path, capsys: pytest.CaptureFixture[str], cli, tiny: list[str]) -> None:
     store = tmp_path / "s.db"
-    code, _, _ = cli("bench", "--runs", "dqn", "--maps", "map1", "--seeds", "0-1", "--experiment", "tiny",
-                     "--quiet", "--store", str(store), *tiny, capsys=capsys)
+    code, _, _ = cli(
+        "bench",
+        "--runs",
+        "dqn",
+        "--maps",
+        "map1",
+        "--seeds",
+        "0-1",
+        "--experiment",
+        "tiny",
+        "--quiet",
+        "--store",
+        str(store),
+        *tiny,
+        capsys=capsys,
+    )
     assert code == 0
     code, out, _ = cli("status", "--store", str(store), "--json", capsys=capsys)
-    assert json.loads(out) == {"experiments": [{"name": "tiny", "done": 2, "running": 0, "failed": 0, "left": 0,
-                                                "total": 2}]}
+    assert json.loads(out) == {
+        "experiments": [{"name": "tiny", "done": 2, "running": 0, "failed": 0, "left": 0, "total": 2}]
+    }
     code, out, _ = cli("status", "--store", str(store), capsys=capsys)
     assert "tiny" in out and "done" in out
     code, _, _ = cli("export", "--store", str(store), "--csv", str(tmp_path / "csv"), capsys=capsys)
@@ -171,8 +213,12 @@ def test_store_of_another_schema_version_is_refused_untouched(
     con.commit()
     con.close()
     before = digest(path)
-    for args in (["bench", "--runs", "dqn", *tiny], ["status"], ["leaderboard", "--out", str(tmp_path / "lb")],
-                 ["export", "--csv", str(tmp_path / "csv")]):
+    for args in (
+        ["bench", "--runs", "dqn", *tiny],
+        ["status"],
+        ["leaderboard", "--out", str(tmp_path / "lb")],
+        ["export", "--csv", str(tmp_path / "csv")],
+    ):
         code, _, err = cli(*args, "--store", str(path), capsys=capsys)
         assert code == 2 and "schema version 99" in err and "left untouched" in err, (args, err)
     assert digest(path) == before

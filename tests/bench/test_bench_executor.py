@@ -23,8 +23,16 @@ def fake_runner(task: GroupTask, progress: Any) -> list[dict[str, Any]]:
     CALLS.append(list(task.seeds))
     progress(1.0)
     digest = envs.load_map(task.config["env.map"]).digest()
-    return [{"seed": s, "map_digest": digest, "final_success": s / 10, "convergence_epoch": s + 1,
-             "curve": [{"epoch": 1, "success_rate": s / 10}]} for s in task.seeds]
+    return [
+        {
+            "seed": s,
+            "map_digest": digest,
+            "final_success": s / 10,
+            "convergence_epoch": s + 1,
+            "curve": [{"epoch": 1, "success_rate": s / 10}],
+        }
+        for s in task.seeds
+    ]
 
 
 def broken_runner(task: GroupTask, progress: Any) -> list[dict[str, Any]]:
@@ -77,9 +85,19 @@ def test_runner_failure_releases_claims_and_reports(tmp_path: Path, capsys) -> N
 
 
 def test_heldout_evaluation_is_recorded_and_reported(tmp_path: Path) -> None:
-    spec = merge_flags(GridSpec(name="gen"), runs="dqn", maps="sparse16@0", seeds="0-1",
-                       sets=["train.epochs=2", "train.epoch_steps=100", "train.final_window=1",
-                             "agent.learning_starts=50", "env.max_episode_steps=50"])
+    spec = merge_flags(
+        GridSpec(name="gen"),
+        runs="dqn",
+        maps="sparse16@0",
+        seeds="0-1",
+        sets=[
+            "train.epochs=2",
+            "train.epoch_steps=100",
+            "train.final_window=1",
+            "agent.learning_starts=50",
+            "env.max_episode_steps=50",
+        ],
+    )
     spec.eval_maps = ["sparse16@10000-10001"]
     out = run_experiment(expand(spec), str(tmp_path / "g.db"))
     assert out.ok
@@ -112,8 +130,13 @@ def test_progress_line_counts_and_eta() -> None:
 
 def test_seed_result_does_not_depend_on_its_lockstep_group(tmp_path: Path) -> None:
     """Why a cell is one seed: resuming a subset of a group must give the same numbers."""
-    sets = ["train.epochs=2", "train.epoch_steps=100", "train.final_window=1", "agent.learning_starts=50",
-            "env.max_episode_steps=50"]
+    sets = [
+        "train.epochs=2",
+        "train.epoch_steps=100",
+        "train.final_window=1",
+        "agent.learning_starts=50",
+        "env.max_episode_steps=50",
+    ]
     results = {}
     for size in (0, 1):
         spec = merge_flags(GridSpec(name=f"g{size}"), runs="dqn", maps="map1", seeds="0-2", sets=sets)

@@ -18,8 +18,16 @@ from perdpp.bench.grid import GridSpec, expand, merge_flags
 def scored_runner(task, progress) -> list[dict]:
     """A known score per cell: agent index + seed/100 (no training)."""
     base = {"dqn": 0.1, "elastic": 0.5}[task.config["agent.name"]]
-    return [{"seed": s, "map_digest": "x", "final_success": base + s / 100, "convergence_epoch": 2,
-             "curve": [{"epoch": 1, "success_rate": 0.0}, {"epoch": 2, "success_rate": base}]} for s in task.seeds]
+    return [
+        {
+            "seed": s,
+            "map_digest": "x",
+            "final_success": base + s / 100,
+            "convergence_epoch": 2,
+            "curve": [{"epoch": 1, "success_rate": 0.0}, {"epoch": 2, "success_rate": base}],
+        }
+        for s in task.seeds
+    ]
 
 
 @pytest.fixture
@@ -58,9 +66,15 @@ def test_iqm_ci_agrees_with_scipy_bootstrap() -> None:
     rng = np.random.default_rng(7)
     x = np.concatenate([rng.beta(2, 5, 14), rng.uniform(0.7, 0.9, 6)])
     ours = stats.iqm_ci(x, reps=20_000, seed=1)
-    ref = scipy.stats.bootstrap((x,), lambda a, axis: scipy.stats.trim_mean(a, 0.25, axis=axis),
-                                confidence_level=0.95, n_resamples=20_000, method="percentile",
-                                random_state=np.random.default_rng(2), vectorized=True)
+    ref = scipy.stats.bootstrap(
+        (x,),
+        lambda a, axis: scipy.stats.trim_mean(a, 0.25, axis=axis),
+        confidence_level=0.95,
+        n_resamples=20_000,
+        method="percentile",
+        random_state=np.random.default_rng(2),
+        vectorized=True,
+    )
     assert ours.point == pytest.approx(scipy.stats.trim_mean(x, 0.25))
     width = ref.confidence_interval.high - ref.confidence_interval.low
     assert ours.low == pytest.approx(ref.confidence_interval.low, abs=0.03 * width + 1e-3)

@@ -6,8 +6,17 @@ from pathlib import Path
 
 import pytest
 
-from perdpp.bench.grid import GridError, GridSpec, expand, expand_maps, load_file, load_preset, merge_flags, parse_toml
-from perdpp.bench.grid import preset_names
+from perdpp.bench.grid import (
+    GridError,
+    GridSpec,
+    expand,
+    expand_maps,
+    load_file,
+    load_preset,
+    merge_flags,
+    parse_toml,
+    preset_names,
+)
 
 
 def test_cross_product_from_flags() -> None:
@@ -27,7 +36,11 @@ def test_runs_pairs_use_default_sampler_and_dedupe() -> None:
     exp = expand(spec)
     # "dqn" with its default sampler is dqn:uniform again: one config, not two.
     assert [(c.agent, c.sampler, c.seed) for c in exp.cells] == [
-        ("dqn", "uniform", 0), ("dqn", "uniform", 3), ("elastic", "uniform", 0), ("elastic", "uniform", 3)]
+        ("dqn", "uniform", 0),
+        ("dqn", "uniform", 3),
+        ("elastic", "uniform", 0),
+        ("elastic", "uniform", 3),
+    ]
     assert exp.cells[0].label == "dqn+uniform"
 
 
@@ -46,8 +59,10 @@ def test_group_size_splits_lockstep_groups() -> None:
 
 def test_toml_file_with_sweep_and_nested_set(tmp_path: Path) -> None:
     f = tmp_path / "exp.toml"
-    f.write_text('name = "mine"\nagents = ["elastic"]\nsamplers = ["uniform"]\nmaps = ["map1", "map3"]\n'
-                 'seeds = [0, 1]\n[set.train]\nepochs = 3\n[sweep]\n"elastic.rule" = ["table", "section"]\n')
+    f.write_text(
+        'name = "mine"\nagents = ["elastic"]\nsamplers = ["uniform"]\nmaps = ["map1", "map3"]\n'
+        'seeds = [0, 1]\n[set.train]\nepochs = 3\n[sweep]\n"elastic.rule" = ["table", "section"]\n'
+    )
     spec = load_file(f)
     assert spec.name == "mine" and spec.set == {"train.epochs": 3}
     exp = expand(spec)
@@ -109,8 +124,13 @@ def test_invalid_toml_names_file_and_line() -> None:
 
 
 def test_run_with_its_own_overrides() -> None:
-    spec = GridSpec(name="x", runs=["nstep:uniform agent.n_step=2", "nstep:uniform", "dqn:uniform"],
-                         maps=["map1"], seeds="0", set={"train.epochs": 2})
+    spec = GridSpec(
+        name="x",
+        runs=["nstep:uniform agent.n_step=2", "nstep:uniform", "dqn:uniform"],
+        maps=["map1"],
+        seeds="0",
+        set={"train.epochs": 2},
+    )
     cells = expand(spec).cells
     by_variant = {c.variant: c for c in cells}
     assert by_variant["agent.n_step=2"].config["agent.n_step"] == 2

@@ -14,15 +14,27 @@ from perdpp.bench.grid import GridSpec, expand, merge_flags
 from perdpp.bench.leaderboard import ordering_verdict, value_verdict, write_leaderboards
 from perdpp.bench.store import Store
 
-TINY_SET = ["train.epochs=3", "train.epoch_steps=100", "train.final_window=2", "agent.learning_starts=50",
-            "env.max_episode_steps=50", "elastic.bank_size=32", "elastic.refit_every=20"]
+TINY_SET = [
+    "train.epochs=3",
+    "train.epoch_steps=100",
+    "train.final_window=2",
+    "agent.learning_starts=50",
+    "env.max_episode_steps=50",
+    "elastic.bank_size=32",
+    "elastic.refit_every=20",
+]
 
 
 @pytest.fixture(scope="module")
 def small_store(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("lb") / "small.db"
-    spec = merge_flags(GridSpec(name="paperlike"), runs="dqn:uniform,elastic:uniform,pded", maps="map1,map3",
-                       seeds="0-2", sets=TINY_SET)
+    spec = merge_flags(
+        GridSpec(name="paperlike"),
+        runs="dqn:uniform,elastic:uniform,pded",
+        maps="map1,map3",
+        seeds="0-2",
+        sets=TINY_SET,
+    )
     spec.description = "A tiny paper-shaped grid."
     out = run_experiment(expand(spec), str(path))
     assert out.ok and out.done_after == 18
@@ -39,9 +51,16 @@ def test_page_has_tables_and_figures(small_store: Path, tmp_path: Path) -> None:
     page_path = tmp_path / "lb" / "paperlike.md"
     assert page_path in files and (tmp_path / "lb" / "index.md") in files
     page = page_path.read_text()
-    for heading in ("# Leaderboard: paperlike", "## Paper vs this suite", "## Map 1 (map1)", "## Map 3 (map3)",
-                    "## Probability of improvement", "## Aggregate over 2 maps", "## Elastic step length",
-                    "## Every seed"):
+    for heading in (
+        "# Leaderboard: paperlike",
+        "## Paper vs this suite",
+        "## Map 1 (map1)",
+        "## Map 3 (map3)",
+        "## Probability of improvement",
+        "## Aggregate over 2 maps",
+        "## Elastic step length",
+        "## Every seed",
+    ):
         assert heading in page, heading
     # Header metadata.
     for field in ("**Commit:**", "**Versions:**", "**Machine:**", "**Seeds:** 0-2", "**Protocol:**"):
@@ -66,8 +85,12 @@ def test_page_has_tables_and_figures(small_store: Path, tmp_path: Path) -> None:
     assert len(re.findall(r"^\| map[13] \|", seeds, flags=re.M)) == 18
     # Every linked figure exists and is a PNG.
     links = _links(page)
-    assert {"paperlike_figures/curves_map1.png", "paperlike_figures/paths_map3.png",
-            "paperlike_figures/profile.png", "paperlike_figures/d_hist.png"} <= set(links)
+    assert {
+        "paperlike_figures/curves_map1.png",
+        "paperlike_figures/paths_map3.png",
+        "paperlike_figures/profile.png",
+        "paperlike_figures/d_hist.png",
+    } <= set(links)
     for link in links:
         data = (tmp_path / "lb" / link).read_bytes()
         assert data[:8] == b"\x89PNG\r\n\x1a\n" and len(data) > 2000
@@ -83,8 +106,10 @@ def test_mixed_commits_are_stated_and_dirty_ones_warned(small_store: Path, tmp_p
     src.backup(dst)
     src.close()
     dst.execute("UPDATE runs SET git_dirty = 0")  # as on a clean checkout, whatever this one is
-    dst.execute("UPDATE runs SET git_commit = 'feedface00', git_dirty = ? WHERE run_id = (SELECT MIN(run_id) FROM runs)",
-                (int(dirty),))
+    dst.execute(
+        "UPDATE runs SET git_commit = 'feedface00', git_dirty = ? WHERE run_id = (SELECT MIN(run_id) FROM runs)",
+        (int(dirty),),
+    )
     dst.commit()
     dst.close()
     with Store(copy) as st:
@@ -94,7 +119,9 @@ def test_mixed_commits_are_stated_and_dirty_ones_warned(small_store: Path, tmp_p
     if dirty:
         assert "**Warning:** these results mix 2 commits" in page and "**Commits:**" not in page
     else:
-        assert "**Commits:** 2 commits, all of results revision" in page and "**Warning:** these results mix" not in page
+        assert (
+            "**Commits:** 2 commits, all of results revision" in page and "**Warning:** these results mix" not in page
+        )
 
 
 def test_cli_writes_under_results_by_default(small_store: Path, tmp_path: Path, monkeypatch, capsys, cli) -> None:
@@ -119,9 +146,16 @@ def test_verdict_rules() -> None:
 def rule_runner(task, progress) -> list[dict]:
     """Scores by the elastic rule: 'section' always beats 'table' (a known answer)."""
     high = task.config["elastic.rule"] == "section"
-    return [{"seed": s, "map_digest": "x", "final_success": (0.7 if high else 0.2) + s / 100,
-             "convergence_epoch": 2, "curve": [{"epoch": 1, "success_rate": 0.1}, {"epoch": 2, "success_rate": 0.2}]}
-            for s in task.seeds]
+    return [
+        {
+            "seed": s,
+            "map_digest": "x",
+            "final_success": (0.7 if high else 0.2) + s / 100,
+            "convergence_epoch": 2,
+            "curve": [{"epoch": 1, "success_rate": 0.1}, {"epoch": 2, "success_rate": 0.2}],
+        }
+        for s in task.seeds
+    ]
 
 
 def test_swept_options_and_variant_comparisons(tmp_path: Path) -> None:

@@ -15,8 +15,18 @@ import pytest
 from perdpp.bench.liveness import process_gone
 
 REPO = Path(__file__).resolve().parents[2]
-TINY = ["--set", "train.epochs=2", "--set", "train.epoch_steps=100", "--set", "train.final_window=1",
-        "--set", "agent.learning_starts=50", "--set", "env.max_episode_steps=50"]
+TINY = [
+    "--set",
+    "train.epochs=2",
+    "--set",
+    "train.epoch_steps=100",
+    "--set",
+    "train.final_window=1",
+    "--set",
+    "agent.learning_starts=50",
+    "--set",
+    "env.max_episode_steps=50",
+]
 
 PARENT = """
 import subprocess, sys, time
@@ -80,15 +90,49 @@ def _running(store: Path) -> int:
         return 0
 
 
-LONG = ["--set", "train.epochs=400", "--set", "train.epoch_steps=100", "--set", "train.final_window=1",
-        "--set", "agent.learning_starts=50", "--set", "env.max_episode_steps=50"]
+LONG = [
+    "--set",
+    "train.epochs=400",
+    "--set",
+    "train.epoch_steps=100",
+    "--set",
+    "train.final_window=1",
+    "--set",
+    "agent.learning_starts=50",
+    "--set",
+    "env.max_episode_steps=50",
+]
 
 
 def _bench(store: Path, *extra: str, env: dict[str, str] | None = None) -> subprocess.Popen[str]:
-    return subprocess.Popen([sys.executable, "-m", "perdpp.bench", "bench", "--runs", "dqn", "--maps", "map1",
-                             "--seeds", "0-3", "--group-size", "1", "--workers", "2", "--quiet", "--store",
-                             str(store), *extra], cwd=REPO, env=dict(os.environ, **(env or {})),
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    return subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "perdpp.bench",
+            "bench",
+            "--runs",
+            "dqn",
+            "--maps",
+            "map1",
+            "--seeds",
+            "0-3",
+            "--group-size",
+            "1",
+            "--workers",
+            "2",
+            "--quiet",
+            "--store",
+            str(store),
+            *extra,
+        ],
+        cwd=REPO,
+        env=dict(os.environ, **(env or {})),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
 
 
 @pytest.mark.slow
@@ -111,8 +155,12 @@ def test_one_worker_killed_the_other_finishes_exit_0(tmp_path: Path) -> None:
     assert proc.returncode == 0, err
     assert "worker 1 was killed by signal 9; the other workers finished its cells" in err
     assert "rerun" not in err
-    status = subprocess.run([sys.executable, "-m", "perdpp.bench", "status", "--store", str(store), "--json"],
-                            capture_output=True, text=True, cwd=REPO)
+    status = subprocess.run(
+        [sys.executable, "-m", "perdpp.bench", "status", "--store", str(store), "--json"],
+        capture_output=True,
+        text=True,
+        cwd=REPO,
+    )
     assert json.loads(status.stdout)["experiments"][0]["done"] == 4
 
 
@@ -133,12 +181,42 @@ def test_ctrl_c_of_bench_with_workers_prints_one_line(tmp_path: Path) -> None:
 def test_ctrl_c_of_tune_with_workers_prints_one_line(tmp_path: Path) -> None:
     storage = tmp_path / "t.log"
     here = REPO / "tests" / "tune"
-    env = dict(os.environ, PYTHONPATH=os.pathsep.join([str(here), os.environ.get("PYTHONPATH", "")]),
-               PERDPP_TEST_SYNTH_SLEEP="0.5")
-    proc = subprocess.Popen([sys.executable, "-m", "perdpp.bench", "tune", "--trainer", "tune_synthetic:Trainer",
-                             "--storage", str(storage), "--study", "int", "--quiet", "--workers", "2", "--trials",
-                             "20", "--maps", "map1", "--epochs", "20", "--seeds", "0"], cwd=REPO, env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    env = dict(
+        os.environ,
+        PYTHONPATH=os.pathsep.join([str(here), os.environ.get("PYTHONPATH", "")]),
+        PERDPP_TEST_SYNTH_SLEEP="0.5",
+    )
+    proc = subprocess.Popen(
+        [
+            sys.executable,
+            "-m",
+            "perdpp.bench",
+            "tune",
+            "--trainer",
+            "tune_synthetic:Trainer",
+            "--storage",
+            str(storage),
+            "--study",
+            "int",
+            "--quiet",
+            "--workers",
+            "2",
+            "--trials",
+            "20",
+            "--maps",
+            "map1",
+            "--epochs",
+            "20",
+            "--seeds",
+            "0",
+        ],
+        cwd=REPO,
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
 
     def trials_running() -> bool:
         return storage.exists() and storage.read_text().count('"worker"') >= 2

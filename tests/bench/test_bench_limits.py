@@ -10,22 +10,25 @@ import pytest
 BENCH = ["bench", "--runs", "dqn", "--maps", "map1", "--quiet"]
 
 
-@pytest.mark.parametrize("argv, message", [
-    ([*BENCH, "--seeds", "0", "--set", "sampler.capacity=1000000000000"], "needs"),
-    ([*BENCH, "--seeds", "0-1", "--set", "agent.hidden=100000000"], "needs"),
-    ([*BENCH, "--seeds", "0-1000000000"], "at most 100000 seeds"),
-    ([*BENCH, "--seeds", "99999999999999999999"], "at most 2147483647"),
-    ([*BENCH, "--seeds", "0", "--lease-s", "nan"], "--lease-s"),
-    ([*BENCH, "--seeds", "0", "--lease-s", "inf"], "--lease-s"),
-    ([*BENCH, "--seeds", "0", "--set", "train.epochs=99999999999999999999"], "train.epochs"),
-    ([*BENCH, "--seeds", "0", "--set", "agent.lr=nan"], "agent.lr"),
-    (["train", "--agent", "dqn", "--seeds", "0-1000000000"], "at most 100000 seeds"),
-    (["train", "--agent", "dqn", "--seeds", "0", "--set", "agent.hidden=100000000"], "needs"),
-    (["train", "--agent", "dqn", "--seeds", "0", "--set", "sampler.capacity=1000000000000"], "needs"),
-    (["train", "--agent", "dqn", "--seeds", "99999999999999999999"], "at most 2147483647"),
-    (["tune", "--agent", "pded", "--seeds", "0-1000000000"], "at most 100000 seeds"),
-    (["tune", "--agent", "pded", "--seeds", "0", "--set", "sampler.capacity=1000000000000"], "needs"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        ([*BENCH, "--seeds", "0", "--set", "sampler.capacity=1000000000000"], "needs"),
+        ([*BENCH, "--seeds", "0-1", "--set", "agent.hidden=100000000"], "needs"),
+        ([*BENCH, "--seeds", "0-1000000000"], "at most 100000 seeds"),
+        ([*BENCH, "--seeds", "99999999999999999999"], "at most 2147483647"),
+        ([*BENCH, "--seeds", "0", "--lease-s", "nan"], "--lease-s"),
+        ([*BENCH, "--seeds", "0", "--lease-s", "inf"], "--lease-s"),
+        ([*BENCH, "--seeds", "0", "--set", "train.epochs=99999999999999999999"], "train.epochs"),
+        ([*BENCH, "--seeds", "0", "--set", "agent.lr=nan"], "agent.lr"),
+        (["train", "--agent", "dqn", "--seeds", "0-1000000000"], "at most 100000 seeds"),
+        (["train", "--agent", "dqn", "--seeds", "0", "--set", "agent.hidden=100000000"], "needs"),
+        (["train", "--agent", "dqn", "--seeds", "0", "--set", "sampler.capacity=1000000000000"], "needs"),
+        (["train", "--agent", "dqn", "--seeds", "99999999999999999999"], "at most 2147483647"),
+        (["tune", "--agent", "pded", "--seeds", "0-1000000000"], "at most 100000 seeds"),
+        (["tune", "--agent", "pded", "--seeds", "0", "--set", "sampler.capacity=1000000000000"], "needs"),
+    ],
+)
 def test_out_of_bounds_is_refused_at_planning(argv: list[str], message: str, tmp_path: Path, capsys, cli) -> None:
     extra = {"bench": ["--store", str(tmp_path / "s.db")], "tune": ["--storage", str(tmp_path / "t.log")]}
     t0 = time.monotonic()
@@ -46,7 +49,15 @@ def test_toml_values_past_the_limits(tmp_path: Path, capsys, cli) -> None:
 
 
 def test_memory_message_names_the_need_and_the_limit(capsys, cli, tmp_path: Path) -> None:
-    code, _, err = cli(*BENCH, "--seeds", "0", "--set", "sampler.capacity=1000000000000", "--store",
-                       str(tmp_path / "s.db"), capsys=capsys)
+    code, _, err = cli(
+        *BENCH,
+        "--seeds",
+        "0",
+        "--set",
+        "sampler.capacity=1000000000000",
+        "--store",
+        str(tmp_path / "s.db"),
+        capsys=capsys,
+    )
     assert code == 2
     assert "sampler.capacity" in err and "TiB" in err and "memory here" in err, err

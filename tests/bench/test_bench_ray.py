@@ -12,8 +12,13 @@ from perdpp.bench.executors.experiment import run_experiment  # noqa: E402
 from perdpp.bench.grid import GridSpec, expand, merge_flags  # noqa: E402
 from perdpp.bench.store import Store  # noqa: E402
 
-TINY_SET = ["train.epochs=2", "train.epoch_steps=100", "train.final_window=1", "agent.learning_starts=50",
-            "env.max_episode_steps=50"]
+TINY_SET = [
+    "train.epochs=2",
+    "train.epoch_steps=100",
+    "train.final_window=1",
+    "agent.learning_starts=50",
+    "env.max_episode_steps=50",
+]
 
 
 def test_ray_runs_a_tiny_grid_and_the_driver_writes(tmp_path: Path) -> None:

@@ -106,7 +106,9 @@ def test_normalise_and_aggregate_iqm() -> None:
 from hypothesis import given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-_scores = st.lists(st.floats(min_value=0.0, max_value=1.0, allow_nan=False, allow_subnormal=False), min_size=1, max_size=12)
+_scores = st.lists(
+    st.floats(min_value=0.0, max_value=1.0, allow_nan=False, allow_subnormal=False), min_size=1, max_size=12
+)
 
 
 @settings(max_examples=60, deadline=None)

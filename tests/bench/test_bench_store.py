@@ -16,15 +16,20 @@ PROV = Provenance("0.1.0", "abc123", False, {"numpy": "2"}, {"host": "test"})
 
 
 def _cells(n: int, h: str = "h" * 64) -> list[CellRecord]:
-    return [CellRecord(f"{h}:{s}", h, s, "dqn", "uniform", "map1", {"env.map": "map1"}, "dqn+uniform")
-            for s in range(n)]
+    return [
+        CellRecord(f"{h}:{s}", h, s, "dqn", "uniform", "map1", {"env.map": "map1"}, "dqn+uniform") for s in range(n)
+    ]
 
 
 def _result(seed: int) -> dict:
     return {
-        "seed": seed, "map_digest": "d" * 8, "final_success": 0.5 + seed / 100, "convergence_epoch": 3,
-        "curve": [{"epoch": e, "success_rate": e / 4, "mean_return": 1.0, "episodes": 5, "extra_key": e}
-                  for e in range(4)],
+        "seed": seed,
+        "map_digest": "d" * 8,
+        "final_success": 0.5 + seed / 100,
+        "convergence_epoch": 3,
+        "curve": [
+            {"epoch": e, "success_rate": e / 4, "mean_return": 1.0, "episodes": 5, "extra_key": e} for e in range(4)
+        ],
     }
 
 
@@ -169,10 +174,13 @@ def test_many_processes_creating_one_store_at_once(tmp_path: Path) -> None:
     import sys
 
     path = tmp_path / "race.db"
-    code = ("import sys; from bench.store import Store; s = Store(sys.argv[1]); "
-            "print(s.status()); s.close()")
-    procs = [subprocess.Popen([sys.executable, "-c", code, str(path)], stdout=subprocess.PIPE,
-                              stderr=subprocess.PIPE, text=True) for _ in range(6)]
+    code = "import sys; from bench.store import Store; s = Store(sys.argv[1]); print(s.status()); s.close()"
+    procs = [
+        subprocess.Popen(
+            [sys.executable, "-c", code, str(path)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
+        for _ in range(6)
+    ]
     outs = [p.communicate(timeout=120) for p in procs]
     assert all(p.returncode == 0 for p in procs), outs
     with Store(path) as st:

@@ -15,15 +15,22 @@ H = "h" * 64
 
 
 def _result(seed: int) -> dict:
-    return {"seed": seed, "map_digest": "d" * 8, "final_success": 0.5, "convergence_epoch": 1,
-            "curve": [{"epoch": e, "success_rate": e / 2, "mean_return": 1.0, "episodes": 5} for e in range(2)]}
+    return {
+        "seed": seed,
+        "map_digest": "d" * 8,
+        "final_success": 0.5,
+        "convergence_epoch": 1,
+        "curve": [{"epoch": e, "success_rate": e / 2, "mean_return": 1.0, "episodes": 5} for e in range(2)],
+    }
 
 
 def _store(path: Path, done: int = 2, total: int = 2) -> Path:
     """A store with one experiment of ``total`` cells, ``done`` of them finished."""
     with Store(path) as st:
-        cells = [CellRecord(f"{H}:{s}", H, s, "dqn", "uniform", "map1", {"env.map": "map1"}, "dqn+uniform")
-                 for s in range(total)]
+        cells = [
+            CellRecord(f"{H}:{s}", H, s, "dqn", "uniform", "map1", {"env.map": "map1"}, "dqn+uniform")
+            for s in range(total)
+        ]
         st.register_experiment("e", cells, source="test")
         for c in cells[:done]:
             st.claim("w", [c.cell_key])
@@ -43,10 +50,28 @@ COMMANDS = {
     "status": lambda tmp: ["status"],
     "export": lambda tmp: ["export", "--csv", str(tmp / "csv")],
     "leaderboard": lambda tmp: ["leaderboard", "--out", str(tmp / "lb")],
-    "bench": lambda tmp: ["bench", "--runs", "dqn", "--maps", "map1", "--seeds", "0", "--quiet",
-                          "--experiment", "e2", "--set", "train.epochs=1", "--set", "train.epoch_steps=20",
-                          "--set", "agent.learning_starts=10", "--set", "train.final_window=1",
-                          "--set", "env.max_episode_steps=20"],
+    "bench": lambda tmp: [
+        "bench",
+        "--runs",
+        "dqn",
+        "--maps",
+        "map1",
+        "--seeds",
+        "0",
+        "--quiet",
+        "--experiment",
+        "e2",
+        "--set",
+        "train.epochs=1",
+        "--set",
+        "train.epoch_steps=20",
+        "--set",
+        "agent.learning_starts=10",
+        "--set",
+        "train.final_window=1",
+        "--set",
+        "env.max_episode_steps=20",
+    ],
 }
 
 
@@ -54,7 +79,7 @@ def _damage(path: Path) -> None:
     data = bytearray(path.read_bytes())
     page = 4096
     assert len(data) > 3 * page
-    data[2 * page:] = b"\xff" * (len(data) - 2 * page)  # every page past meta's: not a b-tree page
+    data[2 * page :] = b"\xff" * (len(data) - 2 * page)  # every page past meta's: not a b-tree page
     path.write_bytes(bytes(data))
 
 
@@ -168,8 +193,7 @@ def test_leaderboard_of_an_empty_store_or_unknown_experiment(tmp_path: Path, cap
     _one_line(err, "empty.db", "no experiments")
     assert not out.exists()
     path = _store(tmp_path / "s.db")
-    code, _, err = cli("leaderboard", "--store", str(path), "--out", str(out), "--experiment", "nope",
-                       capsys=capsys)
+    code, _, err = cli("leaderboard", "--store", str(path), "--out", str(out), "--experiment", "nope", capsys=capsys)
     assert code == 2
     _one_line(err, "'nope'")
     assert not out.exists()
@@ -177,8 +201,9 @@ def test_leaderboard_of_an_empty_store_or_unknown_experiment(tmp_path: Path, cap
 
 def test_leaderboard_of_an_unfinished_experiment_names_the_missing_cells(tmp_path: Path, capsys, cli) -> None:
     path = _store(tmp_path / "s.db", done=2, total=4)
-    code, _, err = cli("leaderboard", "--store", str(path), "--out", str(tmp_path / "lb"), "--reps", "100",
-                       capsys=capsys)
+    code, _, err = cli(
+        "leaderboard", "--store", str(path), "--out", str(tmp_path / "lb"), "--reps", "100", capsys=capsys
+    )
     assert code == 0, err
     missing = [ln for ln in err.splitlines() if "not done" in ln]
     assert len(missing) == 1, err
@@ -190,10 +215,13 @@ def test_the_missing_cells_line_of_a_large_grid_names_a_few_and_counts_the_rest(
 
     from perdpp.bench.commands.leaderboard import MISSING_NAMED, _report_missing
 
-    cells = [{"label": label, "variant": "", "map": f"sparse16@{m}", "seed": seed}
-             for label in ("dqn+uniform", "nstep+per") for m in range(10) for seed in range(3)]
-    store = SimpleNamespace(cells_not_done=lambda name: cells,
-                            status=lambda: [SimpleNamespace(name="g", total=90)])
+    cells = [
+        {"label": label, "variant": "", "map": f"sparse16@{m}", "seed": seed}
+        for label in ("dqn+uniform", "nstep+per")
+        for m in range(10)
+        for seed in range(3)
+    ]
+    store = SimpleNamespace(cells_not_done=lambda name: cells, status=lambda: [SimpleNamespace(name="g", total=90)])
     _report_missing(store, "g")
     err = capsys.readouterr().err
     assert len(err.splitlines()) == 1

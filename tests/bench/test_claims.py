@@ -8,7 +8,6 @@ from typing import Any
 
 import numpy as np
 import pytest
-from lb_synthetic import PROVENANCE
 
 from perdpp import envs
 from perdpp.agents import config as agent_config
@@ -16,6 +15,8 @@ from perdpp.bench import stats
 from perdpp.bench.leaderboard import FigureDir, build_page, paper
 from perdpp.bench.leaderboard.pages import page_sections, render_page
 from perdpp.bench.leaderboard.sections import claims
+
+from lb_synthetic import PROVENANCE
 
 REPS = 300
 EPOCHS = 40
@@ -31,18 +32,44 @@ def _curve(rates: list[float], steps: tuple[float, float] | None = None) -> list
     return out
 
 
-def _run(alg: str, map_name: str, seed: int, final: float, *, epoch: int = 10, never: bool = False,
-         length: int | None = 30, turns: int | None = 8, steps: tuple[float, float] = (3.0, 1.5)) -> dict[str, Any]:
+def _run(
+    alg: str,
+    map_name: str,
+    seed: int,
+    final: float,
+    *,
+    epoch: int = 10,
+    never: bool = False,
+    length: int | None = 30,
+    turns: int | None = 8,
+    steps: tuple[float, float] = (3.0, 1.5),
+) -> dict[str, Any]:
     agent, sampler = {"dqn": ("dqn", "uniform"), "elastic": ("elastic", "uniform"), "pded": ("elastic", "per_dpp")}[alg]
     cfg = agent_config.build(agent, sampler, overrides={"train.epochs": EPOCHS, "env.map": map_name}).flat()
     rates = [0.0] * EPOCHS if never else [min(1.0, final * (e + 1) / epoch) for e in range(EPOCHS)]
-    result = {"final_success": 0.0 if never else final, "convergence_epoch": 1 if never else epoch,
-              "best_path_length": length, "best_turns": turns if length is not None else None,
-              "curve": _curve(rates, steps if agent == "elastic" else None), "wall_s": 10.0}
-    return {"seed": seed, "map": map_name, "label": paper.PAPER_ROWS[alg], "variant": "", "config": cfg,
-            "result": result, "git_commit": PROVENANCE.git_commit, "git_dirty": False,
-            "packages": PROVENANCE.packages, "machine": PROVENANCE.machine, "group_seeds": str(seed),
-            "revision": 1, "finished_at": 1_800_000_000.0 + seed}
+    result = {
+        "final_success": 0.0 if never else final,
+        "convergence_epoch": 1 if never else epoch,
+        "best_path_length": length,
+        "best_turns": turns if length is not None else None,
+        "curve": _curve(rates, steps if agent == "elastic" else None),
+        "wall_s": 10.0,
+    }
+    return {
+        "seed": seed,
+        "map": map_name,
+        "label": paper.PAPER_ROWS[alg],
+        "variant": "",
+        "config": cfg,
+        "result": result,
+        "git_commit": PROVENANCE.git_commit,
+        "git_dirty": False,
+        "packages": PROVENANCE.packages,
+        "machine": PROVENANCE.machine,
+        "group_seeds": str(seed),
+        "revision": 1,
+        "finished_at": 1_800_000_000.0 + seed,
+    }
 
 
 def _page(cells: dict[tuple[str, str], list[dict[str, Any]]], name: str = "paper") -> Any:
@@ -138,9 +165,13 @@ def test_the_claims_are_what_the_paper_states() -> None:
     conv = [o for o in orders if o.measure == "convergence_epoch"]
     assert len(conv) == 6 and all(o.first[1] == "pded" for o in conv)
     assert {(o.first, o.second, o.gap) for o in orders if o.measure == "best_turns"} == {
-        (("map3", "pded"), ("map3", "dqn"), 8), (("map3", "pded"), ("map3", "elastic"), 7),
-        (("map1", "dqn"), ("map1", "elastic"), 4), (("map2", "dqn"), ("map2", "elastic"), 5),
-        (("map1", "pded"), ("map1", "elastic"), 3), (("map2", "pded"), ("map2", "elastic"), 5)}
+        (("map3", "pded"), ("map3", "dqn"), 8),
+        (("map3", "pded"), ("map3", "elastic"), 7),
+        (("map1", "dqn"), ("map1", "elastic"), 4),
+        (("map2", "dqn"), ("map2", "elastic"), 5),
+        (("map1", "pded"), ("map1", "elastic"), 3),
+        (("map2", "pded"), ("map2", "elastic"), 5),
+    }
     assert len(orders) == 8 + 6 + 6 + 6 + 2 + 2 + 6
 
 
@@ -189,7 +220,10 @@ def test_the_verdicts_and_the_power_column(tmp_path: Path) -> None:
     assert _claim_row(lines, "Map 3: PDED > DQN final success")[5] == "**supported**"
     same = _claim_row(lines, "Map 2: PDED > DQN final success")  # identical cells: P = 0.5
     assert same[5] == "**inconclusive**" and (same[6] == "> 160" or same[6].isdigit())
-    assert _claim_row(lines, "Map 1: Elastic DQN rises more slowly than DQN early")[6] in ("", "the paper gives no size")
+    assert _claim_row(lines, "Map 1: Elastic DQN rises more slowly than DQN early")[6] in (
+        "",
+        "the paper gives no size",
+    )
     step = _claim_row(lines, "Map 1: Elastic DQN's elastic step is large early and decreases")
     assert step[5] == "**supported**"  # every seed's step falls from 3.0 to 1.5
 
@@ -220,10 +254,10 @@ def test_the_section_says_nothing_without_paper_cells(tmp_path: Path) -> None:
 
 def test_a_store_with_the_paper_experiment_gets_the_claims_page(tmp_path: Path) -> None:
     """Through the store, as ``perdpp leaderboard`` makes it: the run's finish times give the grid's wall time."""
-    from lb_synthetic import ROWS, _record, commit_cells, single_result
-
     from perdpp.bench.leaderboard import write_leaderboards
     from perdpp.bench.store import Store
+
+    from lb_synthetic import ROWS, _record, commit_cells, single_result
 
     rng = np.random.default_rng(5)
     cells, results = [], []
@@ -234,8 +268,9 @@ def test_a_store_with_the_paper_experiment_gets_the_claims_page(tmp_path: Path) 
                 cells.append(rec)
                 results.append(single_result(rng, agent, sampler, m, seed, flat, heldout=False))
     with Store(tmp_path / "s.db") as st:
-        st.register_experiment("paper", cells, source="preset paper", description="d", protocol="p",
-                               spec={"name": "paper"})
+        st.register_experiment(
+            "paper", cells, source="preset paper", description="d", protocol="p", spec={"name": "paper"}
+        )
         commit_cells(st, cells, results, frozenset())
         files = write_leaderboards(st, tmp_path / "lb", reps=REPS, store_label="s.db")
     text = (tmp_path / "lb" / "paper.md").read_text()

@@ -23,18 +23,26 @@ def _cli() -> list[str]:
     return [str(exe)] if exe.exists() else [sys.executable, "-m", "perdpp.bench"]
 
 
-@pytest.mark.parametrize("command", [
-    "config --list",
-    "bench --preset paper --dry-run",
-    "maze list",
-    "maze show map1",
-])
+@pytest.mark.parametrize(
+    "command",
+    [
+        "config --list",
+        "bench --preset paper --dry-run",
+        "maze list",
+        "maze show map1",
+    ],
+)
 def test_closed_pipe_ends_quietly(command: str) -> None:
     if shutil.which("head") is None:
         pytest.skip("no head")
     cli = " ".join(_cli())
-    proc = subprocess.run(["bash", "-o", "pipefail", "-c", f"{cli} {command} | head -n 1"], capture_output=True,
-                          text=True, timeout=120, cwd="/")
+    proc = subprocess.run(
+        ["bash", "-o", "pipefail", "-c", f"{cli} {command} | head -n 1"],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        cwd="/",
+    )
     assert proc.returncode == 0, proc.stderr
     assert "Traceback" not in proc.stderr and "BrokenPipe" not in proc.stderr
     assert proc.stdout.count("\n") == 1
@@ -65,8 +73,10 @@ def test_help_is_plain_words(command: str | None, capsys) -> None:
 
 
 def test_plain_strips_markup() -> None:
-    assert plain("``perdpp train`` and :func:`envs.load_map` and :class:`~agents.Learner`") == \
-        "perdpp train and envs.load_map and agents.Learner"
+    assert (
+        plain("``perdpp train`` and :func:`envs.load_map` and :class:`~agents.Learner`")
+        == "perdpp train and envs.load_map and agents.Learner"
+    )
 
 
 def test_static_help_lists_match_their_sources() -> None:
@@ -106,6 +116,8 @@ def test_maze_solve_and_show_handle_multi_agent_maps(capsys) -> None:
 def test_help_is_fast_enough_to_not_load_torch() -> None:
     # Speed itself is measured in tests/benchmarks; here only that --help stays light.
     env = dict(os.environ)
-    code = "import sys; from perdpp.bench.cli import main\ntry: main(['train', '--help'])\nexcept SystemExit: pass\n" \
-           "assert 'torch' not in sys.modules"
+    code = (
+        "import sys; from perdpp.bench.cli import main\ntry: main(['train', '--help'])\nexcept SystemExit: pass\n"
+        "assert 'torch' not in sys.modules"
+    )
     subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, env=env, timeout=60, cwd="/")

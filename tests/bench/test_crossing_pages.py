@@ -8,7 +8,6 @@ from typing import Any
 
 import numpy as np
 import pytest
-from lb_synthetic import commit_cells
 
 from perdpp.agents import config as agent_config
 from perdpp.bench import grid, stats
@@ -16,6 +15,8 @@ from perdpp.bench.leaderboard import FigureDir, build_page, replay, sections, wr
 from perdpp.bench.leaderboard.pages import EXPERIMENT_SECTIONS, section_order
 from perdpp.bench.leaderboard.sections import crossing, levelling, profiles, sampler_diag, transfer
 from perdpp.bench.store import CellRecord, Store, cell_key
+
+from lb_synthetic import commit_cells
 
 REPS = 300
 EPOCHS = 20
@@ -37,8 +38,9 @@ def test_replay_paper_maps_preset_crosses_12_combinations_and_shares_the_paper_c
     assert {c.map for c in exp.cells} == {"map1", "map2", "map3"}
     assert len(exp.cells) == 12 * 3 * 10
     assert {c.config["agent.n_step"] for c in exp.cells if c.agent == "nstep"} == {3}
-    assert {(c.config["train.epochs"], c.config["train.epoch_steps"], c.config["env.max_episode_steps"])
-            for c in exp.cells} == {(100, 500, 100)}
+    assert {
+        (c.config["train.epochs"], c.config["train.epoch_steps"], c.config["env.max_episode_steps"]) for c in exp.cells
+    } == {(100, 500, 100)}
     mine = _keys("replay-paper-maps")
     paper = _keys("paper")
     shared = {k: v for k, v in paper.items() if k[2] in range(10)}  # the paper page has seeds 0-19
@@ -48,7 +50,8 @@ def test_replay_paper_maps_preset_crosses_12_combinations_and_shares_the_paper_c
 def test_replay_generated_preset_trains_on_ten_maps_per_family_and_evaluates_on_twenty_held_out() -> None:
     exp = grid.expand(grid.load_preset("replay-generated"))
     assert {(c.agent, c.sampler) for c in exp.cells} == {
-        (a, s) for a in ("dqn", "nstep", "elastic") for s in ("uniform", "per", "per_dpp")}
+        (a, s) for a in ("dqn", "nstep", "elastic") for s in ("uniform", "per", "per_dpp")
+    }
     fams = {}
     for c in exp.cells:
         fams.setdefault(replay.stratum_of(c.map), set()).add(c.map)
@@ -117,25 +120,73 @@ def _curve(rng: np.random.Generator, final: float, *, rising: bool, diag: dict[s
     return out
 
 
-def _result(rng: np.random.Generator, agent: str, sampler: str, map_name: str, seed: int, cfg: dict[str, Any],
-            *, heldout: list[str], rising: bool = False, diag: bool = True) -> dict[str, Any]:
+def _result(
+    rng: np.random.Generator,
+    agent: str,
+    sampler: str,
+    map_name: str,
+    seed: int,
+    cfg: dict[str, Any],
+    *,
+    heldout: list[str],
+    rising: bool = False,
+    diag: bool = True,
+) -> dict[str, Any]:
     spread = {"uniform": 1.0, "per": 0.6, "dpp": 1.4, "per_dpp": 1.2}[sampler]
     final = float(np.clip(0.3 + 0.3 * spread + rng.normal(0, 0.03), 0, 1))
-    d = {"batch_spread": spread + rng.normal(0, 0.01), "batch_logdet": -10 / spread, "reuse_top1": 0.05 / spread,
-         "reuse_gini": 0.3 / spread, "start_cells": 40 * spread} if diag else None
+    d = (
+        {
+            "batch_spread": spread + rng.normal(0, 0.01),
+            "batch_logdet": -10 / spread,
+            "reuse_top1": 0.05 / spread,
+            "reuse_gini": 0.3 / spread,
+            "start_cells": 40 * spread,
+        }
+        if diag
+        else None
+    )
     res: dict[str, Any] = {
-        "agent": "pded" if (agent, sampler) == ("elastic", "per_dpp") else agent, "sampler": sampler,
-        "map": map_name, "map_digest": "d-" + map_name, "seed": seed, "config": cfg,
-        "config_hash": agent_config.config_hash(agent_config.from_flat(cfg)), "final_success": final,
-        "convergence_epoch": 3, "greedy_success": True, "path_length": 30, "turns": 4, "best_path_length": 30,
-        "best_turns": 4, "best_epoch": 2, "optimal_length": 30, "optimal_turns": 4, "optimal_path": [[0, 0]],
-        "env_steps": EPOCHS * 100, "updates": 10, "wall_s": 60.0, "steps_per_s": 33.0, "final_path": [[0, 0]],
-        "best_path": [[0, 0]], "timing": {}, "d_hist": [], "group_seeds": [seed],
+        "agent": "pded" if (agent, sampler) == ("elastic", "per_dpp") else agent,
+        "sampler": sampler,
+        "map": map_name,
+        "map_digest": "d-" + map_name,
+        "seed": seed,
+        "config": cfg,
+        "config_hash": agent_config.config_hash(agent_config.from_flat(cfg)),
+        "final_success": final,
+        "convergence_epoch": 3,
+        "greedy_success": True,
+        "path_length": 30,
+        "turns": 4,
+        "best_path_length": 30,
+        "best_turns": 4,
+        "best_epoch": 2,
+        "optimal_length": 30,
+        "optimal_turns": 4,
+        "optimal_path": [[0, 0]],
+        "env_steps": EPOCHS * 100,
+        "updates": 10,
+        "wall_s": 60.0,
+        "steps_per_s": 33.0,
+        "final_path": [[0, 0]],
+        "best_path": [[0, 0]],
+        "timing": {},
+        "d_hist": [],
+        "group_seeds": [seed],
         "curve": _curve(rng, final, rising=rising, diag=d),
     }
     if heldout:
-        recs = [{"map": m, "success": float(rng.random() < final), "length": 33.0, "optimal_length": 30,
-                 "turns": 5.0, "optimal_turns": 4} for m in heldout]
+        recs = [
+            {
+                "map": m,
+                "success": float(rng.random() < final),
+                "length": 33.0,
+                "optimal_length": 30,
+                "turns": 5.0,
+                "optimal_turns": 4,
+            }
+            for m in heldout
+        ]
         for r in recs:
             if not r["success"]:
                 r["length"] = None
@@ -144,8 +195,17 @@ def _result(rng: np.random.Generator, agent: str, sampler: str, map_name: str, s
     return res
 
 
-def _register(store: Store, name: str, samplers: tuple[str, ...], maps: list[str], seeds: int,
-              heldout: list[str], overrides: dict[str, Any], rng: np.random.Generator, **kw: Any) -> None:
+def _register(
+    store: Store,
+    name: str,
+    samplers: tuple[str, ...],
+    maps: list[str],
+    seeds: int,
+    heldout: list[str],
+    overrides: dict[str, Any],
+    rng: np.random.Generator,
+    **kw: Any,
+) -> None:
     cells, results = [], []
     for agent in ("dqn", "nstep", "elastic"):
         for sampler in samplers:
@@ -155,11 +215,22 @@ def _register(store: Store, name: str, samplers: tuple[str, ...], maps: list[str
                 label = cfg.label if cfg.label == "pded" else f"{cfg.label}+{sampler}"
                 for seed in range(seeds):
                     cells.append(CellRecord(cell_key(h, seed), h, seed, agent, sampler, m, cfg.flat(), label, ""))
-                    results.append(_result(rng, agent, sampler, m, seed, cfg.flat(), heldout=heldout,
-                                           rising=kw.get("rising", lambda a, s: False)(agent, sampler),
-                                           diag=kw.get("diag", True)))
-    store.register_experiment(name, cells, source=f"preset {name}", description="Synthetic crossing.",
-                              protocol="tiny", spec={"name": name})
+                    results.append(
+                        _result(
+                            rng,
+                            agent,
+                            sampler,
+                            m,
+                            seed,
+                            cfg.flat(),
+                            heldout=heldout,
+                            rising=kw.get("rising", lambda a, s: False)(agent, sampler),
+                            diag=kw.get("diag", True),
+                        )
+                    )
+    store.register_experiment(
+        name, cells, source=f"preset {name}", description="Synthetic crossing.", protocol="tiny", spec={"name": name}
+    )
     commit_cells(store, cells, results)
 
 
@@ -168,12 +239,30 @@ def store_path(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("crossing") / "results.db"
     rng = np.random.default_rng(7)
     with Store(path) as store:
-        _register(store, "replay-paper-maps", ("uniform", "per", "dpp", "per_dpp"), ["map1", "map2"], 3, [], {}, rng,
-                  diag=False)
+        _register(
+            store,
+            "replay-paper-maps",
+            ("uniform", "per", "dpp", "per_dpp"),
+            ["map1", "map2"],
+            3,
+            [],
+            {},
+            rng,
+            diag=False,
+        )
         fams = ["sparse16@0", "sparse16@1", "rooms16@0", "rooms16@1"]
         held = ["sparse16@10000", "sparse16@10001", "rooms16@10000", "rooms16@10001"]
-        _register(store, "replay-generated", ("uniform", "per", "per_dpp"), fams, 2, held,
-                  {"env.random_start": True}, rng, rising=lambda a, s: s == "per")
+        _register(
+            store,
+            "replay-generated",
+            ("uniform", "per", "per_dpp"),
+            fams,
+            2,
+            held,
+            {"env.random_start": True},
+            rng,
+            rising=lambda a, s: s == "per",
+        )
     return path
 
 
@@ -199,7 +288,7 @@ def _figs(tmp_path: Path) -> FigureDir:
 
 
 def test_the_comparisons_are_named_before_any_result(pages: dict[str, str]) -> None:
-    for name, text in pages.items():
+    for text in pages.values():
         named = text.index("## Comparisons named before the run")
         assert named < text.index("### Final success of every combination")
         assert "1. **Primary:** per_dpp against per" in text and "**exploratory**" in text
@@ -217,8 +306,11 @@ def test_primary_comparison_reads_the_synthetic_ordering(pages: dict[str, str]) 
 
 def test_paper_maps_page_has_every_combination_and_each_sampler_against_uniform(pages: dict[str, str]) -> None:
     text = pages["replay-paper-maps"]
-    grid_rows = [line for line in text.split("### Final success of every combination")[1].split("###")[0].splitlines()
-                 if line.startswith("| ") and "step mechanism" not in line]
+    grid_rows = [
+        line
+        for line in text.split("### Final success of every combination")[1].split("###")[0].splitlines()
+        if line.startswith("| ") and "step mechanism" not in line
+    ]
     assert len(grid_rows) == 12
     vs_uniform = text.split("### Each sampler against uniform")[1].split("##")[0]
     assert vs_uniform.count("vs uniform") == 9
@@ -249,10 +341,16 @@ def test_tenths_of_a_curve() -> None:
 
 
 def test_transfer_keeps_the_own_family_apart(store_path: Path, tmp_path: Path) -> None:
-    run = {"map": "rooms16@3", "result": {"heldout": [
-        {"map": "rooms16@10000", "success": 1.0, "length": 12.0, "optimal_length": 10},
-        {"map": "rooms16@10001", "success": 0.0, "length": None, "optimal_length": 8},
-        {"map": "sparse16@10000", "success": 1.0, "length": 9.0, "optimal_length": 9}]}}
+    run = {
+        "map": "rooms16@3",
+        "result": {
+            "heldout": [
+                {"map": "rooms16@10000", "success": 1.0, "length": 12.0, "optimal_length": 10},
+                {"map": "rooms16@10001", "success": 0.0, "length": None, "optimal_length": 8},
+                {"map": "sparse16@10000", "success": 1.0, "length": 9.0, "optimal_length": 9},
+            ]
+        },
+    }
     assert transfer.success(run) == 0.5
     assert transfer.success(run, transfer.other) == 1.0
     assert transfer.stretch(transfer.records(run, transfer.own)) == [1.2]
@@ -263,7 +361,8 @@ def test_transfer_keeps_the_own_family_apart(store_path: Path, tmp_path: Path) -
 
 def test_profiles_table_counts_runs_above_each_threshold(store_path: Path, tmp_path: Path) -> None:
     assert profiles.shares(np.array([0.05, 0.5, 0.95, np.nan])) == pytest.approx(
-        [2 / 3, 2 / 3, 2 / 3, 2 / 3, 1 / 3, 1 / 3, 1 / 3, 1 / 3, 1 / 3])
+        [2 / 3, 2 / 3, 2 / 3, 2 / 3, 1 / 3, 1 / 3, 1 / 3, 1 / 3, 1 / 3]
+    )
     lines = profiles.section(_page(store_path, "replay-paper-maps"), _figs(tmp_path))
     assert sum(1 for line in lines if line.startswith("| dqn |")) == 4
 
@@ -276,7 +375,8 @@ def test_sampler_diagnostics_missing_keys_read_as_dashes(store_path: Path, tmp_p
 
 
 def test_sampler_diagnostics_say_whether_per_dpp_is_more_diverse_and_whether_that_goes_with_success(
-        store_path: Path, tmp_path: Path) -> None:
+    store_path: Path, tmp_path: Path
+) -> None:
     text = "\n".join(sampler_diag.section(_page(store_path, "replay-generated"), _figs(tmp_path)))
     assert "`batch_spread` P(per_dpp > per) = 1.00 [1.00, 1.00]" in text
     assert "goes with higher final success" in text
@@ -330,9 +430,17 @@ def test_the_100_epoch_generated_grid_differs_from_the_60_epoch_one_only_in_its_
     assert {c.config["train.epochs"] for c in long.cells} == {100}
 
     def cells(exp):
-        return sorted((c.agent, c.sampler, c.map, c.seed, tuple(c.eval_maps),
-                       tuple(sorted((k, repr(v)) for k, v in c.config.items() if k != "train.epochs")))
-                      for c in exp.cells)
+        return sorted(
+            (
+                c.agent,
+                c.sampler,
+                c.map,
+                c.seed,
+                tuple(c.eval_maps),
+                tuple(sorted((k, repr(v)) for k, v in c.config.items() if k != "train.epochs")),
+            )
+            for c in exp.cells
+        )
 
     assert cells(short) == cells(long)
     assert EXPERIMENT_SECTIONS["replay-generated-100"] == EXPERIMENT_SECTIONS["replay-generated"]

@@ -8,7 +8,6 @@ from typing import Any
 
 import numpy as np
 import pytest
-from lb_synthetic import commit_cells
 
 from perdpp.agents import config as agent_config
 from perdpp.bench import grid
@@ -17,13 +16,23 @@ from perdpp.bench.leaderboard.elastic_rule import TABLE_3_1, Setting
 from perdpp.bench.leaderboard.sections.elastic_curves import buckets
 from perdpp.bench.store import CellRecord, Store, cell_key
 
+from lb_synthetic import commit_cells
+
 REPS = 300
 MAPS = ("map1", "map2", "map3")
 
 
 def _curve(steps: list[float], **extra: list[Any]) -> list[dict[str, Any]]:
-    return [{"epoch": i + 1, "mean_steps": s, "stored": 100 if s else 0, "success_rate": 0.5,
-             **{k: v[i] for k, v in extra.items()}} for i, s in enumerate(steps)]
+    return [
+        {
+            "epoch": i + 1,
+            "mean_steps": s,
+            "stored": 100 if s else 0,
+            "success_rate": 0.5,
+            **{k: v[i] for k, v in extra.items()},
+        }
+        for i, s in enumerate(steps)
+    ]
 
 
 def _decreasing(rng: np.random.Generator, epochs: int = 100) -> list[float]:
@@ -103,20 +112,31 @@ def _all(ok: bool) -> dict[str, bool]:
 
 def test_the_only_configuration_passing_on_every_map_is_the_default() -> None:
     chosen = Setting("section", "same", 16)
-    passes = {TABLE_3_1: {"map1": True, "map2": True, "map3": False}, chosen: _all(True),
-              Setting("section", "different", 8): _all(False)}
+    passes = {
+        TABLE_3_1: {"map1": True, "map2": True, "map3": False},
+        chosen: _all(True),
+        Setting("section", "different", 8): _all(False),
+    }
     choice = elastic_rule.choose_default(passes, MAPS)
     assert choice.setting == chosen and choice.by_rule and choice.candidates == (chosen,)
     assert "only configuration" in choice.reason()
 
 
 def test_ties_are_broken_by_rule_then_cap_then_noise() -> None:
-    passing = [Setting("section", "different", 4), Setting("table", "own-cluster", 8),
-               Setting("table", "same", 8), Setting("table", "different", 16)]
+    passing = [
+        Setting("section", "different", 4),
+        Setting("table", "own-cluster", 8),
+        Setting("table", "same", 8),
+        Setting("table", "different", 16),
+    ]
     choice = elastic_rule.choose_default({s: _all(True) for s in passing}, MAPS)
     assert choice.setting == Setting("table", "same", 8)  # table first; cap 8 < 16; same before own-cluster
-    assert choice.candidates == (Setting("table", "same", 8), Setting("table", "own-cluster", 8),
-                                 Setting("table", "different", 16), Setting("section", "different", 4))
+    assert choice.candidates == (
+        Setting("table", "same", 8),
+        Setting("table", "own-cluster", 8),
+        Setting("table", "different", 16),
+        Setting("section", "different", 4),
+    )
     assert "tie-break" in choice.reason()
     noise_only = [Setting("section", n, 8) for n in ("own-cluster", "same", "different")]
     assert elastic_rule.choose_default({s: _all(True) for s in noise_only}, MAPS).setting == noise_only[-1]
@@ -132,28 +152,54 @@ def test_none_passing_keeps_the_table_3_1_reading_and_says_so() -> None:
 # -- the page on a small store -------------------------------------------------------------------
 
 #: (configuration, step-length shape) of the synthetic grid: two pass, two do not.
-GRID = {Setting("table", "different", 4): "flat", Setting("table", "same", 8): "decreasing",
-        Setting("section", "different", 4): "decreasing", Setting("section", "same", 8): "flat"}
+GRID = {
+    Setting("table", "different", 4): "flat",
+    Setting("table", "same", 8): "decreasing",
+    Setting("section", "different", 4): "decreasing",
+    Setting("section", "same", 8): "flat",
+}
 SEEDS = range(100, 104)
 EPOCHS = 20
 
 
-def _result(rng: np.random.Generator, cfg: agent_config.ExperimentConfig, seed: int, shape: str,
-            diagnostics: bool) -> dict[str, Any]:
+def _result(
+    rng: np.random.Generator, cfg: agent_config.ExperimentConfig, seed: int, shape: str, diagnostics: bool
+) -> dict[str, Any]:
     steps = _decreasing(rng, EPOCHS) if shape == "decreasing" else _flat(rng, EPOCHS)
     extra: dict[str, list[Any]] = {}
     if diagnostics:
-        extra = {"cap_share": list(rng.uniform(0.2, 0.4, EPOCHS)), "noise_share": [0.5] * EPOCHS,
-                 "clusters": [3] * EPOCHS, "q_mean_abs": [1.5] * EPOCHS, "greedy_cycle": [True, False] * (EPOCHS // 2)}
+        extra = {
+            "cap_share": list(rng.uniform(0.2, 0.4, EPOCHS)),
+            "noise_share": [0.5] * EPOCHS,
+            "clusters": [3] * EPOCHS,
+            "q_mean_abs": [1.5] * EPOCHS,
+            "greedy_cycle": [True, False] * (EPOCHS // 2),
+        }
     flat = cfg.flat()
-    return {"agent": flat["agent.name"], "sampler": flat["sampler.name"], "map": flat["env.map"],
-            "map_digest": "d-" + flat["env.map"], "seed": seed, "config": flat,
-            "config_hash": agent_config.config_hash(cfg), "final_success": float(rng.uniform(0, 1)),
-            "wall_s": 1.0, "d_hist": [10, 20, 30, 40], "curve": _curve(steps, **extra), "env_steps": 100}
+    return {
+        "agent": flat["agent.name"],
+        "sampler": flat["sampler.name"],
+        "map": flat["env.map"],
+        "map_digest": "d-" + flat["env.map"],
+        "seed": seed,
+        "config": flat,
+        "config_hash": agent_config.config_hash(cfg),
+        "final_success": float(rng.uniform(0, 1)),
+        "wall_s": 1.0,
+        "d_hist": [10, 20, 30, 40],
+        "curve": _curve(steps, **extra),
+        "env_steps": 100,
+    }
 
 
-def _experiment(store: Store, rng: np.random.Generator, name: str, runs: list[tuple[str, str, Setting, str]],
-                sweep: dict[str, list[Any]], diagnostics: bool) -> None:
+def _experiment(
+    store: Store,
+    rng: np.random.Generator,
+    name: str,
+    runs: list[tuple[str, str, Setting, str]],
+    sweep: dict[str, list[Any]],
+    diagnostics: bool,
+) -> None:
     cells, results = [], []
     for agent, sampler, setting, shape in runs:
         over = dict(zip(elastic_rule.KEYS, (setting.rule, setting.noise, setting.max_d)))
@@ -165,8 +211,13 @@ def _experiment(store: Store, rng: np.random.Generator, name: str, runs: list[tu
             for seed in SEEDS:
                 cells.append(CellRecord(cell_key(h, seed), h, seed, agent, sampler, m, cfg.flat(), label, variant))
                 results.append(_result(rng, cfg, seed, shape, diagnostics))
-    spec = {"name": name, "maps": list(MAPS), "seeds": f"{SEEDS[0]}-{SEEDS[-1]}", "sweep": sweep,
-            "runs": ["elastic:uniform"]}
+    spec = {
+        "name": name,
+        "maps": list(MAPS),
+        "seeds": f"{SEEDS[0]}-{SEEDS[-1]}",
+        "sweep": sweep,
+        "runs": ["elastic:uniform"],
+    }
     store.register_experiment(name, cells, source=f"preset {name}", description="Synthetic.", protocol="p", spec=spec)
     commit_cells(store, cells, results)
 
@@ -175,16 +226,27 @@ def _experiment(store: Store, rng: np.random.Generator, name: str, runs: list[tu
 def elastic_store(tmp_path_factory: pytest.TempPathFactory) -> Path:
     path = tmp_path_factory.mktemp("elastic") / "store.db"
     rng = np.random.default_rng(7)
-    sweep = {"elastic.rule": ["table", "section"], "elastic.noise": ["different", "same"],
-             "elastic.max_d": [4, 8]}
+    sweep = {"elastic.rule": ["table", "section"], "elastic.noise": ["different", "same"], "elastic.max_d": [4, 8]}
     with Store(path) as store:
         # Two of the eight swept configurations ran (and one older store without diagnostics)...
-        _experiment(store, rng, "elastic", [("elastic", "uniform", s, shape) for s, shape in GRID.items()],
-                    sweep, diagnostics=True)
+        _experiment(
+            store,
+            rng,
+            "elastic",
+            [("elastic", "uniform", s, shape) for s, shape in GRID.items()],
+            sweep,
+            diagnostics=True,
+        )
         # ...and the per_dpp follow-ups at the Table 3.1 reading and at the chosen configuration.
         _experiment(store, rng, "elastic-pded", [("elastic", "per_dpp", TABLE_3_1, "flat")], {}, diagnostics=False)
-        _experiment(store, rng, "elastic-pded-chosen", [("elastic", "per_dpp", Setting("table", "same", 8),
-                                                         "decreasing")], {}, diagnostics=False)
+        _experiment(
+            store,
+            rng,
+            "elastic-pded-chosen",
+            [("elastic", "per_dpp", Setting("table", "same", 8), "decreasing")],
+            {},
+            diagnostics=False,
+        )
     return path
 
 
@@ -202,17 +264,31 @@ def test_the_page_states_its_rules_before_its_results(elastic_store: Path, tmp_p
         files = write_leaderboards(store, tmp_path, experiments=["elastic"], reps=REPS)
     assert {f.name for f in files} >= {"elastic.md", "elastic.csv", "index.md"}
     page = (tmp_path / "elastic.md").read_text(encoding="utf-8")
-    order = [page.index(h) for h in ("# Leaderboard: elastic", "## Pre-registered test", "## Rule that chooses",
-                                     "## Outcome", "## Per configuration and map", "## Diagnostics over training")]
+    order = [
+        page.index(h)
+        for h in (
+            "# Leaderboard: elastic",
+            "## Pre-registered test",
+            "## Rule that chooses",
+            "## Outcome",
+            "## Per configuration and map",
+            "## Diagnostics over training",
+        )
+    ]
     assert order == sorted(order)
     assert "perdpp bench --preset elastic`" in page and "One cell alone" in page
     assert "- **Default:** `rule=table, noise=same, max_d=8` (chosen by the rule)" in page
     assert "**Provisional:** 12 of 24" in page  # four of eight configurations ran
     # The follow-ups are on the page, beside the uniform rows, and their commands are given.
-    assert "perdpp bench --preset elastic-pded --experiment elastic-pded-chosen --set elastic.rule=table " \
-           "--set elastic.noise=same --set elastic.max_d=8` (in this page)" in page
-    rows = [line for line in page.splitlines() if line.startswith("| table | same | 8 |")
-            and line.split(" | ")[3] in ("uniform", "per_dpp")]
+    assert (
+        "perdpp bench --preset elastic-pded --experiment elastic-pded-chosen --set elastic.rule=table "
+        "--set elastic.noise=same --set elastic.max_d=8` (in this page)" in page
+    )
+    rows = [
+        line
+        for line in page.splitlines()
+        if line.startswith("| table | same | 8 |") and line.split(" | ")[3] in ("uniform", "per_dpp")
+    ]
     assert [r.split(" | ")[3] for r in rows] == ["uniform"] * 3 + ["per_dpp"] * 3
     assert all("**pass**" in r for r in rows)
     flat = [line for line in page.splitlines() if line.startswith("| table | different | 4 | uniform |")]
@@ -233,7 +309,9 @@ def test_the_page_data_has_every_run(elastic_store: Path, tmp_path: Path) -> Non
     assert len(rows) == (len(GRID) + 2) * len(MAPS) * len(SEEDS)
     assert {r["experiment"] for r in rows} == {"elastic", "elastic-pded", "elastic-pded-chosen"}
     assert {(r["elastic.rule"], r["elastic.max_d"]) for r in rows if r["sampler"] == "per_dpp"} == {
-        ("table", "4"), ("table", "8")}
+        ("table", "4"),
+        ("table", "8"),
+    }
     first = (tmp_path / "data" / "elastic.csv").read_bytes()
     stale = tmp_path / "data" / "elastic-curves.csv.gz"  # the older layout's second copy of the curves
     stale.write_bytes(b"old")
@@ -251,12 +329,16 @@ def test_buckets_cut_the_epochs_in_tenths() -> None:
 def test_the_presets_cross_rule_noise_and_cap_on_the_paper_maps() -> None:
     spec = grid.load_preset("elastic")
     assert spec.runs == ["elastic:uniform"] and spec.maps == list(MAPS) and spec.seeds == "100-109"
-    assert spec.sweep == {"elastic.rule": ["table", "section"], "elastic.noise": ["different", "same", "own-cluster"],
-                          "elastic.max_d": [4, 8, 16]}
+    assert spec.sweep == {
+        "elastic.rule": ["table", "section"],
+        "elastic.noise": ["different", "same", "own-cluster"],
+        "elastic.max_d": [4, 8, 16],
+    }
     assert spec.set["train.epochs"] == 100 and spec.set["train.epoch_steps"] == 500
     assert spec.set["env.max_episode_steps"] == 100
     follow = grid.load_preset("elastic-pded")
     assert follow.runs == ["pded"] and follow.maps == spec.maps and follow.seeds == spec.seeds
     assert {k: follow.set[k] for k in elastic_rule.KEYS} == dict(
-        zip(elastic_rule.KEYS, (TABLE_3_1.rule, TABLE_3_1.noise, TABLE_3_1.max_d)))
+        zip(elastic_rule.KEYS, (TABLE_3_1.rule, TABLE_3_1.noise, TABLE_3_1.max_d))
+    )
     assert {k: v for k, v in follow.set.items() if k not in elastic_rule.KEYS} == spec.set

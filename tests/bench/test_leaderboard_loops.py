@@ -10,18 +10,42 @@ from perdpp.bench.leaderboard.sections import loops
 
 
 def _run(agent: str, seed: int, rates: list[float], cycle: bool, qmax: float) -> dict[str, Any]:
-    curve = [{"epoch": i + 1, "success_rate": r, "mean_return": 100.0 * (i + 1), "episodes": 10,
-              "greedy_cycle": cycle, "q_max_abs": qmax} for i, r in enumerate(rates)]
-    cfg = {"agent.name": agent, "agent.gamma": 0.9, "agent.reward_scale": 0.01, "agent.eps_end": 0.05,
-           "env.map": "map3"}
+    curve = [
+        {
+            "epoch": i + 1,
+            "success_rate": r,
+            "mean_return": 100.0 * (i + 1),
+            "episodes": 10,
+            "greedy_cycle": cycle,
+            "q_max_abs": qmax,
+        }
+        for i, r in enumerate(rates)
+    ]
+    cfg = {
+        "agent.name": agent,
+        "agent.gamma": 0.9,
+        "agent.reward_scale": 0.01,
+        "agent.eps_end": 0.05,
+        "env.map": "map3",
+    }
     final = sum(rates[-2:]) / 2
-    return {"label": f"{agent}+uniform", "variant": "", "map": "map3", "seed": seed, "config": cfg,
-            "result": {"curve": curve, "final_success": final}}
+    return {
+        "label": f"{agent}+uniform",
+        "variant": "",
+        "map": "map3",
+        "seed": seed,
+        "config": cfg,
+        "result": {"curve": curve, "final_success": final},
+    }
 
 
 def test_collapse_loops_and_bound(tmp_path: Path) -> None:
-    runs = [_run("dqn", 0, [0.0, 0.5, 0.8, 0.9], False, 5.0), _run("dqn", 1, [0.0, 0.4, 0.7, 0.8], False, 5.0),
-            _run("nstep", 0, [0.0, 0.3, 0.0, 0.0], True, 40.0), _run("nstep", 1, [0.0, 0.05, 0.0, 0.0], True, 40.0)]
+    runs = [
+        _run("dqn", 0, [0.0, 0.5, 0.8, 0.9], False, 5.0),
+        _run("dqn", 1, [0.0, 0.4, 0.7, 0.8], False, 5.0),
+        _run("nstep", 0, [0.0, 0.3, 0.0, 0.0], True, 40.0),
+        _run("nstep", 1, [0.0, 0.05, 0.0, 0.0], True, 40.0),
+    ]
     page = build_page("cause", {}, runs, 100)
     lines = loops.section(page, FigureDir(tmp_path, tmp_path.name))
     text = "\n".join(lines)
@@ -43,8 +67,9 @@ def test_one_mechanism_has_no_section(tmp_path: Path) -> None:
 def test_the_elastic_page_shows_the_cause_experiment(tmp_path: Path) -> None:
     from perdpp.bench.leaderboard.sections import elastic_cause
 
-    cause = build_page("elastic-cause", {}, [_run("dqn", 0, [0.1, 0.9], False, 5.0),
-                                             _run("elastic", 0, [0.3, 0.0], True, 9.0)], 100)
+    cause = build_page(
+        "elastic-cause", {}, [_run("dqn", 0, [0.1, 0.9], False, 5.0), _run("elastic", 0, [0.3, 0.0], True, 9.0)], 100
+    )
     figs = FigureDir(tmp_path, tmp_path.name)
     page = build_page("elastic", {"cause_page": cause}, [_run("elastic", 1, [0.2, 0.4], False, 3.0)], 100)
     text = "\n".join(elastic_cause.section(page, figs))

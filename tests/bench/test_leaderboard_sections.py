@@ -8,7 +8,6 @@ from typing import Any
 
 import numpy as np
 import pytest
-from lb_synthetic import PROVENANCE, ROWS, build, multi_result, single_result
 
 from perdpp.agents import config as agent_config
 from perdpp.bench.leaderboard import FigureDir, Page, UnknownMetric, build_page, sections, write_leaderboards
@@ -18,6 +17,8 @@ from perdpp.bench.leaderboard.multi_tables import group_rows, map_tables
 from perdpp.bench.leaderboard.sections import vs_paper
 from perdpp.bench.revision import RESULTS_REVISION
 from perdpp.bench.store import Store
+
+from lb_synthetic import PROVENANCE, ROWS, build, multi_result, single_result
 
 SNAPSHOTS = Path(__file__).parent / "data" / "leaderboard"
 REPS = 300
@@ -30,18 +31,29 @@ def _masked(text: str) -> str:
 
 def _run(result: dict[str, Any], label: str, variant: str = "", revision: int = 1) -> dict[str, Any]:
     """A run as ``Store.runs(experiment)`` returns it."""
-    return {"seed": result["seed"], "map": result["map"], "label": label, "variant": variant,
-            "config": result["config"], "result": result, "git_commit": PROVENANCE.git_commit,
-            "git_dirty": False, "packages": PROVENANCE.packages, "machine": PROVENANCE.machine,
-            "group_seeds": str(result["seed"]), "revision": revision}
+    return {
+        "seed": result["seed"],
+        "map": result["map"],
+        "label": label,
+        "variant": variant,
+        "config": result["config"],
+        "result": result,
+        "git_commit": PROVENANCE.git_commit,
+        "git_dirty": False,
+        "packages": PROVENANCE.packages,
+        "machine": PROVENANCE.machine,
+        "group_seeds": str(result["seed"]),
+        "revision": revision,
+    }
 
 
 def _flat(agent: str, sampler: str, map_name: str, **overrides: Any) -> dict[str, Any]:
     return agent_config.build(agent, sampler, overrides={"train.epochs": 6, "env.map": map_name, **overrides}).flat()
 
 
-def small_page(*, maps: tuple[str, ...] = ("map1", "map3"), seeds: int = 3, multi: bool = True,
-               meta: dict[str, Any] | None = None) -> Page:
+def small_page(
+    *, maps: tuple[str, ...] = ("map1", "map3"), seeds: int = 3, multi: bool = True, meta: dict[str, Any] | None = None
+) -> Page:
     rng = np.random.default_rng(7)
     runs = []
     for m in maps:
@@ -169,8 +181,9 @@ def test_sweep_reads_the_spec_and_matches_rows_by_config(figs: FigureDir) -> Non
     runs = []
     for rule, score in (("table", 0.2), ("section", 0.7)):
         for s in range(3):
-            res = single_result(rng, "elastic", "uniform", "map1", s,
-                                _flat("elastic", "uniform", "map1", **{"elastic.rule": rule}))
+            res = single_result(
+                rng, "elastic", "uniform", "map1", s, _flat("elastic", "uniform", "map1", **{"elastic.rule": rule})
+            )
             res["final_success"] = score + s / 100
             runs.append(_run(res, "elastic+uniform", f"elastic.rule={rule}"))
     meta = {"spec_json": '{"sweep": {"elastic.rule": ["table", "section"]}}'}
@@ -224,8 +237,11 @@ def test_multi_tables_leave_a_missing_value_out_of_means_as_the_single_tables_do
     row = next(ln for ln in map_tables(group_rows(results), REPS) if ln.startswith("| dqn+uniform"))
     cells = [c.strip() for c in row.split("|")[1:-1]]
     joint = [r["final_joint_success"] for r in results]
-    assert cells[3] == mean_std(np.array(joint, dtype=float), 100) == \
-        f"{100 * np.mean([joint[0], joint[2]]):.1f} +- {100 * np.std([joint[0], joint[2]], ddof=1):.1f}"
+    assert (
+        cells[3]
+        == mean_std(np.array(joint, dtype=float), 100)
+        == f"{100 * np.mean([joint[0], joint[2]]):.1f} +- {100 * np.std([joint[0], joint[2]], ddof=1):.1f}"
+    )
     assert cells[4] == f"{100 * np.mean([r['final_agent_success'] for r in results[1:]]):.1f}"
     assert cells[2] == "nan [nan, nan]" and "nan" not in "".join(cells[3:])
     assert nanmean([None, None], 1) == "n/a" and mean_std([float("nan")]) == "n/a"
@@ -257,17 +273,28 @@ def test_pages_of_the_synthetic_store_match_their_snapshots(tmp_path: Path, monk
     for f in pages:
         assert _masked(f.read_text()) == (SNAPSHOTS / f.name).read_text(), f.name
     figures = sorted(p.name for p in (tmp_path / "lb" / "paperlike_figures").iterdir())
-    assert figures == ["curves_map1.png", "curves_map3.png", "d_hist.png", "multi_curves_multi_pair.png",
-                       "paths_map1.png", "paths_map3.png", "profile.png"]
-
+    assert figures == [
+        "curves_map1.png",
+        "curves_map3.png",
+        "d_hist.png",
+        "multi_curves_multi_pair.png",
+        "paths_map1.png",
+        "paths_map3.png",
+        "profile.png",
+    ]
 
 
 def test_both_versions_of_a_paper_map_are_compared_with_the_paper() -> None:
     from perdpp.bench.leaderboard.format import map_title
     from perdpp.bench.leaderboard.paper import paper_map
 
-    assert [paper_map(m) for m in ("map1", "map2-v0", "map3-v1", "sparse16@3", "map4")] == \
-        ["map1", "map2", "map3", None, None]
+    assert [paper_map(m) for m in ("map1", "map2-v0", "map3-v1", "sparse16@3", "map4")] == [
+        "map1",
+        "map2",
+        "map3",
+        None,
+        None,
+    ]
     assert map_title("map2-v0") == "Map 2 (map2-v0)" and map_title("map1") == "Map 1 (map1)"
 
 
@@ -276,10 +303,14 @@ def test_header_states_the_commands_that_remake_the_page_and_one_cell() -> None:
 
     preset = {"name": "paper-v0", "source": "preset paper-v0", "spec_json": "{}"}
     assert bench_command(preset) == "perdpp bench --preset paper-v0"
-    flags = {"name": "h", "source": "flags", "spec_json": '{"runs": ["pded"], "maps": ["map1-v0", "map2"], '
-             '"seeds": "10-14", "set": {"train.epochs": "30"}}'}
-    assert bench_command(flags) == ("perdpp bench --runs pded --maps map1-v0,map2 --seeds 10-14 "
-                                    "--set train.epochs=30 --experiment h")
+    flags = {
+        "name": "h",
+        "source": "flags",
+        "spec_json": '{"runs": ["pded"], "maps": ["map1-v0", "map2"], "seeds": "10-14", "set": {"train.epochs": "30"}}',
+    }
+    assert bench_command(flags) == (
+        "perdpp bench --runs pded --maps map1-v0,map2 --seeds 10-14 --set train.epochs=30 --experiment h"
+    )
     from perdpp.agents.config import build
 
     cfg = build("pded", None, {"train.epochs": 30, "env.map": "map3-v0"}).flat()
@@ -302,9 +333,11 @@ def test_the_index_keeps_pages_made_from_another_store(tmp_path: Path) -> None:
     out = tmp_path / "lb"
     out.mkdir()
     (out / "older.md").write_text("# Leaderboard: older\n")
-    (out / "index.md").write_text("| experiment | what | cells done | commits |\n|---|---|---|---|\n"
-                                  "| [older](older.md) | an older grid | 9/9 | `abcdef12` |\n"
-                                  "| [gone](gone.md) | its page was deleted | 1/1 | `abcdef12` |\n")
+    (out / "index.md").write_text(
+        "| experiment | what | cells done | commits |\n|---|---|---|---|\n"
+        "| [older](older.md) | an older grid | 9/9 | `abcdef12` |\n"
+        "| [gone](gone.md) | its page was deleted | 1/1 | `abcdef12` |\n"
+    )
     with Store(build(tmp_path / "s.db")) as store:
         write_leaderboards(store, out, experiments=["empty"], reps=REPS, store_label="s.db")
     index = (out / "index.md").read_text()

@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from lb_synthetic import build, paperlike
 
 from perdpp.bench import revision
 from perdpp.bench.executors.experiment import run_experiment
@@ -15,6 +14,7 @@ from perdpp.bench.grid import GridSpec, expand, merge_flags
 from perdpp.bench.leaderboard import write_leaderboards
 from perdpp.bench.store import Store, cell_key, open_existing
 
+from lb_synthetic import build, paperlike
 
 CODE_REVISION = revision.RESULTS_REVISION  # read before the fixture below pins it
 
@@ -30,8 +30,16 @@ MAP1_DIGEST = expand(merge_flags(GridSpec(name="d"), runs="dqn:uniform", maps="m
 
 def _score_runner(task, progress) -> list[dict]:
     """A result per seed of map1 without training (the store takes it as it takes a trained one)."""
-    return [{"seed": s, "map_digest": MAP1_DIGEST, "final_success": 0.5 + s / 100, "convergence_epoch": 2,
-             "curve": [{"epoch": 1, "success_rate": 0.1}, {"epoch": 2, "success_rate": 0.2}]} for s in task.seeds]
+    return [
+        {
+            "seed": s,
+            "map_digest": MAP1_DIGEST,
+            "final_success": 0.5 + s / 100,
+            "convergence_epoch": 2,
+            "curve": [{"epoch": 1, "success_rate": 0.1}, {"epoch": 2, "success_rate": 0.2}],
+        }
+        for s in task.seeds
+    ]
 
 
 def _page(store_path: Path, out: Path, name: str) -> str:
@@ -43,8 +51,9 @@ def _page(store_path: Path, out: Path, name: str) -> str:
 def _make_old_format(path: Path) -> None:
     """Drop the revision columns: a store in the format without them (every cell of revision 1)."""
     con = sqlite3.connect(path)
-    con.executescript("DROP INDEX runs_by_config; ALTER TABLE runs DROP COLUMN revision; "
-                      "ALTER TABLE cells DROP COLUMN revision;")
+    con.executescript(
+        "DROP INDEX runs_by_config; ALTER TABLE runs DROP COLUMN revision; ALTER TABLE cells DROP COLUMN revision;"
+    )
     con.close()
 
 
@@ -72,7 +81,8 @@ def test_every_revision_has_a_changelog_line() -> None:
 
 
 def test_bench_reruns_cells_of_an_older_revision_and_keeps_their_runs(
-        tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     db = tmp_path / "s.db"
     exp = expand(merge_flags(GridSpec(name="rev"), runs="dqn:uniform", maps="map1", seeds="0-2"))
     first = run_experiment(exp, str(db), runner=_score_runner)

@@ -9,6 +9,7 @@ quality kernel; a generated map with random starts. Four epochs of 500 steps eac
 Results are the same on every x86-64 CPU (``tests/golden`` checks that), so files made on different
 machines compare too. Not collected by pytest.
 """
+
 import json
 import sys
 
@@ -47,8 +48,17 @@ def strip(x):
 def main(path: str) -> None:
     out = []
     for agent, sampler, map_name, seeds, extra in CONFIGS:
-        cfg = agents.build(agent, sampler, overrides={"env.map": map_name, "train.epochs": 4,
-                                                     "train.epoch_steps": 500, "agent.learning_starts": 300, **extra})
+        cfg = agents.build(
+            agent,
+            sampler,
+            overrides={
+                "env.map": map_name,
+                "train.epochs": 4,
+                "train.epoch_steps": 500,
+                "agent.learning_starts": 300,
+                **extra,
+            },
+        )
         results = agents.train(cfg, seeds)
         out.append({"cfg": [agent, sampler, map_name, seeds, extra], "results": [strip(r.to_dict()) for r in results]})
         print(agent, sampler, map_name, f"{len(seeds)} seeds", file=sys.stderr)

@@ -12,6 +12,7 @@ over rounds of after/before. A checkout is a git work tree of this repository (i
 imported through a temporary folder of links laid out as the installed `perdpp` package), with
 the same environment's packages. Not collected by pytest.
 """
+
 import json
 import os
 import statistics
@@ -59,8 +60,13 @@ def main(before: Path, after: Path, rounds: int, rows: list[tuple[str, int]] | N
                 for ver in order:
                     if agent == "sb3" and ver == "before":
                         continue
-                    out = subprocess.run([sys.executable, __file__, "--row", agent, str(seeds)], capture_output=True,
-                                         text=True, check=True, env={**os.environ, "PYTHONPATH": str(paths[ver])})
+                    out = subprocess.run(
+                        [sys.executable, __file__, "--row", agent, str(seeds)],
+                        capture_output=True,
+                        text=True,
+                        check=True,
+                        env={**os.environ, "PYTHONPATH": str(paths[ver])},
+                    )
                     wall = json.loads(out.stdout.strip().splitlines()[-1])["wall"]
                     res.setdefault(f"{agent} S={seeds}", {}).setdefault(ver, []).append(wall)
                     print(f"round {rnd}: {agent} S={seeds} {ver} {wall:.2f} s", flush=True)
@@ -69,8 +75,11 @@ def main(before: Path, after: Path, rounds: int, rows: list[tuple[str, int]] | N
                 print(f"{row:14s} after {statistics.median(v['after']):6.2f} s")
                 continue
             ratio = statistics.median(a / b for a, b in zip(v["after"], v["before"]))
-            print(f"{row:14s} before {statistics.median(v['before']):6.2f} s  after {statistics.median(v['after']):6.2f} s"
-                  f"  after/before {ratio:.3f}")
+            print(
+                f"{row:14s} before {statistics.median(v['before']):6.2f} s  "
+                f"after {statistics.median(v['after']):6.2f} s"
+                f"  after/before {ratio:.3f}"
+            )
 
 
 if __name__ == "__main__":
@@ -78,5 +87,9 @@ if __name__ == "__main__":
         run_row(sys.argv[2], int(sys.argv[3]))
     else:
         picked = [(r.split(":")[0], int(r.split(":")[1])) for r in sys.argv[4:]]
-        main(Path(sys.argv[1]).resolve(), Path(sys.argv[2]).resolve(), int(sys.argv[3]) if len(sys.argv) > 3 else 3,
-             picked or None)
+        main(
+            Path(sys.argv[1]).resolve(),
+            Path(sys.argv[2]).resolve(),
+            int(sys.argv[3]) if len(sys.argv) > 3 else 3,
+            picked or None,
+        )

@@ -10,6 +10,7 @@ Prints, on one torch thread and warmed numba kernels (best of 5 repeats, run on 
 Any other GEMM or summation order rounds differently, so none of these can change without changing
 results. Not collected by pytest.
 """
+
 import importlib
 import time
 
@@ -44,8 +45,10 @@ def main() -> None:
     x = torch.randn(2 * SEEDS, K, obs_dim)
     fwd = best_us(lambda: qnet.forward(params, x), 500)
     flops = 2 * 2 * SEEDS * K * sum(r * c for r, c in shapes[0::2])
-    print(f"candidate forward [2S={2 * SEEDS}, K={K}, {obs_dim}]: {fwd:.0f} us per update "
-          f"({flops / fwd / 1e3:.1f} GFLOPS)")
+    print(
+        f"candidate forward [2S={2 * SEEDS}, K={K}, {obs_dim}]: {fwd:.0f} us per update "
+        f"({flops / fwd / 1e3:.1f} GFLOPS)"
+    )
 
     features = 2 * obs_dim + 1 + N_ACTIONS  # samplers.features: obs, next obs, reward, one-hot of the 8 actions
     xt = np.ascontiguousarray(np.random.default_rng(0).normal(size=(features, K)))
@@ -57,10 +60,14 @@ def main() -> None:
     median = best_us(lambda: greedy.median_pairwise_distance_into(xt, sq, buf, hist), 2000)
     pairs = best_us(lambda: greedy._all_pair_sq_dists(xt, sq), 2000)
     mapped = best_us(lambda: greedy.greedy_map_t(xt, quality, B, h, 1e-10, out), 2000)
-    print(f"per seed, F={features}: median bandwidth {median:.1f} us (pair distances {pairs:.1f} us, "
-          f"selection {median - pairs:.1f} us), greedy MAP {B} of {K} {mapped:.1f} us")
-    print(f"per update of S={SEEDS}: forward + {SEEDS} x (median + MAP) = "
-          f"{(fwd + SEEDS * (median + mapped)) / 1e3:.2f} ms")
+    print(
+        f"per seed, F={features}: median bandwidth {median:.1f} us (pair distances {pairs:.1f} us, "
+        f"selection {median - pairs:.1f} us), greedy MAP {B} of {K} {mapped:.1f} us"
+    )
+    print(
+        f"per update of S={SEEDS}: forward + {SEEDS} x (median + MAP) = "
+        f"{(fwd + SEEDS * (median + mapped)) / 1e3:.2f} ms"
+    )
 
 
 if __name__ == "__main__":

@@ -100,4 +100,3 @@ def test_sync_vector_env_steps(benchmark) -> None:
     _record(benchmark, "sync_vector_64", SYNC_STEPS * NUM_ENVS)
     obs, rew, term, trunc, _ = venv.step(actions[0])
     assert obs.shape == (NUM_ENVS, 10) and rew.shape == term.shape == trunc.shape == (NUM_ENVS,)
-

@@ -18,16 +18,37 @@ from perdpp.bench.microbench import paper as mb
 
 
 def _measurement(ratio_rate: float = 9000.0, quick: bool = False) -> dict:
-    sb3 = {"processes": 2, "steps_each": 20_000, "wall_s": 30.0, "per_process_steps_per_s": [500.0, 500.0],
-           "steps_per_s": 1000.0}
-    grid = {"preset": "paper", "workers": 2, "cells": 180, "env_steps": 9_000_000, "wall_s": 9_000_000 / ratio_rate,
-            "steps_per_s": ratio_rate}
-    return {"date": "2026-12-18 12:00 UTC", "commit": "abcdef1234", "quick": quick, "machine": "cpu, 2 cores",
-            "load_at_end": [1.0, 1.0, 1.0], "versions": {"torch": "x"}, "sb3_before": sb3,
-            "sb3_after": {**sb3, "steps_per_s": 1200.0}, "sb3_steps_per_s": 1100.0, "grid": grid,
-            "ratio": ratio_rate / 1100.0, "target": mb.TARGET,
-            "reproduced": {"csv": "data/paper.csv", "shared": 180, "identical": 180, "differ": []},
-            "command": mb.COMMAND}
+    sb3 = {
+        "processes": 2,
+        "steps_each": 20_000,
+        "wall_s": 30.0,
+        "per_process_steps_per_s": [500.0, 500.0],
+        "steps_per_s": 1000.0,
+    }
+    grid = {
+        "preset": "paper",
+        "workers": 2,
+        "cells": 180,
+        "env_steps": 9_000_000,
+        "wall_s": 9_000_000 / ratio_rate,
+        "steps_per_s": ratio_rate,
+    }
+    return {
+        "date": "2026-12-18 12:00 UTC",
+        "commit": "abcdef1234",
+        "quick": quick,
+        "machine": "cpu, 2 cores",
+        "load_at_end": [1.0, 1.0, 1.0],
+        "versions": {"torch": "x"},
+        "sb3_before": sb3,
+        "sb3_after": {**sb3, "steps_per_s": 1200.0},
+        "sb3_steps_per_s": 1100.0,
+        "grid": grid,
+        "ratio": ratio_rate / 1100.0,
+        "target": mb.TARGET,
+        "reproduced": {"csv": "data/paper.csv", "shared": 180, "identical": 180, "differ": []},
+        "command": mb.COMMAND,
+    }
 
 
 def test_the_sentence_gives_both_sb3_rates_the_ratio_and_the_verdict() -> None:
@@ -49,9 +70,13 @@ def test_the_fresh_grid_is_compared_with_the_committed_csv_cell_by_cell(tmp_path
     with path.open("w", newline="") as fh:
         w = csv.DictWriter(fh, ["config_hash", "seed", "final_success"])
         w.writeheader()
-        w.writerows([{"config_hash": "h", "seed": 0, "final_success": repr(0.1 + 0.2)},
-                     {"config_hash": "h", "seed": 1, "final_success": "0.5"},
-                     {"config_hash": "g", "seed": 0, "final_success": "0.25"}])
+        w.writerows(
+            [
+                {"config_hash": "h", "seed": 0, "final_success": repr(0.1 + 0.2)},
+                {"config_hash": "h", "seed": 1, "final_success": "0.5"},
+                {"config_hash": "g", "seed": 0, "final_success": "0.25"},
+            ]
+        )
     got = mb.compare_csv({"h:0": 0.1 + 0.2, "h:1": 0.5000000000000001, "k:0": 1.0}, path)
     assert got["shared"] == 2 and got["identical"] == 1 and got["differ"] == ["h:1"]
     assert mb.compare_csv({}, tmp_path / "absent.csv") is None

@@ -21,8 +21,14 @@ S, B, D, A, N = 10, 32, 10, 8, 5000
 def group() -> samplers.GroupedReplay:
     rng = np.random.default_rng(0)
     g = samplers.make_group("per", S, 50_000, (D,), seeds=list(range(S)), num_actions=A)
-    g.add(np.repeat(np.arange(S), N), rng.random((S * N, D)).astype(np.float32), rng.integers(0, A, S * N),
-          rng.random(S * N), rng.random((S * N, D)).astype(np.float32), np.zeros(S * N, bool))
+    g.add(
+        np.repeat(np.arange(S), N),
+        rng.random((S * N, D)).astype(np.float32),
+        rng.integers(0, A, S * N),
+        rng.random(S * N),
+        rng.random((S * N, D)).astype(np.float32),
+        np.zeros(S * N, bool),
+    )
     return g
 
 

@@ -26,8 +26,10 @@ def test_solve_json(capsys) -> None:
     data = json.loads(out)
     sol = envs.solve(envs.load_map("map1"))
     assert data == {
-        "length": sol.length, "turns": sol.turns,
-        "euclidean_length": sol.euclidean_length, "path": [list(p) for p in sol.path],
+        "length": sol.length,
+        "turns": sol.turns,
+        "euclidean_length": sol.euclidean_length,
+        "path": [list(p) for p in sol.path],
     }
     assert isinstance(data["length"], int) and isinstance(data["euclidean_length"], float)
 
@@ -129,14 +131,42 @@ ERROR_CASES = {
     "directory": (["maze", "show", "{tmp}"], "not a file"),
     "png-unwritable": (["maze", "show", "map1", "--png", "{tmp}/no/dir/x.png"], "cannot write"),
     "density-high": (["maze", "generate", "--height", "8", "--width", "8", "--density", "1", "--seed", "0"], "density"),
-    "density-neg": (["maze", "generate", "--height", "8", "--width", "8", "--density", "-0.1", "--seed", "0"], "density"),
+    "density-neg": (
+        ["maze", "generate", "--height", "8", "--width", "8", "--density", "-0.1", "--seed", "0"],
+        "density",
+    ),
     "size-small": (["maze", "generate", "--height", "3", "--width", "8", "--density", "0.1", "--seed", "0"], "height"),
     "size-large": (["maze", "generate", "--height", "8", "--width", "300", "--density", "0.1", "--seed", "0"], "width"),
     "seed-neg": (["maze", "generate", "--height", "8", "--width", "8", "--density", "0.1", "--seed", "-2"], "seed"),
-    "not-int": (["maze", "generate", "--height", "x", "--width", "8", "--density", "0.1", "--seed", "0"], "invalid int"),
-    "bad-layout": (["maze", "generate", "--height", "8", "--width", "8", "--density", "0.1", "--seed", "0", "--layout", "maze"], "invalid choice"),
-    "unsolvable": (["maze", "generate", "--height", "4", "--width", "4", "--density", "0.85", "--seed", "0"], "no solvable"),
-    "out-unwritable": (["maze", "generate", "--height", "8", "--width", "8", "--density", "0.1", "--seed", "0", "--out", "{tmp}/no/dir/m.txt"], "cannot write"),
+    "not-int": (
+        ["maze", "generate", "--height", "x", "--width", "8", "--density", "0.1", "--seed", "0"],
+        "invalid int",
+    ),
+    "bad-layout": (
+        ["maze", "generate", "--height", "8", "--width", "8", "--density", "0.1", "--seed", "0", "--layout", "maze"],
+        "invalid choice",
+    ),
+    "unsolvable": (
+        ["maze", "generate", "--height", "4", "--width", "4", "--density", "0.85", "--seed", "0"],
+        "no solvable",
+    ),
+    "out-unwritable": (
+        [
+            "maze",
+            "generate",
+            "--height",
+            "8",
+            "--width",
+            "8",
+            "--density",
+            "0.1",
+            "--seed",
+            "0",
+            "--out",
+            "{tmp}/no/dir/m.txt",
+        ],
+        "cannot write",
+    ),
     "missing-option": (["maze", "generate", "--height", "8"], "required"),
     "no-action": (["maze"], "required"),
     "bad-action": (["maze", "draw", "map1"], "invalid choice"),
@@ -171,5 +201,7 @@ def test_user_error_via_subprocess_has_no_traceback(tmp_path, bad_map) -> None:
     proc = subprocess.run(cmd + ["maze", "solve", str(bad_map)], capture_output=True, text=True, timeout=180, env=env)
     assert proc.returncode == 2, proc.stderr
     assert "Traceback" not in proc.stderr
-    assert proc.stderr.strip().splitlines() == [f"perdpp: {bad_map}:2:2: unknown character 'x' (valid: '#' '.' 'G' 'S')"]
+    assert proc.stderr.strip().splitlines() == [
+        f"perdpp: {bad_map}:2:2: unknown character 'x' (valid: '#' '.' 'G' 'S')"
+    ]
     assert proc.stdout == ""

@@ -68,8 +68,12 @@ def _connected_without(maze: MazeMap, removed: set[tuple[int, int]]) -> bool:
 def _naive_routes(maze: MazeMap) -> int:
     """Menger: the fewest cells (not S, G) whose removal cuts S from G, plus one for a direct S-G move."""
     adjacent = max(abs(maze.start[0] - maze.goal[0]), abs(maze.start[1] - maze.goal[1])) == 1
-    cells = [(r, c) for r in range(maze.height) for c in range(maze.width)
-             if not maze.grid[r, c] and (r, c) not in (maze.start, maze.goal)]
+    cells = [
+        (r, c)
+        for r in range(maze.height)
+        for c in range(maze.width)
+        if not maze.grid[r, c] and (r, c) not in (maze.start, maze.goal)
+    ]
     if adjacent:
         # a direct move is its own route; cut the rest by forbidding it: a cut must separate S and G otherwise
         def cut(removed: set) -> bool:
@@ -83,15 +87,22 @@ def _naive_routes(maze: MazeMap) -> int:
                 for r, c in frontier:
                     for dr, dc in ACTIONS.tolist():
                         cell = (r + dr, c + dc)
-                        if (0 <= cell[0] < maze.height and 0 <= cell[1] < maze.width and not grid[cell]
-                                and cell not in seen and not ((r, c) == maze.start and cell == maze.goal)):
+                        if (
+                            0 <= cell[0] < maze.height
+                            and 0 <= cell[1] < maze.width
+                            and not grid[cell]
+                            and cell not in seen
+                            and not ((r, c) == maze.start and cell == maze.goal)
+                        ):
                             seen.add(cell)
                             nxt.append(cell)
                 frontier = nxt
             return maze.goal not in seen
     else:
+
         def cut(removed: set) -> bool:
             return not _connected_without(maze, removed)
+
     for k in range(len(cells) + 1):
         if any(cut(set(sub)) for sub in itertools.combinations(cells, k)):
             return k + int(adjacent)
@@ -197,11 +208,20 @@ def test_every_route_enters_and_quadrants() -> None:
 def _base(role: int) -> C.Measures:
     start, goal = C.START_GOAL[role]
     return C.Measures(
-        height=16, width=16, start=start, goal=goal, density={1: 0.30, 2: 0.15, 3: 0.15}[role],
+        height=16,
+        width=16,
+        start=start,
+        goal=goal,
+        density={1: 0.30, 2: 0.15, 3: 0.15}[role],
         quadrants={q: 0.1 for q in C.QUADRANTS} | {"lower_left": 0.3 if role == 3 else 0.1},
-        lower_left_ratio=3.0 if role == 3 else 1.0, shortest=17, routes=3, start_free_neighbours=5,
-        myopic_success={1: 0.5, 2: 0.6, 3: 0.1}[role], descent_end=(10, 3) if role == 3 else (14, 14),
-        descent_moves=10, lower_left_forced=role == 3,
+        lower_left_ratio=3.0 if role == 3 else 1.0,
+        shortest=17,
+        routes=3,
+        start_free_neighbours=5,
+        myopic_success={1: 0.5, 2: 0.6, 3: 0.1}[role],
+        descent_end=(10, 3) if role == 3 else (14, 14),
+        descent_moves=10,
+        lower_left_forced=role == 3,
     )
 
 
@@ -211,30 +231,39 @@ def _holds(role: int, m: C.Measures, *refs: C.Measures) -> dict[str, bool | None
 
 def test_check_passes_a_conforming_set_and_marks_what_does_not_apply() -> None:
     m1, m2, m3 = _base(1), _base(2), _base(3)
-    assert _holds(1, m1, None, m2) == {"C0": True, "C1": True, "C2": True, "C3": True, "C4": True,
-                                       "C5": None, "C6": None}
-    assert _holds(3, m3, m1, m2) == {"C0": True, "C1": True, "C2": True, "C3": None, "C4": None,
-                                     "C5": True, "C6": True}
+    assert _holds(1, m1, None, m2) == {
+        "C0": True,
+        "C1": True,
+        "C2": True,
+        "C3": True,
+        "C4": True,
+        "C5": None,
+        "C6": None,
+    }
+    assert _holds(3, m3, m1, m2) == {"C0": True, "C1": True, "C2": True, "C3": None, "C4": None, "C5": True, "C6": True}
     assert C.all_hold(C.check(2, m2, m1))
 
 
-@pytest.mark.parametrize(("role", "change", "criterion"), [
-    (1, {"start": (0, 0)}, "C0"),
-    (1, {"shortest": 24}, "C1"),
-    (3, {"height": 17}, "C1"),
-    (1, {"density": 0.36}, "C2"),
-    (2, {"density": 0.19}, "C2"),
-    (3, {"lower_left_ratio": 1.9}, "C2"),
-    (1, {"routes": 1}, "C3"),
-    (2, {"start_free_neighbours": 2}, "C3"),
-    (1, {"myopic_success": 0.19}, "C4"),
-    (1, {"myopic_success": 0.25}, "C4"),  # 0.25 / 0.6 < 0.5
-    (2, {"myopic_success": 1.1}, "C4"),  # 0.5 / 1.1 < 0.5
-    (3, {"descent_end": (7, 3)}, "C5"),
-    (3, {"myopic_success": 0.009}, "C5"),
-    (3, {"myopic_success": 0.26}, "C5"),  # above half of min(0.5, 0.6)
-    (3, {"lower_left_forced": False}, "C6"),
-])
+@pytest.mark.parametrize(
+    ("role", "change", "criterion"),
+    [
+        (1, {"start": (0, 0)}, "C0"),
+        (1, {"shortest": 24}, "C1"),
+        (3, {"height": 17}, "C1"),
+        (1, {"density": 0.36}, "C2"),
+        (2, {"density": 0.19}, "C2"),
+        (3, {"lower_left_ratio": 1.9}, "C2"),
+        (1, {"routes": 1}, "C3"),
+        (2, {"start_free_neighbours": 2}, "C3"),
+        (1, {"myopic_success": 0.19}, "C4"),
+        (1, {"myopic_success": 0.25}, "C4"),  # 0.25 / 0.6 < 0.5
+        (2, {"myopic_success": 1.1}, "C4"),  # 0.5 / 1.1 < 0.5
+        (3, {"descent_end": (7, 3)}, "C5"),
+        (3, {"myopic_success": 0.009}, "C5"),
+        (3, {"myopic_success": 0.26}, "C5"),  # above half of min(0.5, 0.6)
+        (3, {"lower_left_forced": False}, "C6"),
+    ],
+)
 def test_each_criterion_can_fail(role: int, change: dict, criterion: str) -> None:
     refs = (_base(1), _base(2))
     m = dataclasses.replace(_base(role), **change)

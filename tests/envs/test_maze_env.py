@@ -19,8 +19,15 @@ PERDPP_IDS = sorted(i for i in gym.registry if i.startswith("perdpp/Maze"))
 
 def test_registry_holds_every_id() -> None:
     assert set(PERDPP_IDS) == set(envs.env_ids())
-    for i in ("perdpp/Maze-Map1-v0", "perdpp/Maze-Map2-v0", "perdpp/Maze-Map3-v0", "perdpp/Maze-v0",
-              "perdpp/Maze-Map1-v1", "perdpp/Maze-Map2-v1", "perdpp/Maze-Map3-v1"):
+    for i in (
+        "perdpp/Maze-Map1-v0",
+        "perdpp/Maze-Map2-v0",
+        "perdpp/Maze-Map3-v0",
+        "perdpp/Maze-v0",
+        "perdpp/Maze-Map1-v1",
+        "perdpp/Maze-Map2-v1",
+        "perdpp/Maze-Map3-v1",
+    ):
         assert i in PERDPP_IDS
 
 

@@ -32,8 +32,7 @@ def test_every_spec_carries_the_limit(env_id: str) -> None:
 
 def test_make_applies_and_overrides_the_limit() -> None:
     env = gym.make("perdpp/Maze-v0", map=EDGE)
-    assert isinstance(env, gym.wrappers.TimeLimit) or any(
-        isinstance(w, gym.wrappers.TimeLimit) for w in _wrappers(env))
+    assert isinstance(env, gym.wrappers.TimeLimit) or any(isinstance(w, gym.wrappers.TimeLimit) for w in _wrappers(env))
     assert env.unwrapped.max_episode_steps is None
     assert _steps_until_truncated(env, 100) == 100
     assert _steps_until_truncated(gym.make("perdpp/Maze-v0", map=EDGE, max_episode_steps=200), 200) == 200
@@ -51,8 +50,9 @@ def _wrappers(env: gym.Env) -> list[gym.Env]:
 def test_make_vec_takes_the_limit_from_the_spec_or_the_keyword() -> None:
     vec = gym.make_vec("perdpp/Maze-v0", num_envs=2, vectorization_mode="vector_entry_point", map=EDGE)
     assert isinstance(vec, MazeVectorEnv) and vec.max_episode_steps == 100
-    vec = gym.make_vec("perdpp/Maze-v0", num_envs=2, vectorization_mode="vector_entry_point", map=EDGE,
-                       max_episode_steps=9)
+    vec = gym.make_vec(
+        "perdpp/Maze-v0", num_envs=2, vectorization_mode="vector_entry_point", map=EDGE, max_episode_steps=9
+    )
     assert vec.max_episode_steps == 9
     vec.reset(seed=0)
     for t in range(1, 10):

@@ -31,8 +31,10 @@ def test_output_is_pinned() -> None:
 
 @settings(max_examples=40, deadline=None)
 @given(
-    h=st.integers(4, 40), w=st.integers(4, 40),
-    density=st.floats(0.0, 0.4), seed=st.integers(0, 10**6),
+    h=st.integers(4, 40),
+    w=st.integers(4, 40),
+    density=st.floats(0.0, 0.4),
+    seed=st.integers(0, 10**6),
     layout=st.sampled_from(envs.LAYOUTS),
 )
 def test_always_solvable_with_corner_start_and_goal(h: int, w: int, density: float, seed: int, layout: str) -> None:

@@ -22,8 +22,12 @@ def _bfs(maze: MazeMap, source: tuple[int, int]) -> dict[tuple[int, int], int]:
         for r, c in frontier:
             for dr, dc in ACTIONS.tolist():
                 cell = (r + dr, c + dc)
-                if (0 <= cell[0] < maze.height and 0 <= cell[1] < maze.width
-                        and not maze.grid[cell] and cell not in dist):
+                if (
+                    0 <= cell[0] < maze.height
+                    and 0 <= cell[1] < maze.width
+                    and not maze.grid[cell]
+                    and cell not in dist
+                ):
                     dist[cell] = dist[(r, c)] + 1
                     nxt.append(cell)
         frontier = nxt
@@ -116,7 +120,9 @@ def test_min_turns_beats_other_shortest_paths() -> None:
     sol = solve(maze)
     assert (sol.length, sol.turns, sol.actions) == (4, 0, [3, 3, 3, 3])
     assert sol.to_dict() == {
-        "length": 4, "turns": 0, "euclidean_length": 4.0,
+        "length": 4,
+        "turns": 0,
+        "euclidean_length": 4.0,
         "path": [[0, 0], [0, 1], [0, 2], [0, 3], [0, 4]],
     }
 

@@ -94,11 +94,14 @@ def test_names_versions_and_roles() -> None:
     assert envs.catalog.paper_role("map4") is None
 
 
-@pytest.mark.parametrize(("spec", "needle"), [
-    ("paper1@x", "bad member index"),
-    ("paper2@1000", "member index must be an integer in 0..999"),
-    ("map1-v9", "unknown map"),
-])
+@pytest.mark.parametrize(
+    ("spec", "needle"),
+    [
+        ("paper1@x", "bad member index"),
+        ("paper2@1000", "member index must be an integer in 0..999"),
+        ("map1-v9", "unknown map"),
+    ],
+)
 def test_bad_paper_names(spec: str, needle: str) -> None:
     with pytest.raises(ValueError, match=needle):
         envs.load_map(spec)
@@ -113,10 +116,12 @@ def test_readme_table_matches_the_maps() -> None:
         row = next(line for line in readme.splitlines() if line.startswith(f"| `map{role}-v1.txt` |"))
         assert f"draw seed {P.canonical_seed(role)} |" in row
         assert f"| {int(maze.grid.sum())} | {100 * maze.density:.1f}% |" in row
-        assert f"| {sol.length} / {sol.turns} | {m.routes} | {m.start_free_neighbours} | {m.myopic_success:.3f} |" in row
+        assert (
+            f"| {sol.length} / {sol.turns} | {m.routes} | {m.start_free_neighbours} | {m.myopic_success:.3f} |" in row
+        )
         assert f"{m.descent_end} |" in row
         optimal_row = next(line for line in readme.splitlines() if line.startswith(f"| `map{role}` |"))
         for gamma in (0.8, 0.9, 0.95):
             o = envs.reward_optimal(maze, gamma)
-            shown = (f"loops ({o.cycle_length}-move cycle)" if o.loops else f"{o.length} moves, {o.turns} turns")
+            shown = f"loops ({o.cycle_length}-move cycle)" if o.loops else f"{o.length} moves, {o.turns} turns"
             assert f"{shown}; {o.success_with_exploration:.3f}" in optimal_row, (role, gamma)

@@ -18,8 +18,12 @@ from perdpp.envs.oracle import reward_optimal, value_iteration
 def _env_model(maze: MazeMap) -> tuple[list[tuple[int, int]], dict]:
     """Cells reachable from S (goal excluded) and, per (cell, action), (reward, next cell or None), read off the env."""
     dist = bfs_distances(maze.grid, maze.start)
-    cells = [(r, c) for r in range(maze.height) for c in range(maze.width)
-             if dist[r, c] != UNREACHABLE and (r, c) != maze.goal]
+    cells = [
+        (r, c)
+        for r in range(maze.height)
+        for c in range(maze.width)
+        if dist[r, c] != UNREACHABLE and (r, c) != maze.goal
+    ]
     env = MazeEnv(maze, max_episode_steps=10)
     model = {}
     for cell in cells:

@@ -6,7 +6,6 @@ import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
-from perdpp import envs
 from perdpp.envs import MazeEnv, MazeVectorEnv
 
 KEYS = ("success", "collision", "position", "steps")

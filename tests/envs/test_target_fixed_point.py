@@ -15,8 +15,9 @@ from perdpp.envs.target_fixed_point import loop_value as loop_value_fn
 TINY = parse_map("S.#.\n..#.\n....\n#..G\n")
 
 
-def _naive_target(q: np.ndarray, nxt: np.ndarray, reward: np.ndarray, n: int, gamma: float, eps: float,
-                  s: int, a: int) -> float:
+def _naive_target(
+    q: np.ndarray, nxt: np.ndarray, reward: np.ndarray, n: int, gamma: float, eps: float, s: int, a: int
+) -> float:
     """T_n Q(s, a) by expanding every branch of the n - 1 behaviour moves (a tree, not the recursion on W)."""
     size = q.shape[0]
     greedy = q.argmax(axis=1)
@@ -26,8 +27,11 @@ def _naive_target(q: np.ndarray, nxt: np.ndarray, reward: np.ndarray, n: int, ga
             return 0.0
         if left == 0:
             return float(q[state].max())
-        return sum((eps / 8 + (1.0 - eps) * (b == greedy[state]))
-                   * (reward[state, b] + gamma * tail(int(nxt[state, b]), left - 1)) for b in range(8))
+        return sum(
+            (eps / 8 + (1.0 - eps) * (b == greedy[state]))
+            * (reward[state, b] + gamma * tail(int(nxt[state, b]), left - 1))
+            for b in range(8)
+        )
 
     return float(reward[s, a]) + gamma * tail(int(nxt[s, a]), n - 1)
 
@@ -38,8 +42,12 @@ def test_apply_target_matches_enumeration(n: int) -> None:
     rng = np.random.default_rng(n)
     q = rng.normal(scale=100.0, size=reward.shape)
     out = apply_target(q, nxt, reward, n, 0.9, 0.2)
-    free = [r * TINY.width + c for r in range(TINY.height) for c in range(TINY.width)
-            if not TINY.grid[r, c] and (r, c) != TINY.goal]
+    free = [
+        r * TINY.width + c
+        for r in range(TINY.height)
+        for c in range(TINY.width)
+        if not TINY.grid[r, c] and (r, c) != TINY.goal
+    ]
     for s in free:
         for a in range(8):
             assert out[s, a] == pytest.approx(_naive_target(q, nxt, reward, n, 0.9, 0.2, s, a), rel=1e-9, abs=1e-9)

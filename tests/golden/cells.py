@@ -27,8 +27,17 @@ from perdpp import agents
 GOLDEN = Path(__file__).with_name("golden_cells.json")
 
 #: Timing fields differ between any two runs; ``group_seeds`` names the group a seed trained in.
-_NOT_RESULTS = {"wall_s", "clustering_s", "steps_per_s", "timing", "learner_s", "sampler_s", "env_s", "other_s",
-                "group_seeds"}
+_NOT_RESULTS = {
+    "wall_s",
+    "clustering_s",
+    "steps_per_s",
+    "timing",
+    "learner_s",
+    "sampler_s",
+    "env_s",
+    "other_s",
+    "group_seeds",
+}
 
 _SHORT = {"train.epochs": 4, "train.epoch_steps": 500, "agent.learning_starts": 200, "agent.eps_decay_steps": 1000}
 
@@ -66,9 +75,11 @@ def fingerprints(name: str, group: list[int] | None = None) -> dict[str, Any]:
     i = seeds.index(seed)
     result = _timeless(trained.results[i].to_dict())
     weights = b"".join(p[i].contiguous().numpy().tobytes() for p in trained.networks.params)
-    return {"final_success": result.get("final_success", result.get("final_joint_success")),
-            "results_sha256": hashlib.sha256(json.dumps(result, sort_keys=True).encode()).hexdigest(),
-            "weights_sha256": hashlib.sha256(weights).hexdigest()}
+    return {
+        "final_success": result.get("final_success", result.get("final_joint_success")),
+        "results_sha256": hashlib.sha256(json.dumps(result, sort_keys=True).encode()).hexdigest(),
+        "weights_sha256": hashlib.sha256(weights).hexdigest(),
+    }
 
 
 def cpu_model() -> str:
@@ -93,8 +104,9 @@ def main(argv: list[str]) -> int:
         return 2
     if argv[0] == "write":
         cells = {name: fingerprints(name) for name in CELLS}
-        GOLDEN.write_text(json.dumps({"made_on": cpu_model(), "cells": cells},
-                                     indent=1, sort_keys=True) + "\n", encoding="utf-8")
+        GOLDEN.write_text(
+            json.dumps({"made_on": cpu_model(), "cells": cells}, indent=1, sort_keys=True) + "\n", encoding="utf-8"
+        )
         return 0
     names = argv[1:] or list(CELLS)
     want = committed()

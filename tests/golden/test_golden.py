@@ -17,6 +17,7 @@ import sys
 from pathlib import Path
 
 import pytest
+
 from cells import CELLS, committed, fingerprints
 
 _SCRIPT = Path(__file__).with_name("cells.py")
@@ -35,19 +36,29 @@ def test_a_seed_in_a_lockstep_group_of_four_is_the_seed_alone(name: str) -> None
 
 
 def _check_in_child(env: dict[str, str]) -> None:
-    out = subprocess.run([sys.executable, str(_SCRIPT), "check"], env={**os.environ, **env}, capture_output=True,
-                         text=True, timeout=600, check=False)
+    out = subprocess.run(
+        [sys.executable, str(_SCRIPT), "check"],
+        env={**os.environ, **env},
+        capture_output=True,
+        text=True,
+        timeout=600,
+        check=False,
+    )
     assert out.returncode in (0, 1), out.stderr[-2000:]
     got, want = json.loads(out.stdout), committed()
     differ = [name for name in CELLS if got[name] != want[name]]
     assert not differ, f"cells that differ under {env}: {differ}"
 
 
-@pytest.mark.parametrize("env", [
-    {"ATEN_CPU_CAPABILITY": "default"},
-    {"MKL_CBWR": "AVX2"},
-    {"OMP_NUM_THREADS": "2", "MKL_NUM_THREADS": "2", "NUMBA_NUM_THREADS": "2"},
-], ids=["aten-scalar", "mkl-avx2", "two-threads"])
+@pytest.mark.parametrize(
+    "env",
+    [
+        {"ATEN_CPU_CAPABILITY": "default"},
+        {"MKL_CBWR": "AVX2"},
+        {"OMP_NUM_THREADS": "2", "MKL_NUM_THREADS": "2", "NUMBA_NUM_THREADS": "2"},
+    ],
+    ids=["aten-scalar", "mkl-avx2", "two-threads"],
+)
 def test_cells_equal_under_other_library_code_paths(env: dict[str, str]) -> None:
     _check_in_child(env)
 

@@ -20,8 +20,9 @@ S.....
 
 def small_maze_env(max_episode_steps: int = 30) -> gym.Env:
     """``perdpp/Maze-v0`` on :data:`SMALL_MAZE` (fixed start), episodes of <= ``max_episode_steps``."""
-    return gym.make("perdpp/Maze-v0", map=envs.parse_map(SMALL_MAZE, name="small6"),
-                    max_episode_steps=max_episode_steps)
+    return gym.make(
+        "perdpp/Maze-v0", map=envs.parse_map(SMALL_MAZE, name="small6"), max_episode_steps=max_episode_steps
+    )
 
 
 def greedy_reaches_goal(act, env: gym.Env, max_steps: int = 30) -> bool:

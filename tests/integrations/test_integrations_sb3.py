@@ -15,7 +15,7 @@ from stable_baselines3 import DQN  # noqa: E402
 from stable_baselines3.common.buffers import ReplayBuffer  # noqa: E402
 from stable_baselines3.common.monitor import Monitor  # noqa: E402
 
-from perdpp.integrations.sb3 import PERDPPReplayBuffer, PERDQN, PERReplayBuffer  # noqa: E402
+from perdpp.integrations.sb3 import PERDQN, PERDPPReplayBuffer, PERReplayBuffer  # noqa: E402
 
 from maze_helpers import greedy_reaches_goal, small_maze_env  # noqa: E402
 
@@ -36,8 +36,16 @@ def _fill(buf: ReplayBuffer, steps: int, n_envs: int, timeout_every: int = 0) ->
 
 
 def _small_dqn(cls, buffer_cls, env, **kw):
-    args = dict(learning_starts=64, batch_size=16, train_freq=1, target_update_interval=100, seed=0, device="cpu",
-                policy_kwargs=dict(net_arch=[32, 32]), replay_buffer_class=buffer_cls)
+    args = dict(
+        learning_starts=64,
+        batch_size=16,
+        train_freq=1,
+        target_update_interval=100,
+        seed=0,
+        device="cpu",
+        policy_kwargs=dict(net_arch=[32, 32]),
+        replay_buffer_class=buffer_cls,
+    )
     args.update(kw)
     return cls("MlpPolicy", env, **args)
 
@@ -164,10 +172,24 @@ def test_plain_dqn_with_per_buffer_warns() -> None:
 def _cartpole(buffer_cls, steps: int) -> tuple[PERDQN, list[float]]:
     # rl-baselines3-zoo's CartPole-v1 DQN settings.
     env = Monitor(gym.make("CartPole-v1"))
-    model = PERDQN("MlpPolicy", env, replay_buffer_class=buffer_cls, learning_rate=2.3e-3, batch_size=64,
-                   buffer_size=100_000, learning_starts=1000, gamma=0.99, target_update_interval=10,
-                   train_freq=256, gradient_steps=128, exploration_fraction=0.16, exploration_final_eps=0.04,
-                   policy_kwargs=dict(net_arch=[256, 256]), seed=0, device="cpu")
+    model = PERDQN(
+        "MlpPolicy",
+        env,
+        replay_buffer_class=buffer_cls,
+        learning_rate=2.3e-3,
+        batch_size=64,
+        buffer_size=100_000,
+        learning_starts=1000,
+        gamma=0.99,
+        target_update_interval=10,
+        train_freq=256,
+        gradient_steps=128,
+        exploration_fraction=0.16,
+        exploration_final_eps=0.04,
+        policy_kwargs=dict(net_arch=[256, 256]),
+        seed=0,
+        device="cpu",
+    )
     model.learn(steps)
     return model, env.get_episode_rewards()
 
@@ -190,9 +212,21 @@ def test_cartpole_fast_path(buffer_cls) -> None:
 
 
 def _maze_model(buffer_cls):
-    return PERDQN("MlpPolicy", small_maze_env(), replay_buffer_class=buffer_cls, learning_rate=1e-3,
-                  learning_starts=200, batch_size=32, gamma=0.9, train_freq=1, target_update_interval=200,
-                  exploration_fraction=0.5, policy_kwargs=dict(net_arch=[64, 64]), seed=0, device="cpu")
+    return PERDQN(
+        "MlpPolicy",
+        small_maze_env(),
+        replay_buffer_class=buffer_cls,
+        learning_rate=1e-3,
+        learning_starts=200,
+        batch_size=32,
+        gamma=0.9,
+        train_freq=1,
+        target_update_interval=200,
+        exploration_fraction=0.5,
+        policy_kwargs=dict(net_arch=[64, 64]),
+        seed=0,
+        device="cpu",
+    )
 
 
 @pytest.mark.slow

@@ -24,11 +24,20 @@ def _transitions(n: int, seed: int = 0) -> TensorDict:
     g = torch.Generator().manual_seed(seed)
     obs = torch.randn(n, 4, generator=g)
     action = torch.nn.functional.one_hot(torch.randint(0, 3, (n,), generator=g), 3)
-    return TensorDict({
-        "observation": obs, "action": action, "id": torch.arange(n),
-        "next": {"observation": obs + 1, "reward": torch.randn(n, 1, generator=g),
-                 "done": torch.zeros(n, 1, dtype=torch.bool), "terminated": torch.zeros(n, 1, dtype=torch.bool)},
-    }, batch_size=[n])
+    return TensorDict(
+        {
+            "observation": obs,
+            "action": action,
+            "id": torch.arange(n),
+            "next": {
+                "observation": obs + 1,
+                "reward": torch.randn(n, 1, generator=g),
+                "done": torch.zeros(n, 1, dtype=torch.bool),
+                "terminated": torch.zeros(n, 1, dtype=torch.bool),
+            },
+        },
+        batch_size=[n],
+    )
 
 
 def _buffer(sampler, capacity: int = 64, batch_size: int = 8) -> TensorDictReplayBuffer:
@@ -51,7 +60,7 @@ def test_priorities_change_through_the_buffers_own_update_path() -> None:
     eps, alpha = sampler.params.eps, sampler.params.alpha
     np.testing.assert_allclose(sampler.index.priorities(idx), (td.numpy() + eps) ** alpha, rtol=1e-6)
     rb.update_priority(torch.tensor([0, 1]), torch.tensor([9.0, 0.0]))  # the buffer's other path
-    np.testing.assert_allclose(sampler.index.priorities([0, 1]), [(9 + eps) ** alpha, eps ** alpha])
+    np.testing.assert_allclose(sampler.index.priorities([0, 1]), [(9 + eps) ** alpha, eps**alpha])
     # new data arrives at the running maximum
     rb.extend(_transitions(5, seed=1))
     np.testing.assert_allclose(sampler.index.priorities(np.arange(40, 45)), (9 + eps) ** alpha)
@@ -178,11 +187,21 @@ def _dqn_on_maze(steps: int, seed: int = 0) -> tuple[QValueActor, PERDPPSampler,
             with torch.no_grad():
                 a = int(net(torch.as_tensor(obs)).argmax())
         nobs, r, term, trunc, _ = env.step(a)
-        rb.add(TensorDict({
-            "observation": torch.as_tensor(obs), "action": torch.nn.functional.one_hot(torch.tensor(a), 8),
-            "next": {"observation": torch.as_tensor(nobs), "reward": torch.tensor([r], dtype=torch.float32),
-                     "done": torch.tensor([term or trunc]), "terminated": torch.tensor([term])},
-        }, batch_size=[]))
+        rb.add(
+            TensorDict(
+                {
+                    "observation": torch.as_tensor(obs),
+                    "action": torch.nn.functional.one_hot(torch.tensor(a), 8),
+                    "next": {
+                        "observation": torch.as_tensor(nobs),
+                        "reward": torch.tensor([r], dtype=torch.float32),
+                        "done": torch.tensor([term or trunc]),
+                        "terminated": torch.tensor([term]),
+                    },
+                },
+                batch_size=[],
+            )
+        )
         obs = env.reset()[0] if term or trunc else nobs
         if step >= 200:
             batch = rb.sample()

@@ -12,8 +12,24 @@ FAST = ["--set", "train.epoch_steps=200", "--set", "agent.learning_starts=100", 
 
 
 def test_train_multi_prints_one_json_object_per_seed(capsys) -> None:
-    code = main(["train", "--env", "multi", "--agent", "dqn", "--map", "multi_pair", "--seeds", "0,1",
-                 "--epochs", "1", "--json", "--quiet", *FAST])
+    code = main(
+        [
+            "train",
+            "--env",
+            "multi",
+            "--agent",
+            "dqn",
+            "--map",
+            "multi_pair",
+            "--seeds",
+            "0,1",
+            "--epochs",
+            "1",
+            "--json",
+            "--quiet",
+            *FAST,
+        ]
+    )
     assert code == 0
     rows = [json.loads(line) for line in capsys.readouterr().out.splitlines()]
     assert [r["seed"] for r in rows] == [0, 1]
@@ -22,14 +38,17 @@ def test_train_multi_prints_one_json_object_per_seed(capsys) -> None:
         assert len(r["curve"]) == 1 and 0.0 <= r["final_joint_success"] <= 1.0
 
 
-@pytest.mark.parametrize("argv, needle", [
-    (["--env", "multi", "--map", "multi_pair", "--num-agents", "9"], "at most 2"),
-    (["--env", "multi", "--map", "multi_pair", "--num-agents", "0"], "--num-agents"),
-    (["--env", "multi", "--map", "no_such_map"], "--map"),
-    (["--env", "multi", "--map", "multi_pair", "--save", "x"], "--save is not available"),
-    (["--num-agents", "2"], "--num-agents needs --env multi"),
-    (["--env", "multi", "--map", "multi_pair", "--set", "sampler.alpha=-1"], "sampler.alpha"),
-])
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["--env", "multi", "--map", "multi_pair", "--num-agents", "9"], "at most 2"),
+        (["--env", "multi", "--map", "multi_pair", "--num-agents", "0"], "--num-agents"),
+        (["--env", "multi", "--map", "no_such_map"], "--map"),
+        (["--env", "multi", "--map", "multi_pair", "--save", "x"], "--save is not available"),
+        (["--num-agents", "2"], "--num-agents needs --env multi"),
+        (["--env", "multi", "--map", "multi_pair", "--set", "sampler.alpha=-1"], "sampler.alpha"),
+    ],
+)
 def test_train_multi_mistakes_exit_2_with_one_line(capsys, argv: list[str], needle: str) -> None:
     code = main(["train", "--agent", "dqn", "--quiet", *argv])
     err = capsys.readouterr().err

@@ -10,8 +10,8 @@ import pytest
 from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test, render_test
 from pettingzoo.utils import parallel_to_aec
 
-from perdpp import envs
 import perdpp.envs.multi  # noqa: F401  (binds envs.multi)
+from perdpp import envs
 from perdpp.envs.multi import MultiMazeEnv, load_multi_map, obs_size
 
 IDS = sorted(i for i in pettingzoo.parallel_registry if i.startswith("perdpp/"))
@@ -114,8 +114,9 @@ def test_fixed_placement_is_the_same_task_every_reset() -> None:
 def test_one_agent_is_the_single_agent_env(map_name: str) -> None:
     """k = 1 on a map: same transitions, rewards and the first 10 observation values as MazeEnv."""
     maze = envs.load_map(map_name)
-    multi = MultiMazeEnv(envs.multi.MultiMap(maze.name, maze.grid, [maze.start], [maze.goal], ("A",)),
-                         max_episode_steps=30)
+    multi = MultiMazeEnv(
+        envs.multi.MultiMap(maze.name, maze.grid, [maze.start], [maze.goal], ("A",)), max_episode_steps=30
+    )
     single = envs.MazeEnv(maze, max_episode_steps=30)
     rng = np.random.default_rng(0)
     for _ in range(30):
@@ -138,7 +139,7 @@ def test_one_agent_is_the_single_agent_env(map_name: str) -> None:
 def test_truncation_ends_every_agent() -> None:
     env = MultiMazeEnv("multi_pair", max_episode_steps=3)
     env.reset()
-    for t in range(3):
+    for _ in range(3):
         _, r, te, tr, _ = env.step({a: 0 for a in env.agents})  # up: A goes up, B stays at the top edge
     assert tr == {"agent_0": True, "agent_1": True} and env.agents == []
 
@@ -186,6 +187,8 @@ def test_import_envs_registers_the_multi_agent_ids_without_torch() -> None:
     import subprocess
     import sys
 
-    code = ("import sys, envs, pettingzoo; pettingzoo.make('parallel', 'perdpp/MultiMaze-Pair-v0'); "
-            "assert 'torch' not in sys.modules and 'agents' not in sys.modules")
+    code = (
+        "import sys, envs, pettingzoo; pettingzoo.make('parallel', 'perdpp/MultiMaze-Pair-v0'); "
+        "assert 'torch' not in sys.modules and 'agents' not in sys.modules"
+    )
     subprocess.run([sys.executable, "-c", code], check=True)

@@ -34,11 +34,17 @@ def test_built_in_maps() -> None:
 
 BAD = {
     "unknown char": ("A..a\n.?..\n....\n....\n", r"^bad\.txt:2:2: unknown character '\?'"),
-    "duplicate start": ("A..a\n....\nA...\n....\n", r"^bad\.txt:3:1: start 'A' appears twice \(first at line 1, column 1\)"),
+    "duplicate start": (
+        "A..a\n....\nA...\n....\n",
+        r"^bad\.txt:3:1: start 'A' appears twice \(first at line 1, column 1\)",
+    ),
     "duplicate goal": ("A..a\n....\n...a\n....\n", r"^bad\.txt:3:4: goal 'a' appears twice"),
     "start without goal": ("A..a\n....\n.B..\n....\n", r"^bad\.txt:3:2: start 'B' has no goal 'b'"),
     "goal without start": ("A..a\n....\n..c.\n....\n", r"^bad\.txt:3:3: goal 'c' has no start 'C'"),
-    "unreachable goal": ("A..a\n....\n####\nB#.b\n", r"^bad\.txt:4:4: goal 'b' \(3, 3\) \(row, col\) is unreachable from start 'B'"),
+    "unreachable goal": (
+        "A..a\n....\n####\nB#.b\n",
+        r"^bad\.txt:4:4: goal 'b' \(3, 3\) \(row, col\) is unreachable from start 'B'",
+    ),
     "ragged": ("A..a\n...\n....\n....\n", r"^bad\.txt:2: ragged rows"),
     "too small": ("Aa.\n...\n...\n", r"^bad\.txt: map is 3x3"),
     "empty": ("; nothing\n", r"^bad\.txt: no agents"),

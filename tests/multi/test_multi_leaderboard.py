@@ -10,8 +10,20 @@ import pytest
 
 from perdpp.bench.cli import main
 
-FAST = ["--epochs", "2", "--set", "train.epoch_steps=100", "--set", "agent.learning_starts=50",
-        "--set", "env.max_episode_steps=50", "--set", "train.final_window=1", "--quiet", "--json"]
+FAST = [
+    "--epochs",
+    "2",
+    "--set",
+    "train.epoch_steps=100",
+    "--set",
+    "agent.learning_starts=50",
+    "--set",
+    "env.max_episode_steps=50",
+    "--set",
+    "train.final_window=1",
+    "--quiet",
+    "--json",
+]
 
 
 @pytest.fixture(scope="module")
@@ -21,8 +33,9 @@ def runs(tmp_path_factory: pytest.TempPathFactory) -> list[Path]:
     for agent in ("dqn", "pded"):
         buf = io.StringIO()
         with contextlib.redirect_stdout(buf):
-            assert main(["train", "--env", "multi", "--agent", agent, "--map", "multi_pair", "--seeds", "0-2",
-                         *FAST]) == 0
+            assert (
+                main(["train", "--env", "multi", "--agent", agent, "--map", "multi_pair", "--seeds", "0-2", *FAST]) == 0
+            )
         f = out / f"{agent}.jsonl"
         f.write_text(buf.getvalue())
         files.append(f)
@@ -36,9 +49,11 @@ def test_multi_page_has_a_row_per_agent_every_seed_and_the_comparison(runs: list
     assert "| dqn+uniform | 3 |" in page and "| pded | 3 |" in page
     assert "pded vs dqn+uniform" in page
     # the page says how to rerun each row, with the keys that differ from the defaults
-    assert ("`perdpp train --env multi --agent dqn --map multi_pair --seeds 0,1,2 --set agent.learning_starts=50 "
-            "--set env.max_episode_steps=50 --set train.epoch_steps=100 --set train.epochs=2 "
-            "--set train.final_window=1 --json`") in page
+    assert (
+        "`perdpp train --env multi --agent dqn --map multi_pair --seeds 0,1,2 --set agent.learning_starts=50 "
+        "--set env.max_episode_steps=50 --set train.epoch_steps=100 --set train.epochs=2 "
+        "--set train.final_window=1 --json`"
+    ) in page
     every = page.split("## Every seed")[1]
     assert sum(1 for line in every.splitlines() if line.startswith("| multi_pair |")) == 6
 

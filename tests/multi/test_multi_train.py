@@ -8,15 +8,22 @@ import numpy as np
 import pytest
 import torch
 
-from perdpp import agents
-from perdpp import envs
-from perdpp.agents.config import ElasticConfig
+from perdpp import agents, envs
 from perdpp.agents.collect import Elastic, NStep, OneStep
+from perdpp.agents.config import ElasticConfig
 from perdpp.envs.multi import load_multi_map
 
 # A small budget on multi_pair (6x6, two agents whose straight paths meet): 4000 joint env steps.
-QUICK = {"env.kind": "multi", "env.map": "multi_pair", "train.epochs": 8, "train.epoch_steps": 500, "env.max_episode_steps": 30,
-         "agent.learning_starts": 200, "agent.eps_decay_steps": 3000, "agent.target_period": 100}
+QUICK = {
+    "env.kind": "multi",
+    "env.map": "multi_pair",
+    "train.epochs": 8,
+    "train.epoch_steps": 500,
+    "env.max_episode_steps": 30,
+    "agent.learning_starts": 200,
+    "agent.eps_decay_steps": 3000,
+    "agent.target_period": 100,
+}
 
 
 def _cfg(agent: str, **extra: object) -> agents.ExperimentConfig:
@@ -55,13 +62,29 @@ def test_every_step_mechanism_learns(agent: str) -> None:
         assert sum(results[0]["d_hist"][1:]) > 0  # elastic segments longer than one step were stored
 
 
-@pytest.mark.parametrize("agent,sampler,extra", [
-    ("dqn", "per", {}), ("dqn", "dpp", {}), ("elastic", "uniform", {}), ("nstep", "per_dpp", {}),
-    ("elastic", "per", {"elastic.features": "hidden", "elastic.rule": "section"}),
-])
+@pytest.mark.parametrize(
+    "agent,sampler,extra",
+    [
+        ("dqn", "per", {}),
+        ("dqn", "dpp", {}),
+        ("elastic", "uniform", {}),
+        ("nstep", "per_dpp", {}),
+        ("elastic", "per", {"elastic.features": "hidden", "elastic.rule": "section"}),
+    ],
+)
 def test_any_sampler_and_mechanism_runs(agent: str, sampler: str, extra: dict) -> None:
-    cfg = agents.config.build(agent, sampler, {**QUICK, "train.epochs": 2, "train.epoch_steps": 100,
-                                                "agent.learning_starts": 50, "elastic.bank_size": 32, **extra})
+    cfg = agents.config.build(
+        agent,
+        sampler,
+        {
+            **QUICK,
+            "train.epochs": 2,
+            "train.epoch_steps": 100,
+            "agent.learning_starts": 50,
+            "elastic.bank_size": 32,
+            **extra,
+        },
+    )
     r = train_multi(cfg, seeds=[3])[0]
     assert r["sampler"] == sampler and len(r["curve"]) == 2 and r["updates"] > 0
     assert sum(r["d_hist"]) == sum(e["stored"] for e in r["curve"]) > 0
@@ -86,9 +109,18 @@ def test_same_seed_same_run_and_group_independence() -> None:
 
 
 def test_placed_agents_on_a_single_agent_map() -> None:
-    cfg = agents.config.build("dqn", overrides={**QUICK, "env.map": "map2", "train.epochs": 1,
-                                                "train.epoch_steps": 100, "env.max_episode_steps": 50,
-                                                "env.agents": 4, "env.placement_seed": 3})
+    cfg = agents.config.build(
+        "dqn",
+        overrides={
+            **QUICK,
+            "env.map": "map2",
+            "train.epochs": 1,
+            "train.epoch_steps": 100,
+            "env.max_episode_steps": 50,
+            "env.agents": 4,
+            "env.placement_seed": 3,
+        },
+    )
     r = train_multi(cfg, seeds=[0])[0]
     maze = load_multi_map("map2", 4, 3)
     assert r["k"] == 4 and r["placement_seed"] == 3 and r["map"] == "map2+k4@3"
@@ -113,8 +145,12 @@ def test_multi_keys_need_multi_kind_and_leave_single_agent_hashes_alone() -> Non
     single = agents.config.build("dqn")
     assert agents.config_hash(single) == agents.config_hash(single.replace({"env.kind": "single"}))
     import hashlib
-    flat = {k: v for k, v in single.flat().items() if k not in ("env.kind", "env.agents", "env.placement_seed",
-                                                                "env.reward")}
+
+    flat = {
+        k: v
+        for k, v in single.flat().items()
+        if k not in ("env.kind", "env.agents", "env.placement_seed", "env.reward")
+    }
     blob = json.dumps(flat, sort_keys=True, separators=(",", ":"))
     assert agents.config_hash(single) == hashlib.sha256(blob.encode()).hexdigest()
     multi = [_cfg("dqn"), _cfg("dqn", **{"env.agents": 2}), _cfg("dqn", **{"env.placement_seed": 1})]
@@ -124,8 +160,17 @@ def test_multi_keys_need_multi_kind_and_leave_single_agent_hashes_alone() -> Non
 def _step_args(m: int, active: np.ndarray, term: np.ndarray | None = None) -> tuple:
     obs = np.arange(m * 3, dtype=np.float32).reshape(m, 3)
     feat = torch.zeros(m, 8)
-    return (active, obs, np.arange(m) % 8, np.ones(m), obs + 1, np.zeros(m, bool) if term is None else term,
-            np.zeros(m, bool), feat, feat)
+    return (
+        active,
+        obs,
+        np.arange(m) % 8,
+        np.ones(m),
+        obs + 1,
+        np.zeros(m, bool) if term is None else term,
+        np.zeros(m, bool),
+        feat,
+        feat,
+    )
 
 
 def test_one_step_collector_drops_agents_that_are_done() -> None:
@@ -163,5 +208,7 @@ def test_results_carry_each_value_once_under_the_joint_names() -> None:
     assert not {"final_success", "greedy_success", "path_length", "best_path_length", "optimal_length"} & set(r)
     assert r["sum_optimal_length"] == 9 and r["k"] == 2
     epoch = r["curve"][0]
-    assert "success_rate" in epoch and not {"joint_success_rate", "greedy_joint_success", "greedy_sum_length"} & set(epoch)
+    assert "success_rate" in epoch and not {"joint_success_rate", "greedy_joint_success", "greedy_sum_length"} & set(
+        epoch
+    )
     assert agents.multi.MultiRunResult.from_dict({**r, "final_success": 0.5}).to_dict() == r  # older runs' aliases

@@ -12,8 +12,9 @@ def fill_buffer(buf, n: int, rng: np.random.Generator, obs_shape=OBS_SHAPE, num_
     """Add ``n`` random transitions to a ReplayBuffer."""
     obs = rng.normal(size=(n,) + tuple(obs_shape)).astype(np.float32)
     nobs = rng.normal(size=(n,) + tuple(obs_shape)).astype(np.float32)
-    return buf.add(obs, rng.integers(0, num_actions, n), rng.normal(size=n), nobs, rng.random(n) < 0.1,
-                   steps=rng.integers(1, 4, n))
+    return buf.add(
+        obs, rng.integers(0, num_actions, n), rng.normal(size=n), nobs, rng.random(n) < 0.1, steps=rng.integers(1, 4, n)
+    )
 
 
 @pytest.fixture

@@ -25,10 +25,11 @@ def candidates(draw: st.DrawFn) -> np.ndarray:
     else:  # the sampler's own features: maze-like transitions, standardised per batch
         raw = np.zeros((f, distinct))
         raw[: f // 2] = rng.integers(0, 16, (f // 2, distinct)) / 15.0
-        raw[f // 2:] = rng.integers(0, 2, (f - f // 2, distinct))
+        raw[f // 2 :] = rng.integers(0, 2, (f - f // 2, distinct))
         base = raw
     xt = np.ascontiguousarray(base[:, rng.integers(0, base.shape[1], k)])
     if kind == "standardised":
         from perdpp.samplers.features import standardise_rows
+
         standardise_rows(xt)
     return xt

@@ -8,9 +8,17 @@ import pytest
 from perdpp.samplers._aligned import CACHE_LINE, aligned_full
 
 
-@pytest.mark.parametrize(("shape", "fill", "dtype"), [
-    ((3, 7, 5), 0.0, np.float32), ((2, 9), 0, np.int64), ((4, 3), np.inf, np.float64),
-    ((5,), -0.0, np.float64), ((2, 2), 7, np.int64), ((0, 3), 0.0, np.float32)])
+@pytest.mark.parametrize(
+    ("shape", "fill", "dtype"),
+    [
+        ((3, 7, 5), 0.0, np.float32),
+        ((2, 9), 0, np.int64),
+        ((4, 3), np.inf, np.float64),
+        ((5,), -0.0, np.float64),
+        ((2, 2), 7, np.int64),
+        ((0, 3), 0.0, np.float32),
+    ],
+)
 def test_aligned_and_filled(shape: tuple[int, ...], fill: float, dtype: type) -> None:
     a = aligned_full(shape, fill, dtype)
     assert a.shape == shape and a.dtype == np.dtype(dtype) and a.flags.c_contiguous

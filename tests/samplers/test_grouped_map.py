@@ -4,13 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from feature_columns import candidates
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from perdpp.samplers.greedy_map import _kernel_row, _project, greedy_map_t, median_pairwise_distance_t
 from perdpp.samplers.grouped_map import greedy_map_grouped_t
 from perdpp.samplers.pair_median import column_groups, representatives
+
+from feature_columns import candidates
 
 SETTINGS = settings(deadline=None, max_examples=300, suppress_health_check=[HealthCheck.too_slow])
 

@@ -38,9 +38,11 @@ def log_of(x: np.ndarray) -> np.ndarray:
 
 def ulps(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """Distance in units in the last place, counting across zero (float64 bits mapped to an ordered integer)."""
+
     def ordered(v: np.ndarray) -> np.ndarray:
         bits = np.asarray(v, np.float64).view(np.int64)
         return np.where(bits < 0, np.int64(-(2**63)) - bits, bits)
+
     return np.abs(ordered(a) - ordered(b))
 
 
@@ -63,8 +65,9 @@ def test_exp_within_one_ulp() -> None:
     """``exp`` is within 1 ulp of ``math.exp`` on its range, tiny arguments (subnormals) give 1, inputs are clamped."""
     rng = np.random.default_rng(2)
     pow2 = np.ldexp(1.0, np.arange(-1074, 10))
-    x = np.concatenate([rng.uniform(-700.0, 709.0, 100_000), rng.uniform(-1.0, 1.0, 20_000), pow2, -pow2,
-                        [0.0, 1.0, -700.0, 709.0]])
+    x = np.concatenate(
+        [rng.uniform(-700.0, 709.0, 100_000), rng.uniform(-1.0, 1.0, 20_000), pow2, -pow2, [0.0, 1.0, -700.0, 709.0]]
+    )
     assert ulps(exp_all(x), np.array([math.exp(v) for v in x])).max() <= 1
     assert (exp_all(np.array([5e-324, -5e-324, 1e-300])) == 1.0).all()
     clamped = exp_all(np.array([-1e300, -745.0, -np.inf, 710.0, 1e300, np.inf]))
@@ -110,25 +113,46 @@ def test_pow_special_values() -> None:
 
 # Recorded outputs: any change of reduction, coefficients or evaluation order changes some of these bits.
 LOG_BITS = [
-    (1e-300, "-0x1.5963447f87fb5p+9"), (5e-324, "-0x1.74385446d71c3p+9"), (0.1, "-0x1.26bb1bbb55515p+1"),
-    (0.5, "-0x1.62e42fefa39efp-1"), (1.0000000000000002, "0x1.fffffffffffffp-53"),
-    (0.9999999, "-0x1.ad7f2b1049b9fp-24"), (2.0, "0x1.62e42fefa39efp-1"), (3.0, "0x1.193ea7aad030ap+0"),
-    (10.0, "0x1.26bb1bbb55516p+1"), (1e10, "0x1.7069e2aa2aa5bp+4"),
-    (1.7976931348623157e308, "0x1.62e42fefa39efp+9"), (math.pi, "0x1.250d048e7a1bdp+0"),
+    (1e-300, "-0x1.5963447f87fb5p+9"),
+    (5e-324, "-0x1.74385446d71c3p+9"),
+    (0.1, "-0x1.26bb1bbb55515p+1"),
+    (0.5, "-0x1.62e42fefa39efp-1"),
+    (1.0000000000000002, "0x1.fffffffffffffp-53"),
+    (0.9999999, "-0x1.ad7f2b1049b9fp-24"),
+    (2.0, "0x1.62e42fefa39efp-1"),
+    (3.0, "0x1.193ea7aad030ap+0"),
+    (10.0, "0x1.26bb1bbb55516p+1"),
+    (1e10, "0x1.7069e2aa2aa5bp+4"),
+    (1.7976931348623157e308, "0x1.62e42fefa39efp+9"),
+    (math.pi, "0x1.250d048e7a1bdp+0"),
 ]
 EXP_BITS = [
-    (-700.0, "0x1.14f2b0fb9307fp-1010"), (-745.0, "0x1.14f2b0fb9307fp-1010"), (-1.0, "0x1.78b56362cef38p-2"),
-    (-1e-300, "0x1.0000000000000p+0"), (0.0, "0x1.0000000000000p+0"), (0.5, "0x1.a61298e1e069cp+0"),
-    (1.0, "0x1.5bf0a8b14576ap+1"), (2.0**-30, "0x1.0000000400000p+0"), (10.0, "0x1.5829dcf950560p+14"),
-    (88.7, "0x1.f4705bbffae5cp+127"), (709.0, "0x1.d422d2be5dc9bp+1022"), (1000.0, "0x1.d422d2be5dc9bp+1022"),
+    (-700.0, "0x1.14f2b0fb9307fp-1010"),
+    (-745.0, "0x1.14f2b0fb9307fp-1010"),
+    (-1.0, "0x1.78b56362cef38p-2"),
+    (-1e-300, "0x1.0000000000000p+0"),
+    (0.0, "0x1.0000000000000p+0"),
+    (0.5, "0x1.a61298e1e069cp+0"),
+    (1.0, "0x1.5bf0a8b14576ap+1"),
+    (2.0**-30, "0x1.0000000400000p+0"),
+    (10.0, "0x1.5829dcf950560p+14"),
+    (88.7, "0x1.f4705bbffae5cp+127"),
+    (709.0, "0x1.d422d2be5dc9bp+1022"),
+    (1000.0, "0x1.d422d2be5dc9bp+1022"),
 ]
 POW_BITS = [
-    (0.5, 0.6, "0x1.51cb453b9536cp-1"), (1e-8, -1.0, "0x1.7d7840000000cp+26"),
-    (1e4, 1.0, "0x1.3880000000005p+13"), (2.0, 0.5, "0x1.6a09e667f3bccp+0"),
-    (3.0, -0.4, "0x1.49ee032821818p-1"), (0.123, 0.7, "0x1.d8597dd87078cp-3"),
-    (7.0, 1.0, "0x1.bffffffffffffp+2"), (1e-3, 0.25, "0x1.6c310e3769f3fp-3"),
-    (1.0, 0.9, "0x1.0000000000000p+0"), (50.0, -0.6, "0x1.87b8d3f012dd4p-4"),
-    (0.999, 0.4, "0x1.ffcb8e32d228dp-1"), (123.456, 0.333, "0x1.3e2a73e3fb007p+2"),
+    (0.5, 0.6, "0x1.51cb453b9536cp-1"),
+    (1e-8, -1.0, "0x1.7d7840000000cp+26"),
+    (1e4, 1.0, "0x1.3880000000005p+13"),
+    (2.0, 0.5, "0x1.6a09e667f3bccp+0"),
+    (3.0, -0.4, "0x1.49ee032821818p-1"),
+    (0.123, 0.7, "0x1.d8597dd87078cp-3"),
+    (7.0, 1.0, "0x1.bffffffffffffp+2"),
+    (1e-3, 0.25, "0x1.6c310e3769f3fp-3"),
+    (1.0, 0.9, "0x1.0000000000000p+0"),
+    (50.0, -0.6, "0x1.87b8d3f012dd4p-4"),
+    (0.999, 0.4, "0x1.ffcb8e32d228dp-1"),
+    (123.456, 0.333, "0x1.3e2a73e3fb007p+2"),
 ]
 
 

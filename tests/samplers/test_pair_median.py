@@ -6,11 +6,16 @@ import importlib
 
 import numpy as np
 import pytest
-from feature_columns import candidates
 from hypothesis import HealthCheck, given, settings
 
-from perdpp.samplers.pair_median import (_SELECT_SMALL, _select_weighted_pair, column_groups,
-                                         median_pairwise_distance_dedup)
+from perdpp.samplers.pair_median import (
+    _SELECT_SMALL,
+    _select_weighted_pair,
+    column_groups,
+    median_pairwise_distance_dedup,
+)
+
+from feature_columns import candidates
 
 greedy_map = importlib.import_module("perdpp.samplers.greedy_map")  # the module, not its greedy_map function
 SETTINGS = settings(deadline=None, max_examples=200, suppress_health_check=[HealthCheck.too_slow])
@@ -20,9 +25,15 @@ def _dedup(xt: np.ndarray) -> float:
     k = xt.shape[1]
     n = max(min(k * (k - 1) // 2, 8192), 1)
     ints = [np.empty(n, np.int64) for _ in range(3)]
-    return median_pairwise_distance_dedup(np.ascontiguousarray(xt), np.empty(n), *ints,
-                                          np.empty(greedy_map.RADIX_HIST_SIZE, np.int64),
-                                          np.empty(k, np.int64), np.empty(k, np.int64), np.empty(k, np.int64))
+    return median_pairwise_distance_dedup(
+        np.ascontiguousarray(xt),
+        np.empty(n),
+        *ints,
+        np.empty(greedy_map.RADIX_HIST_SIZE, np.int64),
+        np.empty(k, np.int64),
+        np.empty(k, np.int64),
+        np.empty(k, np.int64),
+    )
 
 
 def _same(a: float, b: float) -> bool:
@@ -82,7 +93,17 @@ def test_weighted_selection_equals_sorting_the_expanded_multiset(seed: int) -> N
     bits = v.view(np.int64)
     lo, hi = int(bits[bits > 0].min()), int(bits[bits > 0].max())
     for rank in {0, len(pos) // 2, len(pos) - 1}:
-        a, b = _select_weighted_pair(v, w.astype(np.int64), n, rank, zeros, np.empty(n, np.int64),
-                                     np.empty(n, np.int64), np.empty(greedy_map.RADIX_HIST_SIZE, np.int64), lo, hi)
+        a, b = _select_weighted_pair(
+            v,
+            w.astype(np.int64),
+            n,
+            rank,
+            zeros,
+            np.empty(n, np.int64),
+            np.empty(n, np.int64),
+            np.empty(greedy_map.RADIX_HIST_SIZE, np.int64),
+            lo,
+            hi,
+        )
         assert a == pos[rank]
         assert b == (pos[rank + 1] if rank + 1 < len(pos) else np.inf)

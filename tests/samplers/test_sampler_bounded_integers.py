@@ -15,8 +15,11 @@ HIGHS = [1, 2, 3, 7, 100, 2**16, 50_000, 2**31 + 1, 3 * 2**30, 2**32 - 1, 2**32,
 
 
 @settings(deadline=None, max_examples=200)
-@given(seeds=st.lists(st.integers(0, 2**63), min_size=1, max_size=5), count=st.integers(0, 70),
-       highs=st.lists(st.sampled_from(HIGHS) | st.integers(1, 2**33), min_size=5, max_size=5))
+@given(
+    seeds=st.lists(st.integers(0, 2**63), min_size=1, max_size=5),
+    count=st.integers(0, 70),
+    highs=st.lists(st.sampled_from(HIGHS) | st.integers(1, 2**33), min_size=5, max_size=5),
+)
 def test_rows_equal_numpy_integers_and_leave_the_same_state(seeds, count, highs) -> None:
     ours = [np.random.default_rng(s) for s in seeds]
     numpys = [np.random.default_rng(s) for s in seeds]
@@ -47,9 +50,16 @@ def test_an_out_array_is_filled_in_place(high: int) -> None:
 
 
 @settings(deadline=None, max_examples=60)
-@given(seed=st.integers(0, 2**63), calls=st.lists(st.tuples(st.sampled_from(["ours", "integers32", "random",
-                                                                             "integers"]), st.integers(0, 9),
-                                                            st.sampled_from(HIGHS)), min_size=1, max_size=12))
+@given(
+    seed=st.integers(0, 2**63),
+    calls=st.lists(
+        st.tuples(
+            st.sampled_from(["ours", "integers32", "random", "integers"]), st.integers(0, 9), st.sampled_from(HIGHS)
+        ),
+        min_size=1,
+        max_size=12,
+    ),
+)
 def test_interleaved_with_other_draws_the_stream_is_numpys(seed, calls) -> None:
     """The kept 32-bit half crosses calls: odd counts, then 32-bit draws of NumPy's own (which take that half)."""
     a, b = np.random.default_rng(seed), np.random.default_rng(seed)
@@ -58,8 +68,9 @@ def test_interleaved_with_other_draws_the_stream_is_numpys(seed, calls) -> None:
         if kind == "ours":
             assert np.array_equal(draws.draw(np.array([high]), count)[0], b.integers(0, high, size=count))
         elif kind == "integers32":
-            assert np.array_equal(a.integers(0, 1000, size=count, dtype=np.int32),
-                                  b.integers(0, 1000, size=count, dtype=np.int32))
+            assert np.array_equal(
+                a.integers(0, 1000, size=count, dtype=np.int32), b.integers(0, 1000, size=count, dtype=np.int32)
+            )
         elif kind == "random":
             assert np.array_equal(a.random(count), b.random(count))
         else:
@@ -75,8 +86,11 @@ def test_a_generator_without_a_pcg64_state_view_is_served_by_numpy() -> None:
 
 
 @settings(deadline=None, max_examples=60)
-@given(seeds=st.lists(st.integers(0, 2**63), min_size=1, max_size=6), counts=st.lists(st.integers(0, 40), min_size=1,
-       max_size=8), high=st.sampled_from([2, 3, 50_000, 2**31 + 1, 2**32 - 1]))
+@given(
+    seeds=st.lists(st.integers(0, 2**63), min_size=1, max_size=6),
+    counts=st.lists(st.integers(0, 40), min_size=1, max_size=8),
+    high=st.sampled_from([2, 3, 50_000, 2**31 + 1, 2**32 - 1]),
+)
 def test_repeated_batched_calls_follow_numpy_across_the_kept_halves(seeds, counts, high) -> None:
     ours = [np.random.default_rng(s) for s in seeds]
     numpys = [np.random.default_rng(s) for s in seeds]

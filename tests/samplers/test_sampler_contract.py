@@ -14,8 +14,14 @@ NAMES = samplers.available()
 PRIORITISED = {"per", "per_dpp"}  # the rules that store priorities from TD errors
 OBS = (2, 3)
 DTYPES = {
-    "indices": np.int64, "weights": np.float32, "obs": np.float32, "actions": np.int64,
-    "rewards": np.float32, "next_obs": np.float32, "terminated": np.bool_, "steps": np.int32,
+    "indices": np.int64,
+    "weights": np.float32,
+    "obs": np.float32,
+    "actions": np.int64,
+    "rewards": np.float32,
+    "next_obs": np.float32,
+    "terminated": np.bool_,
+    "steps": np.int32,
     "generations": np.int64,
 }
 
@@ -26,8 +32,14 @@ def td_fn(cand: Batch) -> np.ndarray:
 
 def transitions(n, seed):
     rng = np.random.default_rng(seed)
-    return (rng.normal(size=(n,) + OBS), rng.integers(0, 5, n), rng.normal(size=n),
-            rng.normal(size=(n,) + OBS), rng.random(n) < 0.2, rng.integers(1, 4, n))
+    return (
+        rng.normal(size=(n,) + OBS),
+        rng.integers(0, 5, n),
+        rng.normal(size=n),
+        rng.normal(size=(n,) + OBS),
+        rng.random(n) < 0.2,
+        rng.integers(1, 4, n),
+    )
 
 
 def check_batch(b: Batch, lead: tuple[int, ...], size_limit):
@@ -153,18 +165,37 @@ def test_registry_errors_and_defaults():
     assert NAMES[:4] == ["dpp", "per", "per_dpp", "uniform"] or set(["dpp", "per", "per_dpp", "uniform"]) <= set(NAMES)
     with pytest.raises(ValueError, match="valid: .*per_dpp"):
         samplers.make("nope", 10, 3)
-    assert samplers.param_defaults("per") == {"alpha": 0.6, "beta0": 0.4, "beta_steps": 50_000, "eps": 1e-6,
-                                              "weight_norm": "buffer"}
+    assert samplers.param_defaults("per") == {
+        "alpha": 0.6,
+        "beta0": 0.4,
+        "beta_steps": 50_000,
+        "eps": 1e-6,
+        "weight_norm": "buffer",
+    }
     pd = samplers.param_defaults("per_dpp")
     assert pd["candidate_multiple"] == 4 and pd["refresh"] == "candidates" and pd["kernel"] == "diversity"
     assert pd["bandwidth"] == 0.0  # the median heuristic
 
 
-@pytest.mark.parametrize("param,value", [
-    ("alpha", -0.1), ("beta0", 1.5), ("beta0", -0.1), ("beta_steps", 0), ("eps", -1.0), ("eps", np.nan),
-    ("weight_norm", "max"), ("candidate_multiple", 0), ("candidate_multiple", 1.5), ("refresh", "all"),
-    ("kernel", "rbf"), ("bandwidth", np.inf), ("bandwidth", -1.0), ("map_eps", -1.0),
-])
+@pytest.mark.parametrize(
+    "param,value",
+    [
+        ("alpha", -0.1),
+        ("beta0", 1.5),
+        ("beta0", -0.1),
+        ("beta_steps", 0),
+        ("eps", -1.0),
+        ("eps", np.nan),
+        ("weight_norm", "max"),
+        ("candidate_multiple", 0),
+        ("candidate_multiple", 1.5),
+        ("refresh", "all"),
+        ("kernel", "rbf"),
+        ("bandwidth", np.inf),
+        ("bandwidth", -1.0),
+        ("map_eps", -1.0),
+    ],
+)
 def test_bad_values_name_the_parameter(param, value):
     with pytest.raises(ValueError, match=param):
         samplers.make("per_dpp", 10, 3, **{param: value})

@@ -41,8 +41,9 @@ def brute_force_greedy(x, m, h, q, eps):
         top2 = np.sort(gains)[-2:] if k - len(chosen) >= 2 else np.array([-np.inf, gains[best]])
         # Exact ties (equal features) are resolved identically (lowest index);
         # only a gap inside round-off makes the decision ambiguous.
-        if ambiguous is None and (0 < top2[1] - top2[0] <= 1e-7 * max(top2[1], 1e-300)
-                                  or abs(gains[best] - eps) <= max(1e-12, 0.5 * eps)):
+        if ambiguous is None and (
+            0 < top2[1] - top2[0] <= 1e-7 * max(top2[1], 1e-300) or abs(gains[best] - eps) <= max(1e-12, 0.5 * eps)
+        ):
             ambiguous = step
         if gains[best] < eps:
             rest = [j for j in np.argsort(-q, kind="stable") if j not in chosen][: m - step]
@@ -105,7 +106,9 @@ def test_median_bandwidth_default():
     diff = x[:, None] - x[None, :]
     dist = np.sqrt((diff**2).sum(-1))[np.triu_indices(30, 1)]
     assert samplers.median_bandwidth(x) == pytest.approx(np.median(dist[dist > 0]), rel=1e-12)
-    np.testing.assert_array_equal(samplers.greedy_map(x, 5), samplers.greedy_map(x, 5, bandwidth=np.median(dist[dist > 0])))
+    np.testing.assert_array_equal(
+        samplers.greedy_map(x, 5), samplers.greedy_map(x, 5, bandwidth=np.median(dist[dist > 0]))
+    )
     big = rng.normal(size=(500, 4))
     diff = big[:, None] - big[None, :]
     exact = np.median(np.sqrt((diff**2).sum(-1))[np.triu_indices(500, 1)])
@@ -198,8 +201,12 @@ def test_median_bandwidth_bit_identical_to_naive(k: int, d: int, seed: int, kind
 
 
 @settings(deadline=None, max_examples=300)
-@given(st.integers(2, 9000), st.integers(0, 2**32 - 1), st.sampled_from(["spread", "ties", "zeros", "narrow", "one"]),
-       st.floats(0.0, 1.0))
+@given(
+    st.integers(2, 9000),
+    st.integers(0, 2**32 - 1),
+    st.sampled_from(["spread", "ties", "zeros", "narrow", "one"]),
+    st.floats(0.0, 1.0),
+)
 def test_radix_pair_selection_equals_sorting(n: int, seed: int, kind: str, where: float) -> None:
     """The rank-th and next order statistics of the positive entries, zeros skipped, equal np.sort's."""
     from perdpp.samplers.greedy_map import RADIX_HIST_SIZE, _select_positive_pair
@@ -221,6 +228,7 @@ def test_radix_pair_selection_equals_sorting(n: int, seed: int, kind: str, where
     rank = min(int(where * (pos.shape[0] - 1)), pos.shape[0] - 2)
     keys = v.view(np.int64)
     lo, hi = int(keys[v > 0].min()), int(keys.max())
-    a, b = _select_positive_pair(v.copy(), n, rank, int((v == 0).sum()), np.empty(n, np.int64),
-                                 np.empty(RADIX_HIST_SIZE, np.int64), lo, hi)
+    a, b = _select_positive_pair(
+        v.copy(), n, rank, int((v == 0).sum()), np.empty(n, np.int64), np.empty(RADIX_HIST_SIZE, np.int64), lo, hi
+    )
     assert (a, b) == (pos[rank], pos[rank + 1])

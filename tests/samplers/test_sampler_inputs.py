@@ -18,14 +18,17 @@ def _filled(name: str = "per", n: int = 8, **params: object) -> samplers.ReplayB
     return buf
 
 
-@pytest.mark.parametrize("action, message", [
-    (3.5, "action must be integers"),
-    (np.float32(2), "action must be integers"),
-    (True, "action must be integers"),
-    ("3", "action must be integers"),
-    (-1, "action must be in [0, 4)"),
-    (4, "action must be in [0, 4)"),
-])
+@pytest.mark.parametrize(
+    "action, message",
+    [
+        (3.5, "action must be integers"),
+        (np.float32(2), "action must be integers"),
+        (True, "action must be integers"),
+        ("3", "action must be integers"),
+        (-1, "action must be in [0, 4)"),
+        (4, "action must be in [0, 4)"),
+    ],
+)
 @pytest.mark.parametrize("name", ["uniform", "per"])
 def test_bad_actions_are_refused(name: str, action: object, message: str) -> None:
     buf = _filled(name, n=2)
@@ -40,8 +43,9 @@ def test_negative_action_refused_without_num_actions() -> None:
         buf.add(OBS, -2, 1.0, OBS, False)
     group = samplers.make_group("per", 2, 16, 3, seeds=[0, 1], num_actions=4)
     with pytest.raises(ValueError, match=r"action must be in \[0, 4\)"):
-        group.add(np.array([0, 1]), np.zeros((2, 3)), np.array([1, 9]), np.zeros(2), np.zeros((2, 3)),
-                  np.zeros(2, bool))
+        group.add(
+            np.array([0, 1]), np.zeros((2, 3)), np.array([1, 9]), np.zeros(2), np.zeros((2, 3)), np.zeros(2, bool)
+        )
     assert group.sizes().tolist() == [0, 0]
 
 
@@ -54,8 +58,9 @@ def test_update_priorities_shapes_and_index_types() -> None:
         buf.update_priorities(batch, np.ones((2, 2)))
     group = samplers.make_group("per", 2, 16, 3, seeds=[0, 1])
     for i in range(4):
-        group.add(np.array([0, 1]), np.zeros((2, 3)) + i, np.array([0, 1]), np.zeros(2), np.zeros((2, 3)),
-                  np.zeros(2, bool))
+        group.add(
+            np.array([0, 1]), np.zeros((2, 3)) + i, np.array([0, 1]), np.zeros(2), np.zeros((2, 3)), np.zeros(2, bool)
+        )
     gb = group.sample(2)
     with pytest.raises(ValueError, match="indices must be integers"):
         group.update_priorities(gb.indices.astype(np.float32), np.ones((2, 2)))

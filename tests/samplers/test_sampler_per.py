@@ -12,8 +12,7 @@ from perdpp import samplers
 def make_filled(capacity, n, seed=0, **params):
     buf = samplers.make("per", capacity, (2,), seed=seed, **params)
     rng = np.random.default_rng(seed)
-    buf.add(rng.normal(size=(n, 2)), np.arange(n) % 3, rng.normal(size=n), rng.normal(size=(n, 2)),
-            np.zeros(n, bool))
+    buf.add(rng.normal(size=(n, 2)), np.arange(n) % 3, rng.normal(size=n), rng.normal(size=(n, 2)), np.zeros(n, bool))
     return buf
 
 

@@ -47,8 +47,13 @@ def test_dpp_more_diverse_than_uniform():
 def test_per_dpp_distinct_indices_and_per_weights(td_fn):
     rng = np.random.default_rng(1)
     buf = samplers.make("per_dpp", 200, (3,), seed=5, alpha=0.6, beta0=0.4)
-    buf.add(rng.normal(size=(150, 3)), rng.integers(0, 4, 150), rng.normal(size=150),
-            rng.normal(size=(150, 3)), np.zeros(150, bool))
+    buf.add(
+        rng.normal(size=(150, 3)),
+        rng.integers(0, 4, 150),
+        rng.normal(size=150),
+        rng.normal(size=(150, 3)),
+        np.zeros(150, bool),
+    )
     buf.update_priorities(np.arange(150), rng.exponential(size=150))
     tree = buf.sampler.tree
     before = tree.leaves(0)[:150].copy()
@@ -111,7 +116,11 @@ def test_shortfall_filled_by_priority_and_counted():
 
 def test_all_duplicate_transitions_still_distinct():
     for name in ("dpp", "per_dpp"):
-        buf = samplers.make(name, 64, (2,), seed=1, refresh="chosen") if name == "per_dpp" else samplers.make(name, 64, (2,), seed=1)
+        buf = (
+            samplers.make(name, 64, (2,), seed=1, refresh="chosen")
+            if name == "per_dpp"
+            else samplers.make(name, 64, (2,), seed=1)
+        )
         buf.add(np.ones((64, 2)), np.zeros(64, int), np.zeros(64), np.ones((64, 2)), np.zeros(64, bool))
         b = buf.sample(16)
         assert len(set(b.indices.tolist())) == 16
@@ -123,7 +132,9 @@ def test_quality_kernel_prefers_high_priority():
     hi = lo = 0
     for kernel in ("diversity", "quality"):
         buf = samplers.make("per_dpp", 500, (2,), seed=3, refresh="chosen", kernel=kernel, alpha=1.0)
-        buf.add(rng.normal(size=(400, 2)), np.zeros(400, int), np.zeros(400), rng.normal(size=(400, 2)), np.zeros(400, bool))
+        buf.add(
+            rng.normal(size=(400, 2)), np.zeros(400, int), np.zeros(400), rng.normal(size=(400, 2)), np.zeros(400, bool)
+        )
         buf.update_priorities(np.arange(400), rng.exponential(size=400))
         leaves = buf.sampler.tree.leaves(0)
         mean_p = np.mean([leaves[buf.sample(16).indices].mean() for _ in range(30)])
@@ -211,9 +222,24 @@ def test_stage_two_chooses_the_same_slots_from_candidates_in_any_order():
         b = buf.storage.gather(cand)
         chosen, prio, pos = (np.empty((1, 16), dt) for dt in (np.int64, np.float64, np.int64))
         prio_drawn = (cand + 1.0) / 100.0  # a priority per slot, whatever its position
-        _choose_kernel(b.obs.reshape(1, 64, -1), b.next_obs.reshape(1, 64, -1), b.rewards, b.actions, cand,
-                       prio_drawn, leaves, False, 16, 0.0, 1e-10, chosen, prio, pos, np.empty(1, np.int64),
-                       np.zeros(1, np.int64))
+        _choose_kernel(
+            b.obs.reshape(1, 64, -1),
+            b.next_obs.reshape(1, 64, -1),
+            b.rewards,
+            b.actions,
+            cand,
+            prio_drawn,
+            leaves,
+            False,
+            16,
+            0.0,
+            1e-10,
+            chosen,
+            prio,
+            pos,
+            np.empty(1, np.int64),
+            np.zeros(1, np.int64),
+        )
         assert np.array_equal(cand[0, pos[0]], chosen[0])
         return chosen, prio
 

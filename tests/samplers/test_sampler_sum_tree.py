@@ -13,17 +13,19 @@ from perdpp.samplers.sum_tree import FANOUT, SumTree, tree_layout
 def check_invariants(tree: SumTree) -> None:
     """Every internal node equals the sum (and min) of its eight children, exactly."""
     for level in range(tree.depth):
-        parents = tree.sums[:, tree.offsets[level]: tree.offsets[level] + FANOUT**level]
-        children = tree.sums[:, tree.offsets[level + 1]: tree.offsets[level + 1] + FANOUT ** (level + 1)]
+        parents = tree.sums[:, tree.offsets[level] : tree.offsets[level] + FANOUT**level]
+        children = tree.sums[:, tree.offsets[level + 1] : tree.offsets[level + 1] + FANOUT ** (level + 1)]
         c = children.reshape(tree.num_groups, -1, FANOUT)
         # Same pairwise order as the kernel, so equality is exact.
-        total = ((c[..., 0] + c[..., 1]) + (c[..., 2] + c[..., 3])) + ((c[..., 4] + c[..., 5]) + (c[..., 6] + c[..., 7]))
+        total = ((c[..., 0] + c[..., 1]) + (c[..., 2] + c[..., 3])) + (
+            (c[..., 4] + c[..., 5]) + (c[..., 6] + c[..., 7])
+        )
         np.testing.assert_array_equal(parents, total)
-        pmins = tree.mins[:, tree.offsets[level]: tree.offsets[level] + FANOUT**level]
+        pmins = tree.mins[:, tree.offsets[level] : tree.offsets[level] + FANOUT**level]
         if level == tree.depth - 1:  # parents of leaves: smallest positive leaf
             cmins = np.where(children > 0, children, np.inf)
         else:
-            cmins = tree.mins[:, tree.offsets[level + 1]: tree.offsets[level + 1] + FANOUT ** (level + 1)]
+            cmins = tree.mins[:, tree.offsets[level + 1] : tree.offsets[level + 1] + FANOUT ** (level + 1)]
         np.testing.assert_array_equal(pmins, cmins.reshape(tree.num_groups, -1, FANOUT).min(axis=2))
 
 

@@ -10,8 +10,13 @@ from perdpp.samplers.features import _standardise_rows_reference, standardise_ro
 
 
 @settings(max_examples=300, deadline=None)
-@given(f=st.integers(1, 41), k=st.integers(1, 200), scale=st.sampled_from([1e-8, 1.0, 1e8]),
-       kind=st.sampled_from(["normal", "integers", "constant rows", "one-hot"]), seed=st.integers(0, 2**31 - 1))
+@given(
+    f=st.integers(1, 41),
+    k=st.integers(1, 200),
+    scale=st.sampled_from([1e-8, 1.0, 1e8]),
+    kind=st.sampled_from(["normal", "integers", "constant rows", "one-hot"]),
+    seed=st.integers(0, 2**31 - 1),
+)
 def test_equals_the_row_by_row_reference(f: int, k: int, scale: float, kind: str, seed: int) -> None:
     rng = np.random.default_rng(seed)
     x = rng.standard_normal((f, k)) * scale

@@ -7,17 +7,46 @@ from pathlib import Path
 import optuna
 import pytest
 from optuna.trial import TrialState
-from tune_helpers import run_cli, summary
 
 from perdpp.bench.tune.storage import open_storage
 
-TINY = ["--set", "train.epoch_steps=100", "--set", "agent.learning_starts=50", "--set", "train.final_window=2",
-        "--set", "sampler.capacity=2000"]
+from tune_helpers import run_cli, summary
+
+TINY = [
+    "--set",
+    "train.epoch_steps=100",
+    "--set",
+    "agent.learning_starts=50",
+    "--set",
+    "train.final_window=2",
+    "--set",
+    "sampler.capacity=2000",
+]
 
 
 def test_pded_study_end_to_end(storage: Path) -> None:
-    proc = run_cli(["tune", "--agent", "pded", "--maps", "map1,map3", "--seeds", "0-1", "--trials", "2",
-                    "--epochs", "2", "--storage", str(storage), "--study", "real", "--quiet", "--json", *TINY])
+    proc = run_cli(
+        [
+            "tune",
+            "--agent",
+            "pded",
+            "--maps",
+            "map1,map3",
+            "--seeds",
+            "0-1",
+            "--trials",
+            "2",
+            "--epochs",
+            "2",
+            "--storage",
+            str(storage),
+            "--study",
+            "real",
+            "--quiet",
+            "--json",
+            *TINY,
+        ]
+    )
     assert proc.returncode == 0, proc.stderr
     assert summary(proc)["finished"] == 2
     trials = optuna.load_study(study_name="real", storage=open_storage(str(storage))).get_trials()
@@ -30,16 +59,37 @@ def test_pded_study_end_to_end(storage: Path) -> None:
         assert 1 <= t.params["sampler.candidate_multiple"] <= 16
 
 
-@pytest.mark.parametrize("text, key", [
-    ("[sampler.alpha]\nlow = -1.0\nhigh = -0.5\n", "sampler.alpha"),  # agents rejects alpha < 0
-    ("[sampler.beta0]\nlow = 0.5\nhigh = 1.5\n", "sampler.beta0"),  # valid middle, invalid upper end
-])
+@pytest.mark.parametrize(
+    "text, key",
+    [
+        ("[sampler.alpha]\nlow = -1.0\nhigh = -0.5\n", "sampler.alpha"),  # agents rejects alpha < 0
+        ("[sampler.beta0]\nlow = 0.5\nhigh = 1.5\n", "sampler.beta0"),  # valid middle, invalid upper end
+    ],
+)
 def test_space_values_reach_the_agents_config(text: str, key: str, storage: Path, tmp_path: Path) -> None:
     # The searched keys are checked by the real config before any trial runs.
     space = tmp_path / "bad.toml"
     space.write_text(text)
-    proc = run_cli(["tune", "--agent", "pded", "--maps", "map1", "--seeds", "0", "--trials", "1", "--epochs", "2",
-                    "--storage", str(storage), "--space", str(space), *TINY])
+    proc = run_cli(
+        [
+            "tune",
+            "--agent",
+            "pded",
+            "--maps",
+            "map1",
+            "--seeds",
+            "0",
+            "--trials",
+            "1",
+            "--epochs",
+            "2",
+            "--storage",
+            str(storage),
+            "--space",
+            str(space),
+            *TINY,
+        ]
+    )
     assert proc.returncode == 2
     assert key in proc.stderr and len(proc.stderr.strip().splitlines()) == 1
 
@@ -49,8 +99,10 @@ class _Result:
         self.curve = curve
 
     def to_dict(self) -> dict:
-        return {"final_success": self.curve[-1], "curve": [{"epoch": i + 1, "success_rate": r}
-                                                           for i, r in enumerate(self.curve)]}
+        return {
+            "final_success": self.curve[-1],
+            "curve": [{"epoch": i + 1, "success_rate": r} for i, r in enumerate(self.curve)],
+        }
 
 
 def test_agents_trainer_reports_every_epoch_through_the_hook(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -73,8 +125,12 @@ def test_agents_trainer_reports_every_epoch_through_the_hook(monkeypatch: pytest
 
     trainer = AgentsTrainer()
     monkeypatch.setattr(agents_train, "train_group", fake_train_group)
-    out = trainer.train("pded", {"env.map": "map1", "train.epochs": 2, "train.final_window": 1}, [0, 1],
-                        lambda e, r: seen.append((e, r.tolist())))
+    out = trainer.train(
+        "pded",
+        {"env.map": "map1", "train.epochs": 2, "train.final_window": 1},
+        [0, 1],
+        lambda e, r: seen.append((e, r.tolist())),
+    )
     assert seen == [(0, [0.1, 0.3]), (1, [0.2, 0.4])]
     assert out.success.tolist() == [[0.1, 0.2], [0.3, 0.4]]
     assert out.final_success.tolist() == [0.2, 0.4]

@@ -8,6 +8,7 @@ from pathlib import Path
 from wsgiref.util import setup_testing_defaults
 
 import pytest
+
 from tune_helpers import run_cli, tune_cmd
 
 dashboard = pytest.importorskip("optuna_dashboard")

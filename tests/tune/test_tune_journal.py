@@ -8,9 +8,10 @@ from pathlib import Path
 import optuna
 import pytest
 from optuna.trial import TrialState
-from tune_helpers import run_cli, summary, tune_cmd
 
 from perdpp.bench.tune.storage import open_storage
+
+from tune_helpers import run_cli, summary, tune_cmd
 
 BASE = ["--maps", "map1", "--epochs", "3", "--seeds", "0", "--pruner", "none"]
 

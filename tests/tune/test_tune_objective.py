@@ -8,11 +8,12 @@ from typing import TYPE_CHECKING
 import numpy as np
 import optuna
 import pytest
-from tune_synthetic import KEYS, Trainer
 
 from perdpp.bench.tune.objective import Objective, auc
 from perdpp.bench.tune.space import build_space
 from perdpp.bench.tune.trainer import TrainOutcome
+
+from tune_synthetic import KEYS, Trainer
 
 if TYPE_CHECKING:
     from perdpp.agents.loop import EpochHook
@@ -40,8 +41,9 @@ class _Fixed:
     def epochs(self, agent: str, overrides: Mapping[str, object]) -> int:
         return 4
 
-    def train(self, agent: str, overrides: Mapping[str, object], seeds: Sequence[int],
-              on_epoch: EpochHook) -> TrainOutcome:
+    def train(
+        self, agent: str, overrides: Mapping[str, object], seeds: Sequence[int], on_epoch: EpochHook
+    ) -> TrainOutcome:
         self.calls += 1
         c = self.curves[str(overrides["env.map"])]
         if self.hook:
@@ -50,15 +52,24 @@ class _Fixed:
         return TrainOutcome(c, c[:, -2:].mean(axis=1))
 
 
-CURVES = {"m1": np.array([[0.0, 0.5, 1.0, 1.0], [0.0, 0.0, 0.0, 0.4]]),
-          "m2": np.array([[0.2, 0.2, 0.2, 0.2], [1.0, 1.0, 1.0, 1.0]])}
+CURVES = {
+    "m1": np.array([[0.0, 0.5, 1.0, 1.0], [0.0, 0.0, 0.0, 0.4]]),
+    "m2": np.array([[0.2, 0.2, 0.2, 0.2], [1.0, 1.0, 1.0, 1.0]]),
+}
 
 
 @pytest.mark.parametrize("hook", [True, False])
 def test_objective_value_reports_and_user_attrs(hook: bool) -> None:
     trainer = _Fixed(CURVES, hook)
-    obj = Objective(trainer=trainer, agent="pded", maps=["m1", "m2"], seeds=[0, 1], space=build_space(KEYS),
-                    epochs=4, fixed={"agent.gamma": 0.9})
+    obj = Objective(
+        trainer=trainer,
+        agent="pded",
+        maps=["m1", "m2"],
+        seeds=[0, 1],
+        space=build_space(KEYS),
+        epochs=4,
+        fixed={"agent.gamma": 0.9},
+    )
     study = optuna.create_study(direction="maximize", pruner=optuna.pruners.NopPruner())
     study.optimize(obj, n_trials=1)
     t = study.trials[0]
@@ -75,8 +86,15 @@ def test_objective_value_reports_and_user_attrs(hook: bool) -> None:
 
 
 def test_overrides_lay_params_over_fixed_with_map_and_epochs() -> None:
-    obj = Objective(trainer=Trainer(), agent="pded", maps=["map1"], seeds=[0], space=build_space(KEYS),
-                    epochs=7, fixed={"agent.gamma": 0.9, "sampler.alpha": 0.1})
+    obj = Objective(
+        trainer=Trainer(),
+        agent="pded",
+        maps=["map1"],
+        seeds=[0],
+        space=build_space(KEYS),
+        epochs=7,
+        fixed={"agent.gamma": 0.9, "sampler.alpha": 0.1},
+    )
     ov = obj.overrides({"sampler.alpha": 0.5}, "map2")
     assert ov == {"agent.gamma": 0.9, "sampler.alpha": 0.5, "env.map": "map2", "train.epochs": 7}
 
@@ -90,8 +108,7 @@ class _AlwaysPrune(optuna.pruners.BasePruner):
 def test_pruning_granularity_follows_the_trainer_hook(hook: bool, reports: int) -> None:
     # With a per-epoch hook a trial stops after its first epoch; without, after its first map.
     trainer = _Fixed(CURVES, hook)
-    obj = Objective(trainer=trainer, agent="pded", maps=["m1", "m2"], seeds=[0, 1], space=build_space(KEYS),
-                    epochs=4)
+    obj = Objective(trainer=trainer, agent="pded", maps=["m1", "m2"], seeds=[0, 1], space=build_space(KEYS), epochs=4)
     study = optuna.create_study(direction="maximize", pruner=_AlwaysPrune())
     study.optimize(obj, n_trials=1)
     t = study.trials[0]

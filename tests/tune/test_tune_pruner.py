@@ -8,12 +8,22 @@ from perdpp.bench.tune.report import _pruner_text
 from perdpp.bench.tune.space import build_space
 from perdpp.bench.tune.spec import TuneSpec
 from perdpp.bench.tune.worker import make_pruner
+
 from tune_synthetic import KEYS
 
 
 def _spec(**kw: object) -> TuneSpec:
-    return TuneSpec(study="s", storage="x.log", agent="pded", maps=("map1", "map2"), seeds=(0,), trials=4,
-                    epochs=10, space=build_space(KEYS, (), {}), **kw)
+    return TuneSpec(
+        study="s",
+        storage="x.log",
+        agent="pded",
+        maps=("map1", "map2"),
+        seeds=(0,),
+        trials=4,
+        epochs=10,
+        space=build_space(KEYS, (), {}),
+        **kw,
+    )
 
 
 def test_defaults_keep_the_earlier_pruners() -> None:
@@ -32,6 +42,7 @@ def test_warmup_and_startup_reach_the_pruner() -> None:
 
 def test_report_names_the_settings_given() -> None:
     assert _pruner_text({"pruner": "median", "pruner_warmup": None, "pruner_startup": 5}) == "median"
-    assert _pruner_text({"pruner": "median", "pruner_warmup": 12, "pruner_startup": 8}) == \
-        "median (warm-up 12, startup 8)"
+    assert (
+        _pruner_text({"pruner": "median", "pruner_warmup": 12, "pruner_startup": 8}) == "median (warm-up 12, startup 8)"
+    )
     assert _pruner_text({"pruner": "hyperband"}) == "hyperband"

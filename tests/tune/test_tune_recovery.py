@@ -59,8 +59,10 @@ def test_recover_fails_dead_workers_trials_and_retries_each_once(tmp_path: Path)
     assert recover(study, str(path)).retried == []
     # The retry replays the failed trial's parameters.
     retry = study.ask({"sampler.alpha": dist})
-    assert retry.params["sampler.alpha"] in (trials[dead.number].params["sampler.alpha"],
-                                             trials[interrupted.number].params["sampler.alpha"])
+    assert retry.params["sampler.alpha"] in (
+        trials[dead.number].params["sampler.alpha"],
+        trials[interrupted.number].params["sampler.alpha"],
+    )
 
 
 def test_retries_stop_after_max_retry(tmp_path: Path) -> None:

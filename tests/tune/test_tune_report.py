@@ -6,15 +6,19 @@ from pathlib import Path
 
 import optuna
 from optuna.trial import TrialState
-from tune_helpers import run_cli, tune_cmd
 
 from perdpp.bench.tune import best_params
 from perdpp.bench.tune.storage import open_storage
 
+from tune_helpers import run_cli, tune_cmd
+
 
 def test_report_and_best_params(storage: Path, tmp_path: Path) -> None:
-    proc = run_cli(tune_cmd(storage, "rep", "--trials", "8", "--maps", "map1,map2", "--epochs", "4",
-                            "--seeds", "0-1", "--extra", "lr"))
+    proc = run_cli(
+        tune_cmd(
+            storage, "rep", "--trials", "8", "--maps", "map1,map2", "--epochs", "4", "--seeds", "0-1", "--extra", "lr"
+        )
+    )
     assert proc.returncode == 0, proc.stderr
     study = optuna.load_study(study_name="rep", storage=open_storage(str(storage)))
     best = max(study.get_trials(states=(TrialState.COMPLETE,)), key=lambda t: t.value)
@@ -26,8 +30,13 @@ def test_report_and_best_params(storage: Path, tmp_path: Path) -> None:
     rep = run_cli(["tune-report", "--study", "rep", "--storage", str(storage), "--out", str(out), "--top", "3"])
     assert rep.returncode == 0, rep.stderr
     page = (out / "tuning.md").read_text()
-    for heading in ("# Tuning: study `rep`", "## Best parameters", "## Top 3 trials", "## Parameter importances",
-                    "## Figures"):
+    for heading in (
+        "# Tuning: study `rep`",
+        "## Best parameters",
+        "## Top 3 trials",
+        "## Parameter importances",
+        "## Figures",
+    ):
         assert heading in page
     assert f"objective **{best.value:.4f}**" in page
     assert "| `agent.lr` |" in page and "float log 0.0001..0.003" in page
@@ -39,8 +48,10 @@ def test_report_and_best_params(storage: Path, tmp_path: Path) -> None:
 
 
 def test_report_of_unknown_study_exits_2(storage: Path, tmp_path: Path) -> None:
-    assert run_cli(tune_cmd(storage, "one", "--trials", "1", "--maps", "map1", "--epochs", "2",
-                            "--seeds", "0")).returncode == 0
+    assert (
+        run_cli(tune_cmd(storage, "one", "--trials", "1", "--maps", "map1", "--epochs", "2", "--seeds", "0")).returncode
+        == 0
+    )
     rep = run_cli(["tune-report", "--study", "two", "--storage", str(storage), "--out", str(tmp_path)])
     assert rep.returncode == 2 and "no study 'two'" in rep.stderr and "studies there: one" in rep.stderr
     rep = run_cli(["tune-report", "--study", "one", "--storage", str(tmp_path / "missing.log")])

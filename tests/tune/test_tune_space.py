@@ -6,11 +6,12 @@ from pathlib import Path
 
 import optuna
 import pytest
-from tune_helpers import SYNTH
-from tune_synthetic import KEYS
 
 from perdpp.bench.cli import main
 from perdpp.bench.tune.space import DEFAULT, EXTRAS, build_space, parse_extras, read_space_file
+
+from tune_helpers import SYNTH
+from tune_synthetic import KEYS
 
 
 def test_default_space_is_the_three_replay_keys() -> None:
@@ -33,9 +34,11 @@ def test_extras_by_name_or_key_each_with_a_range() -> None:
 
 def test_space_file_overrides_adds_and_disables(tmp_path: Path) -> None:
     f = tmp_path / "space.toml"
-    f.write_text('[sampler.candidate_multiple]\nlow = 2\nhigh = 8\n\n["agent.lr"]\nlow = 1e-4\nhigh = 1e-3\n'
-                 'log = true\n\n[sampler.beta0]\nenabled = false\n\n[agent.gamma]\nlow = 0.9\nhigh = 0.99\n\n'
-                 '[elastic.rule]\nchoices = ["table", "section"]\n')
+    f.write_text(
+        '[sampler.candidate_multiple]\nlow = 2\nhigh = 8\n\n["agent.lr"]\nlow = 1e-4\nhigh = 1e-3\n'
+        "log = true\n\n[sampler.beta0]\nenabled = false\n\n[agent.gamma]\nlow = 0.9\nhigh = 0.99\n\n"
+        '[elastic.rule]\nchoices = ["table", "section"]\n'
+    )
     space = build_space(KEYS, [], read_space_file(f))
     by_key = {p.key: p for p in space.params}
     assert (by_key["sampler.candidate_multiple"].low, by_key["sampler.candidate_multiple"].high) == (2, 8)
@@ -80,26 +83,29 @@ def test_bad_space_file_exits_2_with_one_line(case: str, tmp_path: Path, capsys:
     assert not storage.exists()  # rejected before any study was created
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--extra", "lr,momentum"], "unknown parameter 'momentum'"),
-    (["--extra", "lr,"], "empty name"),
-    (["--set", "agent.lrr=1"], "unknown config key 'agent.lrr'"),
-    (["--set", "sampler.alpha=0.5"], "also searched"),
-    (["--set", "env.map=map2"], "use --maps"),
-    (["--space", "/nonexistent/space.toml"], "cannot read"),
-    (["--seeds", "3-1"], "range end is below its start"),
-    (["--maps", "map1,,map2"], "empty item"),
-    (["--agent", "nope"], "unknown agent 'nope'"),
-    (["--trials", "0"], "--trials: must be at least 1"),
-    (["--workers", "0"], "--workers: must be at least 1"),
-    (["--pruner", "bogus"], "invalid choice"),
-    (["--pruner", "none", "--pruner-warmup", "3"], "--pruner-warmup: there is no pruner"),
-    (["--epochs", "4", "--maps", "map1,map2", "--pruner-warmup", "8"], "--pruner-warmup: must be in [0, 7]"),
-    (["--pruner", "hyperband", "--pruner-warmup", "0"], "--pruner-warmup: must be in [1,"),
-    (["--pruner", "hyperband", "--pruner-startup", "2"], "only the median pruner has startup trials"),
-    (["--pruner-startup", "-1"], "--pruner-startup: must be at least 0"),
-    (["--trainer", "no_such_module:X"], "cannot import"),
-])
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--extra", "lr,momentum"], "unknown parameter 'momentum'"),
+        (["--extra", "lr,"], "empty name"),
+        (["--set", "agent.lrr=1"], "unknown config key 'agent.lrr'"),
+        (["--set", "sampler.alpha=0.5"], "also searched"),
+        (["--set", "env.map=map2"], "use --maps"),
+        (["--space", "/nonexistent/space.toml"], "cannot read"),
+        (["--seeds", "3-1"], "range end is below its start"),
+        (["--maps", "map1,,map2"], "empty item"),
+        (["--agent", "nope"], "unknown agent 'nope'"),
+        (["--trials", "0"], "--trials: must be at least 1"),
+        (["--workers", "0"], "--workers: must be at least 1"),
+        (["--pruner", "bogus"], "invalid choice"),
+        (["--pruner", "none", "--pruner-warmup", "3"], "--pruner-warmup: there is no pruner"),
+        (["--epochs", "4", "--maps", "map1,map2", "--pruner-warmup", "8"], "--pruner-warmup: must be in [0, 7]"),
+        (["--pruner", "hyperband", "--pruner-warmup", "0"], "--pruner-warmup: must be in [1,"),
+        (["--pruner", "hyperband", "--pruner-startup", "2"], "only the median pruner has startup trials"),
+        (["--pruner-startup", "-1"], "--pruner-startup: must be at least 0"),
+        (["--trainer", "no_such_module:X"], "cannot import"),
+    ],
+)
 def test_bad_options_exit_2(argv: list[str], message: str, tmp_path: Path, capsys: pytest.CaptureFixture) -> None:
     rc = main(["tune", "--trainer", SYNTH, "--storage", str(tmp_path / "t.log"), *argv])
     err = capsys.readouterr().err
@@ -117,23 +123,32 @@ def _spec_of(argv: list[str]):  # noqa: ANN202 - a TuneSpec
     return build_spec(args, AgentsTrainer())
 
 
-@pytest.mark.parametrize("argv, keys", [
-    (["--agent", "pded"], ("sampler.candidate_multiple", "sampler.alpha", "sampler.beta0")),
-    (["--agent", "dqn", "--set", "sampler.name=per"], ("sampler.alpha", "sampler.beta0")),
-    (["--agent", "dqn", "--extra", "lr"], ("agent.lr",)),
-    (["--agent", "dqn", "--set", "sampler.name=dpp", "--extra", "bandwidth_scale"],
-     ("sampler.candidate_multiple", "sampler.bandwidth")),
-])
+@pytest.mark.parametrize(
+    "argv, keys",
+    [
+        (["--agent", "pded"], ("sampler.candidate_multiple", "sampler.alpha", "sampler.beta0")),
+        (["--agent", "dqn", "--set", "sampler.name=per"], ("sampler.alpha", "sampler.beta0")),
+        (["--agent", "dqn", "--extra", "lr"], ("agent.lr",)),
+        (
+            ["--agent", "dqn", "--set", "sampler.name=dpp", "--extra", "bandwidth_scale"],
+            ("sampler.candidate_multiple", "sampler.bandwidth"),
+        ),
+    ],
+)
 def test_space_follows_the_sampler(argv: list[str], keys: tuple[str, ...]) -> None:
     assert _spec_of(["--maps", "map1", *argv]).space.keys == keys
 
 
-@pytest.mark.parametrize("argv, message", [
-    (["--agent", "dqn"], "the uniform sampler uses none of"),
-    (["--agent", "dqn", "--extra", "lr,bandwidth_scale"], "sampler.bandwidth: the uniform sampler does not use it"),
-])
-def test_space_of_keys_the_sampler_ignores_exits_2(argv: list[str], message: str, tmp_path: Path,
-                                                    capsys: pytest.CaptureFixture) -> None:
+@pytest.mark.parametrize(
+    "argv, message",
+    [
+        (["--agent", "dqn"], "the uniform sampler uses none of"),
+        (["--agent", "dqn", "--extra", "lr,bandwidth_scale"], "sampler.bandwidth: the uniform sampler does not use it"),
+    ],
+)
+def test_space_of_keys_the_sampler_ignores_exits_2(
+    argv: list[str], message: str, tmp_path: Path, capsys: pytest.CaptureFixture
+) -> None:
     rc = main(["tune", "--maps", "map1", "--storage", str(tmp_path / "t.log"), *argv])
     err = capsys.readouterr().err
     assert rc == 2, err

@@ -9,9 +9,10 @@ from pathlib import Path
 import optuna
 import pytest
 from optuna.trial import TrialState
-from tune_helpers import run_cli, summary, tune_cmd
 
 from perdpp.bench.tune.storage import HEARTBEAT_S, _rdb_url, kind, open_storage
+
+from tune_helpers import run_cli, summary, tune_cmd
 
 PG_URL = os.environ.get("PERDPP_TEST_POSTGRES_URL")
 
@@ -46,8 +47,9 @@ def test_rdb_storage_runs_a_study_with_heartbeat(tmp_path: Path) -> None:
 @pytest.mark.skipif(not PG_URL, reason="PERDPP_TEST_POSTGRES_URL not set (.ci/postgres.sh start gives one)")
 def test_two_workers_on_postgresql() -> None:
     study = f"pg-{uuid.uuid4().hex[:8]}"  # the database outlives one run of the tests
-    cmd = tune_cmd(PG_URL, study, "--workers", "2", "--trials", "8", "--maps", "map1,map2", "--epochs", "4",
-                   "--seeds", "0-1")
+    cmd = tune_cmd(
+        PG_URL, study, "--workers", "2", "--trials", "8", "--maps", "map1,map2", "--epochs", "4", "--seeds", "0-1"
+    )
     proc = run_cli(cmd)
     assert proc.returncode == 0, proc.stderr
     trials = optuna.load_study(study_name=study, storage=open_storage(PG_URL)).get_trials()

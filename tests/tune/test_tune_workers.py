@@ -7,9 +7,10 @@ from pathlib import Path
 import numpy as np
 import optuna
 from optuna.trial import TrialState
-from tune_helpers import run_cli, summary, tune_cmd
 
 from perdpp.bench.tune.storage import open_storage
+
+from tune_helpers import run_cli, summary, tune_cmd
 
 FINISHED = (TrialState.COMPLETE, TrialState.PRUNED)
 
@@ -19,8 +20,11 @@ def _trials(storage: Path, study: str) -> list[optuna.trial.FrozenTrial]:
 
 
 def test_two_workers_finish_the_requested_trials(storage: Path) -> None:
-    proc = run_cli(tune_cmd(storage, "w2", "--workers", "2", "--trials", "10", "--maps", "map1,map2",
-                            "--epochs", "5", "--seeds", "0-1"))
+    proc = run_cli(
+        tune_cmd(
+            storage, "w2", "--workers", "2", "--trials", "10", "--maps", "map1,map2", "--epochs", "5", "--seeds", "0-1"
+        )
+    )
     assert proc.returncode == 0, proc.stderr
     trials = _trials(storage, "w2")
     done = [t for t in trials if t.state in FINISHED]
@@ -34,15 +38,32 @@ def test_two_workers_finish_the_requested_trials(storage: Path) -> None:
     assert len({tuple(sorted(t.params.items())) for t in trials}) == len(trials)
     assert summary(proc)["finished"] == len(done)
     # The same command again has nothing left to do.
-    again = run_cli(tune_cmd(storage, "w2", "--workers", "2", "--trials", "10", "--maps", "map1,map2",
-                             "--epochs", "5", "--seeds", "0-1"))
+    again = run_cli(
+        tune_cmd(
+            storage, "w2", "--workers", "2", "--trials", "10", "--maps", "map1,map2", "--epochs", "5", "--seeds", "0-1"
+        )
+    )
     assert again.returncode == 0, again.stderr
     assert len(_trials(storage, "w2")) == len(trials)
 
 
 def test_sigkilled_study_resumes_to_completion_with_the_same_command(storage: Path) -> None:
-    cmd = tune_cmd(storage, "kill", "--workers", "2", "--trials", "8", "--maps", "map1,map2", "--epochs", "5",
-                   "--seeds", "0-1", "--pruner", "none")
+    cmd = tune_cmd(
+        storage,
+        "kill",
+        "--workers",
+        "2",
+        "--trials",
+        "8",
+        "--maps",
+        "map1,map2",
+        "--epochs",
+        "5",
+        "--seeds",
+        "0-1",
+        "--pruner",
+        "none",
+    )
     # Each worker SIGKILLs itself once its third trial has reported one epoch.
     dead = run_cli(cmd, env={"PERDPP_TEST_DIE_AFTER_TRIALS": "2"})
     assert dead.returncode == 1
@@ -84,7 +105,7 @@ def test_sigkilled_study_resumes_to_completion_with_the_same_command(storage: Pa
 def test_bad_space_gets_pruned(storage: Path, tmp_path: Path) -> None:
     # lr above 0.01 collapses the synthetic success rate: about half of this space is hopeless.
     space = tmp_path / "bad.toml"
-    space.write_text('[agent.lr]\nlow = 1e-4\nhigh = 1.0\nlog = true\n')
+    space.write_text("[agent.lr]\nlow = 1e-4\nhigh = 1.0\nlog = true\n")
     base = ["--trials", "16", "--maps", "map1,map2", "--epochs", "8", "--seeds", "0-1", "--space", str(space)]
     proc = run_cli(tune_cmd(storage, "bad", *base))
     assert proc.returncode == 0, proc.stderr
@@ -107,9 +128,25 @@ def test_bad_space_gets_pruned(storage: Path, tmp_path: Path) -> None:
 
 def test_hyperband_option_prunes_too(storage: Path, tmp_path: Path) -> None:
     space = tmp_path / "bad.toml"
-    space.write_text('[agent.lr]\nlow = 1e-4\nhigh = 1.0\nlog = true\n')
-    proc = run_cli(tune_cmd(storage, "hb", "--trials", "16", "--maps", "map1,map2", "--epochs", "8",
-                            "--seeds", "0-1", "--space", str(space), "--pruner", "hyperband"))
+    space.write_text("[agent.lr]\nlow = 1e-4\nhigh = 1.0\nlog = true\n")
+    proc = run_cli(
+        tune_cmd(
+            storage,
+            "hb",
+            "--trials",
+            "16",
+            "--maps",
+            "map1,map2",
+            "--epochs",
+            "8",
+            "--seeds",
+            "0-1",
+            "--space",
+            str(space),
+            "--pruner",
+            "hyperband",
+        )
+    )
     assert proc.returncode == 0, proc.stderr
     assert any(t.state == TrialState.PRUNED for t in _trials(storage, "hb"))
 
@@ -132,7 +169,6 @@ def test_seeded_tpe_is_reproducible(storage: Path) -> None:
     assert a != c
 
 
-
 def test_resume_in_the_startup_phase_repeats_no_trial(storage: Path) -> None:
     # A study of 30 trials has 10 random startup trials; each "run" here is a fresh
     # process's sampler (the same seed) that does 3 trials and stops, as an interrupted
@@ -140,17 +176,27 @@ def test_resume_in_the_startup_phase_repeats_no_trial(storage: Path) -> None:
     from perdpp.bench.tune.space import build_space
     from perdpp.bench.tune.spec import TuneSpec
     from perdpp.bench.tune.worker import make_sampler
+
     from tune_synthetic import KEYS
 
     space = build_space(KEYS)
-    spec = TuneSpec(study="startup", storage=str(storage), agent="pded", maps=("map1",), seeds=(0,), trials=30,
-                    epochs=2, space=space)
+    spec = TuneSpec(
+        study="startup",
+        storage=str(storage),
+        agent="pded",
+        maps=("map1",),
+        seeds=(0,),
+        trials=30,
+        epochs=2,
+        space=space,
+    )
 
     def params(name: str, runs: int, per_run: int, worker: int = 0) -> list[tuple]:
         optuna.create_study(storage=open_storage(str(storage)), study_name=name, direction="maximize")
         for _ in range(runs):
-            study = optuna.load_study(study_name=name, storage=open_storage(str(storage)),
-                                      sampler=make_sampler(spec, worker))
+            study = optuna.load_study(
+                study_name=name, storage=open_storage(str(storage)), sampler=make_sampler(spec, worker)
+            )
             study.optimize(lambda t: sum(float(v) for v in space.suggest(t).values()), n_trials=per_run)
         return [tuple(sorted(t.params.items())) for t in _trials(storage, name)]
 
@@ -164,8 +210,22 @@ def test_resume_in_the_startup_phase_repeats_no_trial(storage: Path) -> None:
 def test_one_worker_killed_alone_leaves_no_trial_running(storage: Path) -> None:
     # Worker 1 SIGKILLs itself in its second trial; worker 0 goes on, and the command
     # fails and re-queues that trial as soon as it sees the death.
-    cmd = tune_cmd(storage, "alone", "--workers", "2", "--trials", "10", "--maps", "map1", "--epochs", "4",
-                   "--seeds", "0", "--pruner", "none")
+    cmd = tune_cmd(
+        storage,
+        "alone",
+        "--workers",
+        "2",
+        "--trials",
+        "10",
+        "--maps",
+        "map1",
+        "--epochs",
+        "4",
+        "--seeds",
+        "0",
+        "--pruner",
+        "none",
+    )
     proc = run_cli(cmd, env={"PERDPP_TEST_DIE_AFTER_TRIALS": "1@1", "PERDPP_TEST_SYNTH_SLEEP": "0.05"})
     info = summary(proc)
     assert info["worker_exits"] == [0, -9]

@@ -35,8 +35,14 @@ KEYS: dict[str, str] = {
     "env.map": "str",
     "train.epochs": "int",
 }
-DEFAULTS: dict[str, object] = {"sampler.candidate_multiple": 4, "sampler.alpha": 0.6, "sampler.beta0": 0.4,
-                               "agent.lr": 1e-3, "train.epochs": 12, "env.map": "map1"}
+DEFAULTS: dict[str, object] = {
+    "sampler.candidate_multiple": 4,
+    "sampler.alpha": 0.6,
+    "sampler.beta0": 0.4,
+    "agent.lr": 1e-3,
+    "train.epochs": 12,
+    "env.map": "map1",
+}
 
 
 class Trainer:
@@ -66,13 +72,14 @@ class Trainer:
     def epochs(self, agent: str, overrides: Mapping[str, object]) -> int:
         return int(overrides.get("train.epochs", DEFAULTS["train.epochs"]))  # type: ignore[arg-type]
 
-    def train(self, agent: str, overrides: Mapping[str, object], seeds: Sequence[int],
-              on_epoch: EpochHook) -> TrainOutcome:
+    def train(
+        self, agent: str, overrides: Mapping[str, object], seeds: Sequence[int], on_epoch: EpochHook
+    ) -> TrainOutcome:
         self.check(agent, overrides)
         cfg = {**DEFAULTS, **overrides}
         alpha, beta0 = float(cfg["sampler.alpha"]), float(cfg["sampler.beta0"])  # type: ignore[arg-type]
         c, lr = int(cfg["sampler.candidate_multiple"]), float(cfg["agent.lr"])  # type: ignore[arg-type]
-        q = math.exp(-((alpha - 0.6) / 0.35) ** 2 - ((beta0 - 0.4) / 0.6) ** 2) * (1 - 0.02 * abs(c - 6))
+        q = math.exp(-(((alpha - 0.6) / 0.35) ** 2) - ((beta0 - 0.4) / 0.6) ** 2) * (1 - 0.02 * abs(c - 6))
         if lr > 0.01:
             q *= 0.02
         epochs = self.epochs(agent, overrides)
@@ -86,4 +93,4 @@ class Trainer:
             on_epoch(e, curve[:, e].copy())
             if sleep:
                 time.sleep(sleep)
-        return TrainOutcome(success=curve, final_success=curve[:, -min(10, epochs):].mean(axis=1))
+        return TrainOutcome(success=curve, final_success=curve[:, -min(10, epochs) :].mean(axis=1))

@@ -22,7 +22,6 @@ Section = Callable[[Page, FigureDir], list[str]]
 HEAD: tuple[str, ...] = ("header",)
 
 
-
 def kind_sections() -> dict[str, tuple[str, ...]]:
     """Each task kind's sections in page order (the single-agent rows, then the multi-agent cells)."""
     from perdpp.agents.tasks import TASK_KINDS  # torch loads with agents: only when a page is made

@@ -28,12 +28,17 @@ def section(page: Page, figs: FigureDir) -> list[str]:
         agg = stats.aggregate_iqm(per_task, lows, highs, reps=page.reps)
         pooled = stats.iqm_ci(np.concatenate(per_task), reps=page.reps)
         mat = page.matrix(n, "final_success", page.maps)
-        profiles[n] = stats.performance_profile(mat if mat is not None else np.concatenate(per_task), taus,
-                                                reps=min(page.reps, 2000))
+        profiles[n] = stats.performance_profile(
+            mat if mat is not None else np.concatenate(per_task), taus, reps=min(page.reps, 2000)
+        )
         rows.append([n, ci_num(agg, 2), ci_pct(pooled)])
-    lines = [f"## Aggregate over {len(page.maps)} map{'s' if len(page.maps) > 1 else ''}", "",
-             "Normalised score: per map, (final success - lowest run on that map) / (highest run - lowest run), "
-             "over the runs of every row below; its IQM pools all maps with the bootstrap stratified by map.", ""]
+    lines = [
+        f"## Aggregate over {len(page.maps)} map{'s' if len(page.maps) > 1 else ''}",
+        "",
+        "Normalised score: per map, (final success - lowest run on that map) / (highest run - lowest run), "
+        "over the runs of every row below; its IQM pools all maps with the bootstrap stratified by map.",
+        "",
+    ]
     lines += table(["agent + sampler", "IQM of normalised scores [95% CI]", "IQM of raw final success %"], rows)
     lines.append("")
     prof_file = figs.file("profile.png")

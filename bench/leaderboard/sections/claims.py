@@ -96,50 +96,60 @@ def _floor(cells: dict[tuple[str, str], Row], cell: tuple[str, str]) -> bool:
 def rules_lines(page: Page) -> list[str]:
     lo = int(round((1 - paper.CENTRAL) / 2 * 100))
     sizes = ", ".join(str(n) for n in paper.POWER_SEEDS)
-    lines = ["## The paper's claims", "",
-             f"Per-run data: [`{DATA_CSV.format(name=page.name)}`](data/{page.name}.csv) (`perdpp export --csv DIR`, "
-             f"this experiment's rows). {grid_wall_text(page)}", "",
-             "### Rules (fixed before the run)", "",
-             "- **Only what the paper states** is scored: its 9 final success values (section 3.4); the orderings "
-             f"of final success where its gap is at least {paper.MIN_SUCCESS_GAP:g} point; PDED converging first "
-             "on every map; PDED's path shortest on every map, PDED fewest turns on Map 3, Elastic DQN more turns "
-             "than DQN and PDED fewer than Elastic DQN on Maps 1 and 2 (Tables 3.3, 3.4); Elastic DQN rising more "
-             f"slowly than DQN early on Maps 1 and 2 (mean success over epochs 1-{paper.EARLY_RISE_EPOCHS}); no "
-             f"early rise of DQN on Map 3 (its mean success over epochs 1-{paper.NO_EARLY_RISE_EPOCHS} below Maps "
-             "1 and 2); the elastic step large early and decreasing (per seed, the mean stored step d+1 of the "
-             "first tenth of the epochs against the last tenth).",
-             f"- **A published value** is one run (the paper reports no seeds): it is *consistent* when it lies "
-             f"within the central {paper.CENTRAL:.0%} of our per-seed values ({lo}th to {100 - lo}th percentile), "
-             "*inconsistent* otherwise; our IQM [95% CI] stands beside it.",
-             "- **An ordering** \"A better than B\" is judged by the probability of improvement P(A better than B) "
-             "over seeds with its 95% CI: *supported* when the CI lies above 0.5, *contradicted* when below, "
-             "*inconclusive* otherwise. No epoch length is needed for an ordering.",
-             "- **Never:** a seed with no positive success rate in any epoch has convergence epoch *never*, "
-             "ranked after every finite epoch (the count of such seeds is shown). A seed that never found a path "
-             "ranks last by path length and is left out of the turns.",
-             f"- **Floor:** a cell where at least {paper.FLOOR_SHARE:.0%} of the seeds end with final success 0 is "
-             "*floor: not informative*; no ordering involving it is scored.",
-             f"- **Seeds needed:** for every inconclusive ordering with a size in the paper, the seeds per cell "
-             f"that would resolve an effect of the paper's size with {paper.POWER:.0%} power. Method: A's per-seed "
-             "values are shifted so that their median is better than B's by the paper's gap (never stays never); for n "
-             f"in {sizes}, {paper.POWER_RESAMPLES} experiments of n seeds per side are drawn with replacement from "
-             f"these values and the share whose P(A > B) CI ({paper.POWER_REPS} bootstrap replicates) lies above "
-             f"0.5 is the power; the smallest n reaching {paper.POWER:.0%} is shown, or \"> "
-             f"{paper.POWER_SEEDS[-1]}\".",
-             ""]
+    lines = [
+        "## The paper's claims",
+        "",
+        f"Per-run data: [`{DATA_CSV.format(name=page.name)}`](data/{page.name}.csv) (`perdpp export --csv DIR`, "
+        f"this experiment's rows). {grid_wall_text(page)}",
+        "",
+        "### Rules (fixed before the run)",
+        "",
+        "- **Only what the paper states** is scored: its 9 final success values (section 3.4); the orderings "
+        f"of final success where its gap is at least {paper.MIN_SUCCESS_GAP:g} point; PDED converging first "
+        "on every map; PDED's path shortest on every map, PDED fewest turns on Map 3, Elastic DQN more turns "
+        "than DQN and PDED fewer than Elastic DQN on Maps 1 and 2 (Tables 3.3, 3.4); Elastic DQN rising more "
+        f"slowly than DQN early on Maps 1 and 2 (mean success over epochs 1-{paper.EARLY_RISE_EPOCHS}); no "
+        f"early rise of DQN on Map 3 (its mean success over epochs 1-{paper.NO_EARLY_RISE_EPOCHS} below Maps "
+        "1 and 2); the elastic step large early and decreasing (per seed, the mean stored step d+1 of the "
+        "first tenth of the epochs against the last tenth).",
+        f"- **A published value** is one run (the paper reports no seeds): it is *consistent* when it lies "
+        f"within the central {paper.CENTRAL:.0%} of our per-seed values ({lo}th to {100 - lo}th percentile), "
+        "*inconsistent* otherwise; our IQM [95% CI] stands beside it.",
+        '- **An ordering** "A better than B" is judged by the probability of improvement P(A better than B) '
+        "over seeds with its 95% CI: *supported* when the CI lies above 0.5, *contradicted* when below, "
+        "*inconclusive* otherwise. No epoch length is needed for an ordering.",
+        "- **Never:** a seed with no positive success rate in any epoch has convergence epoch *never*, "
+        "ranked after every finite epoch (the count of such seeds is shown). A seed that never found a path "
+        "ranks last by path length and is left out of the turns.",
+        f"- **Floor:** a cell where at least {paper.FLOOR_SHARE:.0%} of the seeds end with final success 0 is "
+        "*floor: not informative*; no ordering involving it is scored.",
+        f"- **Seeds needed:** for every inconclusive ordering with a size in the paper, the seeds per cell "
+        f"that would resolve an effect of the paper's size with {paper.POWER:.0%} power. Method: A's per-seed "
+        "values are shifted so that their median is better than B's by the paper's gap (never stays never); for n "
+        f"in {sizes}, {paper.POWER_RESAMPLES} experiments of n seeds per side are drawn with replacement from "
+        f"these values and the share whose P(A > B) CI ({paper.POWER_REPS} bootstrap replicates) lies above "
+        f'0.5 is the power; the smallest n reaching {paper.POWER:.0%} is shown, or "> '
+        f'{paper.POWER_SEEDS[-1]}".',
+        "",
+    ]
     return lines
 
 
 def grid_wall_text(page: Page) -> str:
     """The grid's wall time, first start to last finish, where the runs record when they finished."""
-    spans = [(float(r["finished_at"]) - float(r["result"].get("wall_s") or 0.0), float(r["finished_at"]))
-             for r in page.runs if r.get("finished_at") is not None]
+    spans = [
+        (float(r["finished_at"]) - float(r["result"].get("wall_s") or 0.0), float(r["finished_at"]))
+        for r in page.runs
+        if r.get("finished_at") is not None
+    ]
     if not spans:
         return ""
     start, end = min(s for s, _ in spans), max(e for _, e in spans)
-    day = _dt.datetime.fromtimestamp(start, _dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
-    return (f"Grid wall time: {(end - start) / 60:.1f} min from the first run's start to the last run's finish "
-            f"(started {day}; a resumed grid's pause counts).")
+    day = _dt.datetime.fromtimestamp(start, _dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
+    return (
+        f"Grid wall time: {(end - start) / 60:.1f} min from the first run's start to the last run's finish "
+        f"(started {day}; a resumed grid's pause counts)."
+    )
 
 
 def speed_lines(pages_dir: Path) -> list[str]:
@@ -147,8 +157,11 @@ def speed_lines(pages_dir: Path) -> list[str]:
     m = paper_speed.load(pages_dir)
     if m is None:
         return [f"Speed against Stable-Baselines3: not measured beside these pages (`{paper_speed.COMMAND}`).", ""]
-    return [f"Speed against Stable-Baselines3 ([`microbench-paper.md`](microbench-paper.md)): "
-            f"{paper_speed.speed_sentence(m)}", ""]
+    return [
+        f"Speed against Stable-Baselines3 ([`microbench-paper.md`](microbench-paper.md)): "
+        f"{paper_speed.speed_sentence(m)}",
+        "",
+    ]
 
 
 # -- the claims table ---------------------------------------------------------------------
@@ -168,9 +181,17 @@ def claims_lines(page: Page, cells: dict[tuple[str, str], Row]) -> list[str]:
             counts[verdict] = counts.get(verdict, 0) + 1
             note = " (floor cell)" if _floor(cells, (m, alg)) else ""
             iqm = stats.iqm_ci(vals, reps=page.reps)
-            rows.append([f"Map {m[-1]}: {paper.PAPER_NAMES[alg]} final success", "section 3.4",
-                         "final success % of each seed", f"{pub:.1f}",
-                         f"central 90% [{low:.1f}, {high:.1f}]; IQM {ci_pct(iqm)}", f"**{verdict}**{note}", ""])
+            rows.append(
+                [
+                    f"Map {m[-1]}: {paper.PAPER_NAMES[alg]} final success",
+                    "section 3.4",
+                    "final success % of each seed",
+                    f"{pub:.1f}",
+                    f"central 90% [{low:.1f}, {high:.1f}]; IQM {ci_pct(iqm)}",
+                    f"**{verdict}**{note}",
+                    "",
+                ]
+            )
     for o in paper.paper_orderings():
         if o.first not in cells or o.second not in cells:
             continue
@@ -178,8 +199,9 @@ def claims_lines(page: Page, cells: dict[tuple[str, str], Row]) -> list[str]:
         counts[verdict] = counts.get(verdict, 0) + 1
         rows.append(row)
     lines = ["### Claims", ""]
-    lines += table(["the paper's claim", "where", "measure", "paper", "this suite", "verdict",
-                    "seeds for 80% power"], rows)
+    lines += table(
+        ["the paper's claim", "where", "measure", "paper", "this suite", "verdict", "seeds for 80% power"], rows
+    )
     lines += ["", summary(counts, cells), ""]
     return lines
 
@@ -225,8 +247,15 @@ def ordering_row(page: Page, cells: dict[tuple[str, str], Row], o: paper.Orderin
         if test.prob is None:
             return [o.text, o.source, what, paper_text, sides, "no values", ""], "no values"
         verdict = paper.ordering_verdict(test.prob)
-        return [o.text, o.source, what, paper_text, f"P(early > late) = {ci_prob(test.prob)}; {sides}",
-                f"**{verdict}**", ""], verdict
+        return [
+            o.text,
+            o.source,
+            what,
+            paper_text,
+            f"P(early > late) = {ci_prob(test.prob)}; {sides}",
+            f"**{verdict}**",
+            "",
+        ], verdict
     poi = paper.ranked_poi(sign * x, sign * y, reps=page.reps)
     verdict = paper.ordering_verdict(poi)
     need = ""
@@ -250,11 +279,13 @@ def summary(counts: dict[str, int], cells: dict[tuple[str, str], Row]) -> str:
     seeds = str(n_seeds[0]) if len(n_seeds) == 1 else f"{n_seeds[0]}-{n_seeds[-1]}"
     floor_cells = [f"Map {m[-1]} {paper.PAPER_NAMES[a]}" for (m, a) in cells if _floor(cells, (m, a))]
     scored = sum(counts.get(v, 0) for v in ("supported", "contradicted", "inconclusive"))
-    text = (f"**Tally** at {seeds} seeds per cell: of {counts.get('consistent', 0) + counts.get('inconsistent', 0)} "
-            f"published values, {counts.get('consistent', 0)} consistent and {counts.get('inconsistent', 0)} "
-            f"inconsistent; of {scored} scored orderings, {counts.get('supported', 0)} supported, "
-            f"{counts.get('contradicted', 0)} contradicted, {counts.get('inconclusive', 0)} inconclusive; "
-            f"{counts.get('floor', 0)} not scored (floor).")
+    text = (
+        f"**Tally** at {seeds} seeds per cell: of {counts.get('consistent', 0) + counts.get('inconsistent', 0)} "
+        f"published values, {counts.get('consistent', 0)} consistent and {counts.get('inconsistent', 0)} "
+        f"inconsistent; of {scored} scored orderings, {counts.get('supported', 0)} supported, "
+        f"{counts.get('contradicted', 0)} contradicted, {counts.get('inconclusive', 0)} inconclusive; "
+        f"{counts.get('floor', 0)} not scored (floor)."
+    )
     if floor_cells:
         text += " Floor cells: " + ", ".join(floor_cells) + "."
     return text
@@ -283,13 +314,18 @@ def final_epsilon(row: Row) -> float:
 
 
 def paths_lines(page: Page, cells: dict[tuple[str, str], Row]) -> list[str]:
-    lines = ["### Best paths beside the oracle", "",
-             "Per cell: the best greedy path over the epochs (IQM [95% CI] over the seeds that found one), "
-             "beside the oracle's shortest path (fewest turns among shortest) and the reward-optimal path: the "
-             "greedy path of the optimal policy of the env's reward at the run's discount (value iteration, no "
-             "time limit; its undiscounted and discounted return), with its success ceiling, the exact probability that this policy reaches the goal "
-             "within the episode limit under the run's final exploration rate (the most a success rate measured "
-             "with exploration on can be for that policy).", ""]
+    lines = [
+        "### Best paths beside the oracle",
+        "",
+        "Per cell: the best greedy path over the epochs (IQM [95% CI] over the seeds that found one), "
+        "beside the oracle's shortest path (fewest turns among shortest) and the reward-optimal path: the "
+        "greedy path of the optimal policy of the env's reward at the run's discount (value iteration, no "
+        "time limit; its undiscounted and discounted return), with its success ceiling, the exact probability "
+        "that this policy reaches the goal "
+        "within the episode limit under the run's final exploration rate (the most a success rate measured "
+        "with exploration on can be for that policy).",
+        "",
+    ]
     rows = []
     for m in paper.PAPER:
         algs = [a for a in ("dqn", "elastic", "pded") if (m, a) in cells]
@@ -306,20 +342,38 @@ def paths_lines(page: Page, cells: dict[tuple[str, str], Row]) -> list[str]:
             turns = row.values("best_turns")
             found = ~np.isnan(lens)
             fs = stats.iqm_ci(row.values("final_success"), reps=page.reps)
-            rows.append([map_title(row.map), paper.PAPER_NAMES[a], f"{int(found.sum())}/{lens.size}",
-                         ci_num(stats.iqm_ci(lens[found], reps=page.reps)) if found.any() else "n/a",
-                         ci_num(stats.iqm_ci(turns[found], reps=page.reps)) if found.any() else "n/a",
-                         f"{paper.PAPER[m][a]['length']:.0f} / {paper.PAPER[m][a]['turns']:.0f}",
-                         f"final success {ci_pct(fs)}"])
+            rows.append(
+                [
+                    map_title(row.map),
+                    paper.PAPER_NAMES[a],
+                    f"{int(found.sum())}/{lens.size}",
+                    ci_num(stats.iqm_ci(lens[found], reps=page.reps)) if found.any() else "n/a",
+                    ci_num(stats.iqm_ci(turns[found], reps=page.reps)) if found.any() else "n/a",
+                    f"{paper.PAPER[m][a]['length']:.0f} / {paper.PAPER[m][a]['turns']:.0f}",
+                    f"final success {ci_pct(fs)}",
+                ]
+            )
         for (gamma, eps, steps), (sol, opt) in refs.items():
             rows.append(["", "oracle: shortest path", "", str(sol.length), str(sol.turns), "", ""])
             length = f"loops (a cycle of {opt.cycle_length} moves)" if opt.loops else str(opt.length)
-            ret = (f"discounted return {opt.value:.0f}" if opt.loops else
-                   f"return {opt.reward_sum:.0f}, discounted {opt.value:.0f}")
-            rows.append(["", f"oracle: reward-optimal, gamma {gamma:g} ({ret})", "", length,
-                         "-" if opt.loops else str(opt.turns), "",
-                         f"ceiling {100 * opt.success_with_exploration:.1f}% (epsilon {eps:g}, {steps} moves)"])
-    lines += table(["map", "path of", "seeds with a path", "length (moves)", "turns", "paper length / turns",
-                    "success"], rows)
+            ret = (
+                f"discounted return {opt.value:.0f}"
+                if opt.loops
+                else f"return {opt.reward_sum:.0f}, discounted {opt.value:.0f}"
+            )
+            rows.append(
+                [
+                    "",
+                    f"oracle: reward-optimal, gamma {gamma:g} ({ret})",
+                    "",
+                    length,
+                    "-" if opt.loops else str(opt.turns),
+                    "",
+                    f"ceiling {100 * opt.success_with_exploration:.1f}% (epsilon {eps:g}, {steps} moves)",
+                ]
+            )
+    lines += table(
+        ["map", "path of", "seeds with a path", "length (moves)", "turns", "paper length / turns", "success"], rows
+    )
     lines.append("")
     return lines

@@ -32,20 +32,29 @@ def section(page: Page, figs: FigureDir) -> list[str]:
     strata = replay.strata(page.maps)
     generated = any("@" in m for m in page.maps)
     unit, units = ("family", "families") if generated else ("map", "maps")
-    spread = ("the bootstrap is stratified by family and resamples maps within each family, then seeds within "
-              "each drawn map" if generated else "the bootstrap is stratified by map and resamples seeds")
-    lines = ["## Comparisons named before the run", "",
-             f"1. **Primary:** {replay.PRIMARY[0]} against {replay.PRIMARY[1]}: does the DPP stage add anything to "
-             f"prioritized replay? Probability of improvement in final success, pooled over step mechanisms and "
-             f"{units} (a {replay.PRIMARY[0]} run is compared with {replay.PRIMARY[1]} runs of its own step "
-             f"mechanism on its own map).",
-             f"2. **Second:** the paper's comparison, {replay.combo(*replay.PAPER[0])} (PDED) against "
-             f"{replay.combo(*replay.PAPER[1])} (Elastic DQN).",
-             "3. Every other comparison on this page is **exploratory**: read it as a lead, not a finding.", "",
-             f"P(X > Y) is the chance that a random seed of X ends with a higher final success than a random seed of "
-             f"Y on the same map (ties count half), averaged over maps{' and families' if generated else ''}; 95% CI: {spread}. 0.5 means no "
-             "difference. Reading: *supported* (X better) when the whole interval is above 0.5, *contradicted* when it "
-             "is below, *inconclusive* when it contains 0.5.", ""]
+    spread = (
+        "the bootstrap is stratified by family and resamples maps within each family, then seeds within each drawn map"
+        if generated
+        else "the bootstrap is stratified by map and resamples seeds"
+    )
+    lines = [
+        "## Comparisons named before the run",
+        "",
+        f"1. **Primary:** {replay.PRIMARY[0]} against {replay.PRIMARY[1]}: does the DPP stage add anything to "
+        f"prioritized replay? Probability of improvement in final success, pooled over step mechanisms and "
+        f"{units} (a {replay.PRIMARY[0]} run is compared with {replay.PRIMARY[1]} runs of its own step "
+        f"mechanism on its own map).",
+        f"2. **Second:** the paper's comparison, {replay.combo(*replay.PAPER[0])} (PDED) against "
+        f"{replay.combo(*replay.PAPER[1])} (Elastic DQN).",
+        "3. Every other comparison on this page is **exploratory**: read it as a lead, not a finding.",
+        "",
+        f"P(X > Y) is the chance that a random seed of X ends with a higher final success than a random seed of "
+        f"Y on the same map (ties count half), averaged over maps{' and families' if generated else ''}; "
+        f"95% CI: {spread}. 0.5 means no "
+        "difference. Reading: *supported* (X better) when the whole interval is above 0.5, *contradicted* when it "
+        "is below, *inconclusive* when it contains 0.5.",
+        "",
+    ]
     lines += _named(page, runs)
     lines += _grid(page, by_cell, strata, units)
     lines += _over_uniform(page, by_cell, strata, unit, units)
@@ -59,15 +68,31 @@ def _named(page: Page, runs: list[dict[str, Any]]) -> list[str]:
     x, y, steps = primary_runs(runs)
     if x and y:
         ci = replay.poi(replay.nested(x, final, by_step=True), replay.nested(y, final, by_step=True), reps=page.reps)
-        rows.append(["primary", f"{replay.PRIMARY[0]} vs {replay.PRIMARY[1]} (pooled over {', '.join(steps)})",
-                     len(x), len(y), ci_prob(ci), ordering_verdict(ci)])
+        rows.append(
+            [
+                "primary",
+                f"{replay.PRIMARY[0]} vs {replay.PRIMARY[1]} (pooled over {', '.join(steps)})",
+                len(x),
+                len(y),
+                ci_prob(ci),
+                ordering_verdict(ci),
+            ]
+        )
     (ps, pa), (bs, ba) = replay.PAPER
     px = [r for r in runs if replay.step_of(r) == ps and replay.sampler_of(r) == pa]
     py = [r for r in runs if replay.step_of(r) == bs and replay.sampler_of(r) == ba]
     if px and py:
         ci = replay.poi(replay.nested(px, final), replay.nested(py, final), reps=page.reps)
-        rows.append(["second", f"{replay.combo(ps, pa)} vs {replay.combo(bs, ba)}", len(px), len(py), ci_prob(ci),
-                     ordering_verdict(ci)])
+        rows.append(
+            [
+                "second",
+                f"{replay.combo(ps, pa)} vs {replay.combo(bs, ba)}",
+                len(px),
+                len(py),
+                ci_prob(ci),
+                ordering_verdict(ci),
+            ]
+        )
     if not rows:
         return []
     return [*table(["comparison", "X vs Y", "runs X", "runs Y", "P(X > Y) [95% CI]", "reading"], rows), ""]
@@ -76,15 +101,17 @@ def _named(page: Page, runs: list[dict[str, Any]]) -> list[str]:
 def primary_runs(runs: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], list[dict[str, Any]], list[str]]:
     """The primary comparison's runs of X and of Y, in the step mechanisms both have, and those mechanisms."""
     x_name, y_name = replay.PRIMARY
-    steps = replay.ordered({replay.step_of(r) for r in runs if replay.sampler_of(r) == x_name}
-                           & {replay.step_of(r) for r in runs if replay.sampler_of(r) == y_name}, replay.STEPS)
+    steps = replay.ordered(
+        {replay.step_of(r) for r in runs if replay.sampler_of(r) == x_name}
+        & {replay.step_of(r) for r in runs if replay.sampler_of(r) == y_name},
+        replay.STEPS,
+    )
     x = [r for r in runs if replay.sampler_of(r) == x_name and replay.step_of(r) in steps]
     y = [r for r in runs if replay.sampler_of(r) == y_name and replay.step_of(r) in steps]
     return x, y, steps
 
 
-def _grid(page: Page, by_cell: dict[tuple[str, str], list[dict[str, Any]]], strata: list[str],
-          units: str) -> list[str]:
+def _grid(page: Page, by_cell: dict[tuple[str, str], list[dict[str, Any]]], strata: list[str], units: str) -> list[str]:
     """IQM final success of every combination, per stratum and over all of them."""
     head = ["step mechanism", "sampler", "runs", *strata, f"all {units}"]
     rows = []
@@ -95,8 +122,9 @@ def _grid(page: Page, by_cell: dict[tuple[str, str], list[dict[str, Any]]], stra
     return ["### Final success of every combination (IQM % [95% CI])", "", *table(head, rows), ""]
 
 
-def _over_uniform(page: Page, by_cell: dict[tuple[str, str], list[dict[str, Any]]], strata: list[str],
-                  unit: str, units: str) -> list[str]:
+def _over_uniform(
+    page: Page, by_cell: dict[tuple[str, str], list[dict[str, Any]]], strata: list[str], unit: str, units: str
+) -> list[str]:
     """Each sampler's probability of improvement over uniform within its step mechanism (exploratory)."""
     rows = []
     for (step, sampler), rs in by_cell.items():
@@ -109,9 +137,14 @@ def _over_uniform(page: Page, by_cell: dict[tuple[str, str], list[dict[str, Any]
         rows.append([step, f"{sampler} vs uniform", *cols, ci_prob(agg), ordering_verdict(agg)])
     if not rows:
         return []
-    return ["### Each sampler against uniform, within its step mechanism (exploratory)", "",
-            f"P(sampler > uniform) in final success [95% CI], per {unit} and over all {units}.", "",
-            *table(["step mechanism", "comparison", *strata, f"all {units}", "reading (all)"], rows), ""]
+    return [
+        "### Each sampler against uniform, within its step mechanism (exploratory)",
+        "",
+        f"P(sampler > uniform) in final success [95% CI], per {unit} and over all {units}.",
+        "",
+        *table(["step mechanism", "comparison", *strata, f"all {units}", "reading (all)"], rows),
+        "",
+    ]
 
 
 #: A pause longer than this between one group's finish and the next group's start splits the grid into
@@ -136,15 +169,19 @@ def wall_lines(runs: list[dict[str, Any]]) -> list[str]:
         else:
             pieces.append([start, end])
     spans = "; ".join(f"{_day(a)} to {_day(b)} ({_hours(b - a)})" for a, b in pieces)
-    return ["### Wall time of the grid", "",
-            f"{len(groups)} lockstep groups, {len(runs)} runs: {_hours(total)} of group wall time summed over "
-            f"groups (groups run in parallel workers overlap); {_hours(sum(b - a for a, b in pieces))} of wall time "
-            f"in {len(pieces)} piece{'s' if len(pieces) > 1 else ''} (a pause of more than "
-            f"{PIECE_GAP_S / 60:.0f} min between groups starts a new piece): {spans}.", ""]
+    return [
+        "### Wall time of the grid",
+        "",
+        f"{len(groups)} lockstep groups, {len(runs)} runs: {_hours(total)} of group wall time summed over "
+        f"groups (groups run in parallel workers overlap); {_hours(sum(b - a for a, b in pieces))} of wall time "
+        f"in {len(pieces)} piece{'s' if len(pieces) > 1 else ''} (a pause of more than "
+        f"{PIECE_GAP_S / 60:.0f} min between groups starts a new piece): {spans}.",
+        "",
+    ]
 
 
 def _day(t: float) -> str:
-    return _dt.datetime.fromtimestamp(t, _dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    return _dt.datetime.fromtimestamp(t, _dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
 
 
 def _hours(seconds: float) -> str:

@@ -19,7 +19,8 @@ def section(page: Page, figs: FigureDir) -> list[str]:
                 continue
             for r in row.runs:
                 phases.setdefault(row.name, []).append(
-                    elastic_rule.early_late(r["result"].get("curve") or [], elastic_rule.run_epochs(r)))
+                    elastic_rule.early_late(r["result"].get("curve") or [], elastic_rule.run_epochs(r))
+                )
                 h = np.asarray(r["result"].get("d_hist") or [], dtype=float)
                 if h.size == 0:
                     continue
@@ -39,18 +40,28 @@ def section(page: Page, figs: FigureDir) -> list[str]:
         mean = float((share * lens).sum())
         bucket = [share[0:1].sum(), share[1:2].sum(), share[2:4].sum(), share[4:8].sum(), share[8:].sum()]
         ph = np.array(phases.get(name, [(np.nan, np.nan)]))
-        rows.append([name, f"{mean:.2f}", nanmean(ph[:, 0], 2), nanmean(ph[:, 1], 2),
-                     *[f"{100 * b:.1f}" for b in bucket], int(total)])
-    lines = ["## Elastic step length", "",
-             "Share (%) of stored transitions by length d+1 in env steps, pooled over maps and seeds. "
-             "The paper reports long steps early in training that shrink as the buffer fills: the early and "
-             "late columns are the mean d+1 stored in the first and last tenth of the epochs (mean over seeds; "
-             "per-epoch values: `mean_steps` in `perdpp export`'s curves.csv).", ""]
-    lines += table(["agent + sampler", "mean d+1", "early", "late", "1", "2", "3-4", "5-8", "9+",
-                    "transitions"], rows)
+        rows.append(
+            [
+                name,
+                f"{mean:.2f}",
+                nanmean(ph[:, 0], 2),
+                nanmean(ph[:, 1], 2),
+                *[f"{100 * b:.1f}" for b in bucket],
+                int(total),
+            ]
+        )
+    lines = [
+        "## Elastic step length",
+        "",
+        "Share (%) of stored transitions by length d+1 in env steps, pooled over maps and seeds. "
+        "The paper reports long steps early in training that shrink as the buffer fills: the early and "
+        "late columns are the mean d+1 stored in the first and last tenth of the epochs (mean over seeds; "
+        "per-epoch values: `mean_steps` in `perdpp export`'s curves.csv).",
+        "",
+    ]
+    lines += table(["agent + sampler", "mean d+1", "early", "late", "1", "2", "3-4", "5-8", "9+", "transitions"], rows)
     lines.append("")
     file = figs.file("d_hist.png")
     figures.d_hist_png(file, shares, title=f"Stored transition lengths, {page.name}")
     lines += figs.link("elastic step lengths", file)
     return lines
-

@@ -26,23 +26,60 @@ def section(page: Page, figs: FigureDir) -> list[str]:
         for m in sorted(by_map, key=elastic_rule.map_order(page)):
             runs = groups[(s, sampler)][m]
             t = by_map[m]
-            final = np.array([r["result"]["final_success"] for r in runs
-                              if r["result"].get("final_success") is not None], dtype=float)
+            final = np.array(
+                [r["result"]["final_success"] for r in runs if r["result"].get("final_success") is not None],
+                dtype=float,
+            )
             success = ci_pct(stats.iqm_ci(final, reps=page.reps)) if final.size else MISSING
             verdict = MISSING if t.prob is None else ("**pass**" if t.passed else "fail")
-            body.append([s.rule, s.noise, s.max_d, sampler, m, len(runs), success,
-                         _num(t.early, 2), _num(t.late, 2), MISSING if t.prob is None else ci_prob(t.prob), verdict,
-                         _num(seed_means(runs, "cap_share"), 1, 100), _num(seed_means(runs, "noise_share"), 1, 100),
-                         _num(seed_means(runs, "clusters"), 1)])
-    lines = ["## Per configuration and map", "",
-             "Final success: IQM over seeds with its 95% stratified-bootstrap CI (%). m_early, m_late: the mean "
-             "over seeds of the step-length test's windows (d+1 in env steps). At cap: share (%) of the stored "
-             "transitions whose length is the cap; noise: share (%) of HDBSCAN's labels "
-             "that are noise (`noise_share`); "
-             "clusters: HDBSCAN's cluster count (`clusters`); each the mean over seeds of a seed's mean over epochs. "
-             f"{MISSING}: the runs' curves do not record it. Success is shown, never used to choose.", ""]
-    lines += table(["rule", "noise", "max_d", "sampler", "map", "seeds", "final success IQM [95% CI]", "m_early",
-                    "m_late", "P(early > late) [95% CI]", "test", "at cap %", "noise %", "clusters"], body)
+            body.append(
+                [
+                    s.rule,
+                    s.noise,
+                    s.max_d,
+                    sampler,
+                    m,
+                    len(runs),
+                    success,
+                    _num(t.early, 2),
+                    _num(t.late, 2),
+                    MISSING if t.prob is None else ci_prob(t.prob),
+                    verdict,
+                    _num(seed_means(runs, "cap_share"), 1, 100),
+                    _num(seed_means(runs, "noise_share"), 1, 100),
+                    _num(seed_means(runs, "clusters"), 1),
+                ]
+            )
+    lines = [
+        "## Per configuration and map",
+        "",
+        "Final success: IQM over seeds with its 95% stratified-bootstrap CI (%). m_early, m_late: the mean "
+        "over seeds of the step-length test's windows (d+1 in env steps). At cap: share (%) of the stored "
+        "transitions whose length is the cap; noise: share (%) of HDBSCAN's labels "
+        "that are noise (`noise_share`); "
+        "clusters: HDBSCAN's cluster count (`clusters`); each the mean over seeds of a seed's mean over epochs. "
+        f"{MISSING}: the runs' curves do not record it. Success is shown, never used to choose.",
+        "",
+    ]
+    lines += table(
+        [
+            "rule",
+            "noise",
+            "max_d",
+            "sampler",
+            "map",
+            "seeds",
+            "final success IQM [95% CI]",
+            "m_early",
+            "m_late",
+            "P(early > late) [95% CI]",
+            "test",
+            "at cap %",
+            "noise %",
+            "clusters",
+        ],
+        body,
+    )
     lines.append("")
     return lines
 
@@ -57,4 +94,3 @@ def _num(values: np.ndarray, digits: int, scale: float = 1.0) -> str:
     arr = np.asarray(values, dtype=float)
     arr = arr[~np.isnan(arr)]
     return f"{scale * float(arr.mean()):.{digits}f}" if arr.size else MISSING
-

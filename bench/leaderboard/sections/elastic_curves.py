@@ -38,20 +38,33 @@ def section(page: Page, figs: FigureDir) -> list[str]:
     if not groups:
         return []
     choice = elastic_rule.page_choice(page)
-    lines = ["## Diagnostics over training", "",
-             f"Per configuration and map: each quantity's mean over seeds of a seed's mean over each tenth of the "
-             "epochs. The stored length and the share at the cap leave out epochs that stored nothing; the greedy "
-             "loop row is the share of seeds whose greedy rollout from the start loops (curve key `greedy_cycle`). "
-             f"{MISSING}: the runs' curves do not record it (every epoch's values: `perdpp export --csv`'s "
-             "curves.csv, from a store holding the runs).", ""]
+    lines = [
+        "## Diagnostics over training",
+        "",
+        f"Per configuration and map: each quantity's mean over seeds of a seed's mean over each tenth of the "
+        "epochs. The stored length and the share at the cap leave out epochs that stored nothing; the greedy "
+        "loop row is the share of seeds whose greedy rollout from the start loops (curve key `greedy_cycle`). "
+        f"{MISSING}: the runs' curves do not record it (every epoch's values: `perdpp export --csv`'s "
+        "curves.csv, from a store holding the runs).",
+        "",
+    ]
     for key in groups:
         setting, sampler = key
         by_map = groups[key]
-        tags = [t for t, hit in (("the default", setting == choice.setting),
-                                 ("Table 3.1 reading", setting == elastic_rule.TABLE_3_1)) if hit]
+        tags = [
+            t
+            for t, hit in (
+                ("the default", setting == choice.setting),
+                ("Table 3.1 reading", setting == elastic_rule.TABLE_3_1),
+            )
+            if hit
+        ]
         title = f"{setting.text()}, sampler {sampler}" + (f" ({', '.join(tags)})" if tags else "")
-        epochs = max(elastic_rule.epoch_count(r["result"].get("curve") or [], elastic_rule.run_epochs(r))
-                     for runs in by_map.values() for r in runs)
+        epochs = max(
+            elastic_rule.epoch_count(r["result"].get("curve") or [], elastic_rule.run_epochs(r))
+            for runs in by_map.values()
+            for r in runs
+        )
         spans = buckets(epochs)
         body = []
         for m in sorted(by_map, key=elastic_rule.map_order(page)):
@@ -90,8 +103,14 @@ def _figures(page: Page, figs: FigureDir, groups: dict, chosen: elastic_rule.Set
         if not lines:
             lines += ["### Mean stored length per epoch: the default and the Table 3.1 reading", ""]
         file = figs.file(f"steps_{m}.png")
-        figures.curves_png(file, series, title=f"Mean stored length d+1 per epoch, {m}", ylabel="d+1 (env steps)",
-                           ylim=None, note="mean over seeds, 95% bootstrap band; epochs that stored nothing left out")
+        figures.curves_png(
+            file,
+            series,
+            title=f"Mean stored length d+1 per epoch, {m}",
+            ylabel="d+1 (env steps)",
+            ylim=None,
+            note="mean over seeds, 95% bootstrap band; epochs that stored nothing left out",
+        )
         lines += figs.link(f"mean stored length on {m}", file)
     return lines
 

@@ -22,10 +22,10 @@ def section(page: Page, figs: FigureDir) -> list[str]:
     lines += _completeness(page, uniform, maps)
     lines += [f"- **Default:** `{choice.setting.text()}` ({how}).", f"- **Why:** {choice.reason()}"]
     if choice.candidates:
-        lines.append("- **Passing on every map, in tie-break order:** "
-                     + "; ".join(f"`{s.text()}`" for s in choice.candidates))
-    lines += ["", "Step-length test per configuration with uniform replay (pass / fail per map; `n/a`: no run):",
-              ""]
+        lines.append(
+            "- **Passing on every map, in tie-break order:** " + "; ".join(f"`{s.text()}`" for s in choice.candidates)
+        )
+    lines += ["", "Step-length test per configuration with uniform replay (pass / fail per map; `n/a`: no run):", ""]
     body = []
     for s, by_map in uniform.items():
         marks = [("pass" if by_map[m].passed else "fail") if m in by_map else "n/a" for m in maps]
@@ -48,12 +48,14 @@ def _completeness(page: Page, uniform: dict, maps: list[str]) -> list[str]:
     except ValueError:
         return []
     want = len(variants(spec.get("sweep") or {})) * len(maps)
-    full = sum(1 for by_map in uniform.values() for m in maps
-               if m in by_map and len(by_map[m].early) >= want_seeds)
+    full = sum(1 for by_map in uniform.values() for m in maps if m in by_map and len(by_map[m].early) >= want_seeds)
     if full >= want:
         return []
-    return [f"- **Provisional:** {full} of {want} configuration x map cells have all {want_seeds} seeds; the "
-            "outcome can change until the grid is complete (`perdpp status`).", ""]
+    return [
+        f"- **Provisional:** {full} of {want} configuration x map cells have all {want_seeds} seeds; the "
+        "outcome can change until the grid is complete (`perdpp status`).",
+        "",
+    ]
 
 
 def _follow_ups(page: Page, chosen: elastic_rule.Setting) -> list[str]:
@@ -63,13 +65,14 @@ def _follow_ups(page: Page, chosen: elastic_rule.Setting) -> list[str]:
     wanted = [(first, elastic_rule.TABLE_3_1, f"perdpp bench --preset {first}")]
     if chosen != elastic_rule.TABLE_3_1:
         wanted.append((second, chosen, f"perdpp bench --preset {first} --experiment {second} {chosen.sets()}"))
-    lines = ["per_dpp follow-ups (PER-DPP-Elastic DQN, same maps, seeds and protocol; their rows stand beside the "
-             "uniform ones below):", ""]
+    lines = [
+        "per_dpp follow-ups (PER-DPP-Elastic DQN, same maps, seeds and protocol; their rows stand beside the "
+        "uniform ones below):",
+        "",
+    ]
     for name, setting, command in wanted:
         state = "in this page" if name in held else "not run yet"
         lines.append(f"- `{setting.text()}`: `{command}` ({state})")
     lines.append("")
     lines.append(f"then `perdpp leaderboard --experiment {page.name} --out leaderboards/` remakes this page with them.")
     return lines
-
-

@@ -15,7 +15,7 @@ from perdpp.bench.leaderboard.model import FigureDir, Page
 
 def section(page: Page, figs: FigureDir) -> list[str]:
     meta, runs = page.meta, page.all_runs
-    now = _dt.datetime.now(_dt.timezone.utc).strftime("%Y-%m-%d %H:%M UTC")
+    now = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     commits: dict[tuple[str, bool], int] = {}
     for r in runs:
         key = (r["git_commit"], bool(r["git_dirty"]))
@@ -30,11 +30,12 @@ def section(page: Page, figs: FigureDir) -> list[str]:
     for m in (r["machine"] for r in runs):
         key = (m.get("cpu", "?"), m.get("cpus", "?"), m.get("system", "?"))
         machines[key] = machines.get(key, 0) + 1
-    mach_text = "; ".join(f"{cpu}, {n} CPUs, {sysname}" + (f" ({count} runs)" if len(machines) > 1 else "")
-                          for (cpu, n, sysname), count in sorted(machines.items(), key=str))
+    mach_text = "; ".join(
+        f"{cpu}, {n} CPUs, {sysname}" + (f" ({count} runs)" if len(machines) > 1 else "")
+        for (cpu, n, sysname), count in sorted(machines.items(), key=str)
+    )
     seeds = sorted({int(r["seed"]) for r in runs})
-    wall = sum(float(r["result"].get("wall_s") or 0.0) / max(1, len(str(r["group_seeds"]).split(",")))
-               for r in runs)
+    wall = sum(float(r["result"].get("wall_s") or 0.0) / max(1, len(str(r["group_seeds"]).split(","))) for r in runs)
     lines = [
         f"# Leaderboard: {page.name}",
         "",
@@ -97,11 +98,15 @@ def cell_command(run: dict[str, Any]) -> str | None:
         base = build(agent, sampler, {}).flat()
     except ValueError:
         return None
-    sets = [f"--set {shlex.quote(f'{k}={_text(v)}')}" for k, v in sorted(cfg.items())
-            if k not in ("agent.name", "sampler.name", "env.map") and k in base and base[k] != v]
+    sets = [
+        f"--set {shlex.quote(f'{k}={_text(v)}')}"
+        for k, v in sorted(cfg.items())
+        if k not in ("agent.name", "sampler.name", "env.map") and k in base and base[k] != v
+    ]
     where = run.get("map") or cfg.get("env.map")
-    return " ".join([f"perdpp train --agent {agent} --sampler {sampler} --map {where} --seeds {run['seed']}",
-                     *sets, "--json"])
+    return " ".join(
+        [f"perdpp train --agent {agent} --sampler {sampler} --map {where} --seeds {run['seed']}", *sets, "--json"]
+    )
 
 
 def _text(v: Any) -> str:
@@ -113,16 +118,20 @@ def _text(v: Any) -> str:
 
 def command_lines(page: Page) -> list[str]:
     """How to remake the page, and how to rerun one of its cells."""
-    lines = [f"- **Made by:** `{bench_command(page.meta)}`, then "
-             f"`perdpp leaderboard --experiment {page.name} --out leaderboards/`"]
+    lines = [
+        f"- **Made by:** `{bench_command(page.meta)}`, then "
+        f"`perdpp leaderboard --experiment {page.name} --out leaderboards/`"
+    ]
     one = cell_command(page.all_runs[0]) if page.all_runs else None
     if one:
         if all(int(r["revision"]) >= revision.PORTABLE_FROM for r in page.all_runs):
             lines.append(f"- **One cell alone:** `{one}` (the same numbers on any x86-64 CPU)")
         else:
-            lines.append(f"- **One cell alone:** `{one}` (runs of results revision below "
-                         f"{revision.PORTABLE_FROM}: the same numbers on the same CPU model only, and not on the "
-                         "current code, which gives the same numbers on every x86-64 CPU)")
+            lines.append(
+                f"- **One cell alone:** `{one}` (runs of results revision below "
+                f"{revision.PORTABLE_FROM}: the same numbers on the same CPU model only, and not on the "
+                "current code, which gives the same numbers on every x86-64 CPU)"
+            )
     return lines
 
 
@@ -138,12 +147,16 @@ def commit_mix_lines(runs: list[dict[str, Any]], commits: dict[tuple[str, bool],
     revisions = {int(r["revision"]) for r in runs}
     if len(revisions) == 1 and not any(dirty for _, dirty in commits):
         (rev,) = revisions
-        return [f"- **Commits:** {len(commits)} commits, all of results revision {rev}: by the project's rule "
-                "(`bench/revision.py`) a change that moves results for an unchanged configuration bumps the "
-                "revision, so these commits give the same results; `perdpp bench --fresh` reruns every cell "
-                "on one commit."]
-    return [f"- **Warning:** these results mix {len(commits)} commits / dirty states; "
-            "rerun with `perdpp bench --fresh` for a single-commit leaderboard."]
+        return [
+            f"- **Commits:** {len(commits)} commits, all of results revision {rev}: by the project's rule "
+            "(`bench/revision.py`) a change that moves results for an unchanged configuration bumps the "
+            "revision, so these commits give the same results; `perdpp bench --fresh` reruns every cell "
+            "on one commit."
+        ]
+    return [
+        f"- **Warning:** these results mix {len(commits)} commits / dirty states; "
+        "rerun with `perdpp bench --fresh` for a single-commit leaderboard."
+    ]
 
 
 def revision_lines(runs: list[dict[str, Any]]) -> list[str]:
@@ -161,9 +174,11 @@ def revision_lines(runs: list[dict[str, Any]]) -> list[str]:
             text += f" (this code is at revision {current}: `perdpp bench` runs these cells again)"
         return [text]
     listed = ", ".join(f"{rev} ({n} runs)" for rev, n in sorted(counts.items()))
-    return [f"- **Results revision:** {listed}",
-            f"- **Warning:** these results mix {len(counts)} results revisions (this code is at revision "
-            f"{current}; `bench/revision.py` says what each changed); `perdpp bench` runs the older cells again."]
+    return [
+        f"- **Results revision:** {listed}",
+        f"- **Warning:** these results mix {len(counts)} results revisions (this code is at revision "
+        f"{current}; `bench/revision.py` says what each changed); `perdpp bench` runs the older cells again.",
+    ]
 
 
 #: A configuration key's default, for runs stored before the key existed: a key at its default

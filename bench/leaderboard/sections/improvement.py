@@ -31,11 +31,15 @@ def section(page: Page, figs: FigureDir) -> list[str]:
                 pairs.append((target, rival))
     if not pairs:
         return []
-    lines = ["## Probability of improvement", "",
-             "P(X > Y): the chance that a random seed of X ends with a higher final success than a random seed "
-             "of Y (ties count half), with its 95% stratified-bootstrap CI; 0.5 means no difference. "
-             "Convergence: the chance X reaches its final level in fewer epochs (a seed that never succeeds counts "
-             "as slowest).", ""]
+    lines = [
+        "## Probability of improvement",
+        "",
+        "P(X > Y): the chance that a random seed of X ends with a higher final success than a random seed "
+        "of Y (ties count half), with its 95% stratified-bootstrap CI; 0.5 means no difference. "
+        "Convergence: the chance X reaches its final level in fewer epochs (a seed that never succeeds counts "
+        "as slowest).",
+        "",
+    ]
     rows = []
     for target, rival in pairs:
         for m in [*page.maps, "all maps"]:
@@ -49,8 +53,7 @@ def section(page: Page, figs: FigureDir) -> list[str]:
             ye = epochs_to_converge(page, rival, maps)
             poe = stats.probability_of_improvement(-xe, -ye, reps=page.reps)  # fewer epochs is better
             rows.append([f"{target} vs {rival}", m, ci_prob(poi), ordering_verdict(poi), ci_prob(poe)])
-    lines += table(["comparison", "map", "P(first better final success)", "reading",
-                    "P(first converges sooner)"], rows)
+    lines += table(["comparison", "map", "P(first better final success)", "reading", "P(first converges sooner)"], rows)
     lines.append("")
     return lines
 

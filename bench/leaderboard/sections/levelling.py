@@ -56,17 +56,33 @@ def section(page: Page, figs: FigureDir) -> list[str]:
                 continue
             before, last, ok = got
             flat += ok
-            rows.append([s, step, sampler, pct(before), pct(last), f"{100 * (last - before):+.1f}",
-                         "yes" if ok else "**no**"])
+            rows.append(
+                [s, step, sampler, pct(before), pct(last), f"{100 * (last - before):+.1f}", "yes" if ok else "**no**"]
+            )
     if not rows:
         return []
     epochs = max(len(r["result"].get("curve") or []) for r in page.runs)
     k = max(1, epochs // 10)
-    return ["## Levelled off? (rule fixed before the run)", "",
-            f"Rule: per map or family and combination, the IQM over runs of the mean success rate in the last tenth of "
-            f"the epochs (here {_span(epochs - k + 1, epochs)}) is within {100 * TOLERANCE:g} points of the same IQM "
-            f"for the tenth before it ({_span(epochs - 2 * k + 1, epochs - k)}). Where it does not hold, the budget "
-            f"ended before the learning did and that cell's final success understates what the combination reaches. "
-            f"**{flat} of {len(rows)}** levelled off.", "",
-            *table(["map / family", "step mechanism", "sampler", "tenth before (IQM %)", "last tenth (IQM %)",
-                    "change (points)", "levelled off"], rows), ""]
+    return [
+        "## Levelled off? (rule fixed before the run)",
+        "",
+        f"Rule: per map or family and combination, the IQM over runs of the mean success rate in the last tenth of "
+        f"the epochs (here {_span(epochs - k + 1, epochs)}) is within {100 * TOLERANCE:g} points of the same IQM "
+        f"for the tenth before it ({_span(epochs - 2 * k + 1, epochs - k)}). Where it does not hold, the budget "
+        f"ended before the learning did and that cell's final success understates what the combination reaches. "
+        f"**{flat} of {len(rows)}** levelled off.",
+        "",
+        *table(
+            [
+                "map / family",
+                "step mechanism",
+                "sampler",
+                "tenth before (IQM %)",
+                "last tenth (IQM %)",
+                "change (points)",
+                "levelled off",
+            ],
+            rows,
+        ),
+        "",
+    ]

@@ -42,7 +42,7 @@ def _curve(run: dict[str, Any]) -> list[dict[str, Any]]:
 
 
 def _tail(curve: list[dict[str, Any]]) -> list[dict[str, Any]]:
-    return curve[-max(1, len(curve) // 10):]
+    return curve[-max(1, len(curve) // 10) :]
 
 
 def _mean(values: list[float | None]) -> float:
@@ -95,9 +95,17 @@ def _row_line(row: Row) -> list[Any] | None:
     qmax = np.median([float(c[-1]["q_max_abs"]) if c[-1].get("q_max_abs") is not None else np.nan for c in curves])
     gamma, scale = float(row.config("agent.gamma")), float(row.config("agent.reward_scale"))
     bound = _value_bound(row.map, gamma, str(row.config("env.reward") or "paper")) * scale
-    return [row.name, len(row.runs), f"{np.median(peaks):.2f}", f"{np.median(finals):.3f}",
-            f"{collapsed}/{len(row.runs)}", f"{ret:.0f}", f"{eps:.1f}", f"{100 * cyc:.0f}%",
-            f"{qmax:.2f} / {bound:.2f} = {qmax / bound:.2f}"]
+    return [
+        row.name,
+        len(row.runs),
+        f"{np.median(peaks):.2f}",
+        f"{np.median(finals):.3f}",
+        f"{collapsed}/{len(row.runs)}",
+        f"{ret:.0f}",
+        f"{eps:.1f}",
+        f"{100 * cyc:.0f}%",
+        f"{qmax:.2f} / {bound:.2f} = {qmax / bound:.2f}",
+    ]
 
 
 def section(page: Page, figs: FigureDir) -> list[str]:
@@ -112,15 +120,21 @@ def section(page: Page, figs: FigureDir) -> list[str]:
                 body.append([m, *line])
     if not body:
         return []
-    lines = ["## Loops and value growth", "",
-             f"Per row and map, medians over seeds unless marked. *Collapsed*: a seed whose best epoch reached a "
-             f"success rate of at least {COLLAPSE_PEAK:.2f} and whose final success is below half of it. The last "
-             "tenth of the epochs gives the mean return (paper units), the episodes per 500-step epoch and the "
-             "share of end-of-epoch greedy rollouts from the start that loop (mean over seeds and epochs). "
-             "|Q| max: the online net's largest |Q| on the last epoch's visited states against the largest "
-             "optimal value on the map (value iteration at the run's gamma under its reward), in stored units.", ""]
-    lines += table(["map", "row", "seeds", "peak", "final", "collapsed", "return", "episodes", "greedy loops",
-                    "|Q| max / bound"], body)
+    lines = [
+        "## Loops and value growth",
+        "",
+        f"Per row and map, medians over seeds unless marked. *Collapsed*: a seed whose best epoch reached a "
+        f"success rate of at least {COLLAPSE_PEAK:.2f} and whose final success is below half of it. The last "
+        "tenth of the epochs gives the mean return (paper units), the episodes per 500-step epoch and the "
+        "share of end-of-epoch greedy rollouts from the start that loop (mean over seeds and epochs). "
+        "|Q| max: the online net's largest |Q| on the last epoch's visited states against the largest "
+        "optimal value on the map (value iteration at the run's gamma under its reward), in stored units.",
+        "",
+    ]
+    lines += table(
+        ["map", "row", "seeds", "peak", "final", "collapsed", "return", "episodes", "greedy loops", "|Q| max / bound"],
+        body,
+    )
     lines.append("")
     eps_final = sorted({float(r["config"].get("agent.eps_end")) for r in page.runs})
     gammas = sorted({float(r["config"].get("agent.gamma")) for r in page.runs})
@@ -129,10 +143,13 @@ def section(page: Page, figs: FigureDir) -> list[str]:
         for g in gammas:
             best, no_goal = _loop_value(m, g)
             loop_rows.append([m, g, f"{best:.1f}", f"{no_goal:.1f}", f"{100 * (best - no_goal) / abs(best):.2f}%"])
-    lines += ["What a loop is worth under the one-step target (value iteration on the known map, paper units, "
-              "from the start): the optimal value, and the best value of a policy that never enters the goal "
-              "(it can only collect closer rewards, through cycles). A small gap means the goal barely "
-              "out-earns looping, so small errors in the learned values can make the greedy policy loop.", ""]
+    lines += [
+        "What a loop is worth under the one-step target (value iteration on the known map, paper units, "
+        "from the start): the optimal value, and the best value of a policy that never enters the goal "
+        "(it can only collect closer rewards, through cycles). A small gap means the goal barely "
+        "out-earns looping, so small errors in the learned values can make the greedy policy loop.",
+        "",
+    ]
     lines += table(["map", "gamma", "V*(start)", "best without the goal", "gap"], loop_rows)
     lines.append("")
     rows = []
@@ -140,10 +157,13 @@ def section(page: Page, figs: FigureDir) -> list[str]:
         for g in gammas:
             for eps in (*eps_final, MID_EPSILON):
                 rows.append([m, g, eps, *[_target(m, n, g, eps) for n in TARGET_N]])
-    lines += ["Where each target's fixed point on the known map sends the greedy policy from the start "
-              "(`envs.target_fixed_point`: no network, no sampling, no time limit). n = 1 is the one-step "
-              "target (the optimal policy); n > 1 the uncorrected n-step target, whose rewards come from the "
-              "epsilon-greedy behaviour.", ""]
+    lines += [
+        "Where each target's fixed point on the known map sends the greedy policy from the start "
+        "(`envs.target_fixed_point`: no network, no sampling, no time limit). n = 1 is the one-step "
+        "target (the optimal policy); n > 1 the uncorrected n-step target, whose rewards come from the "
+        "epsilon-greedy behaviour.",
+        "",
+    ]
     lines += table(["map", "gamma", "epsilon", *[f"n = {n}" for n in TARGET_N]], rows)
     lines.append("")
     return lines

@@ -37,19 +37,44 @@ def map_part(page: Page, m: str, figs: FigureDir) -> list[str]:
         else:
             best = f"none (0/{len(found)} seeds)"
         sps, wall = row.values("steps_per_s"), row.values("wall_s")
-        body.append([
-            row.name, len(row.runs),
-            ci_pct(stats.iqm_ci(fs, reps=page.reps)), mean_std(fs, 100.0),
-            ci_num(stats.iqm_ci(ce, reps=page.reps)), mean_std(ce),
-            f"{int(np.nansum(greedy))}/{len(greedy)}", best, f"{opt_len} / {opt_turns}",
-            nanmean(sps, 0), nanmean(wall, 1),
-        ])
-    lines += table(["agent + sampler", "seeds", "final success IQM [95% CI]", "mean +- std",
-                    "convergence epoch IQM [95% CI]", "mean +- std", "greedy success", "best path len / turns",
-                    "optimal len / turns", "env steps/s per seed", "group wall s"], body)
-    lines += ["", "Final success: mean success rate of the last `train.final_window` epochs; convergence epoch: "
-              "first epoch reaching it (1-based); greedy success: seeds whose last greedy rollout reached the goal; "
-              "best path: shortest successful end-of-epoch greedy rollout over all seeds (moves / turns).", ""]
+        body.append(
+            [
+                row.name,
+                len(row.runs),
+                ci_pct(stats.iqm_ci(fs, reps=page.reps)),
+                mean_std(fs, 100.0),
+                ci_num(stats.iqm_ci(ce, reps=page.reps)),
+                mean_std(ce),
+                f"{int(np.nansum(greedy))}/{len(greedy)}",
+                best,
+                f"{opt_len} / {opt_turns}",
+                nanmean(sps, 0),
+                nanmean(wall, 1),
+            ]
+        )
+    lines += table(
+        [
+            "agent + sampler",
+            "seeds",
+            "final success IQM [95% CI]",
+            "mean +- std",
+            "convergence epoch IQM [95% CI]",
+            "mean +- std",
+            "greedy success",
+            "best path len / turns",
+            "optimal len / turns",
+            "env steps/s per seed",
+            "group wall s",
+        ],
+        body,
+    )
+    lines += [
+        "",
+        "Final success: mean success rate of the last `train.final_window` epochs; convergence epoch: "
+        "first epoch reaching it (1-based); greedy success: seeds whose last greedy rollout reached the goal; "
+        "best path: shortest successful end-of-epoch greedy rollout over all seeds (moves / turns).",
+        "",
+    ]
     curve_file = figs.file(f"curves_{slug(m)}.png")
     if curves_figure(page, m, curve_file):
         lines += figs.link(f"success-rate curves on {m}", curve_file)
@@ -61,12 +86,17 @@ def map_part(page: Page, m: str, figs: FigureDir) -> list[str]:
 
 def curves_figure(page: Page, m: str, file: Path) -> bool:
     """Draw the success-rate curves of map ``m``'s rows; False when no run has a curve."""
-    series = success_bands({row.name: [r["result"].get("curve") or [] for r in row.runs] for row in page.rows[m]},
-                           page.reps)
+    series = success_bands(
+        {row.name: [r["result"].get("curve") or [] for r in row.runs] for row in page.rows[m]}, page.reps
+    )
     if not series:
         return False
-    figures.curves_png(file, series, title=f"Success rate per epoch, {m} (IQM over seeds, 95% CI)",
-                       note="success rate = share of the epoch's episodes that reached the goal (exploration on)")
+    figures.curves_png(
+        file,
+        series,
+        title=f"Success rate per epoch, {m} (IQM over seeds, 95% CI)",
+        note="success rate = share of the epoch's episodes that reached the goal (exploration on)",
+    )
     return True
 
 

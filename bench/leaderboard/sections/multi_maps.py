@@ -27,13 +27,16 @@ def section(page: Page, figs: FigureDir) -> list[str]:
 
     def figure(task: str, by_row: dict[str, list[dict[str, Any]]]) -> list[str]:
         file = figs.file(f"multi_curves_{slug(task)}.png")
-        series = success_bands({name: [r.get("curve") or [] for r in runs] for name, runs in by_row.items()},
-                               page.reps)
+        series = success_bands({name: [r.get("curve") or [] for r in runs] for name, runs in by_row.items()}, page.reps)
         if not series:
             return []
-        figures.curves_png(file, series, title=f"Joint success rate per epoch, {task} (IQM over seeds, 95% CI)",
-                           note="joint success = share of the epoch's joint episodes in which every agent "
-                                "reached its goal (exploration on)")
+        figures.curves_png(
+            file,
+            series,
+            title=f"Joint success rate per epoch, {task} (IQM over seeds, 95% CI)",
+            note="joint success = share of the epoch's joint episodes in which every agent "
+            "reached its goal (exploration on)",
+        )
         return figs.link(f"joint success curves on {task}", file)
 
     window = page.multi[0]["result"].get("config", {}).get("train.final_window")

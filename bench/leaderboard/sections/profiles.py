@@ -32,9 +32,13 @@ def section(page: Page, figs: FigureDir) -> list[str]:
         return []
     by_cell = replay.cells(page.runs)
     head = ["step mechanism", "sampler", "runs", *(f"> {t:g}" for t in TAUS)]
-    lines = ["## Performance profiles", "",
-             "Share (%) of runs whose final success exceeds each threshold, all maps or families pooled (the curves "
-             "with their bands: the aggregate section's figure).", ""]
+    lines = [
+        "## Performance profiles",
+        "",
+        "Share (%) of runs whose final success exceeds each threshold, all maps or families pooled (the curves "
+        "with their bands: the aggregate section's figure).",
+        "",
+    ]
     rows = []
     for (step, sampler), rs in by_cell.items():
         vals = replay.nested(rs, final).pooled()
@@ -42,7 +46,9 @@ def section(page: Page, figs: FigureDir) -> list[str]:
     lines += [*table(head, rows), ""]
     held = {k: replay.nested(rs, success).pooled() for k, rs in by_cell.items()}
     if any(v.size for v in held.values()):
-        rows = [[step, sampler, len(v), *(f"{100 * s:.0f}" if s == s else "n/a" for s in shares(v))]
-                for (step, sampler), v in held.items()]
+        rows = [
+            [step, sampler, len(v), *(f"{100 * s:.0f}" if s == s else "n/a" for s in shares(v))]
+            for (step, sampler), v in held.items()
+        ]
         lines += ["Held-out success of the own family's maps, the same way:", "", *table(head, rows), ""]
     return lines

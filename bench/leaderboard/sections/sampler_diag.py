@@ -10,7 +10,6 @@ cells the epoch's drawn transitions start from). A run without a key (an older r
 
 from __future__ import annotations
 
-
 import numpy as np
 
 from perdpp.bench import figures, stats
@@ -61,15 +60,18 @@ def section(page: Page, figs: FigureDir) -> list[str]:
     if not replay.is_crossing(page.runs):
         return []
     by_cell = replay.cells(page.runs)
-    lines = ["## Sampler diagnostics", "",
-             "Why a sampler helps, not only whether: per run, each diagnostic's mean over its epochs, then the mean "
-             "over the runs of a combination (all maps or families). Spread and log-det use one reference kernel for "
-             "every sampler (per_dpp's features, standardised and with one bandwidth fixed per run), so they compare "
-             f"across samplers. {MISSING}: the runs do not record it.", ""]
+    lines = [
+        "## Sampler diagnostics",
+        "",
+        "Why a sampler helps, not only whether: per run, each diagnostic's mean over its epochs, then the mean "
+        "over the runs of a combination (all maps or families). Spread and log-det use one reference kernel for "
+        "every sampler (per_dpp's features, standardised and with one bandwidth fixed per run), so they compare "
+        f"across samplers. {MISSING}: the runs do not record it.",
+        "",
+    ]
     rows = []
     for (step, sampler), rs in by_cell.items():
-        rows.append([step, sampler, len(rs),
-                     *(_num(_mean([replay.curve_mean(r, k) for r in rs]), k) for k in KEYS)])
+        rows.append([step, sampler, len(rs), *(_num(_mean([replay.curve_mean(r, k) for r in rs]), k) for k in KEYS)])
     lines += [*table(["step mechanism", "sampler", "runs", *(name for name, _ in KEYS.values())], rows), ""]
     lines += reading(page)
     epochs = max((len(r["result"].get("curve") or []) for r in page.runs), default=0)
@@ -77,13 +79,19 @@ def section(page: Page, figs: FigureDir) -> list[str]:
     if epochs and recorded:
         parts = buckets(epochs)
         head = ["step mechanism", "sampler", *(f"epochs {p.start + 1}-{p.stop}" for p in parts)]
-        lines += ["### Diagnostics over training", "",
-                  f"Each diagnostic's mean over the runs of a combination in {len(parts)} consecutive epoch ranges "
-                  "(the figure under each table: per epoch, samplers pooled over step mechanisms).", ""]
+        lines += [
+            "### Diagnostics over training",
+            "",
+            f"Each diagnostic's mean over the runs of a combination in {len(parts)} consecutive epoch ranges "
+            "(the figure under each table: per epoch, samplers pooled over step mechanisms).",
+            "",
+        ]
         for key in recorded:
             name = KEYS[key][0]
-            body = [[step, sampler, *(_num(_mean([replay.curve_mean(r, key, p) for r in rs]), key) for p in parts)]
-                    for (step, sampler), rs in by_cell.items()]
+            body = [
+                [step, sampler, *(_num(_mean([replay.curve_mean(r, key, p) for r in rs]), key) for p in parts)]
+                for (step, sampler), rs in by_cell.items()
+            ]
             lines += [f"**{name}** (`{key}`)", "", *table(head, body), ""]
             lines += curve_figure(page, figs, key)
     return lines
@@ -113,8 +121,14 @@ def curve_figure(page: Page, figs: FigureDir, key: str) -> list[str]:
         return []
     file = figs.file(f"diag_{key}.png")
     name = KEYS[key][0]
-    figures.curves_png(file, series, title=f"{name} per epoch, {page.name} (step mechanisms pooled)",
-                       ylabel=key, ylim=None, note="IQM over runs with its 95% bootstrap band")
+    figures.curves_png(
+        file,
+        series,
+        title=f"{name} per epoch, {page.name} (step mechanisms pooled)",
+        ylabel=key,
+        ylim=None,
+        note="IQM over runs with its 95% bootstrap band",
+    )
     return figs.link(f"{name} per epoch", file)
 
 
@@ -133,19 +147,28 @@ def reading(page: Page) -> list[str]:
             continue
         ci = replay.poi(sx, sy, reps=page.reps)
         words.append(f"`{key}` P({x_name} > {y_name}) = {ci_prob(ci)}, {ordering_verdict(ci)}")
-    text = (f"**Does {x_name} sample more diversely than {y_name}?** Per-run mean diagnostics, compared within "
-            f"each step mechanism and map: {'; '.join(words)}.")
+    text = (
+        f"**Does {x_name} sample more diversely than {y_name}?** Per-run mean diagnostics, compared within "
+        f"each step mechanism and map: {'; '.join(words)}."
+    )
     both = x + y
     spread = [replay.curve_mean(r, "batch_spread") for r in both]
     pairs = [(s, final(r)) for s, r in zip(spread, both) if s is not None and final(r) is not None]
     if len(pairs) >= 3:
         rho, lo, hi = rho_ci(np.array(pairs))
         if rho == rho:
-            sign = ("goes with higher final success" if lo > 0 else "goes with lower final success" if hi < 0
-                    else "shows no clear relation to final success (the interval includes 0)")
-            text += (f" **Does that go with success?** Over the {len(pairs)} {x_name} and {y_name} runs, a run's "
-                     f"mean `batch_spread` {sign}: Spearman's rho = {rho:.2f} [95% CI {lo:.2f}, {hi:.2f}] "
-                     "(bootstrap over runs; an association, not a cause).")
+            sign = (
+                "goes with higher final success"
+                if lo > 0
+                else "goes with lower final success"
+                if hi < 0
+                else "shows no clear relation to final success (the interval includes 0)"
+            )
+            text += (
+                f" **Does that go with success?** Over the {len(pairs)} {x_name} and {y_name} runs, a run's "
+                f"mean `batch_spread` {sign}: Spearman's rho = {rho:.2f} [95% CI {lo:.2f}, {hi:.2f}] "
+                "(bootstrap over runs; an association, not a cause)."
+            )
         else:
             text += " **Does that go with success?** No spread in the values to rank."
     return [text, ""]

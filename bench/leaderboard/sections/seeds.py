@@ -16,12 +16,37 @@ def section(page: Page, figs: FigureDir) -> list[str]:
         for row in page.rows[m]:
             for r in sorted(row.runs, key=lambda r: r["seed"]):
                 res = r["result"]
-                best = (f"{res['best_path_length']} / {res['best_turns']}" if res.get("best_path_length") is not None
-                        else "-")
-                rows.append([m, row.name, r["seed"], pct(float(res.get("final_success") or 0.0)),
-                             res.get("convergence_epoch"), "yes" if res.get("greedy_success") else "no", best,
-                             f"{float(res.get('wall_s') or 0.0):.1f}", f"`{r['git_commit'][:8]}`"])
-    lines += table(["map", "agent + sampler", "seed", "final success %", "convergence epoch", "greedy success",
-                    "best path len / turns", "group wall s", "commit"], rows)
+                best = (
+                    f"{res['best_path_length']} / {res['best_turns']}"
+                    if res.get("best_path_length") is not None
+                    else "-"
+                )
+                rows.append(
+                    [
+                        m,
+                        row.name,
+                        r["seed"],
+                        pct(float(res.get("final_success") or 0.0)),
+                        res.get("convergence_epoch"),
+                        "yes" if res.get("greedy_success") else "no",
+                        best,
+                        f"{float(res.get('wall_s') or 0.0):.1f}",
+                        f"`{r['git_commit'][:8]}`",
+                    ]
+                )
+    lines += table(
+        [
+            "map",
+            "agent + sampler",
+            "seed",
+            "final success %",
+            "convergence epoch",
+            "greedy success",
+            "best path len / turns",
+            "group wall s",
+            "commit",
+        ],
+        rows,
+    )
     lines.append("")
     return lines

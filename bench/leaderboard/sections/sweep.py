@@ -40,20 +40,29 @@ def section(page: Page, figs: FigureDir) -> list[str]:
                 name = rows.get((label, vals[:i] + (other,) + vals[i + 1 :]))
                 if name is None:
                     # A TOML value may differ in type from the parsed config value (1 vs 1.0).
-                    name = next((n for (lb, v), n in rows.items() if lb == label and v[i] == other
-                                 and v[:i] == vals[:i] and v[i + 1 :] == vals[i + 1 :]), None)
+                    name = next(
+                        (
+                            n
+                            for (lb, v), n in rows.items()
+                            if lb == label and v[i] == other and v[:i] == vals[:i] and v[i + 1 :] == vals[i + 1 :]
+                        ),
+                        None,
+                    )
                 x = page.matrix(name, "final_success", page.maps) if name else None
                 if x is None or y is None:
                     continue
                 poi = stats.probability_of_improvement(x, y, reps=page.reps)
-                body.append([f"`{key}`: {other} vs {values[0]}", label, fixed, ci_prob(poi),
-                             ordering_verdict(poi)])
+                body.append([f"`{key}`: {other} vs {values[0]}", label, fixed, ci_prob(poi), ordering_verdict(poi)])
     if not body:
         return []
-    lines = ["## Effect of each swept option", "",
-             "P(the first-named value gives a higher final success than the second), over all maps, with the "
-             "other swept options held fixed; read like the paper's orderings (*supported* when the whole "
-             "interval is above 0.5).", ""]
+    lines = [
+        "## Effect of each swept option",
+        "",
+        "P(the first-named value gives a higher final success than the second), over all maps, with the "
+        "other swept options held fixed; read like the paper's orderings (*supported* when the whole "
+        "interval is above 0.5).",
+        "",
+    ]
     lines += table(["option", "agent + sampler", "other options", "P(better) [95% CI]", "reading"], body)
     lines.append("")
     return lines

@@ -43,8 +43,11 @@ def success(run: dict[str, Any], pick: Pick = own) -> float | None:
 
 def stretch(recs: list[dict[str, Any]]) -> list[float]:
     """Moves over the oracle's shortest path, per solved held-out map."""
-    return [float(h["length"]) / float(h["optimal_length"]) for h in recs
-            if h.get("success") and h.get("length") is not None and h.get("optimal_length")]
+    return [
+        float(h["length"]) / float(h["optimal_length"])
+        for h in recs
+        if h.get("success") and h.get("length") is not None and h.get("optimal_length")
+    ]
 
 
 def section(page: Page, figs: FigureDir) -> list[str]:
@@ -55,34 +58,58 @@ def section(page: Page, figs: FigureDir) -> list[str]:
     by_cell = replay.cells(runs)
     strata = replay.strata(page.maps)
     per_map = sorted({len(records(r, own)) for r in runs})
-    lines = ["## Transfer to held-out maps of the training family", "",
-             f"Each trained seed's greedy policy from the start of every held-out map of its own family "
-             f"({'/'.join(map(str, per_map))} maps per run; no run trained on any of them). Success: share solved, "
-             "IQM % [95% CI] with the bootstrap stratified by family, resampling training maps and seeds. Path: "
-             "moves / the oracle's shortest path on the solved maps (mean; 1.00 is optimal).", ""]
+    lines = [
+        "## Transfer to held-out maps of the training family",
+        "",
+        f"Each trained seed's greedy policy from the start of every held-out map of its own family "
+        f"({'/'.join(map(str, per_map))} maps per run; no run trained on any of them). Success: share solved, "
+        "IQM % [95% CI] with the bootstrap stratified by family, resampling training maps and seeds. Path: "
+        "moves / the oracle's shortest path on the solved maps (mean; 1.00 is optimal).",
+        "",
+    ]
     rows = []
     for (step, sampler), rs in by_cell.items():
         sc = replay.nested(rs, success)
         cols = [ci_pct(replay.iqm_ci(sc.only([s]), reps=page.reps)) if s in sc.data else "n/a" for s in strata]
         st = stretch([h for r in rs for h in records(r, own)])
-        rows.append([step, sampler, len(rs), *cols, ci_pct(replay.iqm_ci(sc, reps=page.reps)),
-                     f"{np.mean(st):.2f} ({len(st)})" if st else "n/a"])
-    lines += table(["step mechanism", "sampler", "runs", *strata, "all families",
-                    "path / oracle (solved pairs)"], rows)
+        rows.append(
+            [
+                step,
+                sampler,
+                len(rs),
+                *cols,
+                ci_pct(replay.iqm_ci(sc, reps=page.reps)),
+                f"{np.mean(st):.2f} ({len(st)})" if st else "n/a",
+            ]
+        )
+    lines += table(["step mechanism", "sampler", "runs", *strata, "all families", "path / oracle (solved pairs)"], rows)
     lines.append("")
     x, y, _ = primary_runs(runs)
     if x and y:
-        ci = replay.poi(replay.nested(x, success, by_step=True), replay.nested(y, success, by_step=True),
-                        reps=page.reps)
-        lines += [f"The primary comparison on held-out success (secondary outcome): P({replay.PRIMARY[0]} > "
-                  f"{replay.PRIMARY[1]}) = {ci_prob(ci)}, {ordering_verdict(ci)}.", ""]
+        ci = replay.poi(
+            replay.nested(x, success, by_step=True), replay.nested(y, success, by_step=True), reps=page.reps
+        )
+        lines += [
+            f"The primary comparison on held-out success (secondary outcome): P({replay.PRIMARY[0]} > "
+            f"{replay.PRIMARY[1]}) = {ci_prob(ci)}, {ordering_verdict(ci)}.",
+            "",
+        ]
     if any(records(r, other) for r in runs):
         rows = []
         for (step, sampler), rs in by_cell.items():
             sc = replay.nested(rs, lambda r: success(r, other))
-            rows.append([step, sampler, ci_pct(replay.iqm_ci(sc, reps=page.reps)),
-                         ci_pct(replay.iqm_ci(replay.nested(rs, success), reps=page.reps))])
-        lines += ["### Held-out maps of the other families (exploratory)", "",
-                  *table(["step mechanism", "sampler", "other families' success IQM %", "own family's success IQM %"],
-                         rows), ""]
+            rows.append(
+                [
+                    step,
+                    sampler,
+                    ci_pct(replay.iqm_ci(sc, reps=page.reps)),
+                    ci_pct(replay.iqm_ci(replay.nested(rs, success), reps=page.reps)),
+                ]
+            )
+        lines += [
+            "### Held-out maps of the other families (exploratory)",
+            "",
+            *table(["step mechanism", "sampler", "other families' success IQM %", "own family's success IQM %"], rows),
+            "",
+        ]
     return lines
