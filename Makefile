@@ -10,7 +10,7 @@ TEST_STAMP := $(VENV)/.installed-test
 TORCH ?= torch==2.13.0
 TORCH_INDEX ?=
 
-.PHONY: setup setup-test bench paper test test-all lint microbench clean
+.PHONY: setup setup-test bench paper test test-all lint docs microbench clean
 
 setup: $(STAMP)
 
@@ -53,10 +53,16 @@ lint: setup
 	$(BIN)/ruff check .
 	$(BIN)/ruff format --check .
 
+# The documentation site (docs/, mkdocs.yml) into results/site; --strict fails on any warning (a broken
+# link, a docstring the API reference cannot read).
+docs: setup
+	$(BIN)/pip install -q -e '.[docs]'
+	NO_MKDOCS_2_WARNING=1 $(BIN)/mkdocs build --strict --quiet
+
 microbench: setup-test
 	$(BIN)/python -m pytest -q tests/benchmarks --benchmark-only
 
 # Also the numba caches (*.nbi/*.nbc beside each kernel's module): stale after a kernel edit.
 clean:
-	rm -rf $(VENV) build *.egg-info .pytest_cache .benchmarks .hypothesis
+	rm -rf $(VENV) build *.egg-info .pytest_cache .benchmarks .hypothesis results/site
 	find envs samplers agents bench integrations perdpp tests -name __pycache__ -type d -prune -exec rm -rf {} +

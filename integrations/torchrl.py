@@ -257,8 +257,8 @@ class PERDPPSampler(PERSampler):
 
     Args:
         max_capacity: slots of the storage.
-        alpha, beta0, beta_steps, eps, weight_norm, candidate_multiple, refresh,
-            kernel, bandwidth, map_eps: as :class:`perdpp.samplers.per_dpp.PERDPPParams`.
+        alpha, beta0, beta_steps, eps, weight_norm, candidate_multiple, refresh, kernel, bandwidth, map_eps: as
+            :class:`perdpp.samplers.per_dpp.PERDPPParams`.
         feature_keys: stored keys whose values (flattened) are the DPP features.
         td_fn: ``candidates tensordict [K] -> |TD| [K]``; required with
             refresh="candidates" (the default), set here or with :meth:`set_td_fn`.

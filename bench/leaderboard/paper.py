@@ -21,7 +21,7 @@ import numpy as np
 
 from perdpp.bench import stats
 
-#: The paper's published results (ANCHORS.md; arXiv 2503.07411, Tables 3.2-3.4):
+#: The paper's published results (arXiv 2503.07411, Tables 3.2-3.4):
 #: final success %, convergence epoch, best greedy path length and turns.
 PAPER: dict[str, dict[str, dict[str, float]]] = {
     "map1": {

@@ -1,0 +1,1 @@
+../../perdpp/__init__.py
