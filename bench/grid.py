@@ -54,6 +54,7 @@ SPEC_FIELDS = (
     "group_size",
     "set",
     "sweep",
+    "page",
 )
 _MAP_RANGE = re.compile(r"^(?P<family>[A-Za-z][\w-]*)@(?P<lo>\d+)-(?P<hi>\d+)$")
 
@@ -78,6 +79,8 @@ class GridSpec:
     group_size: int = 0
     set: dict[str, Any] = field(default_factory=dict)
     sweep: dict[str, list[Any]] = field(default_factory=dict)
+    #: The page's declared sections and comparisons (``bench.leaderboard.page_spec``), as its ``[page]`` table.
+    page: dict[str, Any] = field(default_factory=dict)
     source: str = "flags"
 
     def to_dict(self) -> dict[str, Any]:
@@ -174,6 +177,14 @@ def load_preset(name: str) -> GridSpec:
     return parse_toml(res.read_text(encoding="utf-8"), f"preset {name}", default_name=name)
 
 
+def preset_page(name: str) -> dict[str, Any] | None:
+    """The ``[page]`` table of the shipped preset ``name`` (None: no such preset, or it declares none)."""
+    try:
+        return load_preset(name).page or None
+    except GridError:
+        return None
+
+
 def load_file(path: str | Path) -> GridSpec:
     """The spec in a TOML experiment file; errors name the file (and line)."""
     p = Path(path)
@@ -228,7 +239,19 @@ def spec_from_mapping(data: Mapping[str, Any], origin: str, *, default_name: str
             if not isinstance(v, list) or not v:
                 raise GridError(f"{origin}: sweep.{k} must be a non-empty list of values")
         spec.sweep = sweep
+    if "page" in data:
+        spec.page = _page(data["page"], origin)
     return spec
+
+
+def _page(table: Any, origin: str) -> dict[str, Any]:
+    """A ``[page]`` table checked (``bench.leaderboard.page_spec``), as its normal form."""
+    from perdpp.bench.leaderboard.page_spec import PageSpecError, from_mapping
+
+    try:
+        return from_mapping(table, origin).to_dict()
+    except PageSpecError as exc:
+        raise GridError(str(exc)) from None
 
 
 def _want_str(v: Any, origin: str, key: str) -> str:
@@ -446,9 +469,27 @@ def merge_flags(
     maps: str | None = None,
     seeds: str | None = None,
     sets: Sequence[str] = (),
+    page_sections: str | None = None,
+    primary: str | None = None,
+    second: str | None = None,
 ) -> GridSpec:
-    """Command-line flags on top of a preset/file spec (flags win; --set adds)."""
-    spec = replace(base, set=dict(base.set), sweep=dict(base.sweep))
+    """Command-line flags on top of a preset/file spec (flags win; --set adds).
+
+    ``page_sections`` (``a,b``), ``primary`` (``X,Y``: two samplers) and ``second`` (``A,B``: two
+    ``step:sampler`` combinations) set those fields of the page's ``[page]`` table.
+    """
+    spec = replace(base, set=dict(base.set), sweep=dict(base.sweep), page=dict(base.page))
+    page = dict(spec.page)
+    if page_sections is not None:
+        page["sections"] = split_list(page_sections)
+    for key, value in (("primary", primary), ("second", second)):
+        if value is not None:
+            parts = split_list(value)
+            if len(parts) != 2:
+                raise GridError(f"--{key} {value!r}: give two names, X,Y")
+            page[key] = {"x": parts[0], "y": parts[1]}
+    if page != spec.page:
+        spec.page = _page(page, "flags")
     if name is not None:
         spec.name = name
     if runs is not None:

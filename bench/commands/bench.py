@@ -60,6 +60,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="where --params finds the study (default: perdpp tune's default journal file)",
     )
     src.add_argument("--group-size", type=int, metavar="N", help="at most N seeds per lockstep group (default: all)")
+    page = p.add_argument_group("what the page shows (the [page] table of an experiment file)")
+    page.add_argument(
+        "--page-sections",
+        metavar="A,B",
+        help="sections after the header: crossing, levelling, transfer, profiles, sampler_diag",
+    )
+    page.add_argument("--primary", metavar="X,Y", help="the primary comparison, named before the run: two samplers")
+    page.add_argument("--second", metavar="A,B", help="the second comparison: two step:sampler combinations")
     run = p.add_argument_group("how to run")
     run.add_argument("--store", default=DEFAULT_STORE, metavar="FILE", help=f"results store (default {DEFAULT_STORE})")
     run.add_argument("--executor", default="local", choices=EXECUTORS, help="local worker processes or a Ray cluster")
@@ -126,6 +134,9 @@ def spec_from_args(args: argparse.Namespace) -> GridSpec:
             maps=args.maps,
             seeds=args.seeds,
             sets=sets,
+            page_sections=args.page_sections,
+            primary=args.primary,
+            second=args.second,
         )
     except GridError as exc:
         raise UserError(str(exc)) from None

@@ -22,6 +22,8 @@ from typing import Any
 import numpy as np
 
 from perdpp.agents.result import RunResult
+from perdpp.bench.grid import preset_page
+from perdpp.bench.leaderboard.page_spec import PageSpec, of_experiment
 from perdpp.bench.store import Store
 
 #: The single-agent metrics a row can be asked for: the result's fields and the held-out
@@ -89,6 +91,7 @@ class Page:
     reps: int
     multi: list[dict[str, Any]] = field(default_factory=list)  # multi-agent runs (env.kind=multi)
     source: str = ""  # the store, as the header names it
+    declared: PageSpec = field(default_factory=PageSpec)  # its sections and comparisons (bench.leaderboard.page_spec)
 
     @property
     def all_runs(self) -> list[dict[str, Any]]:
@@ -145,7 +148,8 @@ def build_page(name: str, meta: dict[str, Any], everything: list[dict[str, Any]]
         for row in by_key.values():
             row.runs.sort(key=lambda r: r["seed"])
         ordered[m] = sorted(by_key.values(), key=lambda row: first[(row.label, row.variant)])
-    return Page(name, meta, runs, list(rows), ordered, reps, multi, source)
+    declared = of_experiment(meta, preset_page)
+    return Page(name, meta, runs, list(rows), ordered, reps, multi, source, declared)
 
 
 def collect(store: Store, experiment: dict[str, Any], reps: int, source: str = "") -> Page:

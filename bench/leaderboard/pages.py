@@ -8,35 +8,26 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from perdpp.bench import revision, stats
+from perdpp.bench.grid import preset_page
 from perdpp.bench.leaderboard import DEFAULT_OUT, elastic_rule, sections
 from perdpp.bench.leaderboard.data import write_data
 from perdpp.bench.leaderboard.format import slug, table
 from perdpp.bench.leaderboard.model import FigureDir, Page, collect
+from perdpp.bench.leaderboard.page_spec import PageSpec, of_experiment
 from perdpp.bench.store import Store
 
-#: Sections a named experiment's page shows after the header and before its task kinds' sections:
-#: the replay crossings name their comparisons before any result.
-EXPERIMENT_SECTIONS: dict[str, tuple[str, ...]] = {
-    "replay-paper-maps": ("crossing", "profiles", "sampler_diag"),
-    "replay-generated": ("crossing", "levelling", "transfer", "profiles", "sampler_diag"),
-    "replay-generated-100": ("crossing", "levelling", "transfer", "profiles", "sampler_diag"),
-}
-#: Sections a named experiment's page shows in place of another: the paper preset's page judges the
-#: paper's claims (``claims``) instead of every published value (``vs_paper``).
-SWAPPED_SECTIONS: dict[str, dict[str, str]] = {"paper": {"vs_paper": "claims"}}
 
-
-def section_order(name: str) -> list[str]:
-    """The sections of experiment ``name``'s page, in order."""
+def section_order(spec: PageSpec) -> list[str]:
+    """The sections of a page that declares ``spec``, in order: the header, the declared extra sections,
+    then the task kinds' sections (some shown as others, ``replace``)."""
     order = sections.page_order()
     head = len(sections.HEAD)
-    swap = SWAPPED_SECTIONS.get(name, {})
-    return [*order[:head], *EXPERIMENT_SECTIONS.get(name, ()), *(swap.get(n, n) for n in order[head:])]
+    return [*order[:head], *spec.sections, *(spec.replace.get(n, n) for n in order[head:])]
 
 
 def page_sections(page: Page) -> list[str]:
-    """The sections of ``page``, in order (:func:`section_order` of its experiment)."""
-    return section_order(page.name)
+    """The sections of ``page``, in order (:func:`section_order` of what its experiment declares)."""
+    return section_order(page.declared)
 
 
 def render_page(page: Page, out: Path, order: Sequence[str] | None = None) -> Path:
@@ -111,7 +102,8 @@ def write_leaderboards(
     for exp in store.experiments():
         page_path = out / f"{slug(exp['name'])}.md"
         commits: list[str] = []
-        if exp["name"] == elastic_rule.EXPERIMENT and exp["name"] in chosen:
+        declared = of_experiment(exp, preset_page) if exp["name"] in chosen else PageSpec()
+        if declared.layout == "elastic-rule":
             # The elastic study's page: its rules first, its per_dpp follow-ups joined, its data beside it.
             page = elastic_rule.collect(store, exp, reps, label)
             written.append(render_page(page, out, elastic_rule.PAGE_SECTIONS))

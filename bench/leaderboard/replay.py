@@ -1,7 +1,7 @@
 """The replay crossings' model: runs as step mechanism x sampler cells, grouped in strata.
 
-A replay-crossing page (``replay-paper-maps``, ``replay-generated``) crosses step
-mechanisms (``agent.name``: dqn, nstep, elastic) with samplers (``sampler.name``).
+A replay-crossing page (one that declares the ``crossing`` section, as the
+``replay-*`` presets do) crosses step mechanisms (``agent.name``: dqn, nstep, elastic) with samplers (``sampler.name``).
 Its unit of spread is the *stratum*: a paper map, or a generated family (the map name
 before ``@``) whose maps are resampled too. :class:`Nested` holds one score per run
 as stratum -> map -> seed values, and the two statistics the pages need take their
@@ -23,10 +23,6 @@ from perdpp.bench import stats
 #: Step mechanisms and samplers in page order (others a store holds follow, sorted).
 STEPS: tuple[str, ...] = ("dqn", "nstep", "elastic")
 SAMPLERS: tuple[str, ...] = ("uniform", "per", "dpp", "per_dpp")
-#: The comparison each page names before its results: (sampler, baseline sampler).
-PRIMARY: tuple[str, str] = ("per_dpp", "per")
-#: The paper's own comparison, second: PDED (elastic + per_dpp) against Elastic DQN + uniform.
-PAPER: tuple[tuple[str, str], tuple[str, str]] = (("elastic", "per_dpp"), ("elastic", "uniform"))
 
 
 def step_of(run: dict[str, Any]) -> str:

@@ -139,3 +139,30 @@ def test_run_with_its_own_overrides() -> None:
         expand(GridSpec(name="x", runs=["nstep:uniform n_step"], maps=["map1"], seeds="0"))
     with pytest.raises(GridError, match="env.map"):
         expand(GridSpec(name="x", runs=["dqn env.map=map2"], maps=["map1"], seeds="0"))
+
+
+@pytest.mark.parametrize(
+    ("page", "words"),
+    [
+        ("sections = ['crossing', 'nope']", "page.sections: unknown section 'nope' (valid: crossing,"),
+        ("layout = 'fancy'", "page.layout: unknown layout 'fancy' (valid: default, elastic-rule)"),
+        ("colour = 'red'", "page: unknown field 'colour' (valid: sections, replace, layout, primary, second)"),
+        ("primary = { x = 'per' }", "page.primary.y must be a sampler name"),
+        ("second = { x = 'per_dpp', y = 'elastic:uniform' }", "page.second.x must be a combination step:sampler"),
+        ("primary = { x = 'a', y = 'b', why = 'c' }", "page.primary: unknown field 'why' (valid: x, y, question)"),
+    ],
+)
+def test_a_bad_page_table_is_one_line_naming_the_field(page: str, words: str) -> None:
+    from perdpp.bench.grid import GridError, parse_toml
+
+    with pytest.raises(GridError) as err:
+        parse_toml(f"runs = ['dqn']\n[page]\n{page}\n", "x.toml")
+    assert str(err.value).startswith("x.toml: page") and words in str(err.value) and "\n" not in str(err.value)
+
+
+def test_every_preset_page_table_reads() -> None:
+    from perdpp.bench.grid import load_preset, preset_names
+
+    pages = {name: load_preset(name).page for name in preset_names()}
+    assert pages["paper"] == {"replace": {"vs_paper": "claims"}} and pages["elastic"] == {"layout": "elastic-rule"}
+    assert pages["replay-paper-maps"]["primary"]["x"] == "per_dpp" and pages["quick"] == {}

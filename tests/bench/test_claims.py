@@ -74,7 +74,7 @@ def _run(
 
 def _page(cells: dict[tuple[str, str], list[dict[str, Any]]], name: str = "paper") -> Any:
     runs = [r for rs in cells.values() for r in rs]
-    return build_page(name, {"name": name}, runs, REPS, "x.db")
+    return build_page(name, {"name": name, "source": f"preset {name}"}, runs, REPS, "x.db")
 
 
 def _cell(alg: str, m: str, n: int = 10, **kw: Any) -> list[dict[str, Any]]:

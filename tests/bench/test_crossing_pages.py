@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import re
 from pathlib import Path
+from types import SimpleNamespace
 from typing import Any
 
 import numpy as np
@@ -11,8 +12,10 @@ import pytest
 
 from perdpp.agents import config as agent_config
 from perdpp.bench import grid, stats
+from perdpp.bench.grid import load_preset
 from perdpp.bench.leaderboard import FigureDir, build_page, replay, sections, write_leaderboards
-from perdpp.bench.leaderboard.pages import EXPERIMENT_SECTIONS, section_order
+from perdpp.bench.leaderboard.page_spec import Comparison, PageSpec, from_mapping
+from perdpp.bench.leaderboard.pages import section_order
 from perdpp.bench.leaderboard.sections import crossing, levelling, profiles, sampler_diag, transfer
 from perdpp.bench.store import CellRecord, Store, cell_key
 
@@ -204,6 +207,8 @@ def _register(
     heldout: list[str],
     overrides: dict[str, Any],
     rng: np.random.Generator,
+    source: str | None = None,
+    spec: dict[str, Any] | None = None,
     **kw: Any,
 ) -> None:
     cells, results = [], []
@@ -229,7 +234,12 @@ def _register(
                         )
                     )
     store.register_experiment(
-        name, cells, source=f"preset {name}", description="Synthetic crossing.", protocol="tiny", spec={"name": name}
+        name,
+        cells,
+        source=source or f"preset {name}",
+        description="Synthetic crossing.",
+        protocol="tiny",
+        spec=spec or {"name": name},
     )
     commit_cells(store, cells, results)
 
@@ -385,15 +395,21 @@ def test_sampler_diagnostics_say_whether_per_dpp_is_more_diverse_and_whether_tha
     assert f"]({tmp_path.name}/diag_batch_spread.png)" in text
 
 
-def test_other_pages_keep_their_sections() -> None:
-    assert section_order("paper-v0") == sections.page_order()
-    assert section_order("replay-generated")[:3] == ["header", "crossing", "levelling"]
+def _declared(preset: str) -> PageSpec:
+    return from_mapping(load_preset(preset).page, preset)
+
+
+def test_pages_show_the_sections_their_presets_declare() -> None:
+    assert section_order(_declared("paper-v0")) == sections.page_order()
+    assert section_order(_declared("replay-generated"))[:3] == ["header", "crossing", "levelling"]
+    paper = section_order(_declared("paper"))
+    assert "claims" in paper and "vs_paper" not in paper
 
 
 def test_crossing_sections_say_nothing_on_a_page_that_does_not_cross(store_path: Path, tmp_path: Path) -> None:
     page = _page(store_path, "replay-paper-maps")
     page.runs = [r for r in page.runs if r["config"]["agent.name"] == "dqn"]
-    for name in EXPERIMENT_SECTIONS["replay-generated"]:
+    for name in _declared("replay-generated").sections:
         assert sections.get(name)(page, _figs(tmp_path)) == []
 
 
@@ -402,7 +418,8 @@ def test_the_primary_comparison_counts_only_step_mechanisms_with_both_samplers()
         return {"config": {"agent.name": step, "sampler.name": sampler}}
 
     runs = [run("dqn", "per"), run("nstep", "per"), run("nstep", "per_dpp"), run("elastic", "uniform")]
-    x, y, steps = crossing.primary_runs(runs)
+    page = SimpleNamespace(declared=PageSpec(primary=Comparison("per_dpp", "per")))
+    x, y, steps = crossing.primary_runs(runs, page)
     assert steps == ["nstep"] and x == [runs[2]] and y == [runs[1]]
 
 
@@ -443,4 +460,35 @@ def test_the_100_epoch_generated_grid_differs_from_the_60_epoch_one_only_in_its_
         )
 
     assert cells(short) == cells(long)
-    assert EXPERIMENT_SECTIONS["replay-generated-100"] == EXPERIMENT_SECTIONS["replay-generated"]
+    assert _declared("replay-generated-100") == _declared("replay-generated")
+
+
+def test_a_users_own_grid_gets_the_sections_and_comparisons_it_declares(tmp_path: Path) -> None:
+    """An experiment run from flags (``--page-sections crossing --primary per,uniform``): its page has the
+    crossing, named as declared, and shows none of the shipped pages' comparisons."""
+    from perdpp.bench.grid import GridSpec, merge_flags
+
+    spec = merge_flags(GridSpec(), name="mine", page_sections="crossing", primary="per,uniform", second=None)
+    assert spec.page == {"sections": ["crossing"], "primary": {"x": "per", "y": "uniform"}}
+    path = tmp_path / "mine.db"
+    with Store(path) as store:
+        _register(
+            store,
+            "mine",
+            ("uniform", "per"),
+            ["map1"],
+            3,
+            [],
+            {},
+            np.random.default_rng(3),
+            source="flags",
+            spec={**spec.to_dict(), "seeds": "0-2"},
+            diag=False,
+        )
+        write_leaderboards(store, tmp_path / "lb", reps=REPS)
+    text = (tmp_path / "lb" / "mine.md").read_text(encoding="utf-8")
+    assert "## Comparisons named before the run" in text
+    assert "1. **Primary:** per against uniform. Probability of improvement" in text
+    assert "2. Every other comparison on this page is **exploratory**" in text
+    assert "per_dpp" not in text and "PDED" not in text
+    assert "--page-sections crossing --primary per,uniform --experiment mine" in text  # the command that remakes it

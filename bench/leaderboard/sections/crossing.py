@@ -1,10 +1,11 @@
 """Every sampler with every step mechanism: the comparisons named before the run, then the grid.
 
-On a page whose runs cross step mechanisms with samplers: the primary comparison (per_dpp
-against per, pooled over step mechanisms and maps or families), the paper's comparison
-second, then every combination's IQM per map or family and each sampler's probability of
-improvement over uniform within its step mechanism (exploratory), and the grid's wall time.
-Generated families are strata whose maps are resampled too (:mod:`..replay`).
+On a page whose runs cross step mechanisms with samplers: the comparisons its experiment
+names before the run (``[page]``: a primary one between two samplers, pooled over step
+mechanisms and maps or families, and a second one between two combinations), then every
+combination's IQM per map or family and each sampler's probability of improvement over
+uniform within its step mechanism (exploratory), and the grid's wall time. Generated
+families are strata whose maps are resampled too (:mod:`..replay`).
 """
 
 from __future__ import annotations
@@ -37,16 +38,24 @@ def section(page: Page, figs: FigureDir) -> list[str]:
         if generated
         else "the bootstrap is stratified by map and resamples seeds"
     )
+    named = []
+    primary, second = page.declared.primary, page.declared.second
+    if primary is not None:
+        head = f"{primary.x} against {primary.y}" + (f": {primary.question}" if primary.question else ".")
+        named.append(
+            f"**Primary:** {head} Probability of improvement in final success, pooled over step mechanisms and "
+            f"{units} (a {primary.x} run is compared with {primary.y} runs of its own step "
+            f"mechanism on its own map)."
+        )
+    if second is not None:
+        x = second.x + (f" ({second.x_label})" if second.x_label else "")
+        y = second.y + (f" ({second.y_label})" if second.y_label else "")
+        named.append(f"**Second:** {second.what + ', ' if second.what else ''}{x} against {y}.")
+    named.append("Every other comparison on this page is **exploratory**: read it as a lead, not a finding.")
     lines = [
         "## Comparisons named before the run",
         "",
-        f"1. **Primary:** {replay.PRIMARY[0]} against {replay.PRIMARY[1]}: does the DPP stage add anything to "
-        f"prioritized replay? Probability of improvement in final success, pooled over step mechanisms and "
-        f"{units} (a {replay.PRIMARY[0]} run is compared with {replay.PRIMARY[1]} runs of its own step "
-        f"mechanism on its own map).",
-        f"2. **Second:** the paper's comparison, {replay.combo(*replay.PAPER[0])} (PDED) against "
-        f"{replay.combo(*replay.PAPER[1])} (Elastic DQN).",
-        "3. Every other comparison on this page is **exploratory**: read it as a lead, not a finding.",
+        *(f"{i}. {text}" for i, text in enumerate(named, 1)),
         "",
         f"P(X > Y) is the chance that a random seed of X ends with a higher final success than a random seed of "
         f"Y on the same map (ties count half), averaged over maps{' and families' if generated else ''}; "
@@ -65,22 +74,26 @@ def section(page: Page, figs: FigureDir) -> list[str]:
 def _named(page: Page, runs: list[dict[str, Any]]) -> list[str]:
     """The primary and the paper's comparison, with their CIs."""
     rows = []
-    x, y, steps = primary_runs(runs)
-    if x and y:
+    primary, second = page.declared.primary, page.declared.second
+    x, y, steps = primary_runs(runs, page)
+    if x and y and primary is not None:
         ci = replay.poi(replay.nested(x, final, by_step=True), replay.nested(y, final, by_step=True), reps=page.reps)
         rows.append(
             [
                 "primary",
-                f"{replay.PRIMARY[0]} vs {replay.PRIMARY[1]} (pooled over {', '.join(steps)})",
+                f"{primary.x} vs {primary.y} (pooled over {', '.join(steps)})",
                 len(x),
                 len(y),
                 ci_prob(ci),
                 ordering_verdict(ci),
             ]
         )
-    (ps, pa), (bs, ba) = replay.PAPER
-    px = [r for r in runs if replay.step_of(r) == ps and replay.sampler_of(r) == pa]
-    py = [r for r in runs if replay.step_of(r) == bs and replay.sampler_of(r) == ba]
+    if second is None:
+        px = py = []
+    else:
+        (ps, _, pa), (bs, _, ba) = second.x.partition(":"), second.y.partition(":")
+        px = [r for r in runs if replay.step_of(r) == ps and replay.sampler_of(r) == pa]
+        py = [r for r in runs if replay.step_of(r) == bs and replay.sampler_of(r) == ba]
     if px and py:
         ci = replay.poi(replay.nested(px, final), replay.nested(py, final), reps=page.reps)
         rows.append(
@@ -98,9 +111,14 @@ def _named(page: Page, runs: list[dict[str, Any]]) -> list[str]:
     return [*table(["comparison", "X vs Y", "runs X", "runs Y", "P(X > Y) [95% CI]", "reading"], rows), ""]
 
 
-def primary_runs(runs: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], list[dict[str, Any]], list[str]]:
-    """The primary comparison's runs of X and of Y, in the step mechanisms both have, and those mechanisms."""
-    x_name, y_name = replay.PRIMARY
+def primary_runs(
+    runs: list[dict[str, Any]], page: Page
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]], list[str]]:
+    """The page's primary comparison's runs of X and of Y, in the step mechanisms both have, and those
+    mechanisms (all empty when the page names no primary comparison)."""
+    if page.declared.primary is None:
+        return [], [], []
+    x_name, y_name = page.declared.primary.x, page.declared.primary.y
     steps = replay.ordered(
         {replay.step_of(r) for r in runs if replay.sampler_of(r) == x_name}
         & {replay.step_of(r) for r in runs if replay.sampler_of(r) == y_name},

@@ -80,6 +80,12 @@ def bench_command(meta: dict[str, Any]) -> str:
     parts += [f"--set {shlex.quote(f'{k}={v}')}" for k, v in (spec.get("set") or {}).items()]
     if spec.get("group_size"):
         parts.append(f"--group-size {spec['group_size']}")
+    page = spec.get("page") or {}
+    if page.get("sections"):
+        parts.append(f"--page-sections {','.join(page['sections'])}")
+    for key in ("primary", "second"):
+        if page.get(key):
+            parts.append(f"--{key} {page[key]['x']},{page[key]['y']}")
     parts.append(f"--experiment {name}")
     return " ".join(parts)
 

@@ -134,10 +134,10 @@ def curve_figure(page: Page, figs: FigureDir, key: str) -> list[str]:
 
 def reading(page: Page) -> list[str]:
     """The sentence the data gives: does per_dpp sample more diversely than per, and does that go with success."""
-    x_name, y_name = replay.PRIMARY
-    x, y, _ = primary_runs(page.runs)
+    x, y, _ = primary_runs(page.runs, page)
     if not x or not y:
         return []
+    x_name, y_name = page.declared.primary.x, page.declared.primary.y
     words = []
     for key in ("batch_spread", "batch_logdet"):
         sx = replay.nested(x, lambda r, k=key: replay.curve_mean(r, k), by_step=True)

@@ -84,14 +84,14 @@ def section(page: Page, figs: FigureDir) -> list[str]:
         )
     lines += table(["step mechanism", "sampler", "runs", *strata, "all families", "path / oracle (solved pairs)"], rows)
     lines.append("")
-    x, y, _ = primary_runs(runs)
+    x, y, _ = primary_runs(runs, page)
     if x and y:
         ci = replay.poi(
             replay.nested(x, success, by_step=True), replay.nested(y, success, by_step=True), reps=page.reps
         )
         lines += [
-            f"The primary comparison on held-out success (secondary outcome): P({replay.PRIMARY[0]} > "
-            f"{replay.PRIMARY[1]}) = {ci_prob(ci)}, {ordering_verdict(ci)}.",
+            f"The primary comparison on held-out success (secondary outcome): P({page.declared.primary.x} > "
+            f"{page.declared.primary.y}) = {ci_prob(ci)}, {ordering_verdict(ci)}.",
             "",
         ]
     if any(records(r, other) for r in runs):

@@ -1,0 +1,144 @@
+"""What an experiment's page shows, declared by the experiment: its ``[page]`` table.
+
+A preset or TOML experiment file (or ``perdpp bench``'s ``--page-sections``,
+``--primary`` and ``--second``) names the page's extra sections and the comparisons it
+fixes before the run; the leaderboard code reads them here and holds no experiment
+names::
+
+    [page]
+    sections = ["crossing", "profiles", "sampler_diag"]  # after the header, before the task kind's
+    replace = { vs_paper = "claims" }                      # a task-kind section shown as another
+    layout = "default"                                     # or "elastic-rule": the elastic study's page
+    primary = { x = "per_dpp", y = "per", question = "does the DPP stage add anything?" }
+    second = { x = "elastic:per_dpp", y = "elastic:uniform", what = "the paper's comparison",
+               x_label = "PDED", y_label = "Elastic DQN" }
+
+``primary`` compares two samplers, pooled over the step mechanisms both ran with and over
+the maps; ``second`` compares two combinations ``step:sampler``; everything else on the
+page is exploratory. A page's spec is the one its experiment was registered with; an
+experiment recorded without one (a store made before pages were declared) takes the
+``[page]`` of the preset its source names, and otherwise shows the task kind's sections.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+#: Sections a page can add after its header (the rest come from its task kinds).
+EXTRA_SECTIONS = ("crossing", "levelling", "transfer", "profiles", "sampler_diag")
+#: The page layouts: the ordinary one, and the elastic study's (its rules first, its follow-ups joined).
+LAYOUTS = ("default", "elastic-rule")
+_FIELDS = ("sections", "replace", "layout", "primary", "second")
+_PRIMARY = ("x", "y", "question")
+_SECOND = ("x", "y", "what", "x_label", "y_label")
+
+
+class PageSpecError(ValueError):
+    """A ``[page]`` table that does not declare a page: one line naming the field and what is valid."""
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """X against Y, named before the run; the strings say how the page words it."""
+
+    x: str
+    y: str
+    question: str = ""
+    what: str = ""
+    x_label: str = ""
+    y_label: str = ""
+
+
+@dataclass(frozen=True)
+class PageSpec:
+    """The declared page of one experiment (see the module docstring)."""
+
+    sections: tuple[str, ...] = ()
+    replace: Mapping[str, str] = field(default_factory=dict)
+    layout: str = "default"
+    primary: Comparison | None = None
+    second: Comparison | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """The ``[page]`` table of this spec (empty fields left out)."""
+        out: dict[str, Any] = {}
+        if self.sections:
+            out["sections"] = list(self.sections)
+        if self.replace:
+            out["replace"] = dict(self.replace)
+        if self.layout != "default":
+            out["layout"] = self.layout
+        for name in ("primary", "second"):
+            c = getattr(self, name)
+            if c is not None:
+                keys = _PRIMARY if name == "primary" else _SECOND
+                out[name] = {k: getattr(c, k) for k in keys if getattr(c, k)}
+        return out
+
+
+def _strings(value: Any, where: str) -> list[str]:
+    if not isinstance(value, list) or not all(isinstance(v, str) and v for v in value):
+        raise PageSpecError(f"{where} must be a list of names, got {json.dumps(value)[:60]}")
+    return value
+
+
+def _comparison(value: Any, where: str, keys: tuple[str, ...], combos: bool) -> Comparison:
+    if not isinstance(value, Mapping):
+        raise PageSpecError(f"{where} must be a table with {' and '.join(keys[:2])}, got {json.dumps(value)[:60]}")
+    unknown = sorted(set(value) - set(keys))
+    if unknown:
+        raise PageSpecError(f"{where}: unknown field {unknown[0]!r} (valid: {', '.join(keys)})")
+    for k in ("x", "y"):
+        v = value.get(k)
+        if not isinstance(v, str) or not v or (combos and v.count(":") != 1):
+            want = "a combination step:sampler (e.g. elastic:per_dpp)" if combos else "a sampler name (e.g. per)"
+            raise PageSpecError(f"{where}.{k} must be {want}, got {json.dumps(v)}")
+    for k in keys[2:]:
+        if k in value and not isinstance(value[k], str):
+            raise PageSpecError(f"{where}.{k} must be a string, got {json.dumps(value[k])[:60]}")
+    return Comparison(**{k: value[k] for k in keys if k in value})
+
+
+def from_mapping(data: Any, origin: str) -> PageSpec:
+    """A spec from a decoded ``[page]`` table; ``origin`` names its file in errors."""
+    where = f"{origin}: page"
+    if not isinstance(data, Mapping):
+        raise PageSpecError(f"{where} must be a table (valid fields: {', '.join(_FIELDS)})")
+    unknown = sorted(set(data) - set(_FIELDS))
+    if unknown:
+        raise PageSpecError(f"{where}: unknown field {unknown[0]!r} (valid: {', '.join(_FIELDS)})")
+    sections = tuple(_strings(data.get("sections", []), f"{where}.sections"))
+    bad = [s for s in sections if s not in EXTRA_SECTIONS]
+    if bad:
+        raise PageSpecError(f"{where}.sections: unknown section {bad[0]!r} (valid: {', '.join(EXTRA_SECTIONS)})")
+    replace = data.get("replace", {})
+    if not isinstance(replace, Mapping) or not all(
+        isinstance(k, str) and isinstance(v, str) for k, v in replace.items()
+    ):
+        raise PageSpecError(f"{where}.replace must be a table of section = section")
+    layout = data.get("layout", "default")
+    if layout not in LAYOUTS:
+        raise PageSpecError(f"{where}.layout: unknown layout {layout!r} (valid: {', '.join(LAYOUTS)})")
+    primary = _comparison(data["primary"], f"{where}.primary", _PRIMARY, False) if "primary" in data else None
+    second = _comparison(data["second"], f"{where}.second", _SECOND, True) if "second" in data else None
+    return PageSpec(sections, dict(replace), layout, primary, second)
+
+
+def of_experiment(meta: Mapping[str, Any], preset_page: Callable[[str], Mapping[str, Any] | None]) -> PageSpec:
+    """The page an experiment row of the store declares (see the module docstring).
+
+    ``preset_page(name)``: the ``[page]`` table of the shipped preset ``name`` (None if there is none).
+    """
+    spec = json.loads(meta.get("spec_json") or "{}")
+    page = spec.get("page") if isinstance(spec, dict) else None
+    if page:
+        return from_mapping(page, f"experiment {meta.get('name')}")
+    source = str(meta.get("source") or "")
+    if source.startswith("preset "):
+        table = preset_page(source.removeprefix("preset "))
+        if table:
+            return from_mapping(table, source)
+    return PageSpec()
