@@ -73,8 +73,9 @@ class AgentConfig:
     reward_scale: float = _f(
         0.01,
         "rewards are multiplied by this before storage (paper rewards are +-100..500); "
-        "reported returns stay in paper units",
+        "reported returns stay in paper units; at most 1e30, so that stored rewards stay finite in float32",
         lo=0.0,
+        hi=1e30,
         lo_open=True,
     )
     max_grad_norm: float = _f(10.0, "clip each seed's gradient to this global L2 norm (0 = no clipping)", lo=0.0)

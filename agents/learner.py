@@ -247,6 +247,11 @@ def _pick_rows_kernel(srcs, rows, outs):  # pragma: no cover - numba
                     d[c] = a[c]
 
 
+class Diverged(ValueError):
+    """Training stopped at the first non-finite loss or TD error: one line naming the seed, the update and the
+    settings that usually cause it."""
+
+
 #: One forward pass over a batch: online Q(obs), target Q(next_obs), online activations, online Q(next_obs)
 #: (Double DQN only, else a [1, 1, 1] placeholder); float32 arrays.
 _Pass = tuple[np.ndarray, np.ndarray, list[np.ndarray], np.ndarray]
@@ -378,7 +383,22 @@ class Learner:
         fwd, where = self._candidate_forward(batch)
         self._candidates = fwd, where
         q, q_next, _, q_next_online = fwd
-        return self._fused_loss(q, q_next, q_next_online, batch)[1]
+        td = self._fused_loss(q, q_next, q_next_online, batch)[1]
+        self._check_finite(td, "TD error of a candidate")
+        return td
+
+    def _check_finite(self, values: np.ndarray, what: str) -> None:
+        """Raise :class:`Diverged` if any of ``values`` ``[S, ...]`` is not finite."""
+        if np.isfinite(values).all():
+            return
+        s = int(np.argwhere(~np.isfinite(values.reshape(values.shape[0], -1)))[0, 0])
+        bad = values.reshape(values.shape[0], -1)[s][~np.isfinite(values.reshape(values.shape[0], -1)[s])][0]
+        a = self.cfg
+        raise Diverged(
+            f"training diverged: seed {self.seeds[s]}'s {what} is {bad} at update {self.updates} "
+            f"(agent.lr {a.lr:g}, agent.reward_scale {a.reward_scale:g}, agent.max_grad_norm {a.max_grad_norm:g}); "
+            "a smaller agent.lr or agent.reward_scale keeps the values finite"
+        )
 
     def _candidate_forward(self, batch: Any) -> tuple[_Pass, np.ndarray | None]:
         """:meth:`_forward_pair` over the candidates, each distinct value computed once.
@@ -470,6 +490,7 @@ class Learner:
         """
         q, q_next, acts, q_next_online = self._update_forward(batch, candidate_rows)
         grad_q, td_abs, loss = self._fused_loss(q, q_next, q_next_online, batch)
+        self._check_finite(loss, "TD loss")
         self._backward(acts, grad_q)
         self.opt.step(self._grad)
         self.updates += 1

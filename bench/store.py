@@ -347,11 +347,16 @@ def _owner_is_dead_here(owner: str | None) -> bool:
     return process_gone(parts[0], pid)
 
 
+def sqlite_uri(path: Path, *, read_only: bool = False) -> str:
+    """The SQLite URI of the file ``path``, every character of its name percent-encoded where a URI
+    would read it (``#``, ``?``, ``%``, a ``file:`` prefix are then just characters of the name)."""
+    return path.resolve().as_uri() + ("?mode=ro" if read_only else "")
+
+
 def _read_schema_version(path: Path) -> int | None:
     """The schema version of an existing store, read without writing to it."""
-    uri = f"file:{path.resolve()}?mode=ro"
     try:
-        con = sqlite3.connect(uri, uri=True, timeout=30.0)
+        con = sqlite3.connect(sqlite_uri(path, read_only=True), uri=True, timeout=30.0)
     except sqlite3.Error as exc:
         raise StoreError(f"{path}: cannot open as a results store ({exc})") from None
     try:
@@ -416,7 +421,9 @@ class Store:
         try:
             self.path.parent.mkdir(parents=True, exist_ok=True)
             # Autocommit mode: transactions are opened explicitly with BEGIN IMMEDIATE.
-            self._con = sqlite3.connect(self.path, timeout=60.0, isolation_level=None, check_same_thread=False)
+            self._con = sqlite3.connect(
+                sqlite_uri(self.path), uri=True, timeout=60.0, isolation_level=None, check_same_thread=False
+            )
             self._con.row_factory = sqlite3.Row
             self._con.execute("PRAGMA busy_timeout = 60000")
             self._con.execute("PRAGMA journal_mode = WAL")

@@ -106,6 +106,15 @@ class PERIndexSampler:
             raise ValueError(f"td_errors must have {idx.shape[1]} entries (one per slot), got {td.shape[1]}")
         p = self.params
         prio = power_of(np.abs(td) + p.eps, p.alpha)
+        # The same guard as per's: a priority the sum tree cannot add up without overflow is refused.
+        limit = float(np.finfo(np.float64).max) / (2.0 * self.capacity)
+        if prio.size and not prio.max() <= limit and np.isfinite(td).all() and (td >= 0).all():
+            worst = int(np.argmax(prio))
+            raise ValueError(
+                f"update: td {float(td.reshape(-1)[worst])!r} gives priority {float(prio.reshape(-1)[worst]):.3g}, "
+                f"which would overflow the sum tree (at most {limit:.3g} per slot with capacity {self.capacity}); "
+                "the TD errors have diverged"
+            )
         t = self.tree
         code, info = update_kernel(
             t.sums, t.mins, t.offsets, t.depth, _NO_META, self.size, False, idx, idx, td, prio, self.max_prio

@@ -241,6 +241,12 @@ def _broken(recs: list[dict], case: str) -> tuple[list[dict] | bytes, int, str]:
     if case == "curve":
         cell["result"]["curve"][1] = 5
         return recs, 3, "curve is not a list of epoch objects"
+    if case == "nan":
+        cell["result"]["final_success"] = float("nan")
+        return recs, 3, "result final_success is nan, not a finite number"
+    if case == "hash":
+        cell["config"]["agent.lr"] = 0.5
+        return recs, 3, "is not the hash of the cell's config"
     if case == "columns":
         cell["result"]["curve"] = {"epochs": 2, "columns": {"epoch": [1, 2], "success_rate": [0.5]}}
         return recs, 3, "not all 2 values long"
@@ -253,7 +259,8 @@ def _broken(recs: list[dict], case: str) -> tuple[list[dict] | bytes, int, str]:
 
 
 @pytest.mark.parametrize(
-    "case", ["json", "missing", "type", "revision", "key", "map", "experiment", "format", "curve", "columns"]
+    "case",
+    ["json", "missing", "type", "revision", "key", "map", "experiment", "format", "curve", "columns", "nan", "hash"],
 )
 def test_a_bad_line_is_one_line_naming_it_and_nothing_is_imported(
     case: str, trained: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]

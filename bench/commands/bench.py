@@ -157,6 +157,21 @@ def experiment_from_args(args: argparse.Namespace) -> Experiment:
         raise UserError(str(exc)) from None
 
 
+def capped_workers(asked: int, groups: int, cores: int | None = None) -> int:
+    """``--workers`` bounded by this machine's cores and by the grid's lockstep groups (a worker trains one
+    group at a time); a larger request is reduced and says so on stderr."""
+    import os
+
+    if cores is None:
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    cap = max(1, min(cores, groups))
+    if asked > cap:
+        why = f"{cores} cores" if cores <= groups else f"{groups} lockstep group{'s' if groups != 1 else ''} to run"
+        print(f"perdpp bench: --workers {asked}: using {cap} ({why})", file=sys.stderr)
+        return cap
+    return asked
+
+
 def handle(args: argparse.Namespace) -> int:
     if args.workers < 1:
         raise UserError("--workers must be >= 1")
@@ -214,13 +229,16 @@ def handle(args: argparse.Namespace) -> int:
             ray_init = {"runtime_env": ship.runtime_env(wheel)}
         except ValueError as exc:
             raise UserError(str(exc)) from None
+    workers = args.workers
+    if args.executor == "local":
+        workers = capped_workers(args.workers, len(exp.groups()))
     t0 = time.monotonic()
     try:
         out = run_experiment(
             exp,
             args.store,
             executor=args.executor,
-            workers=args.workers,
+            workers=workers,
             fresh=args.fresh,
             address=args.address,
             lease_s=args.lease_s,

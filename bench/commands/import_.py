@@ -32,6 +32,7 @@ import argparse
 import gzip
 import json
 import lzma
+import math
 import zlib
 from collections.abc import Iterator, Mapping
 from pathlib import Path
@@ -40,7 +41,7 @@ from typing import Any
 from perdpp.bench import revision as _revision
 from perdpp.bench.commands.export import EXPERIMENT_FIELDS, JSONL_FORMATS, JSONL_SUFFIX, unpack_curve
 from perdpp.bench.errors import UserError
-from perdpp.bench.store import DEFAULT_STORE, Store, cell_key
+from perdpp.bench.store import DEFAULT_STORE, FINAL_COLUMNS, Store, cell_key
 
 #: Fields of a cell line and the JSON types each must have (bool is not an int here).
 _CELL_FIELDS: dict[str, tuple[type, ...]] = {
@@ -116,6 +117,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=handle)
 
 
+#: The final metrics a result must hold as finite numbers where it holds them (a NaN would rank on every page).
+FINAL_METRICS = (*FINAL_COLUMNS, "final_joint_success")
+
+
 class ImportFileError(UserError):
     """A line (or file) that cannot be imported: ``file:line: what is wrong``."""
 
@@ -181,6 +186,10 @@ def _check_cell(where: str, c: Mapping[str, Any]) -> None:
             raise ImportFileError(f"{where}: result {field} {result[field]!r} is not the cell's {value!r}")
     if c["config"].get("env.map", c["map"]) != c["map"]:
         raise ImportFileError(f"{where}: config env.map {c['config']['env.map']!r} is not the cell's map {c['map']!r}")
+    for name in FINAL_METRICS:
+        value = result.get(name)
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ImportFileError(f"{where}: result {name} is {value}, not a finite number")
     curve = result.get("curve", [])
     if not isinstance(curve, list) or not all(isinstance(ep, dict) for ep in curve):
         raise ImportFileError(f"{where}: result curve is not a list of epoch objects")
@@ -247,7 +256,7 @@ def read_file(path: Path) -> tuple[list[dict[str, Any]], list[tuple[str, dict[st
 def check_maps(cells: list[tuple[str, dict[str, Any]]]) -> None:
     """Each cell's map reads as the map it was trained on: the check ``perdpp bench`` makes
     before it reuses a done cell (a cell that fails it would be trained again)."""
-    from perdpp.agents.config import from_flat
+    from perdpp.agents.config import config_hash, from_flat
     from perdpp.bench.grid import task_map
 
     digests: dict[str, str] = {}
@@ -258,6 +267,11 @@ def check_maps(cells: list[tuple[str, dict[str, Any]]]) -> None:
             raise ImportFileError(
                 f"{where}: this perdpp cannot read the cell's config ({str(exc).splitlines()[0]})"
             ) from None
+        if config_hash(cfg) != c["config_hash"]:
+            raise ImportFileError(
+                f"{where}: config_hash {c['config_hash'][:12]} is not the hash of the cell's config "
+                f"({config_hash(cfg)[:12]}): the line was edited or damaged; export it again"
+            )
         task = json.dumps([c["map"], cfg.env.kind, cfg.env.agents, cfg.env.placement_seed])
         if task not in digests:
             try:

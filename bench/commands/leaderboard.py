@@ -127,6 +127,9 @@ def handle(args: argparse.Namespace) -> int:
             _report_missing(store, name)
     except ValueError as exc:
         raise UserError(str(exc)) from None
+    except OSError as exc:
+        where = exc.filename or args.out
+        raise UserError(f"--out {args.out}: cannot write {where} ({exc.strerror or exc})") from None
     finally:
         store.close()
         if made and out.is_dir() and not any(out.iterdir()):

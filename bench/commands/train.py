@@ -175,12 +175,16 @@ def _run(args: argparse.Namespace) -> int:
     bar = _Bar(steps * len(groups), enabled=not args.quiet)
     results: list = []
     nets = []
+    from perdpp.agents.learner import Diverged
+
     try:
         for g in groups:
             trained = agents.train_group(cfg, g, progress=bar)
             bar.next_group(steps)
             results += trained.results
             nets.append(trained.networks)
+    except Diverged as exc:
+        raise UserError(str(exc)) from None
     finally:
         bar.close()
     if args.save:

@@ -7,6 +7,7 @@ value at all reads ``n/a``.
 
 from __future__ import annotations
 
+import hashlib
 import re
 from collections.abc import Sequence
 from typing import Any
@@ -71,9 +72,18 @@ def table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> list[str]:
     return out
 
 
+#: The longest file-name stem a page takes from its experiment's name (file systems allow 255 bytes).
+SLUG_MAX = 100
+
+
 def slug(text: str) -> str:
-    """``text`` as a file name (runs of other characters become ``_``)."""
-    return re.sub(r"[^\w.-]+", "_", text)
+    """``text`` as a file-name stem: runs of characters other than letters, digits, ``.``, ``-`` and ``_``
+    become ``_``; a result longer than :data:`SLUG_MAX` keeps its first 80 characters and ends with 16 hex
+    digits of the name's sha256, so distinct names keep distinct files."""
+    out = re.sub(r"[^\w.-]+", "_", text, flags=re.ASCII)
+    if len(out) <= SLUG_MAX:
+        return out
+    return f"{out[:80]}-{hashlib.sha256(text.encode('utf-8')).hexdigest()[:16]}"
 
 
 def map_title(m: str) -> str:

@@ -20,7 +20,7 @@ from optuna.trial import TrialState
 from perdpp.bench.tune import figures
 from perdpp.bench.tune.space import ParamSpec
 from perdpp.bench.tune.storage import DEFAULT_STORAGE
-from perdpp.bench.tune.study import ATTR, RUN_ATTR, load_existing
+from perdpp.bench.tune.study import ATTR, RUN_ATTR, load_existing, scored
 
 OBJECTIVE_DOC = (
     "mean over maps and seeds of the area under the per-epoch success-rate curve, normalised by "
@@ -89,7 +89,8 @@ def render(study: optuna.Study, storage: str, figs: Mapping[str, str], top: int 
     ranges = _ranges(sig)
     keys = list(ranges) or sorted({k for t in trials for k in t.params})
     by_state = {s: sum(t.state == s for t in trials) for s in TrialState}
-    complete = sorted((t for t in trials if t.state == TrialState.COMPLETE), key=lambda t: -float(t.value or 0.0))
+    finite, unscored = scored(trials)
+    complete = sorted(finite, key=lambda t: -float(t.value))
     retried = sum("retry_of" in t.user_attrs or bool(t.system_attrs.get("retry_history")) for t in trials)
     now = dt.datetime.now(dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     fixed = sig.get("fixed") or {}
@@ -106,7 +107,13 @@ def render(study: optuna.Study, storage: str, figs: Mapping[str, str], top: int 
         f"- Trials: {by_state[TrialState.COMPLETE] + by_state[TrialState.PRUNED]} finished "
         f"({by_state[TrialState.COMPLETE]} complete, {by_state[TrialState.PRUNED]} pruned), "
         f"{by_state[TrialState.FAIL]} failed, {by_state[TrialState.RUNNING]} running, "
-        f"{by_state[TrialState.WAITING]} waiting; {retried} were retries of failed trials.",
+        f"{by_state[TrialState.WAITING]} waiting; {retried} were retries of failed trials."
+        + (
+            f" {len(unscored)} complete trial(s) without a finite objective (trial "
+            f"{', '.join(str(t.number) for t in unscored)}) are left out of every ranking."
+            if unscored
+            else ""
+        ),
         f"- Sampler: TPE, seed {run.get('sampler_seed', '?')}; pruner: {_pruner_text(run)}; "
         f"latest run: {run.get('workers', '?')} worker(s), target {run.get('trials', '?')} trials.",
         "",

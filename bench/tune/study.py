@@ -9,16 +9,17 @@ trials lost to dead workers are retried, and the workers run until the study hol
 
 from __future__ import annotations
 
+import math
 import os
 import pickle
 import subprocess
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
 import optuna
-from optuna.trial import TrialState
+from optuna.trial import FrozenTrial, TrialState
 
 from perdpp.bench.executors.lifecycle import stop_children
 from perdpp.bench.tune.objective import Objective
@@ -232,6 +233,19 @@ def run_tune(spec: TuneSpec, trainer: Trainer | None = None) -> TuneResult:
     return execute(spec, prepare(spec, trainer))
 
 
+def scored(trials: Sequence[FrozenTrial]) -> tuple[list[FrozenTrial], list[FrozenTrial]]:
+    """The complete trials whose objective is a finite number, and the complete ones whose is not (NaN, inf,
+    not a number: a damaged or hand-edited journal). Only the first may be called best."""
+    good, bad = [], []
+    for t in trials:
+        if t.state != TrialState.COMPLETE:
+            continue
+        v = t.value
+        ok = isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
+        (good if ok else bad).append(t)
+    return good, bad
+
+
 def summarise(study: optuna.Study, recovery: Recovery, exits: list[int]) -> TuneResult:
     """Counts by state and the best trial."""
     trials = study.get_trials(deepcopy=False)
@@ -239,11 +253,11 @@ def summarise(study: optuna.Study, recovery: Recovery, exits: list[int]) -> Tune
     def count(state: TrialState) -> int:
         return sum(t.state == state for t in trials)
 
-    complete = [t for t in trials if t.state == TrialState.COMPLETE]
+    complete, unscored = scored(trials)
     best = max(complete, key=lambda t: t.value) if complete else None  # type: ignore[arg-type, return-value]
     return TuneResult(
         study=study.study_name,
-        complete=len(complete),
+        complete=len(complete) + len(unscored),
         pruned=count(TrialState.PRUNED),
         failed=count(TrialState.FAIL),
         running=count(TrialState.RUNNING),
@@ -263,9 +277,10 @@ def best_params(study_name: str, storage: str | None = None) -> dict[str, object
     complete trial.
     """
     study = load_existing(study_name, storage)
-    complete = study.get_trials(deepcopy=False, states=(TrialState.COMPLETE,))
+    complete, unscored = scored(study.get_trials(deepcopy=False))
     if not complete:
-        raise ValueError(f"study {study_name!r} has no complete trial yet")
+        extra = f" ({len(unscored)} complete with no finite objective)" if unscored else ""
+        raise ValueError(f"study {study_name!r} has no complete trial with a finite objective yet{extra}")
     best = max(complete, key=lambda t: t.value)  # type: ignore[arg-type, return-value]
     return dict(best.params)
 

@@ -126,3 +126,29 @@ def test_train_groups_give_same_results(capsys: pytest.CaptureFixture[str], smal
     assert main([*base, "--group-size", "1"]) == 0
     split = [json.loads(x) for x in capsys.readouterr().out.splitlines()]
     assert [r["curve"][0]["mean_return"] for r in one] == [r["curve"][0]["mean_return"] for r in split]
+
+
+def test_a_diverging_training_stops_with_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    from perdpp.bench.cli import main
+
+    code = main(
+        [
+            "train",
+            "--agent",
+            "dqn",
+            "--map",
+            "map1",
+            "--seeds",
+            "0",
+            "--quiet",
+            "--set",
+            "agent.lr=1e30",
+            "--set",
+            "train.epochs=2",
+            "--set",
+            "agent.learning_starts=100",
+        ]
+    )
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1
+    assert err.startswith("perdpp: training diverged: seed 0's TD loss is nan at update 1 (agent.lr 1e+30")

@@ -222,3 +222,13 @@ def test_store_of_another_schema_version_is_refused_untouched(
         code, _, err = cli(*args, "--store", str(path), capsys=capsys)
         assert code == 2 and "schema version 99" in err and "left untouched" in err, (args, err)
     assert digest(path) == before
+
+
+def test_workers_are_capped_at_the_cores_and_the_groups(capsys: pytest.CaptureFixture[str]) -> None:
+    from perdpp.bench.commands.bench import capped_workers
+
+    assert capped_workers(1_000_000, groups=1, cores=2) == 1
+    assert "--workers 1000000: using 1 (1 lockstep group to run)" in capsys.readouterr().err
+    assert capped_workers(8, groups=30, cores=2) == 2
+    assert "--workers 8: using 2 (2 cores)" in capsys.readouterr().err
+    assert capped_workers(2, groups=30, cores=2) == 2 and capsys.readouterr().err == ""

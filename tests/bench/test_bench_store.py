@@ -185,3 +185,17 @@ def test_many_processes_creating_one_store_at_once(tmp_path: Path) -> None:
     assert all(p.returncode == 0 for p in procs), outs
     with Store(path) as st:
         assert st.table_names()[:2] == ["meta", "experiments"]
+
+
+@pytest.mark.parametrize("name", ["run #2/p.db", "a?mode=memory.db", "file:uri.db", "50% done.db", "sp ace&x=1.db"])
+def test_any_legal_file_name_is_a_store(tmp_path: Path, name: str) -> None:
+    """Characters a SQLite URI reads (``#``, ``?``, ``%``, ``&``, a ``file:`` prefix) are just characters of the name:
+    the store is that file, it reopens for reading, and nothing else appears beside it."""
+    path = tmp_path / name
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with Store(path) as st:
+        st.register_experiment("x", [], source="flags")
+    with Store(path, create=False) as st:
+        assert [e["name"] for e in st.experiments()] == ["x"]
+    left = {p.name for p in path.parent.iterdir()} - {path.name, f"{path.name}-wal", f"{path.name}-shm"}
+    assert left == set() and path.is_file()

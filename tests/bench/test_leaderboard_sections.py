@@ -358,3 +358,13 @@ def test_one_cell_line_says_any_cpu_only_where_every_run_is_of_a_portable_revisi
     assert one_cell(page).endswith("(the same numbers on any x86-64 CPU)")
     page.all_runs[0]["revision"] = PORTABLE_FROM - 1
     assert "the same CPU model only" in one_cell(page)
+
+
+def test_page_file_names_are_bounded_and_distinct() -> None:
+    from perdpp.bench.leaderboard.format import SLUG_MAX, slug
+
+    assert slug("replay-paper-maps") == "replay-paper-maps" and slug("a b/c") == "a_b_c"
+    long_a, long_b = "x" * 300, "x" * 299 + "y"
+    assert len(slug(long_a)) <= SLUG_MAX and len(slug(long_a).encode()) < 200
+    assert slug(long_a) != slug(long_b) and slug(long_a) == slug(long_a)
+    assert slug("é" * 90) == "_"  # non-ASCII runs become one _

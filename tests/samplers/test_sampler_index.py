@@ -113,3 +113,17 @@ def test_bad_use_is_one_clear_error() -> None:
     dpp.add(np.arange(8))
     with pytest.raises(ValueError, match="refresh='chosen'"):
         dpp.sample(4, lambda s: np.zeros((len(s), 2)))
+
+
+def test_a_priority_that_would_overflow_the_sum_tree_is_refused_as_per_refuses_it() -> None:
+    """With alpha = 2 a finite |TD| of 1e160 is a priority of 1e320 (inf): the adapters' index sampler refuses it
+    with per's message and keeps every priority as it was."""
+    from perdpp.samplers.index_sampler import PERIndexSampler
+    from perdpp.samplers.per import PERParams
+
+    s = PERIndexSampler(8, PERParams(alpha=2.0), np.random.default_rng(0))
+    s.add(np.arange(4))
+    before = s.priorities(np.arange(4)).copy()
+    with pytest.raises(ValueError, match="would overflow the sum tree .* the TD errors have diverged"):
+        s.update(np.array([0]), np.array([1e160]))
+    np.testing.assert_array_equal(s.priorities(np.arange(4)), before)

@@ -57,3 +57,25 @@ def test_report_of_unknown_study_exits_2(storage: Path, tmp_path: Path) -> None:
     rep = run_cli(["tune-report", "--study", "one", "--storage", str(tmp_path / "missing.log")])
     assert rep.returncode == 2 and "no tuning storage" in rep.stderr
     assert not (tmp_path / "missing.log").exists()
+
+
+def test_a_trial_without_a_finite_objective_is_never_best(storage: Path, tmp_path: Path) -> None:
+    """A journal whose complete trials include a NaN objective (damaged or edited): ``best_params`` and the
+    report rank only the finite ones, and the report says which were left out."""
+    from optuna.distributions import FloatDistribution
+    from optuna.trial import create_trial
+
+    study = optuna.create_study(study_name="nan", storage=open_storage(str(storage)), direction="maximize")
+    dist = {"sampler.alpha": FloatDistribution(0.0, 1.0)}
+    for value, alpha in ((0.875, 0.9), (0.25, 0.4), (0.125, 0.6)):
+        study.add_trial(
+            create_trial(state=TrialState.COMPLETE, value=value, params={"sampler.alpha": alpha}, distributions=dist)
+        )
+    text = storage.read_text()
+    assert text.count("0.875") == 1
+    storage.write_text(text.replace("0.875", "NaN"))  # optuna refuses to write one; an edited journal holds it
+    assert best_params("nan", str(storage)) == {"sampler.alpha": 0.4}
+    rep = run_cli(["tune-report", "--study", "nan", "--storage", str(storage), "--out", str(tmp_path / "lb")])
+    assert rep.returncode == 0, rep.stderr
+    page = (tmp_path / "lb" / "tuning.md").read_text()
+    assert "objective **0.2500**" in page and "left out of every ranking" in page and "(trial 0)" in page
