@@ -17,8 +17,10 @@ code.
 """
 
 from perdpp.samplers import dpp as _dpp  # noqa: E402,F401
+from perdpp.samplers import laber as _laber  # noqa: E402,F401
 from perdpp.samplers import per as _per  # noqa: E402,F401
 from perdpp.samplers import per_dpp as _per_dpp  # noqa: E402,F401
+from perdpp.samplers import per_laber as _per_laber  # noqa: E402,F401
 
 # Built-in rules register themselves on import.
 from perdpp.samplers import uniform as _uniform  # noqa: E402,F401

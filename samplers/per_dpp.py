@@ -29,7 +29,7 @@ from perdpp.samplers.storage import RingStorage
 class PERDPPParams(PERParams):
     """Parameters of ``per_dpp``: those of :class:`~samplers.per.PERParams` and the DPP stage's."""
 
-    candidate_multiple: int = param(4, "dpp / per_dpp: candidates K = multiple * batch_size", lo=1)
+    candidate_multiple: int = param(4, "dpp / per_dpp / laber / per_laber: candidates K = multiple * batch_size", lo=1)
     refresh: str = param(
         "candidates",
         "per_dpp priority refresh: candidates (Table 3.1: fresh TD errors of all K "
@@ -180,6 +180,35 @@ def _take_rows_kernel(
             o_gen[s, b] = gen[s, j]
 
 
+def take_candidates(storage: RingStorage, cand: Batch, positions: np.ndarray) -> Batch:
+    """The candidates at ``positions`` [S, B] (weights 1): what ``storage.gather`` of their slots gives
+    (nothing was written since the draw), copied from the batch the draw gathered."""
+    s, b = positions.shape
+    k = cand.indices.shape[1]
+    out = storage.empty_batch(s, b)
+    out.weights[...] = 1.0
+    _take_rows_kernel(
+        positions,
+        cand.indices,
+        cand.obs.reshape(s, k, -1),
+        cand.actions,
+        cand.rewards,
+        cand.next_obs.reshape(s, k, -1),
+        cand.terminated,
+        cand.steps,
+        cand.generations,
+        out.indices,
+        out.obs,
+        out.actions,
+        out.rewards,
+        out.next_obs,
+        out.terminated,
+        out.steps,
+        out.generations,
+    )
+    return storage.shape_obs(out)
+
+
 @register("per_dpp")
 class PERDPPSampler(PERSampler):
     """PER candidates, DPP selection, PER weights.
@@ -277,33 +306,7 @@ class PERDPPSampler(PERSampler):
         return out
 
     def _take_candidates(self, cand: Batch, positions: np.ndarray) -> Batch:
-        """The candidates at ``positions`` [S, B]: what ``storage.gather`` of their slots gives (nothing was
-        written since the draw), copied from the batch the draw gathered."""
-        st = self.storage
-        s, b = positions.shape
-        k = cand.indices.shape[1]
-        out = st.empty_batch(s, b)
-        out.weights[...] = 1.0
-        _take_rows_kernel(
-            positions,
-            cand.indices,
-            cand.obs.reshape(s, k, -1),
-            cand.actions,
-            cand.rewards,
-            cand.next_obs.reshape(s, k, -1),
-            cand.terminated,
-            cand.steps,
-            cand.generations,
-            out.indices,
-            out.obs,
-            out.actions,
-            out.rewards,
-            out.next_obs,
-            out.terminated,
-            out.steps,
-            out.generations,
-        )
-        return st.shape_obs(out)
+        return take_candidates(self.storage, cand, positions)
 
     def _top_priority_excluding(self, s: int, exclude: np.ndarray, count: int) -> np.ndarray:
         """``count`` slots of group ``s`` with the highest priority, not in ``exclude`` (ties: lowest slot)."""

@@ -101,3 +101,10 @@ def test_the_first_update_waits_only_where_a_buffer_might_hold_less_than_a_batch
     assert first_update_step(agents.build("pded", overrides=over), 1) == 8 * 4 + 3 - 1
     assert first_update_step(agents.build("pded", overrides=over), 3) == 8 * 4 + 3 * 3 - 1
     assert first_update_step(agents.build("pded"), 1) == 1000  # the defaults: learning_starts decides
+
+
+@pytest.mark.parametrize("sampler", ["laber", "per_laber"])
+def test_laber_seeds_are_the_same_alone_and_in_a_group(sampler: str) -> None:
+    """LaBER's candidates, their |TD| from the learner and the subsample: per seed, whatever the group."""
+    alone, grouped = _train("dqn", 1, "--sampler", sampler), _train("dqn", 10, "--sampler", sampler)
+    assert alone == grouped and all(r["updates"] > 0 for r in grouped)
