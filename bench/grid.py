@@ -31,6 +31,7 @@ Nested TOML tables under ``set``/``sweep`` flatten to dotted keys, so
 from __future__ import annotations
 
 import itertools
+import math
 import re
 import tomllib
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -306,13 +307,22 @@ def parse_set(items: Iterable[str]) -> dict[str, str]:
 
 def expand_maps(specs: Sequence[str]) -> list[str]:
     """Map specs with ``<family>@a-b`` ranges expanded to members; order kept."""
+    from perdpp.bench.limits import MAX_MAPS
+
     out: list[str] = []
+    count = 0
     for s in specs:
         m = _MAP_RANGE.match(s)
         if m:
             lo, hi = int(m["lo"]), int(m["hi"])
             if hi < lo:
                 raise GridError(f"map {s!r}: range end is below its start")
+            count += hi - lo + 1
+        else:
+            count += 1
+        if count > MAX_MAPS:
+            raise GridError(f"maps: {s!r} makes more than {MAX_MAPS} maps in one grid (at most {MAX_MAPS})")
+        if m:
             out.extend(f"{m['family']}@{i}" for i in range(lo, hi + 1))
         else:
             out.append(s)
@@ -383,9 +393,14 @@ def _pairs(spec: GridSpec) -> list[tuple[str, str | None, dict[str, str]]]:
 
 def variants(sweep: Mapping[str, list[Any]]) -> list[tuple[str, dict[str, Any]]]:
     """The cross product of sweep values as (name, overrides); the name is the cell's variant."""
+    from perdpp.bench.limits import MAX_VARIANTS
+
     if not sweep:
         return [("", {})]
     keys = list(sweep)
+    n = math.prod(len(sweep[k]) for k in keys)
+    if n > MAX_VARIANTS:
+        raise GridError(f"sweep: {n} variants (the product of {len(keys)} value lists); at most {MAX_VARIANTS}")
     out = []
     for values in itertools.product(*(sweep[k] for k in keys)):
         ov = dict(zip(keys, values))
@@ -430,6 +445,14 @@ def expand(spec: GridSpec) -> Experiment:
     if "env.map" in spec.set or "env.map" in spec.sweep:
         raise GridError("config key env.map: give maps with --maps (or maps = [...] in the file), not --set")
     sweep_variants = variants(spec.sweep)
+    from perdpp.bench.limits import MAX_CELLS
+
+    total = len(pairs) * len(maps) * len(sweep_variants) * len(seeds)
+    if total > MAX_CELLS:
+        raise GridError(
+            f"the grid has {total} cells ({len(pairs)} runs x {len(maps)} maps x {len(sweep_variants)} variants x "
+            f"{len(seeds)} seeds); at most {MAX_CELLS}"
+        )
     cells: list[Cell] = []
     seen: set[str] = set()
     for (agent, sampler, own), mp, (vname, vset) in itertools.product(pairs, maps, sweep_variants):

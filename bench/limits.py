@@ -10,6 +10,12 @@ The limits and why:
   5 to 10); the list is counted before it is built, so ``0-1000000000`` costs nothing.
 - ``MAX_ENV_STEPS`` = 10**10 env steps per seed (``train.epochs * train.epoch_steps``): about
   ten days at 10**4 steps per second; the paper's budget is 5 * 10**4.
+- ``MAX_MAPS`` = 10000 maps in one grid (ranges ``family@a-b`` counted before they are
+  expanded): every map is read and digested when the grid is planned; the largest shipped
+  grid has 60.
+- ``MAX_VARIANTS`` = 10000 sweep variants (the product of the value lists, counted first).
+- ``MAX_CELLS`` = 10**6 cells (agent-sampler pairs x maps x variants x seeds): each is a
+  row of the store and a line of ``--dry-run``.
 - integer configuration values fit SQLite's and numpy's int64; float values are finite.
 - memory: a lockstep group's replay storage (``samplers.storage.storage_bytes`` plus the
   priority trees) and networks (online, target, gradient and Adam's two moments) must fit
@@ -28,6 +34,9 @@ from perdpp.samplers._aligned import format_bytes, memory_limit
 MAX_SEED = 2**31 - 1
 MAX_SEEDS = 100_000
 MAX_ENV_STEPS = 10**10
+MAX_MAPS = 10_000
+MAX_VARIANTS = 10_000
+MAX_CELLS = 10**6
 INT64_MAX = 2**63 - 1
 NET_COPIES = 5  # online, target, gradient, Adam m, Adam v
 

@@ -18,7 +18,9 @@ from perdpp.samplers.storage import RingStorage
 class DPPParams:
     """Parameters of ``dpp`` (config keys ``sampler.<field>``)."""
 
-    candidate_multiple: int = param(4, "dpp / per_dpp / laber / per_laber: candidates K = multiple * batch_size", lo=1)
+    candidate_multiple: int = param(
+        4, "dpp / per_dpp / laber / per_laber: candidates K = multiple * batch_size (at most 64)", lo=1, hi=64
+    )
     bandwidth: float = param(
         0.0,
         "DPP Gaussian kernel bandwidth on the standardised features (0 = median pairwise distance of the candidates)",

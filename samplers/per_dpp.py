@@ -29,7 +29,9 @@ from perdpp.samplers.storage import RingStorage
 class PERDPPParams(PERParams):
     """Parameters of ``per_dpp``: those of :class:`~samplers.per.PERParams` and the DPP stage's."""
 
-    candidate_multiple: int = param(4, "dpp / per_dpp / laber / per_laber: candidates K = multiple * batch_size", lo=1)
+    candidate_multiple: int = param(
+        4, "dpp / per_dpp / laber / per_laber: candidates K = multiple * batch_size (at most 64)", lo=1, hi=64
+    )
     refresh: str = param(
         "candidates",
         "per_dpp priority refresh: candidates (Table 3.1: fresh TD errors of all K "

@@ -61,3 +61,27 @@ def test_memory_message_names_the_need_and_the_limit(capsys, cli, tmp_path: Path
     )
     assert code == 2
     assert "sampler.capacity" in err and "TiB" in err and "memory here" in err, err
+
+
+def test_a_grid_too_large_to_plan_is_one_line_before_anything_is_built() -> None:
+    from perdpp.bench.grid import GridError, GridSpec, expand, expand_maps, variants
+    from perdpp.bench.limits import MAX_CELLS, MAX_MAPS, MAX_VARIANTS
+
+    with pytest.raises(GridError, match=f"makes more than {MAX_MAPS} maps in one grid"):
+        expand_maps(["sparse16@0-100000000"])  # counted, not built: returns at once
+    assert len(expand_maps([f"sparse16@0-{MAX_MAPS - 1}"])) == MAX_MAPS
+    with pytest.raises(GridError, match=f"sweep: 1000000 variants .*; at most {MAX_VARIANTS}"):
+        variants({f"k{i}": list(range(10)) for i in range(6)})
+    spec = GridSpec(runs=["dqn", "elastic"], maps=[f"sparse16@0-{MAX_MAPS - 1}"], seeds="0-99")
+    with pytest.raises(GridError, match=f"the grid has {2 * MAX_MAPS * 100} cells .*; at most {MAX_CELLS}"):
+        expand(spec)  # refused before any of the 10000 maps is read
+
+
+def test_candidate_multiple_is_bounded() -> None:
+    from perdpp.agents.config import build
+
+    with pytest.raises(
+        ValueError, match=r"sampler.candidate_multiple: bad value '100000' \(expected int in \[1, 64\]\)"
+    ):
+        build("pded", None, {"sampler.candidate_multiple": "100000"})
+    assert build("pded", None, {"sampler.candidate_multiple": 64}).sampler.candidate_multiple == 64
