@@ -137,17 +137,6 @@ def _td_loss_kernel(
 _CLIP_MARGIN = 1e-6
 
 
-@njit(cache=True, nogil=True)
-def _sum_squares_in_order(grads, s):  # pragma: no cover - numba
-    """Sum of squares (float64) of seed ``s``'s gradients, layer by layer, row by row: the norm the clip uses."""
-    sq = 0.0
-    for g in grads:
-        for i in range(g.shape[1]):
-            for j in range(g.shape[2]):
-                sq += np.float64(g[s, i, j]) * np.float64(g[s, i, j])
-    return sq
-
-
 @njit(cache=True, nogil=True, fastmath={"reassoc", "contract"})
 def _row_sum_squares_any_order(row):  # pragma: no cover - numba
     """Sum of squares (float64) of one flat gradient row, in whatever order vectorises: a bound only.
@@ -169,7 +158,7 @@ def _clip_rows_kernel(grad, max_norm):  # pragma: no cover - numba
     (<= 0: no clipping), as ``clip_grad_norm_`` does per network (scale = max_norm / (norm + 1e-6) when below 1).
 
     The norm is the in-order float64 sum of squares (the row holds the layers in order, each
-    row by row: :func:`_sum_squares_in_order`'s order). When a vectorised sum of the same terms
+    row by row). When a vectorised sum of the same terms
     shows the norm below ``max_norm`` by more than any order of summation could move it, the
     scale is 1 whichever order is used, and the in-order sum (a chain of dependent additions)
     is skipped: the result is the same bit for bit. O(S n).
@@ -186,45 +175,6 @@ def _clip_rows_kernel(grad, max_norm):  # pragma: no cover - numba
             if scale != 1.0:
                 for j in range(row.shape[0]):
                     row[j] = np.float32(row[j] * scale)
-
-
-@njit(cache=True, nogil=True)
-def _flatten_kernel(grads, out):  # pragma: no cover - numba
-    """Copy per-layer gradients ``[S, r, c]`` into the flat ``[S, n]`` row of each seed (the parameters' layout)."""
-    for s in range(out.shape[0]):
-        row = out[s]
-        k = 0
-        for g in grads:
-            cols = g.shape[2]
-            for i in range(g.shape[1]):
-                src = g[s, i]
-                dst = row[k : k + cols]
-                for j in range(cols):
-                    dst[j] = src[j]
-                k += cols
-
-
-def _flatten_clip_kernel(grads: tuple[np.ndarray, ...], max_norm: float, out: np.ndarray) -> None:
-    """Per-layer gradients into the flat ``[S, n]`` rows, clipped per seed (:func:`_clip_rows_kernel`)."""
-    _flatten_kernel(grads, out)
-    _clip_rows_kernel(out, max_norm)
-
-
-@njit(cache=True, nogil=True)
-def _flatten_clip_in_order(grads, max_norm, out):  # pragma: no cover - numba
-    """Reference for :func:`_flatten_clip_kernel`: always the in-order sum of squares, computed per layer."""
-    n_seeds = out.shape[0]
-    for s in range(n_seeds):
-        sq = _sum_squares_in_order(grads, s)
-        scale = 1.0
-        if max_norm > 0.0:
-            scale = min(1.0, max_norm / (np.sqrt(sq) + 1e-6))
-        k = 0
-        for g in grads:
-            for i in range(g.shape[1]):
-                for j in range(g.shape[2]):
-                    out[s, k] = np.float32(g[s, i, j] * scale)
-                    k += 1
 
 
 @njit(cache=True, nogil=True)

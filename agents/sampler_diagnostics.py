@@ -47,7 +47,7 @@ depends on the seed and the step mechanism alone, every sampler of one seed and
 step mechanism is measured with the same kernel.
 
 Cost: the diversity kernel is O(B^2 F + B^3) per seed (its ``exp`` is
-:mod:`samplers.fast_exp`'s, as in per_dpp's kernel rows); it runs on every
+:mod:`samplers.ieee_math`'s, as in per_dpp's kernel rows); it runs on every
 :data:`DIVERSITY_EVERY`-th update of the run (8; the first update included), so
 ``batch_spread`` and ``batch_logdet`` average the epoch's measured batches. The
 reuse counts and the cells take every update. Before the first update every key
@@ -63,9 +63,8 @@ from numba import njit
 
 from perdpp.envs.multi.observation import ID_START
 from perdpp.samplers.batch import Batch
-from perdpp.samplers.fast_exp import exp_nonpositive_scalar
 from perdpp.samplers.greedy_map import median_pairwise_distance_t
-from perdpp.samplers.ieee_math import log_scalar
+from perdpp.samplers.ieee_math import exp_nonpositive_scalar, log_scalar
 from perdpp.samplers.storage import ACTION, GENERATION, RingStorage
 
 KEYS = ("batch_spread", "batch_logdet", "reuse_top1", "reuse_gini", "start_cells")

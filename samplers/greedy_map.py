@@ -26,7 +26,7 @@ from __future__ import annotations
 import numpy as np
 from numba import njit
 
-from perdpp.samplers.fast_exp import exp_nonpositive_scalar
+from perdpp.samplers.ieee_math import exp_nonpositive_scalar
 
 _EXACT_PAIRS_MAX_K = 128
 _SAMPLED_PAIRS = 8192

@@ -17,6 +17,8 @@ operations on the bit patterns.
   in ``s`` is summed as a polynomial in ``s^2`` (the classic minimax coefficients of
   the BSD libm), and ``k ln2`` added in two parts. For ``x > 0`` finite (subnormals
   scaled first); ``x <= 0`` gives ``-inf``/NaN as a libm would.
+- :func:`exp_nonpositive_scalar` / :func:`exp_nonpositive`: the same exp of ``x <= 0``
+  with only the lower clamp (the DPP's kernel rows).
 - :func:`pow_scalar`: ``exp(a log x)`` for ``x > 0``; about ``|a log x| 2**-53`` relative
   error on top of the two functions' own (within a few ulp where it is used: priorities
   and importance weights).
@@ -87,6 +89,20 @@ def exp_core(v):
 def exp_scalar(x):
     """``exp(x)``, ``x`` clamped to ``[EXP_LOW, EXP_HIGH]``; NaN stays NaN."""
     return exp_core(min(max(x, EXP_LOW), EXP_HIGH))
+
+
+@njit(inline="always")
+def exp_nonpositive_scalar(x):
+    """``exp(x)`` for ``x <= 0`` (below -700 gives ~1e-304), branch-free so loops calling it vectorise: the
+    DPP's kernel rows, where numba's ``np.exp`` would be one libm call per element."""
+    return exp_core(max(x, EXP_LOW))
+
+
+@njit(cache=True)
+def exp_nonpositive(x, out):
+    """``out[j] = exp(x[j])`` for ``x[j] <= 0``; float64 [K] contiguous, ``out`` may be ``x``. O(K), no allocation."""
+    for j in range(x.shape[0]):
+        out[j] = exp_nonpositive_scalar(x[j])
 
 
 @njit(inline="always")

@@ -9,10 +9,11 @@ import pytest
 import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
+from numba import njit
 
 from perdpp.agents import qnet
 from perdpp.agents.config import AgentConfig
-from perdpp.agents.learner import Learner, loss_and_grad, td_targets
+from perdpp.agents.learner import Learner, _clip_rows_kernel, loss_and_grad, td_targets
 
 
 def _autograd_grads(params: list[torch.Tensor], x: torch.Tensor, grad_q: torch.Tensor) -> list[torch.Tensor]:
@@ -209,6 +210,33 @@ def test_fused_kernel_matches_torch_reference(double: bool, kind: str) -> None:
 _SHAPES = [(10, 64), (1, 64), (64, 64), (1, 64), (64, 8), (1, 8)]
 
 
+def _flatten_clip_kernel(grads: tuple[np.ndarray, ...], max_norm: float, out: np.ndarray) -> None:
+    """Per-layer gradients into the flat ``[S, n]`` rows (the parameters' layout), clipped by the learner's
+    kernel (``_clip_rows_kernel``)."""
+    out[...] = np.concatenate([g.reshape(g.shape[0], -1) for g in grads], axis=1)
+    _clip_rows_kernel(out, max_norm)
+
+
+@njit
+def _flatten_clip_in_order(grads, max_norm, out):  # pragma: no cover - numba
+    """Reference: the in-order float64 sum of squares, layer by layer and row by row, always computed."""
+    for s in range(out.shape[0]):
+        sq = 0.0
+        for g in grads:
+            for i in range(g.shape[1]):
+                for j in range(g.shape[2]):
+                    sq += np.float64(g[s, i, j]) * np.float64(g[s, i, j])
+        scale = 1.0
+        if max_norm > 0.0:
+            scale = min(1.0, max_norm / (np.sqrt(sq) + 1e-6))
+        k = 0
+        for g in grads:
+            for i in range(g.shape[1]):
+                for j in range(g.shape[2]):
+                    out[s, k] = np.float32(g[s, i, j] * scale)
+                    k += 1
+
+
 @settings(deadline=None, max_examples=60)
 @given(
     seeds=st.integers(1, 4),
@@ -220,8 +248,6 @@ _SHAPES = [(10, 64), (1, 64), (64, 64), (1, 64), (64, 8), (1, 8)]
 def test_the_clip_kernel_equals_the_in_order_reference_bit_for_bit(seeds, log_scale, max_norm, seed, special) -> None:
     """The vectorised-bound fast path gives the in-order kernel's bits: far below, near and above the clip, and
     with non-finite gradients."""
-    from perdpp.agents.learner import _flatten_clip_in_order, _flatten_clip_kernel
-
     rng = np.random.default_rng(seed)
     grads = tuple((rng.normal(size=(seeds, r, c)) * 10.0**log_scale).astype(np.float32) for r, c in _SHAPES)
     if special == "nan":

@@ -9,8 +9,8 @@ from hypothesis import strategies as st
 from numba import njit
 
 from perdpp import samplers
-from perdpp.samplers.fast_exp import exp_nonpositive
 from perdpp.samplers.features import transition_features
+from perdpp.samplers.ieee_math import exp_nonpositive
 
 
 def full_kernel(x, h, q):
@@ -128,7 +128,7 @@ def test_bad_arguments():
         samplers.greedy_map(np.full((3, 2), np.nan), 2)
 
 
-def test_fast_exp_accuracy():
+def test_exp_nonpositive_accuracy():
     x = -np.concatenate([np.linspace(0, 700, 200_001), np.random.default_rng(0).exponential(3, 10_000)])
     out = np.empty_like(x)
     exp_nonpositive(x, out)
