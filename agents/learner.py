@@ -341,8 +341,9 @@ class Learner:
         """Raise :class:`Diverged` if any of ``values`` ``[S, ...]`` is not finite."""
         if np.isfinite(values).all():
             return
-        s = int(np.argwhere(~np.isfinite(values.reshape(values.shape[0], -1)))[0, 0])
-        bad = values.reshape(values.shape[0], -1)[s][~np.isfinite(values.reshape(values.shape[0], -1)[s])][0]
+        rows = values.reshape(values.shape[0], -1)
+        s, j = np.argwhere(~np.isfinite(rows))[0]
+        bad = rows[s, j]
         a = self.cfg
         raise Diverged(
             f"training diverged: seed {self.seeds[s]}'s {what} is {bad} at update {self.updates} "
@@ -419,11 +420,11 @@ class Learner:
         (``agents.mlp``), and the networks have not changed since the candidates' pass.
         """
         kept, self._candidates = self._candidates, None
+        if self._cached(batch) and candidate_rows is not None and kept is not None:
+            return self._rows_of(kept, candidate_rows)
         obs, next_obs = _np(batch.obs), _np(batch.next_obs)
         if not self._cached(batch):
             return self._forward_pair(obs, next_obs)
-        if candidate_rows is not None and kept is not None:
-            return self._rows_of(kept, candidate_rows)
         q, acts = self.net.forward(self._online, obs)
         q_next_online = (
             self.net.forward(self._online, next_obs)[0] if self.cfg.double else np.empty((1, 1, 1), np.float32)

@@ -297,6 +297,7 @@ class Mlp:
     def __init__(self, shapes: Sequence[tuple[int, int]]) -> None:
         self.layout = layout_of(shapes)
         self.widths = [int(shapes[0][0])] + [int(c) for c in self.layout[:, 3]]
+        self._max_weights = max(int(i) * int(o) for _, _, i, o in self.layout)  # the largest layer's W (transposed)
         self._scratch = np.zeros((2, 0), np.float32)
 
     def forward(self, flat: np.ndarray, x: np.ndarray) -> tuple[np.ndarray, list[np.ndarray]]:
@@ -311,7 +312,7 @@ class Mlp:
     def backward(self, flat: np.ndarray, acts: Sequence[np.ndarray], grad_out: np.ndarray, grad: np.ndarray) -> None:
         """The gradients of every parameter into ``grad`` [S, n] from ``grad_out`` = dLoss/dQ ``[S, B, A]``."""
         batch = grad_out.shape[1]
-        need = batch * max(self.widths) + max(int(i) * int(o) for _, _, i, o in self.layout)
+        need = batch * max(self.widths) + self._max_weights
         if self._scratch.shape[1] < need:
             self._scratch = np.zeros((2, need), np.float32)
         _backward_kernel(

@@ -160,10 +160,10 @@ def experiment_from_args(args: argparse.Namespace) -> Experiment:
 def capped_workers(asked: int, groups: int, cores: int | None = None) -> int:
     """``--workers`` bounded by this machine's cores and by the grid's lockstep groups (a worker trains one
     group at a time); a larger request is reduced and says so on stderr."""
-    import os
-
     if cores is None:
-        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+        from perdpp.bench.executors.local import available_cpus
+
+        cores = available_cpus()
     cap = max(1, min(cores, groups))
     if asked > cap:
         why = f"{cores} cores" if cores <= groups else f"{groups} lockstep group{'s' if groups != 1 else ''} to run"

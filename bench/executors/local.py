@@ -25,7 +25,8 @@ from perdpp.bench.progress import ProgressBar
 from perdpp.bench.store import DEFAULT_LEASE_S, Provenance, Store, new_owner, new_session
 
 
-def _cpus() -> int:
+def available_cpus() -> int:
+    """The cores this process may run on (its affinity mask where the platform has one)."""
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
 
 
@@ -65,7 +66,7 @@ def _run_children(
     keys: list[str],
     session: str,
 ) -> WorkerReport:
-    threads = max(1, _cpus() // workers)
+    threads = max(1, available_cpus() // workers)
     env = dict(os.environ, OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
     procs: list[subprocess.Popen[bytes]] = []
     with tempfile.TemporaryDirectory(prefix="perdpp-workers-") as tmp:
