@@ -218,8 +218,13 @@ class ExperimentConfig:
 
     @property
     def label(self) -> str:
-        """The name results are shown under: ``pded`` for elastic + per_dpp, else the learner's name."""
-        if self.agent.name == "elastic" and self.sampler.name == "per_dpp":
+        """The name results are shown under: ``pded`` for elastic + per_dpp with the paper's weights (the
+        paper's algorithm), else the learner's name."""
+        if (
+            self.agent.name == "elastic"
+            and self.sampler.name == "per_dpp"
+            and getattr(self.sampler, "weights", None) == "paper"
+        ):
             return "pded"
         return self.agent.name
 
@@ -483,6 +488,15 @@ _HASHED_ALWAYS = frozenset(
 )
 
 _DEFAULTS: dict[str, object] = {k.key: k.default for k in KEYS}
+
+
+def sampler_label(flat: Mapping[str, object]) -> str:
+    """How results name a flat config's sampler: ``sampler.name``, and ``per_dpp[paper]`` for per_dpp with its
+    paper weights (a config recorded before ``sampler.weights`` existed had them)."""
+    name = str(flat.get("sampler.name"))
+    if name == "per_dpp" and flat.get("sampler.weights", "paper") == "paper":
+        return "per_dpp[paper]"
+    return name
 
 
 def config_hash(cfg: ExperimentConfig) -> str:

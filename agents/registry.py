@@ -1,9 +1,11 @@
 """The agent registry: a dict of ``AgentSpec`` filled by ``register`` and the ``perdpp.agents`` entry points.
 
 An agent is a learner (``dqn``, ``nstep``, ``elastic``: the training code in
-``agents.train``) plus a default sampler and optional key overrides. ``pded`` is such a
-named combination: the ``elastic`` learner with the ``per_dpp`` sampler, so ``pded`` and
-``elastic`` + ``per_dpp`` build the same config (same hash). Every agent runs with every
+``agents.loop``) plus a default sampler and optional key overrides. ``pded`` is such a
+named combination, the paper's algorithm: the ``elastic`` learner with the ``per_dpp``
+sampler and its paper weights (``sampler.weights=paper``, Table 3.1 step 7), so ``pded``
+and ``elastic`` + ``per_dpp`` with ``sampler.weights=paper`` build the same config (same
+hash); ``elastic`` + ``per_dpp`` alone has per_dpp's default, corrected weights. Every agent runs with every
 sampler. Third-party packages add combinations through the entry-point group
 ``perdpp.agents``; each entry point loads an ``AgentSpec``. The registry imports nothing
 of the training code (``agents.agent`` makes an agent from a spec): the configuration
@@ -48,7 +50,15 @@ def register(spec: AgentSpec) -> AgentSpec:
 register(AgentSpec("dqn", "dqn", "uniform", "DQN (one-step target), the paper's baseline"))
 register(AgentSpec("nstep", "nstep", "uniform", "DQN with a fixed n-step return (agent.n_step), Eq. 3.1"))
 register(AgentSpec("elastic", "elastic", "uniform", "Elastic Step DQN: HDBSCAN-segmented multi-step returns"))
-register(AgentSpec("pded", "elastic", "per_dpp", "PER-DPP-Elastic DQN = elastic + the per_dpp sampler"))
+register(
+    AgentSpec(
+        "pded",
+        "elastic",
+        "per_dpp",
+        "PER-DPP-Elastic DQN, the paper's = elastic + the per_dpp sampler with its paper weights",
+        {"sampler.weights": "paper"},
+    )
+)
 
 
 def _load_entry_points() -> None:

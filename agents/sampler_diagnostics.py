@@ -31,6 +31,25 @@ row per seed), per seed, over the updates of one epoch. Five keys per seed:
     ``envs.dynamics.observation_table``), which names one cell for a map's one
     goal; in the multi-agent observation (wider than ``envs.multi.observation.ID_START``)
     the agent's identity is part of the key, so it counts distinct (agent, cell) pairs.
+``inclusion_cv``
+    How far the sampler's importance weights are from correcting what it drew, over
+    the transitions held throughout the epoch (in the buffer at its start and not
+    overwritten): each transition's IS-corrected inclusion is the sum, over its draws,
+    of ``w ** (1 / beta)`` (``beta`` the sampler's exponent at that draw,
+    :meth:`samplers.Sampler.weight_exponent`: the full correction of a draw); the value is
+    the coefficient of variation of those sums. A rule whose weights correct its
+    draws exactly makes every sum equal in expectation, so what remains is the noise of
+    the draws: for uniform replay of D draws over N transitions about ``sqrt(N / D)``.
+    Weights that leave part of the selection uncorrected add the spread of what they miss.
+``never_drawn``
+    Share of the transitions held throughout the epoch that it never drew.
+``first_pick_lowest``
+    per_dpp only (None for other rules): share of the epoch's calls whose first greedy
+    pick was the lowest-slot candidate; with ties broken at random about
+    ``1 / distinct candidates``, 1 when ties go by slot.
+``keep_centroid_corr``
+    per_dpp only: Pearson correlation, over the epoch's candidates, between a
+    candidate's distance from its candidate batch's feature centroid and its being kept.
 
 The reference kernel: every sampler is measured with the same features as
 per_dpp's (``[s, s', r, onehot(a)]``, :mod:`samplers.features`, with one one-hot
@@ -64,10 +83,20 @@ from numba import njit
 from perdpp.envs.multi.observation import ID_START
 from perdpp.samplers.batch import Batch
 from perdpp.samplers.greedy_map import median_pairwise_distance_t
-from perdpp.samplers.ieee_math import exp_nonpositive_scalar, log_scalar
+from perdpp.samplers.ieee_math import exp_nonpositive_scalar, log_scalar, pow_scalar
 from perdpp.samplers.storage import ACTION, GENERATION, RingStorage
 
-KEYS = ("batch_spread", "batch_logdet", "reuse_top1", "reuse_gini", "start_cells")
+KEYS = (
+    "batch_spread",
+    "batch_logdet",
+    "reuse_top1",
+    "reuse_gini",
+    "start_cells",
+    "inclusion_cv",
+    "never_drawn",
+    "first_pick_lowest",
+    "keep_centroid_corr",
+)
 
 #: Added to the kernel's diagonal before the log-determinant (see the module docstring).
 LOGDET_JITTER = 1e-6
@@ -187,13 +216,14 @@ def batch_diversity(
 
 
 @njit(cache=True)
-def count_draws(indices, generations, draws):  # pragma: no cover - numba
-    """Add one draw per entry of ``indices`` [S, B] to ``draws[s, slot, 0]`` (int64 [S, C, 2]).
+def add_corrected(indices, generations, weights, inv_exponent, draws, corrected):  # pragma: no cover - numba
+    """Count each draw of ``indices`` [S, B] in ``draws[s, slot, 0]`` (int64 [S, C, 2]) and add its
+    ``weights[s, k] ** inv_exponent`` to ``corrected[s, slot]`` (float64 [S, C]).
 
-    ``draws[s, slot, 1]`` is the generation that count belongs to; a draw of a
-    slot written since restarts its count (it is another transition). Count and
-    generation side by side: one cache line per draw. O(S B).
-    """
+    ``draws[s, slot, 1]`` is the generation the count belongs to; a draw of a slot written since
+    restarts its count (it is another transition), and the sum restarts with the count (a slot's
+    first draw of the epoch, or of a new transition). Count and generation side by side: one cache
+    line per draw. The power is ``samplers.ieee_math``'s. O(S B)."""
     num_groups, b = indices.shape
     for s in range(num_groups):
         for k in range(b):
@@ -201,7 +231,34 @@ def count_draws(indices, generations, draws):  # pragma: no cover - numba
             if draws[s, slot, 1] != generations[s, k]:
                 draws[s, slot, 1] = generations[s, k]
                 draws[s, slot, 0] = 0
+            if draws[s, slot, 0] == 0:
+                corrected[s, slot] = 0.0
             draws[s, slot, 0] += 1
+            w = np.float64(weights[s, k])
+            corrected[s, slot] += w if inv_exponent == 1.0 else pow_scalar(w, inv_exponent)
+
+
+def coefficient_of_variation(x: np.ndarray) -> float | None:
+    """Population standard deviation over the mean of ``x`` [N] (in-order sums); None if N = 0 or the mean is 0."""
+    n = x.shape[0]
+    if n == 0:
+        return None
+    mean = float(np.cumsum(x)[-1]) / n
+    if not mean > 0.0:
+        return None
+    dev = x - mean
+    return float(np.sqrt(float(np.cumsum(dev * dev)[-1]) / n) / mean)
+
+
+def keep_correlation(sums: np.ndarray) -> float | None:
+    """Pearson correlation from the sums ``n, sx, sy, sxx, syy, sxy``; None when n < 2 or a variance is 0."""
+    n, sx, sy, sxx, syy, sxy = (float(v) for v in sums)
+    if n < 2:
+        return None
+    vx, vy = sxx / n - (sx / n) ** 2, syy / n - (sy / n) ** 2
+    if not (vx > 0.0 and vy > 0.0):
+        return None
+    return float((sxy / n - sx / n * sy / n) / np.sqrt(vx * vy))
 
 
 @njit(cache=True)
@@ -275,6 +332,10 @@ class SamplerDiagnostics:
         s, c = storage.num_groups, storage.capacity
         self.draws = np.zeros((s, c, 2), dtype=np.int64)  # [..., 0] count, [..., 1] its generation
         self.draws[..., 1] = -1
+        self.corrected = np.zeros((s, c), dtype=np.float64)  # IS-corrected inclusion of the counted draws
+        self._start_size = storage.size.copy()  # the epoch's start: what was held then
+        self._start_gen = storage.meta[:, :, GENERATION].copy()
+        self._selection_last: dict[str, np.ndarray] = {}
         self.reference: list[tuple[np.ndarray, np.ndarray, float]] | None = None
         self.updates = 0  # over the run: which updates the diversity kernel measures
         self._epoch_updates = 0
@@ -305,12 +366,14 @@ class SamplerDiagnostics:
             out[: a.shape[0]] = a
         return out
 
-    def observe(self, batch: Batch) -> None:
-        """Account for one update's grouped minibatch ``[S, B, ...]`` (read only)."""
+    def observe(self, batch: Batch, weight_exponent: float = 1.0) -> None:
+        """Account for one update's grouped minibatch ``[S, B, ...]`` (read only), drawn by a sampler whose
+        weights ``w`` give the full IS correction as ``w ** (1 / weight_exponent)``."""
         if self.reference is None:
             self._build_reference()
         num, b = batch.indices.shape
-        count_draws(batch.indices, batch.generations, self.draws)
+        inv = 1.0 / weight_exponent if weight_exponent > 0.0 else 0.0  # beta 0: no correction, count draws
+        add_corrected(batch.indices, batch.generations, batch.weights, inv, self.draws, self.corrected)
         u = self._epoch_updates
         if u >= self._keys.shape[0] or self._keys.shape[2] != b:
             self._keys = self._grown(self._keys, u + 1, (num, b))
@@ -336,17 +399,27 @@ class SamplerDiagnostics:
         self.updates += 1
         self._epoch_updates = u + 1
 
-    def close_epoch(self) -> list[dict[str, float | None]]:
-        """One dict per seed with :data:`KEYS` for the epoch's updates; resets the epoch's accumulators."""
+    def close_epoch(self, sampler_stats: dict | None = None) -> list[dict[str, float | None]]:
+        """One dict per seed with :data:`KEYS` for the epoch's updates; resets the epoch's accumulators.
+
+        ``sampler_stats``: the sampler's ``stats()`` now (per_dpp's selection counters are read from it,
+        as differences from the last epoch's)."""
         st = self.storage
         out: list[dict[str, float | None]] = []
         u, m = self._epoch_updates, self._measured
+        selection = self._selection_epoch(sampler_stats or {})
         for s in range(st.num_groups):
             if u == 0:
                 out.append(dict.fromkeys(KEYS))
                 continue
             n = int(st.size[s])
-            held = self.draws[s, :n, 0] * (self.draws[s, :n, 1] == st.meta[s, :n, GENERATION])
+            current = self.draws[s, :n, 1] == st.meta[s, :n, GENERATION]
+            held = self.draws[s, :n, 0] * current
+            n0 = int(self._start_size[s])
+            whole = st.meta[s, :n0, GENERATION] == self._start_gen[s, :n0]  # held throughout the epoch
+            drawn = current[:n0] & whole & (self.draws[s, :n0, 0] > 0)  # a sum from an earlier epoch is stale
+            totals = np.where(drawn, self.corrected[s, :n0], 0.0)[whole]
+            counts = np.where(drawn, self.draws[s, :n0, 0], 0)[whole]
             out.append(
                 {
                     "batch_spread": _mean_finite(self._spread[:m, s]),
@@ -354,9 +427,33 @@ class SamplerDiagnostics:
                     "reuse_top1": top_share(held),
                     "reuse_gini": gini(held),
                     "start_cells": float(np.unique(self._keys[:u, s]).shape[0]),
+                    "inclusion_cv": coefficient_of_variation(totals),
+                    "never_drawn": float((counts == 0).mean()) if counts.size else None,
+                    **{k: v[s] for k, v in selection.items()},
                 }
             )
         self.draws[:, : int(st.size.max()), 0] = 0  # slots past every buffer's size were never drawn
+        self._start_size = st.size.copy()
+        self._start_gen = st.meta[:, :, GENERATION].copy()
         self._epoch_updates = 0
         self._measured = 0
         return out
+
+    def _selection_epoch(self, stats: dict) -> dict[str, list[float | None]]:
+        """per_dpp's ``first_pick_lowest`` and ``keep_centroid_corr`` per seed over the epoch (None for other rules)."""
+        groups = self.storage.num_groups
+        if "selection_calls" not in stats:
+            return {"first_pick_lowest": [None] * groups, "keep_centroid_corr": [None] * groups}
+        now = {
+            k: np.asarray(stats[k], dtype=np.float64)
+            for k in ("selection_calls", "first_pick_lowest", "keep_centroid_sums")
+        }
+        last = self._selection_last or {k: np.zeros_like(v) for k, v in now.items()}
+        self._selection_last = {k: v.copy() for k, v in now.items()}
+        calls = now["selection_calls"] - last["selection_calls"]
+        lowest = now["first_pick_lowest"] - last["first_pick_lowest"]
+        sums = now["keep_centroid_sums"] - last["keep_centroid_sums"]
+        return {
+            "first_pick_lowest": [float(lowest[s] / calls[s]) if calls[s] > 0 else None for s in range(groups)],
+            "keep_centroid_corr": [keep_correlation(sums[s]) for s in range(groups)],
+        }

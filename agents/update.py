@@ -19,7 +19,7 @@ import numpy as np
 
 from perdpp.agents.learner import Learner
 from perdpp.agents.sampler_diagnostics import SamplerDiagnostics
-from perdpp.samplers.base import GroupTdFn
+from perdpp.samplers.base import GroupTdFn, Sampler
 from perdpp.samplers.batch import Batch
 from perdpp.samplers.storage import RingStorage
 
@@ -29,6 +29,7 @@ class GroupedBuffer(Protocol):
 
     storage: RingStorage  # read by the sampler diagnostics
     num_actions: int | None
+    sampler: Sampler  # its weight exponent and counters, read by the sampler diagnostics
 
     def sizes(self) -> np.ndarray:
         """int64 ``[S]``: transitions held by each buffer."""
@@ -82,9 +83,9 @@ class Updater:
         tc = time.perf_counter()
         self.buffer.update_priorities(batch, td)
         td_end = time.perf_counter()
-        self.diagnostics.observe(batch)
+        self.diagnostics.observe(batch, self.buffer.sampler.weight_exponent())
         return (tc - tb) + self._td_s, (tb - ta) - self._td_s + (td_end - tc)
 
     def close_epoch(self) -> list[dict[str, float | None]]:
         """Per seed, the sampler diagnostics of the updates since the last call (all None if there were none)."""
-        return self.diagnostics.close_epoch()
+        return self.diagnostics.close_epoch(self.buffer.sampler.stats())

@@ -470,7 +470,7 @@ def expand(spec: GridSpec) -> Experiment:
             digests[task] = _map_digest(mp, "map", lambda: task_map(cfg), multi=cfg.env.kind == "multi")
         if eval_maps and not task_kind(cfg).heldout_eval:
             raise GridError(f"eval_maps: held-out evaluation is single-agent only (not with env.kind={cfg.env.kind})")
-        label = cfg.label if cfg.label == "pded" else f"{cfg.label}+{flat['sampler.name']}"
+        label = cfg.label if cfg.label == "pded" else f"{cfg.label}+{agent_config.sampler_label(flat)}"
         for seed in seeds:
             cell = Cell(
                 spec.name, agent, str(flat["sampler.name"]), mp, seed, vname, label, flat, h, eval_maps, digests[task]

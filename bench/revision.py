@@ -17,7 +17,7 @@ their hashes and their cells.
 from __future__ import annotations
 
 #: The results revision of this code.
-RESULTS_REVISION = 3
+RESULTS_REVISION = 4
 
 #: The first revision whose results are the same on every x86-64 CPU (the project's own fixed-order arithmetic).
 PORTABLE_FROM = 3
@@ -33,4 +33,8 @@ CHANGELOG: dict[int, str] = {
     3: "every number of a training from the project's own fixed-order kernels (networks, Adam, exp/log/pow, "
     "discount powers, a stable HDBSCAN edge order, no fused multiply-adds): the same results on every x86-64 "
     "CPU, other results than revision 2's, which depended on the CPU's vector unit and BLAS branch",
+    4: "per_dpp breaks its greedy-MAP ties in a random order of the candidates (drawn from the seed's "
+    "generator) instead of by slot, and its default importance weights correct the DPP's selection by each "
+    "transition's estimated inclusion rate (sampler.weights=inclusion; the paper's stage-one weights are "
+    "sampler.weights=paper, which pded sets); the results of every other sampler do not move",
 }

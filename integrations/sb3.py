@@ -1,6 +1,6 @@
-"""Prioritized replay (PER) and PER-DPP inside Stable-Baselines3's DQN.
+"""Prioritized replay (PER), PER-DPP, LaBER and PER-LaBER inside Stable-Baselines3's DQN.
 
-Two ``ReplayBuffer`` subclasses and a ``DQN`` subclass that uses them::
+Four ``ReplayBuffer`` subclasses and a ``DQN`` subclass that uses them::
 
     from perdpp.integrations.sb3 import PERDQN, PERDPPReplayBuffer
 
@@ -12,22 +12,26 @@ The buffers keep SB3's own arrays (so ``n_envs``, observation dtypes,
 ``handle_timeout_termination``, ``VecNormalize`` and ``save_replay_buffer``
 behave as in SB3) and choose which slots to replay with the suite's kernels
 (:mod:`perdpp.samplers.index_sampler`: sum tree, stratified draws, greedy
-MAP). Slot ``pos * n_envs + env`` is the transition SB3 stored at
-``[pos, env]``. ``sample`` returns SB3's ``ReplayBufferSamples`` fields plus
-``weights`` (IS weights, float32 ``[B, 1]``) and ``indices`` (the slots, int64
-``[B]``) for :meth:`PERReplayBuffer.update_priorities`.
+MAP, LaBER's subsample). Slot ``pos * n_envs + env`` is the transition SB3
+stored at ``[pos, env]``. ``sample`` returns SB3's ``ReplayBufferSamples``
+fields plus ``weights`` (IS weights, float32 ``[B, 1]``) and ``indices`` (the
+slots, int64 ``[B]``) for :meth:`PERReplayBuffer.update_priorities`. LaBER's weights
+(:class:`LaBERReplayBuffer`, :class:`PERLaBERReplayBuffer`) are not
+normalised by their maximum and may exceed 1; nothing here clips them.
 
 :class:`PERDQN` multiplies the per-sample Huber loss by the weights and writes
 ``|TD|`` back as priorities after every gradient step. For PER-DPP's
 candidate refresh (``refresh="candidates"``, the paper's order: fresh
-priorities for all K candidates before the DPP stage) the buffer needs a TD
-function; ``PERDQN`` attaches one built from its online and target networks,
+priorities for all K candidates before the DPP stage), and for LaBER's and
+PER-LaBER's scoring of their candidates, the buffer needs a TD function;
+``PERDQN`` attaches one built from its online and target networks,
 and re-attaches it after ``load`` and ``load_replay_buffer`` (a function
 cannot be pickled with the buffer).
 
-The buffer parameters are those of the samplers (``samplers.param_defaults("per")``
-and ``("per_dpp")``); ``seed`` seeds the buffer's generator (default: drawn
-from numpy's global generator, which SB3's ``seed=`` sets).
+The buffer parameters are those of the samplers (``samplers.param_defaults("per")``,
+``("per_dpp")``, ``("laber")`` and ``("per_laber")``); ``seed`` seeds the
+buffer's generator (default: drawn from numpy's global generator, which SB3's
+``seed=`` sets).
 """
 
 from __future__ import annotations
@@ -45,6 +49,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 from torch.nn import functional as F
 
 from perdpp.samplers import PERDPPIndexSampler, PERIndexSampler, transition_features
+from perdpp.samplers.index_sampler import LaBERIndexSampler, PERLaBERIndexSampler, SlotTdFn
 from perdpp.samplers.registry import build_params
 
 
@@ -132,8 +137,20 @@ class PERReplayBuffer(ReplayBuffer):
         return PERIndexSampler(self.buffer_size * self.n_envs, self.params, rng)
 
     def set_td_fn(self, td_fn: TdFn | None) -> None:
-        """The function PER-DPP's candidate refresh calls (``PERDQN`` sets it); PER does not use it."""
+        """The function that scores candidates (``PERDQN`` sets it): PER-DPP's refresh, LaBER's and PER-LaBER's
+        subsample; PER does not use it."""
         self.td_fn = td_fn
+
+    def _slot_td_fn(self, env: VecNormalize | None, missing: str) -> SlotTdFn:
+        """The TD function on slots: gathers them (weights 1) and calls :attr:`td_fn`; ``missing`` if it is unset."""
+        fn = self.td_fn
+        if fn is None:
+            raise ValueError(missing)
+
+        def slot_td(slots: np.ndarray) -> np.ndarray:
+            return np.asarray(fn(self.gather(slots, np.ones(slots.shape[0], np.float32), env)))
+
+        return slot_td
 
     # SB3's buffer interface --------------------------------------------------------
 
@@ -241,17 +258,12 @@ class PERDPPReplayBuffer(PERReplayBuffer):
         """``batch_size`` distinct transitions: PER candidates, refreshed, thinned by greedy DPP MAP."""
         td_fn = None
         if self.index_sampler.needs_td_fn:
-            if self.td_fn is None:
-                raise ValueError(
-                    "PERDPPReplayBuffer with refresh='candidates' needs a TD function for its candidates: "
-                    "train with perdpp.integrations.sb3.PERDQN (it attaches one), call "
-                    "buffer.set_td_fn(fn), or pass replay_buffer_kwargs=dict(refresh='chosen')"
-                )
-            fn = self.td_fn
-
-            def td_fn(slots: np.ndarray) -> np.ndarray:
-                return np.asarray(fn(self.gather(slots, np.ones(slots.shape[0], np.float32), env)))
-
+            td_fn = self._slot_td_fn(
+                env,
+                "PERDPPReplayBuffer with refresh='candidates' needs a TD function for its candidates: "
+                "train with perdpp.integrations.sb3.PERDQN (it attaches one), call "
+                "buffer.set_td_fn(fn), or pass replay_buffer_kwargs=dict(refresh='chosen')",
+            )
         self._count_unupdated()
         slots, weights = self.index_sampler.sample(batch_size, self._features, td_fn)
         return self.gather(slots, weights, env)
@@ -264,6 +276,65 @@ class PERDPPReplayBuffer(PERReplayBuffer):
             self.rewards[pos, env_idx],
             self.next_observations[pos, env_idx],
         )
+
+
+class _LaBERSampling(PERReplayBuffer):
+    """The LaBER buffers' ``sample``: the candidates' |TD| from the TD function, then LaBER's subsample."""
+
+    index_sampler: LaBERIndexSampler | PERLaBERIndexSampler  # type: ignore[assignment]
+
+    def sample(self, batch_size: int, env: VecNormalize | None = None) -> PrioritizedReplayBufferSamples:
+        """``batch_size`` transitions drawn with replacement from the scored candidates, with LaBER's weights."""
+        name = type(self).__name__
+        td_fn = self._slot_td_fn(
+            env,
+            f"{name} needs a TD function for its candidates: train with perdpp.integrations.sb3.PERDQN "
+            "(it attaches one) or call buffer.set_td_fn(fn)",
+        )
+        self._count_unupdated()
+        slots, weights = self.index_sampler.sample(batch_size, td_fn)
+        return self.gather(slots, weights, env)
+
+
+class LaBERReplayBuffer(_LaBERSampling):
+    """SB3 ``ReplayBuffer`` with LaBER sampling (Lahire, Geist and Rachelson 2022), uniform candidates.
+
+    ``K = candidate_multiple * B`` slots drawn uniformly with replacement; their
+    ``|TD|`` under the current networks (the TD function, see :meth:`set_td_fn`);
+    ``B`` of them drawn with replacement in proportion to ``|TD| + eps``, with
+    weights ``mean(p) / p_i``, which may exceed 1. No priorities are kept:
+    :meth:`update_priorities` validates and ignores, returning 0, and
+    :meth:`priorities` raises. Parameters: those of
+    :class:`perdpp.samplers.laber.LaBERParams` and ``seed``.
+    """
+
+    rule: ClassVar[str] = "laber"
+    index_sampler: LaBERIndexSampler  # type: ignore[assignment]
+
+    def _make_index_sampler(self, rng: np.random.Generator) -> LaBERIndexSampler:  # type: ignore[override]
+        return LaBERIndexSampler(self.buffer_size * self.n_envs, self.params, rng)
+
+    def priorities(self, indices: np.ndarray) -> np.ndarray:
+        """LaBER keeps no priorities: ValueError."""
+        raise ValueError("LaBERReplayBuffer keeps no priorities (its candidates are uniform); use PERLaBERReplayBuffer")
+
+
+class PERLaBERReplayBuffer(_LaBERSampling):
+    """SB3 ``ReplayBuffer`` with PER-LaBER sampling: PER candidates, refreshed, LaBER's subsample and weights.
+
+    ``K = candidate_multiple * B`` stratified PER draws; their ``|TD|`` under
+    the current networks (the TD function, see :meth:`set_td_fn`) is stored as
+    their priorities; then LaBER's draw of ``B`` of them in proportion to
+    ``|TD| + eps``, with LaBER's weights ``mean(p) / p_i`` (which may exceed 1;
+    PER's are not used). Parameters: those of
+    :class:`perdpp.samplers.per_laber.PERLaBERParams` and ``seed``.
+    """
+
+    rule: ClassVar[str] = "per_laber"
+    index_sampler: PERLaBERIndexSampler
+
+    def _make_index_sampler(self, rng: np.random.Generator) -> PERLaBERIndexSampler:
+        return PERLaBERIndexSampler(self.buffer_size * self.n_envs, self.params, rng)
 
 
 def _check_env_actions(env: Any) -> None:
@@ -279,9 +350,11 @@ class PERDQN(DQN):
     """SB3's ``DQN`` trained from a prioritized buffer (default :class:`PERReplayBuffer`).
 
     ``train()`` is DQN's (target network, Huber loss, gradient clipping) with
-    the per-sample loss multiplied by the buffer's IS weights, and ``|TD|`` of
-    the batch written back as priorities after each gradient step. The
-    buffer's TD function (PER-DPP's candidate refresh) is :meth:`td_errors`.
+    the per-sample loss multiplied by the buffer's IS weights (LaBER's as they
+    are, above 1 included), and ``|TD|`` of the batch written back as
+    priorities after each gradient step. The buffer's TD function (PER-DPP's
+    candidate refresh, LaBER's and PER-LaBER's candidate scores) is
+    :meth:`td_errors`.
     All other arguments are DQN's.
     """
 
@@ -300,8 +373,9 @@ class PERDQN(DQN):
     def _attach_td_fn(self) -> None:
         if not isinstance(self.replay_buffer, PERReplayBuffer):
             raise ValueError(
-                f"PERDQN trains from PERReplayBuffer or PERDPPReplayBuffer, got {type(self.replay_buffer).__name__}; "
-                "pass replay_buffer_class=PERReplayBuffer (the default) or PERDPPReplayBuffer"
+                "PERDQN trains from PERReplayBuffer, PERDPPReplayBuffer, LaBERReplayBuffer or PERLaBERReplayBuffer, "
+                f"got {type(self.replay_buffer).__name__}; pass replay_buffer_class=PERReplayBuffer (the default) "
+                "or one of the others"
             )
         self.replay_buffer.set_td_fn(self.td_errors)
 
@@ -344,4 +418,11 @@ class PERDQN(DQN):
         self.logger.record("train/loss", np.mean(losses))
 
 
-__all__ = ["PERDPPReplayBuffer", "PERDQN", "PERReplayBuffer", "PrioritizedReplayBufferSamples"]
+__all__ = [
+    "LaBERReplayBuffer",
+    "PERDPPReplayBuffer",
+    "PERDQN",
+    "PERLaBERReplayBuffer",
+    "PERReplayBuffer",
+    "PrioritizedReplayBufferSamples",
+]

@@ -1,4 +1,4 @@
-"""PER, PER-DPP and DPP samplers for TorchRL replay buffers.
+"""PER, PER-DPP, DPP, LaBER and PER-LaBER samplers for TorchRL replay buffers.
 
 Drop-in ``sampler=`` for a ``TensorDictReplayBuffer``::
 
@@ -11,8 +11,8 @@ Drop-in ``sampler=`` for a ``TensorDictReplayBuffer``::
     loss = loss_module(batch)            # DQNLoss writes batch["td_error"]
     rb.update_tensordict_priority(batch)
 
-:class:`PERSampler` and :class:`PERDPPSampler` subclass TorchRL's
-``PrioritizedSampler``, because TorchRL forwards priority updates
+:class:`PERSampler`, :class:`PERDPPSampler` and :class:`PERLaBERSampler`
+subclass TorchRL's ``PrioritizedSampler``, because TorchRL forwards priority updates
 (``update_tensordict_priority``, ``update_priority``) only to such samplers;
 they do not use its C++ segment trees: slots are chosen by the suite's
 kernels (:mod:`perdpp.samplers.index_sampler`). As in TorchRL, the priority
@@ -28,6 +28,10 @@ does); with one-hot actions the default keys give the paper's
 ``[obs, next_obs, reward, one-hot action]``. The candidate refresh
 (``refresh="candidates"``, the paper's order) calls ``td_fn(candidates)``
 with the tensordict of the K candidates and expects their ``|TD|`` [K].
+:class:`LaBERSampler` and :class:`PERLaBERSampler` score their K candidates
+with the same ``td_fn`` and always need it; their ``priority_weight`` is
+LaBER's ``mean(p) / p_i``, which may exceed 1 (nothing here clips it).
+:class:`LaBERSampler`, like :class:`DPPSampler`, keeps no priorities.
 
 Only 1-D storages (``LazyTensorStorage(N)``, ``LazyMemmapStorage(N)``) are
 supported.
@@ -48,6 +52,7 @@ from torchrl.data.replay_buffers.storages import Storage
 
 from perdpp.samplers import DPPIndexSampler, PERDPPIndexSampler, PERIndexSampler
 from perdpp.samplers.features import standardise_rows
+from perdpp.samplers.index_sampler import LaBERIndexSampler, PERLaBERIndexSampler, SlotTdFn
 from perdpp.samplers.registry import build_params
 
 NestedKey = str | tuple[str, ...]
@@ -70,6 +75,33 @@ def _as_slots(index: Any) -> np.ndarray:
 def _check_storage(owner: str, storage: Storage) -> None:
     if getattr(storage, "ndim", 1) != 1:
         raise ValueError(f"{owner} supports 1-D storages only (e.g. LazyTensorStorage(N)), got ndim={storage.ndim}")
+
+
+def _slot_priorities(index: Any, priority: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Slots int64 [B] and float64 values [B] of an ``update_priority`` call (a scalar is broadcast; index -1
+    is dropped)."""
+    slots = _as_slots(index)
+    prio = torch.as_tensor(priority).detach().to("cpu", torch.float64).reshape(-1).numpy()
+    if prio.shape[0] == 1 and slots.shape[0] != 1:
+        prio = np.broadcast_to(prio, slots.shape)
+    if prio.shape != slots.shape:
+        raise ValueError(f"priority must be a number or one value per index ({slots.shape[0]}), got {prio.shape[0]}")
+    keep = slots >= 0
+    if not keep.all():
+        slots, prio = slots[keep], prio[keep]
+    return slots, prio
+
+
+def _slot_td_fn(storage: Storage, fn: TdFn) -> SlotTdFn:
+    """``fn`` on slots: the stored tensordict of the slots [K] in, |TD| float64 [K] out."""
+
+    def slot_td(slots: np.ndarray) -> np.ndarray:
+        td = fn(storage.get(torch.from_numpy(slots)))
+        if isinstance(td, torch.Tensor):
+            td = td.detach().to("cpu", torch.float64).numpy()
+        return np.asarray(td, dtype=np.float64).reshape(-1)
+
+    return slot_td
 
 
 def storage_features(storage: Storage, slots: np.ndarray, keys: Sequence[NestedKey]) -> np.ndarray:
@@ -202,17 +234,7 @@ class PERSampler(PrioritizedSampler):
         if storage is not None:
             _check_storage(type(self).__name__, storage)
         self._sync(storage)
-        slots = _as_slots(index)
-        prio = torch.as_tensor(priority).detach().to("cpu", torch.float64).reshape(-1).numpy()
-        if prio.shape[0] == 1 and slots.shape[0] != 1:
-            prio = np.broadcast_to(prio, slots.shape)
-        if prio.shape != slots.shape:
-            raise ValueError(
-                f"priority must be a number or one value per index ({slots.shape[0]}), got {prio.shape[0]}"
-            )
-        keep = slots >= 0
-        if not keep.all():
-            slots, prio = slots[keep], prio[keep]
+        slots, prio = _slot_priorities(index, priority)
         if slots.size:
             self.index.update(slots, prio)
 
@@ -301,17 +323,148 @@ class PERDPPSampler(PERSampler):
                     "PERDPPSampler with refresh='candidates' needs td_fn (candidates tensordict -> "
                     "|TD| [K]): pass td_fn=... or call set_td_fn(fn), or use refresh='chosen'"
                 )
-
-            def slot_td(slots: np.ndarray) -> np.ndarray:
-                td = fn(storage.get(torch.from_numpy(slots)))
-                if isinstance(td, torch.Tensor):
-                    td = td.detach().to("cpu", torch.float64).numpy()
-                return np.asarray(td, dtype=np.float64).reshape(-1)
+            slot_td = _slot_td_fn(storage, fn)
 
         slots, weights = self.index.sample(
             batch_size, lambda s: storage_features(storage, s, self.feature_keys), slot_td
         )
         return torch.from_numpy(slots), {"priority_weight": torch.from_numpy(weights)}
+
+
+def _candidate_td_fn(sampler: Any, storage: Storage) -> SlotTdFn:
+    """The LaBER samplers' slot TD function from their ``td_fn``; one-line ValueError when it is unset."""
+    fn = getattr(sampler, "td_fn", None)
+    if fn is None:
+        raise ValueError(
+            f"{type(sampler).__name__} needs td_fn (candidates tensordict -> |TD| [K]) to score its candidates: "
+            "pass td_fn=... or call set_td_fn(fn)"
+        )
+    return _slot_td_fn(storage, fn)
+
+
+class PERLaBERSampler(PERSampler):
+    """PER-LaBER (Lahire, Geist and Rachelson 2022) for TorchRL: PER candidates, |TD| refresh, LaBER's subsample.
+
+    Args:
+        max_capacity: slots of the storage.
+        alpha, beta0, beta_steps, eps, weight_norm, candidate_multiple: as
+            :class:`perdpp.samplers.per_laber.PERLaBERParams`.
+        td_fn: ``candidates tensordict [K] -> |TD| [K]``; required, set here or with :meth:`set_td_fn`.
+        seed: seed of the sampler's own generator.
+
+    ``K = candidate_multiple * B`` stratified PER draws, their fresh ``|TD|``
+    stored as their priorities, then ``B`` of them drawn with replacement in
+    proportion to ``|TD| + eps``. ``priority_weight`` is LaBER's
+    ``mean(p) / p_i`` (float32, may exceed 1); PER's weights are not used.
+    Priority updates after learning are PER's.
+    """
+
+    rule = "per_laber"
+
+    def __init__(self, max_capacity: int, *, td_fn: TdFn | None = None, seed: int | None = None, **params: Any) -> None:
+        super().__init__(max_capacity, seed=seed, **params)
+        self.td_fn = td_fn
+
+    def _make_index(self, rng: np.random.Generator) -> PERLaBERIndexSampler:  # type: ignore[override]
+        return PERLaBERIndexSampler(self._max_capacity, self.params, rng)
+
+    def set_td_fn(self, td_fn: TdFn | None) -> None:
+        """The candidates' |TD| function."""
+        self.td_fn = td_fn
+
+    def sample(self, storage: Storage, batch_size: int) -> tuple[torch.Tensor, dict]:
+        _check_storage(type(self).__name__, storage)
+        self._sync(storage)
+        slots, weights = self.index.sample(batch_size, _candidate_td_fn(self, storage))
+        return torch.from_numpy(slots), {"priority_weight": torch.from_numpy(weights)}
+
+
+class LaBERSampler(Sampler):
+    """LaBER (Lahire, Geist and Rachelson 2022) for TorchRL: uniform candidates, their |TD|, LaBER's subsample.
+
+    Args:
+        max_capacity: slots of the storage.
+        candidate_multiple, eps: as :class:`perdpp.samplers.laber.LaBERParams`.
+        td_fn: ``candidates tensordict [K] -> |TD| [K]``; required, set here or with :meth:`set_td_fn`.
+        seed: seed of the sampler's own generator.
+
+    ``K = candidate_multiple * B`` slots drawn uniformly with replacement,
+    their ``|TD|`` from ``td_fn``, then ``B`` of them drawn with replacement in
+    proportion to ``|TD| + eps``; ``priority_weight`` is ``mean(p) / p_i``
+    (float32, may exceed 1). No priorities are kept: TorchRL's
+    ``update_tensordict_priority`` does not call a sampler that is not a
+    ``PrioritizedSampler``, and :meth:`update_priority` validates its
+    arguments and ignores them.
+    """
+
+    rule = "laber"
+    requires_shared_state = True
+
+    def __init__(self, max_capacity: int, *, td_fn: TdFn | None = None, seed: int | None = None, **params: Any) -> None:
+        self._max_capacity = int(max_capacity)
+        self.params = build_params(self.rule, params)
+        self.index = LaBERIndexSampler(self._max_capacity, self.params, _rng(seed))
+        self.td_fn = td_fn
+
+    def __repr__(self) -> str:
+        return f"LaBERSampler(max_capacity={self._max_capacity}, {self.params})"
+
+    def set_td_fn(self, td_fn: TdFn | None) -> None:
+        """The candidates' |TD| function."""
+        self.td_fn = td_fn
+
+    def _sync(self, storage: Storage | None) -> None:
+        # Slots the storage holds but this sampler never saw (a buffer built on filled storage).
+        if storage is not None:
+            n = len(storage)
+            if n > len(self.index):
+                self.index.add(np.arange(len(self.index), n, dtype=np.int64))
+
+    def add(self, index: int | torch.Tensor) -> None:
+        self.index.add(_as_slots(index))
+
+    def extend(self, index: torch.Tensor | tuple) -> None:
+        self.index.add(_as_slots(index))
+
+    def mark_update(self, index: int | torch.Tensor, *, storage: Storage | None = None) -> None:
+        self.index.add(_as_slots(index))
+
+    @torch.no_grad()
+    def update_priority(
+        self, index: int | torch.Tensor, priority: float | torch.Tensor, *, storage: Storage | None = None
+    ) -> None:
+        """Validates ``index`` and ``priority`` (|TD|) as :meth:`PERSampler.update_priority` does; stores nothing."""
+        self._sync(storage)
+        slots, prio = _slot_priorities(index, priority)
+        self.index.update(slots, prio)
+
+    def sample(self, storage: Storage, batch_size: int) -> tuple[torch.Tensor, dict]:
+        _check_storage(type(self).__name__, storage)
+        self._sync(storage)
+        slots, weights = self.index.sample(batch_size, _candidate_td_fn(self, storage))
+        return torch.from_numpy(slots), {"priority_weight": torch.from_numpy(weights)}
+
+    def _empty(self) -> None:
+        self.index.clear()
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"rule": self.rule, "index": self.index.state_dict()}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        if state_dict.get("rule") != self.rule:
+            raise ValueError(f"state is of a {state_dict.get('rule')!r} sampler, this one is {self.rule!r}")
+        self.index.load_state_dict(state_dict["index"])
+
+    def dumps(self, path: str | Path) -> None:
+        _dump_state(self.state_dict(), path)
+
+    def loads(self, path: str | Path) -> None:
+        self.load_state_dict(_load_state(path))
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = super().__getstate__()
+        state.pop("td_fn", None)  # a closure over the learner: set it again after unpickling
+        return state
 
 
 class DPPSampler(Sampler):
@@ -357,4 +510,12 @@ class DPPSampler(Sampler):
         return f"DPPSampler({self.params})"
 
 
-__all__ = ["DEFAULT_FEATURE_KEYS", "DPPSampler", "PERDPPSampler", "PERSampler", "storage_features"]
+__all__ = [
+    "DEFAULT_FEATURE_KEYS",
+    "DPPSampler",
+    "LaBERSampler",
+    "PERDPPSampler",
+    "PERLaBERSampler",
+    "PERSampler",
+    "storage_features",
+]

@@ -1,4 +1,4 @@
-"""Replay samplers for experience-replay research: uniform, PER, DPP and PER-DPP.
+"""Replay samplers for experience-replay research: uniform, PER (proportional and rank-based), LaBER, DPP, PER-DPP.
 
 Quick use::
 
@@ -21,6 +21,7 @@ from perdpp.samplers import laber as _laber  # noqa: E402,F401
 from perdpp.samplers import per as _per  # noqa: E402,F401
 from perdpp.samplers import per_dpp as _per_dpp  # noqa: E402,F401
 from perdpp.samplers import per_laber as _per_laber  # noqa: E402,F401
+from perdpp.samplers import per_rank as _per_rank  # noqa: E402,F401
 
 # Built-in rules register themselves on import.
 from perdpp.samplers import uniform as _uniform  # noqa: E402,F401
@@ -30,7 +31,13 @@ from perdpp.samplers.buffer import ReplayBuffer
 from perdpp.samplers.features import transition_features
 from perdpp.samplers.greedy_map import greedy_map, greedy_map_stats, median_bandwidth
 from perdpp.samplers.group import GroupedReplay
-from perdpp.samplers.index_sampler import DPPIndexSampler, PERDPPIndexSampler, PERIndexSampler
+from perdpp.samplers.index_sampler import (
+    DPPIndexSampler,
+    LaBERIndexSampler,
+    PERDPPIndexSampler,
+    PERIndexSampler,
+    PERLaBERIndexSampler,
+)
 from perdpp.samplers.registry import ENTRY_POINT_GROUP, available, get, make, make_group, param_defaults, register
 
 __all__ = [
@@ -38,9 +45,11 @@ __all__ = [
     "DPPIndexSampler",
     "ENTRY_POINT_GROUP",
     "GroupedReplay",
+    "LaBERIndexSampler",
     "NoParams",
     "PERDPPIndexSampler",
     "PERIndexSampler",
+    "PERLaBERIndexSampler",
     "ReplayBuffer",
     "Sampler",
     "available",

@@ -178,6 +178,11 @@ class Sampler(abc.ABC):
         self._check_indices(indices)
         return 0
 
+    def weight_exponent(self) -> float:
+        """The exponent ``beta`` of the last :meth:`sample`'s importance weights: ``w ** (1 / beta)`` is the
+        full correction of that draw. 1 here (weights 1 for a uniform draw, or an unbiased correction)."""
+        return 1.0
+
     def stats(self) -> dict[str, Any]:
         """Counters; per-group values are arrays [S]."""
         return {"samples": self.samples}

@@ -116,10 +116,14 @@ class ReplayBuffer:
         return self.sampler.update_priorities(indices, generations, td)
 
     def stats(self) -> dict[str, Any]:
-        """The rule's counters as scalars, e.g. ``samples``, ``beta``, ``dpp_filled``."""
+        """The rule's counters of this buffer, e.g. ``samples``, ``beta``, ``dpp_filled``: per-group values
+        ``[S]`` become scalars, ``[S, n]`` arrays of ``n``."""
         out: dict[str, Any] = {}
         for key, value in self.sampler.stats().items():
-            out[key] = value[0].item() if isinstance(value, np.ndarray) else value
+            if isinstance(value, np.ndarray):
+                out[key] = value[0].item() if value.ndim == 1 else value[0].copy()
+            else:
+                out[key] = value
         return out
 
     def __repr__(self) -> str:

@@ -27,7 +27,10 @@ class DPPParams:
         lo=0.0,
     )
     map_eps: float = param(
-        1e-10, "DPP greedy MAP: gain d^2 below which it stops and fills the rest by quality (then priority)", lo=0.0
+        1e-10,
+        "DPP greedy MAP: gain d^2 below which it stops and fills the rest by quality (ties: the first in the "
+        "candidates' random order)",
+        lo=0.0,
     )
 
     def __post_init__(self) -> None:

@@ -1,19 +1,21 @@
-"""PER, DPP and PER-DPP over the slot indices of a storage someone else owns.
+"""PER, DPP, PER-DPP, LaBER and PER-LaBER over the slot indices of a storage someone else owns.
 
-The rules of :mod:`samplers.per`, :mod:`samplers.dpp` and :mod:`samplers.per_dpp`
-read transitions from the suite's own :class:`~samplers.storage.RingStorage`.
-Other libraries keep their own arrays (Stable-Baselines3's ``ReplayBuffer``,
-TorchRL's ``LazyTensorStorage``); these classes choose *which slots* to
-replay and leave the gathering to the caller. They run on the same kernels
-(the fan-out-8 sum tree, the stratified draw, the greedy MAP) and take the same
-``Params`` dataclasses, so a parameter means the same thing everywhere.
+The rules of :mod:`samplers.per`, :mod:`samplers.dpp`, :mod:`samplers.per_dpp`,
+:mod:`samplers.laber` and :mod:`samplers.per_laber` read transitions from the
+suite's own :class:`~samplers.storage.RingStorage`. Other libraries keep their
+own arrays (Stable-Baselines3's ``ReplayBuffer``, TorchRL's
+``LazyTensorStorage``); these classes choose *which slots* to replay and leave
+the gathering to the caller. They run on the same kernels (the fan-out-8 sum
+tree, the stratified draw, the greedy MAP, LaBER's subsample) and take the
+same ``Params`` dataclasses, so a parameter means the same thing everywhere.
 
 Slots are ``0 .. capacity-1``; the filled slots are always a prefix (a ring
 buffer fills from slot 0), whose length the sampler tracks from :meth:`add`.
 What the rule needs from the storage comes through two callbacks on slot
 arrays: ``features_fn(slots int64 [K]) -> float [K, F]`` (the DPP kernel's
 features, e.g. :func:`samplers.transition_features`) and
-``td_fn(slots int64 [K]) -> |TD| [K]`` (PER-DPP's candidate refresh).
+``td_fn(slots int64 [K]) -> |TD| [K]`` (PER-DPP's candidate refresh, and the
+candidates' scores LaBER and PER-LaBER subsample by).
 """
 
 from __future__ import annotations
@@ -27,8 +29,10 @@ from perdpp.samplers.base import check_td
 from perdpp.samplers.dpp import DPPParams
 from perdpp.samplers.greedy_map import greedy_map_stats
 from perdpp.samplers.ieee_math import power_of
+from perdpp.samplers.laber import LaBERParams, subsample
 from perdpp.samplers.per import PERParams, annealed_beta, draw_kernel, on_add_kernel, update_kernel
-from perdpp.samplers.per_dpp import PERDPPParams
+from perdpp.samplers.per_dpp import PERDPPParams, _candidate_probability, _inclusion_weights, shuffle_pairs
+from perdpp.samplers.per_laber import PERLaBERParams
 from perdpp.samplers.sum_tree import SumTree
 
 #: Slots int64 [K] -> DPP features float [K, F].
@@ -47,6 +51,34 @@ def _check_batch_size(batch_size: Any) -> int:
     return int(batch_size)
 
 
+def _check_capacity(capacity: Any) -> int:
+    if isinstance(capacity, bool) or not isinstance(capacity, (int, np.integer)) or capacity < 1:
+        raise ValueError(f"capacity must be an integer >= 1, got {capacity!r}")
+    return int(capacity)
+
+
+def _fresh_td(td_fn: SlotTdFn, cand: np.ndarray) -> np.ndarray:
+    """``td_fn(cand)`` as float64 [K], one finite value >= 0 per candidate, or ValueError."""
+    td = np.asarray(td_fn(cand), dtype=np.float64).reshape(-1)
+    if td.shape != cand.shape:
+        raise ValueError(f"td_fn must return {cand.shape[0]} values (one per candidate), got {td.shape[0]}")
+    check_td(td)
+    return td
+
+
+def _laber_pick(
+    rng: np.random.Generator, cand: np.ndarray, td: np.ndarray, eps: float, count: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """LaBER's subsample of ``count`` among ``cand`` [K] scored ``td`` [K], on ``count`` uniforms from ``rng``.
+
+    Returns the slots int64 [count], their weights float32 [count] and their positions in ``cand``.
+    """
+    u = np.empty((1, count), dtype=np.float64)
+    rng.random(out=u[0])
+    positions, weights = subsample(td.reshape(1, -1), eps, u)
+    return cand[positions[0]], weights[0], positions[0]
+
+
 class PERIndexSampler:
     """Proportional PER over ``capacity`` slots: sum tree + min tree, stratified draws.
 
@@ -59,9 +91,7 @@ class PERIndexSampler:
     """
 
     def __init__(self, capacity: int, params: PERParams, rng: np.random.Generator) -> None:
-        if isinstance(capacity, bool) or not isinstance(capacity, (int, np.integer)) or capacity < 1:
-            raise ValueError(f"capacity must be an integer >= 1, got {capacity!r}")
-        self.capacity = int(capacity)
+        self.capacity = _check_capacity(capacity)
         self.params = params
         self.rng = rng
         self._norm = 0 if params.weight_norm == "buffer" else 1
@@ -199,17 +229,20 @@ class PERIndexSampler:
 
 
 class PERDPPIndexSampler(PERIndexSampler):
-    """PER-DPP over slot indices: PER candidates, optional |TD| refresh, greedy-MAP selection, PER weights.
+    """PER-DPP over slot indices: PER candidates, optional |TD| refresh, greedy-MAP selection, PER or inclusion weights.
 
-    The rule of :class:`samplers.per_dpp.PERDPPSampler`: ``K = c * B``
-    stratified PER draws; with refresh="candidates" ``td_fn(candidates)``
-    (duplicates included) gives their fresh ``|TD|``, stored before the DPP
-    stage; duplicates are dropped (sorted by slot); greedy MAP keeps ``B`` of
-    the distinct ones on ``features_fn``'s features; a shortfall of distinct
-    candidates is filled with the highest-priority slots not drawn. Weights
-    use the priorities the candidates were drawn with. Requires at least ``B``
-    filled slots. Cost: the PER draw, the refresh (the caller's forward pass
-    on K), greedy MAP O(B^2 K + B K F).
+    The rule of :class:`samplers.per_dpp.PERDPPSampler`, on the same uniforms: ``K = c * B``
+    stratified PER draws, then ``K`` uniforms that shuffle the distinct candidates; with
+    refresh="candidates" ``td_fn(candidates)`` (duplicates included) gives their fresh
+    ``|TD|``, stored before the DPP stage; duplicates are dropped, the distinct candidates
+    put in that random order, and greedy MAP keeps ``B`` of them on ``features_fn``'s
+    features. A shortfall of distinct candidates and the weights follow ``weights``: with
+    ``inclusion`` the rest of the batch is stage-one draws taken again and the weights are
+    corrected by each slot's keep rate (counts per slot since it was written); with
+    ``paper`` the rest is the highest-priority slots not drawn and the weights are PER's
+    with the priorities the candidates were drawn with. Requires at least ``B`` filled
+    slots. Cost: the PER draw, the refresh (the caller's forward pass on K), greedy MAP
+    O(B^2 K + B K F).
     """
 
     def __init__(self, capacity: int, params: PERDPPParams, rng: np.random.Generator) -> None:
@@ -217,11 +250,43 @@ class PERDPPIndexSampler(PERIndexSampler):
         self.map_filled = 0
         self.shortfall_filled = 0
         self.refreshed = 0
+        self._inclusion = params.weights == "inclusion"
+
+    def clear(self) -> None:
+        super().clear()
+        self.cand_count = np.zeros((1, self.capacity), dtype=np.float64)  # the inclusion weights' counts
+        self.kept_count = np.zeros((1, self.capacity), dtype=np.float64)
 
     @property
     def needs_td_fn(self) -> bool:
         """True when :meth:`sample` must be given ``td_fn`` (refresh="candidates")."""
         return self.params.refresh == "candidates"
+
+    def state_dict(self) -> dict[str, Any]:
+        """:meth:`PERIndexSampler.state_dict` with the counters and the inclusion weights' per-slot counts."""
+        return {
+            **super().state_dict(),
+            "map_filled": self.map_filled,
+            "shortfall_filled": self.shortfall_filled,
+            "refreshed": self.refreshed,
+            "cand_count": self.cand_count[0].copy(),
+            "kept_count": self.kept_count[0].copy(),
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        super().load_state_dict(state)
+        self.map_filled = int(state.get("map_filled", 0))
+        self.shortfall_filled = int(state.get("shortfall_filled", 0))
+        self.refreshed = int(state.get("refreshed", 0))
+        zeros = np.zeros(self.capacity)
+        self.cand_count = np.asarray(state.get("cand_count", zeros), dtype=np.float64).reshape(1, -1).copy()
+        self.kept_count = np.asarray(state.get("kept_count", zeros), dtype=np.float64).reshape(1, -1).copy()
+
+    def add(self, slots: np.ndarray) -> None:
+        super().add(slots)
+        written = np.ascontiguousarray(slots, dtype=np.int64).reshape(-1)
+        self.cand_count[0, written] = 0.0  # another transition: its counts restart
+        self.kept_count[0, written] = 0.0
 
     def sample(
         self,
@@ -229,7 +294,7 @@ class PERDPPIndexSampler(PERIndexSampler):
         features_fn: FeaturesFn | None = None,  # type: ignore[override]
         td_fn: SlotTdFn | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
-        """``batch_size`` distinct slots and their IS weights (int64 [B], float32 [B])."""
+        """``batch_size`` slots (distinct unless a shortfall repeats draws) and their IS weights: int64, float32 [B]."""
         b = _check_batch_size(batch_size)
         p = self.params
         if features_fn is None:
@@ -241,16 +306,23 @@ class PERDPPIndexSampler(PERIndexSampler):
         if self.size[0] < b:
             raise ValueError(f"per_dpp draws {b} distinct transitions but the buffer holds only {int(self.size[0])}")
         beta = self._next_beta()
-        cand, drawn_prio, _ = self._draw(p.candidate_multiple * b, beta)
-        drawn_min = float(self.tree.mins[0, 0])
+        k = p.candidate_multiple * b
+        cand, drawn_prio, _ = self._draw(k, beta)
+        shuffle_u = np.empty(k, dtype=np.float64)
+        self.rng.random(out=shuffle_u)
+        t = self.tree
+        drawn_min = float(t.mins[0, 0])
+        drawn_total = np.array([t.sums[0, 0]])
+        if self._inclusion:
+            cprob = np.empty((1, k), dtype=np.float64)
+            _candidate_probability(t.sums, t.offsets, t.depth, cand.reshape(1, -1), cprob)
         if self.needs_td_fn:
-            td = np.asarray(td_fn(cand), dtype=np.float64).reshape(-1)
-            if td.shape != cand.shape:
-                raise ValueError(f"td_fn must return {cand.shape[0]} values (one per candidate), got {td.shape[0]}")
-            check_td(td)
+            td = _fresh_td(td_fn, cand)
             self.update(cand, td)
             self.refreshed += td.size
         uniq, first = np.unique(cand, return_index=True)
+        first = first.astype(np.int64)
+        shuffle_pairs(uniq, first, uniq.shape[0], shuffle_u)
         quality = None
         if p.kernel == "quality":
             now = self.tree.leaves(0)[uniq]
@@ -262,16 +334,40 @@ class PERDPPIndexSampler(PERIndexSampler):
         pos, filled = greedy_map_stats(feats, m, p.bandwidth or None, quality, p.map_eps)  # 0: median
         self.map_filled += filled
         chosen = np.empty(b, dtype=np.int64)
+        positions = np.empty(b, dtype=np.int64)
         prio = np.empty(b, dtype=np.float64)
         chosen[:m] = uniq[pos]
-        prio[:m] = drawn_prio[first[pos]]
+        positions[:m] = first[pos]
+        prio[:m] = drawn_prio[positions[:m]]
         if m < b:
-            extra = self._top_priority_excluding(uniq, b - m)
-            chosen[m:] = extra
-            prio[m:] = self.tree.leaves(0)[extra]
             self.shortfall_filled += b - m
+            if self._inclusion:  # stage-one draws again, at the positions the unused uniforms give
+                positions[m:] = np.minimum((shuffle_u[m:b] * k).astype(np.int64), k - 1)
+                chosen[m:] = cand[positions[m:]]
+                prio[m:] = drawn_prio[positions[m:]]
+            else:
+                extra = self._top_priority_excluding(uniq, b - m)
+                chosen[m:] = extra
+                prio[m:] = self.tree.leaves(0)[extra]
         p_min = min(drawn_min, float(prio.min())) if p.weight_norm == "buffer" else float(prio.min())
-        return chosen, power_of(prio / p_min, -beta, np.float32)
+        if not self._inclusion:
+            return chosen, power_of(prio / p_min, -beta, np.float32)
+        weights = np.empty((1, b), dtype=np.float32)
+        _inclusion_weights(
+            chosen.reshape(1, -1),
+            positions.reshape(1, -1),
+            cprob,
+            drawn_total,
+            np.array([p_min]),
+            k,
+            beta,
+            uniq.reshape(1, -1),
+            np.array([uniq.shape[0]], dtype=np.int64),
+            self.cand_count,
+            self.kept_count,
+            weights,
+        )
+        return chosen, weights[0]
 
     def _top_priority_excluding(self, exclude: np.ndarray, count: int) -> np.ndarray:
         """``count`` filled slots with the highest priority, not in ``exclude`` (ties: lowest slot)."""
@@ -330,3 +426,149 @@ class DPPIndexSampler:
 
     def stats(self) -> dict[str, Any]:
         return {"samples": self.samples, "dpp_filled": self.map_filled, "map_filled": self.map_filled}
+
+
+class LaBERIndexSampler:
+    """LaBER over slot indices: ``K = m * B`` uniform candidates, their fresh |TD|, ``B`` subsampled by it.
+
+    The rule of :class:`samplers.laber.LaBERSampler`: ``K = candidate_multiple * B``
+    slots drawn uniformly with replacement from the filled prefix
+    (``rng.integers``); ``td_fn(candidates)`` (duplicates included) gives their
+    ``|TD|``; :func:`samplers.laber.subsample` draws ``B`` of them with
+    replacement in proportion to ``|TD| + eps`` (``B`` uniforms from ``rng``),
+    with weights ``mean_j(p_j) / p_i`` (float32; they may exceed 1). No
+    priorities are kept: :meth:`update` validates its arguments and ignores
+    them. After a :meth:`sample`, ``candidate_rows`` int64 [B] are the batch's
+    positions among the candidates given to ``td_fn``. Parameters:
+    :class:`samplers.laber.LaBERParams`.
+
+    Cost: add O(N), sample O(K) + the caller's pass over the K candidates + O(K + B log K).
+    """
+
+    #: LaBER cannot sample without the candidates' |TD|.
+    needs_td_fn = True
+
+    def __init__(self, capacity: int, params: LaBERParams, rng: np.random.Generator) -> None:
+        self.capacity = _check_capacity(capacity)
+        self.params = params
+        self.rng = rng
+        self.samples = 0
+        self.candidate_rows: np.ndarray | None = None
+        self.clear()
+
+    def clear(self) -> None:
+        """Forget the fill (an emptied storage)."""
+        self.size = 0
+
+    def __len__(self) -> int:
+        return self.size
+
+    def add(self, slots: np.ndarray) -> None:
+        """Slots int64 [N] were (over)written; the filled prefix grows to cover them."""
+        slots = np.ascontiguousarray(slots, dtype=np.int64).reshape(-1)
+        if slots.size == 0:
+            return
+        lo, hi = int(slots.min()), int(slots.max())
+        if lo < 0 or hi >= self.capacity:
+            raise ValueError(f"slots must lie in [0, {self.capacity}), got {lo}..{hi}")
+        self.size = max(self.size, hi + 1)
+
+    def update(self, slots: np.ndarray, td_errors: np.ndarray) -> int:
+        """Validates ``slots`` [B] and ``|TD|`` ``td_errors`` [B] as PER's update does; stores nothing, returns 0."""
+        idx = np.ascontiguousarray(slots, dtype=np.int64).reshape(-1)
+        td = np.ascontiguousarray(td_errors, dtype=np.float64).reshape(-1)
+        if td.shape != idx.shape:
+            raise ValueError(f"td_errors must have {idx.shape[0]} entries (one per slot), got {td.shape[0]}")
+        check_td(td)
+        if idx.size and (int(idx.min()) < 0 or int(idx.max()) >= self.size):
+            bad = int(idx[(idx < 0) | (idx >= self.size)][0])
+            raise ValueError(f"slot {bad} is outside the filled part of the buffer [0, {self.size})")
+        return 0
+
+    def sample(self, batch_size: int, td_fn: SlotTdFn | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """``batch_size`` slots drawn with replacement, and their LaBER weights: int64 [B], float32 [B]."""
+        b = _check_batch_size(batch_size)
+        if td_fn is None:
+            raise ValueError("laber needs td_fn (slots -> the candidates' |TD| [K]); pass td_fn to sample()")
+        if self.size == 0:
+            raise ValueError("cannot sample from an empty buffer")
+        cand = self.rng.integers(0, self.size, size=self.params.candidate_multiple * b)
+        td = _fresh_td(td_fn, cand)
+        slots, weights, self.candidate_rows = _laber_pick(self.rng, cand, td, self.params.eps, b)
+        self.samples += 1
+        return slots, weights
+
+    def state_dict(self) -> dict[str, Any]:
+        """Plain, picklable state: fill, sample count and generator."""
+        return {
+            "capacity": self.capacity,
+            "size": self.size,
+            "samples": self.samples,
+            "rng": self.rng.bit_generator.state,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict` output."""
+        if int(state["capacity"]) != self.capacity:
+            raise ValueError(f"state is for capacity {state['capacity']}, this sampler has {self.capacity}")
+        self.size = int(state["size"])
+        self.samples = int(state["samples"])
+        self.rng.bit_generator.state = state["rng"]
+
+    def stats(self) -> dict[str, Any]:
+        return {"samples": self.samples}
+
+
+class PERLaBERIndexSampler(PERIndexSampler):
+    """PER-LaBER over slot indices: PER candidates, their priorities refreshed, LaBER's subsample and weights.
+
+    The rule of :class:`samplers.per_laber.PERLaBERSampler`: ``K = c * B``
+    stratified PER draws (beta annealed per call, as :class:`PERIndexSampler`);
+    ``td_fn(candidates)`` (duplicates included) gives their fresh ``|TD|``,
+    stored as their priorities; :func:`samplers.laber.subsample` then draws
+    ``B`` of the candidates with replacement in proportion to ``|TD| + eps``,
+    with LaBER's weights ``mean_j(p_j) / p_i`` (float32; they may exceed 1;
+    PER's stage-one weights are not used). ``candidate_rows`` as
+    :class:`LaBERIndexSampler`. Parameters:
+    :class:`samplers.per_laber.PERLaBERParams`.
+
+    Cost: the PER draw O(K 8 log_8 C), the caller's pass over the K candidates,
+    the refresh O(K 8 log_8 C), the subsample O(K + B log K).
+    """
+
+    #: PER-LaBER cannot sample without the candidates' |TD|.
+    needs_td_fn = True
+
+    def __init__(self, capacity: int, params: PERLaBERParams, rng: np.random.Generator) -> None:
+        super().__init__(capacity, params, rng)
+        self.refreshed = 0
+        self.candidate_rows: np.ndarray | None = None
+
+    def sample(  # type: ignore[override]
+        self, batch_size: int, td_fn: SlotTdFn | None = None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``batch_size`` slots drawn with replacement, and their LaBER weights: int64 [B], float32 [B]."""
+        b = _check_batch_size(batch_size)
+        if td_fn is None:
+            raise ValueError("per_laber needs td_fn (slots -> the candidates' |TD| [K]); pass td_fn to sample()")
+        if self.size[0] == 0:
+            raise ValueError("cannot sample from an empty buffer")
+        cand, _, _ = self._draw(self.params.candidate_multiple * b, self._next_beta())
+        td = _fresh_td(td_fn, cand)
+        self.update(cand, td)
+        self.refreshed += td.size
+        slots, weights, self.candidate_rows = _laber_pick(self.rng, cand, td, self.params.eps, b)
+        return slots, weights
+
+    def state_dict(self) -> dict[str, Any]:
+        """:meth:`PERIndexSampler.state_dict` and the count of refreshed candidates."""
+        return {**super().state_dict(), "refreshed": self.refreshed}
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        super().load_state_dict(state)
+        self.refreshed = int(state["refreshed"])
+
+    def stats(self) -> dict[str, Any]:
+        out = super().stats()
+        out["refreshed"] = self.refreshed
+        return out

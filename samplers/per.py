@@ -266,6 +266,9 @@ class PERSampler(Sampler):
         self.samples += 1
         return self.beta
 
+    def weight_exponent(self) -> float:
+        return self.beta
+
     def is_weights(self, prio: np.ndarray, beta: float) -> np.ndarray:
         """IS weights float32 [S, B] of transitions with priorities ``prio`` [S, B].
 

@@ -72,6 +72,9 @@ class PERLaBERSampler(PERSampler):
         out.weights[...] = weights
         return out
 
+    def weight_exponent(self) -> float:
+        return 1.0  # LaBER's weights are the whole correction; PER's beta shapes only the candidates' draw
+
     def stats(self) -> dict:
         out = super().stats()
         out["refreshed"] = self.refreshed

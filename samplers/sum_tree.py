@@ -153,6 +153,19 @@ def set_leaves(sums, mins, offsets, depth, groups, leaves, values):
 
 
 @njit(cache=True)
+def prefix_before(sums, offsets, depth, s, leaf):
+    """Sum of group ``s``'s leaves before ``leaf``: the left siblings of the leaf and of each ancestor,
+    level by level from the root. O(8 depth)."""
+    acc = 0.0
+    for level in range(1, depth + 1):
+        node = leaf >> (_LOG_FANOUT * (depth - level))
+        base = offsets[level]
+        for sib in range(node & ~(FANOUT - 1), node):
+            acc += sums[s, base + sib]
+    return acc
+
+
+@njit(cache=True)
 def walk(sums, offsets, depth, targets, nodes):
     """Find, for each prefix-sum target, the leaf whose cumulative range holds it.
 

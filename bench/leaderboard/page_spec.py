@@ -14,10 +14,12 @@ names::
                x_label = "PDED", y_label = "Elastic DQN" }
 
 ``primary`` compares two samplers, pooled over the step mechanisms both ran with and over
-the maps; ``second`` compares two combinations ``step:sampler``; everything else on the
-page is exploratory. A page's spec is the one its experiment was registered with; an
-experiment recorded without one (a store made before pages were declared) takes the
-``[page]`` of the preset its source names, and otherwise shows the task kind's sections.
+the maps; ``second`` compares two combinations ``step:sampler``, or two samplers pooled as
+the primary is; everything else on the page is exploratory. A sampler is named as the
+page shows it: ``sampler.name``, and ``per_dpp[paper]`` for per_dpp with its paper
+weights. A page's spec is the one its experiment was registered with; an experiment
+recorded without one (a store made before pages were declared) takes the ``[page]`` of
+the preset its source names, and otherwise shows the task kind's sections.
 """
 
 from __future__ import annotations
@@ -91,10 +93,15 @@ def _comparison(value: Any, where: str, keys: tuple[str, ...], combos: bool) -> 
     unknown = sorted(set(value) - set(keys))
     if unknown:
         raise PageSpecError(f"{where}: unknown field {unknown[0]!r} (valid: {', '.join(keys)})")
+    # combos: x and y are both combinations step:sampler or both sampler names; else sampler names.
+    as_combo = combos and isinstance(value.get("x"), str) and ":" in value["x"]
     for k in ("x", "y"):
         v = value.get(k)
-        if not isinstance(v, str) or not v or (combos and v.count(":") != 1):
-            want = "a combination step:sampler (e.g. elastic:per_dpp)" if combos else "a sampler name (e.g. per)"
+        if not isinstance(v, str) or not v or v.count(":") != (1 if as_combo else 0):
+            if as_combo:
+                want = "a combination step:sampler like x (e.g. elastic:per_dpp)"
+            else:
+                want = "a sampler name like x (e.g. per)" if combos else "a sampler name (e.g. per)"
             raise PageSpecError(f"{where}.{k} must be {want}, got {json.dumps(v)}")
     for k in keys[2:]:
         if k in value and not isinstance(value[k], str):

@@ -18,11 +18,21 @@ from typing import Any
 
 import numpy as np
 
+from perdpp.agents.config import sampler_label
 from perdpp.bench import stats
 
 #: Step mechanisms and samplers in page order (others a store holds follow, sorted).
 STEPS: tuple[str, ...] = ("dqn", "nstep", "elastic")
-SAMPLERS: tuple[str, ...] = ("uniform", "per", "dpp", "per_dpp")
+SAMPLERS: tuple[str, ...] = (
+    "uniform",
+    "per",
+    "per_rank",
+    "laber",
+    "per_laber",
+    "dpp",
+    "per_dpp[paper]",
+    "per_dpp",
+)
 
 
 def step_of(run: dict[str, Any]) -> str:
@@ -31,8 +41,8 @@ def step_of(run: dict[str, Any]) -> str:
 
 
 def sampler_of(run: dict[str, Any]) -> str:
-    """The run's replay sampler, ``sampler.name``."""
-    return str(run["config"].get("sampler.name"))
+    """The run's replay sampler as results name it (:func:`agents.config.sampler_label`)."""
+    return sampler_label(run["config"])
 
 
 def stratum_of(map_name: str) -> str:

@@ -1,4 +1,4 @@
-"""``perdpp microbench samplers``: PER and greedy-MAP speed against peers.
+"""``perdpp microbench samplers``: PER and greedy-MAP speed against peers, and every rule's own cost.
 
 Writes a markdown page (``leaderboards/samplers.md`` when refreshed with
 ``perdpp microbench samplers --out leaderboards``) with the machine, package
@@ -10,6 +10,11 @@ side in one process:
   update(256) as one unit (data gather included for every library), against
   cpprb and tianshou when they are importable (``pip install '.[peers]'``);
   an absent peer is skipped.
+* every registered rule (``samplers.available()``: uniform, per, dpp,
+  per_dpp, laber, per_laber and any other registered), capacity 1e5, obs dim
+  10, the rule's default parameters: ``sample(B)`` with a fixed synthetic
+  ``td_fn`` (``|reward| + 0.01``, for the rules that score candidates) then
+  ``update_priorities`` of the B drawn, as one unit, at B in {32, 256}.
 * ``samplers.greedy_map`` from features (D = 12) at K in {256, 1024, 4096},
   m in {32, 64, 128}, against :func:`reference_greedy_map`, the authors'
   method written with numpy as fast as numpy allows.
@@ -256,6 +261,70 @@ def bench_per(capacities: tuple[int, ...], rounds: int, calls: int) -> dict[tupl
 
 
 # --------------------------------------------------------------------------------------
+# Every registered rule: sample(B) with a synthetic td_fn, then update_priorities(B).
+
+RULE_CAPACITY = 100_000
+RULE_BATCHES = (32, 256)
+
+
+_RULE_ORDER = ("uniform", "per", "dpp", "per_dpp", "laber", "per_laber")
+
+
+def rule_names() -> list[str]:
+    """Every registered sampling rule (``samplers.available()``): the built-in ones in the guide's order, then
+    the others by name."""
+    names = samplers.available()
+    return [n for n in _RULE_ORDER if n in names] + sorted(n for n in names if n not in _RULE_ORDER)
+
+
+def synthetic_td(cand: samplers.Batch) -> np.ndarray:
+    """The fixed |TD| the rule table scores candidates with: ``|reward| + 0.01`` (float64, the candidates' shape)."""
+    return np.abs(cand.rewards.astype(np.float64)) + 0.01
+
+
+class RuleBench:
+    """``samplers.make(name, capacity, ...)`` with its default parameters, full, priorities set."""
+
+    def __init__(self, name: str, capacity: int, data: dict[str, np.ndarray]) -> None:
+        self.name = name
+        self.buf = samplers.make(name, capacity, (OBS_DIM,), seed=0, num_actions=8)
+        chunk = 100_000
+        for i in range(0, capacity, chunk):
+            s = slice(i, i + chunk)
+            self.buf.add(data["obs"][s], data["act"][s], data["rew"][s], data["next_obs"][s], data["done"][s])
+        self.buf.update_priorities(np.arange(capacity), data["prio"][:capacity])
+
+    def op(self, batch_size: int, td: np.ndarray) -> Callable[[], None]:
+        """One ``sample(batch_size, td_fn=synthetic_td)`` + ``update_priorities`` of what it drew, as a callable."""
+        buf = self.buf
+        td = np.ascontiguousarray(td[:batch_size])
+
+        def both() -> None:
+            buf.update_priorities(buf.sample(batch_size, td_fn=synthetic_td), td)
+
+        return both
+
+
+def bench_rules(
+    capacity: int, rounds: int, calls: int, batches: tuple[int, ...] = RULE_BATCHES, names: list[str] | None = None
+) -> dict[tuple[str, int], float]:
+    """Median microseconds of sample(B) + update(B) per ``(rule, B)``; rules interleaved in rounds, warm kernels."""
+    names = rule_names() if names is None else names
+    data = _data(capacity, seed=capacity)
+    td = np.abs(np.random.default_rng(1).normal(size=max(batches))) + 0.01
+    benches = {name: RuleBench(name, capacity, data) for name in names}
+    samples: dict[tuple[str, int], list[int]] = {(name, b): [] for name in names for b in batches}
+    for name in names:  # warm-up (numba dispatch, caches)
+        for b in batches:
+            _time_calls(benches[name].op(b, td), 20)
+    for _ in range(rounds):
+        for b in batches:
+            for name in names:
+                samples[(name, b)].extend(_time_calls(benches[name].op(b, td), calls))
+    return {key: float(np.median(ns)) / 1e3 for key, ns in samples.items()}
+
+
+# --------------------------------------------------------------------------------------
 # Greedy MAP: the authors' method in numpy, as the reference.
 
 
@@ -418,7 +487,7 @@ _COMPILE_SCRIPT = textwrap.dedent(
         buf.add(rng.normal(size=(n, 10)), rng.integers(0, 8, n), rng.normal(size=n),
                 rng.normal(size=(n, 10)), np.zeros(n, bool))
     td = lambda c: np.abs(c.rewards).astype(np.float64) + 0.1
-    for name in ("uniform", "per", "dpp", "per_dpp"):
+    for name in samplers.available():
         t = time.perf_counter()
         buf = samplers.make(name, 1000, (10,), seed=0)
         fill(buf)
@@ -491,8 +560,10 @@ def render(
     compile_s: dict[str, dict[str, float]],
     quick: bool,
     command: str,
+    rules: dict[tuple[str, int], float] | None = None,
+    rule_capacity: int = RULE_CAPACITY,
 ) -> str:
-    """The markdown page."""
+    """The markdown page (``rules``: :func:`bench_rules` output at ``rule_capacity``)."""
     libs = [lib for lib in PEERS if any(key[1] == lib for key in per)]
     caps = sorted({key[0] for key in per})
     lines = ["# Samplers microbenchmark", ""]
@@ -540,6 +611,8 @@ def render(
             lines.append(f"- vs {p}: **{r:.2f}x** ({'met' if r <= target else 'not met'}; target {target:.2f}x)")
         else:
             lines.append(f"- vs {p}: not installed, skipped")
+    if rules:
+        lines += render_rules(rules, rule_capacity)
     lines += [
         "",
         "## Greedy MAP (DPP)",
@@ -590,6 +663,33 @@ def render(
     return "\n".join(lines)
 
 
+def render_rules(rules: dict[tuple[str, int], float], capacity: int) -> list[str]:
+    """The page's section on every rule: one row per rule, one column per batch size, and the ratio to per."""
+    names = list(dict.fromkeys(name for name, _ in rules))
+    batches = sorted({b for _, b in rules})
+    header = [f"sample({b}) + update({b})" for b in batches] + [f"/ per (B = {b})" for b in batches]
+    lines = [
+        "",
+        "## Every rule: sample + update",
+        "",
+        f"`samplers.make(rule, {capacity:,}, ({OBS_DIM},))` with the rule's default parameters, full; one unit is "
+        "`sample(B, td_fn)` (data gather included) then `update_priorities` of the B drawn. `td_fn` is a fixed "
+        "synthetic `|reward| + 0.01`, so a rule that scores its candidates (per_dpp, laber, per_laber) pays for "
+        "their gather but not for a learner's forward pass over them. A rule without priorities validates the "
+        "update and ignores it.",
+        "",
+        "| rule | " + " | ".join(header) + " |",
+        "|" + "---|" * (1 + 2 * len(batches)),
+    ]
+    for name in names:
+        row = f"| {name} | " + " | ".join(_fmt(rules.get((name, b))) for b in batches)
+        for b in batches:
+            per = rules.get(("per", b))
+            row += f" | {rules[(name, b)] / per:.2f}x" if per and (name, b) in rules else " | -"
+        lines.append(row + " |")
+    return lines
+
+
 def run(out: Path, quick: bool = False) -> str:
     """Measure, write the page to ``out`` (a file, or ``out/samplers.md`` for a folder), return it."""
     out = Path(out)
@@ -598,17 +698,19 @@ def run(out: Path, quick: bool = False) -> str:
     info = machine_info()
     if quick:
         per = bench_per((100_000,), rounds=2, calls=50)
+        rules = bench_rules(RULE_CAPACITY, rounds=2, calls=10)
         greedy = bench_greedy(((256, 32), (1024, 64)), calls=20)
         profile: dict[str, float] = {}
     else:
         per = bench_per((100_000, 1_000_000), rounds=5, calls=200)
+        rules = bench_rules(RULE_CAPACITY, rounds=5, calls=100)
         cases = tuple((k, m) for k in (256, 1024, 4096) for m in (32, 64, 128))
         greedy = bench_greedy(cases, calls=40)
         profile = greedy_profile()
     info["load average at end"] = " ".join(f"{x:.2f}" for x in os.getloadavg())
     compile_s = compile_times()
     command = "perdpp microbench samplers" + (" --quick" if quick else "")
-    page = render(info, per, greedy, profile, compile_s, quick, command)
+    page = render(info, per, greedy, profile, compile_s, quick, command, rules=rules)
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(page)
     return page

@@ -70,11 +70,13 @@ def test_string_values_parsed_by_type() -> None:
     assert cfg.agent.hidden == (128, 32) and cfg.elastic.rule == "section"
 
 
-def test_pded_is_elastic_with_per_dpp() -> None:
-    a, b = build("pded"), build("elastic", "per_dpp")
+def test_pded_is_elastic_with_per_dpp_and_its_paper_weights() -> None:
+    a, b = build("pded"), build("elastic", "per_dpp", {"sampler.weights": "paper"})
     assert a == b and config_hash(a) == config_hash(b)
-    assert a.label == "pded" and a.agent.name == "elastic"
-    assert config_hash(build("elastic")) != config_hash(a)
+    assert a.label == "pded" and a.agent.name == "elastic" and a.sampler.weights == "paper"
+    corrected = build("elastic", "per_dpp")
+    assert corrected.sampler.weights == "inclusion" and corrected.label == "elastic"
+    assert config_hash(build("elastic")) != config_hash(a) and config_hash(corrected) != config_hash(a)
     assert agents.default_sampler("pded") == "per_dpp"
     assert agents.default_sampler("dqn") == "uniform"
 

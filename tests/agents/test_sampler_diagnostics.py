@@ -96,28 +96,34 @@ def test_reference_scale_matches_numpy(n: int, seed: int) -> None:
 
 @settings(deadline=None, max_examples=40)
 @given(st.integers(0, 2**32 - 1), st.integers(1, 30))
-def test_count_draws_matches_dict(seed: int, updates: int) -> None:
-    """Counts per (slot, generation): a rewritten slot's count restarts."""
+def test_draw_counts_and_corrected_sums_match_dict(seed: int, updates: int) -> None:
+    """Counts and sums of w ** 2 per (slot, generation): a rewritten slot's restart."""
     rng = np.random.default_rng(seed)
     s, c, b = 2, 12, 5
     draws = np.zeros((s, c, 2), dtype=np.int64)
     draws[..., 1] = -1
     gen_now = np.ones((s, c), dtype=np.int64)
+    corrected = np.zeros((s, c))
     naive: dict[tuple[int, int, int], int] = {}
+    naive_sum: dict[tuple[int, int, int], float] = {}
     for _ in range(updates):
         idx = rng.integers(0, c, size=(s, b))
         gen_now[rng.random((s, c)) < 0.1] += 1  # some slots rewritten between updates
         gens = gen_now[np.arange(s)[:, None], idx]
-        sd.count_draws(idx, gens, draws)
+        w = rng.uniform(0.1, 2.0, (s, b)).astype(np.float32)
+        sd.add_corrected(idx, gens, w, 2.0, draws, corrected)
         for g in range(s):
             for k in range(b):
                 key = (g, int(idx[g, k]), int(gens[g, k]))
                 naive[key] = naive.get(key, 0) + 1
+                naive_sum[key] = naive_sum.get(key, 0.0) + float(w[g, k]) ** 2
     for g in range(s):
         for slot in range(c):
-            want = naive.get((g, slot, int(gen_now[g, slot])), 0)
-            got = draws[g, slot, 0] if draws[g, slot, 1] == gen_now[g, slot] else 0
-            assert got == want
+            key = (g, slot, int(gen_now[g, slot]))
+            current = draws[g, slot, 1] == gen_now[g, slot]
+            assert (draws[g, slot, 0] if current else 0) == naive.get(key, 0)
+            if naive.get(key, 0):
+                assert corrected[g, slot] == pytest.approx(naive_sum[key], rel=1e-12)
 
 
 @settings(deadline=None, max_examples=60)
@@ -201,7 +207,10 @@ def test_close_epoch_resets_and_counts_only_held_transitions() -> None:
     for _ in range(10):
         diag.observe(g.sample(8))
     first = diag.close_epoch()
-    assert all(set(r) == set(sd.KEYS) and all(isinstance(v, float) for v in r.values()) for r in first)
+    per_dpp_only = {"first_pick_lowest", "keep_centroid_corr"}
+    assert all(set(r) == set(sd.KEYS) for r in first)
+    assert all(isinstance(v, float) for r in first for k, v in r.items() if k not in per_dpp_only)
+    assert all(r[k] is None for r in first for k in per_dpp_only)
     assert diag.close_epoch() == [dict.fromkeys(sd.KEYS)] * 2  # nothing since: reset
     # Rewrite every slot of group 0: the draws of the old transitions no longer count.
     b = g.sample(8)
@@ -239,11 +248,14 @@ def test_curves_carry_the_keys_and_training_is_unchanged(
     on = agents.train(cfg, [0, 1])
     for r in on:
         assert [c["batch_logdet"] is None for c in r.curve] == [True, False, False]
+        per_dpp_only = {"first_pick_lowest", "keep_centroid_corr"}
         for c in r.curve[1:]:
-            assert all(isinstance(c[k], float) for k in sd.KEYS)
+            assert all(isinstance(c[k], float) for k in sd.KEYS if k not in per_dpp_only)
+            assert all((c[k] is None) == (agent != "pded") for k in per_dpp_only)
+            assert c["inclusion_cv"] >= 0.0 and 0.0 <= c["never_drawn"] <= 1.0
             assert c["batch_logdet"] <= 0.0 and c["batch_spread"] > 0.0 and 0.0 <= c["reuse_gini"] <= 1.0
             assert 0.0 < c["reuse_top1"] <= 1.0 and c["start_cells"] >= 1.0
-    monkeypatch.setattr(sd.SamplerDiagnostics, "observe", lambda self, batch: None)
+    monkeypatch.setattr(sd.SamplerDiagnostics, "observe", lambda self, batch, weight_exponent=1.0: None)
     off = agents.train(cfg, [0, 1])
     timing = {"wall_s", "steps_per_s", "timing", "clustering_s"}
     for a, b in zip(on, off):
@@ -263,3 +275,39 @@ def test_updater_close_epoch_before_any_update_is_none(small_map: str) -> None:
     buf = make_buffer(cfg, [0, 1], 10)
     up = Updater(Learner(cfg.agent, [0, 1], 10, 8), buf, cfg.agent.batch_size)
     assert up.close_epoch() == [dict.fromkeys(sd.KEYS)] * 2
+
+
+def test_inclusion_cv_and_never_drawn_equal_a_numpy_reference() -> None:
+    """Over the transitions held all epoch: sums of w ** (1 / beta) per transition, their CV, and the
+    share never drawn; transitions written during the epoch are left out."""
+    g = samplers.make_group("uniform", 1, 64, (D,), seeds=[0], num_actions=A)
+    rng = np.random.default_rng(5)
+
+    def add(n: int) -> None:
+        g.add(
+            np.zeros(n, np.int64),
+            rng.normal(size=(n, D)).astype(np.float32),
+            rng.integers(0, A, n),
+            rng.normal(size=n),
+            rng.normal(size=(n, D)).astype(np.float32),
+            np.zeros(n, bool),
+        )
+
+    add(30)
+    diag = sd.SamplerDiagnostics(g.storage, A)
+    diag.observe(g.sample(4))
+    diag.close_epoch()  # the next epoch starts with 30 transitions held
+    add(10)  # slots 30-39: written during the epoch
+    totals = np.zeros(30)
+    drawn = np.zeros(30, int)
+    for _ in range(20):
+        b = g.sample(6)
+        b.weights[...] = rng.uniform(0.1, 1.0, b.weights.shape).astype(np.float32)
+        diag.observe(b, weight_exponent=0.5)
+        for slot, w in zip(b.indices[0], b.weights[0]):
+            if slot < 30:
+                totals[slot] += float(w) ** 2
+                drawn[slot] += 1
+    row = diag.close_epoch()[0]
+    assert row["inclusion_cv"] == pytest.approx(totals.std() / totals.mean(), rel=1e-12)
+    assert row["never_drawn"] == pytest.approx((drawn == 0).mean())

@@ -148,7 +148,8 @@ def test_run_with_its_own_overrides() -> None:
         ("layout = 'fancy'", "page.layout: unknown layout 'fancy' (valid: default, elastic-rule)"),
         ("colour = 'red'", "page: unknown field 'colour' (valid: sections, replace, layout, primary, second)"),
         ("primary = { x = 'per' }", "page.primary.y must be a sampler name"),
-        ("second = { x = 'per_dpp', y = 'elastic:uniform' }", "page.second.x must be a combination step:sampler"),
+        ("second = { x = 'per_dpp', y = 'elastic:uniform' }", "page.second.y must be a sampler name like x"),
+        ("second = { x = 'elastic:per_dpp', y = 'per' }", "page.second.y must be a combination step:sampler like x"),
         ("primary = { x = 'a', y = 'b', why = 'c' }", "page.primary: unknown field 'why' (valid: x, y, question)"),
     ],
 )
@@ -165,4 +166,4 @@ def test_every_preset_page_table_reads() -> None:
 
     pages = {name: load_preset(name).page for name in preset_names()}
     assert pages["paper"] == {"replace": {"vs_paper": "claims"}} and pages["elastic"] == {"layout": "elastic-rule"}
-    assert pages["replay-paper-maps"]["primary"]["x"] == "per_dpp" and pages["quick"] == {}
+    assert pages["replay-paper-maps"]["primary"]["x"] == "per_dpp[paper]" and pages["quick"] == {}

@@ -215,7 +215,8 @@ def _register(
     for agent in ("dqn", "nstep", "elastic"):
         for sampler in samplers:
             for m in maps:
-                cfg = agent_config.build(agent, sampler, {**SMALL, **overrides, "env.map": m})
+                paper = {"sampler.weights": "paper"} if sampler == "per_dpp" else {}  # as the presets run it
+                cfg = agent_config.build(agent, sampler, {**SMALL, **overrides, **paper, "env.map": m})
                 h = agent_config.config_hash(cfg)
                 label = cfg.label if cfg.label == "pded" else f"{cfg.label}+{sampler}"
                 for seed in range(seeds):
@@ -301,7 +302,7 @@ def test_the_comparisons_are_named_before_any_result(pages: dict[str, str]) -> N
     for text in pages.values():
         named = text.index("## Comparisons named before the run")
         assert named < text.index("### Final success of every combination")
-        assert "1. **Primary:** per_dpp against per" in text and "**exploratory**" in text
+        assert "1. **Primary:** per_dpp[paper] against per" in text and "**exploratory**" in text
         assert named < text.index("## Map") if "## Map" in text else True
         assert "- **One cell alone:** `perdpp train" in text and "- **Made by:** `perdpp bench --preset" in text
         assert "### Wall time of the grid" in text
@@ -379,7 +380,7 @@ def test_profiles_table_counts_runs_above_each_threshold(store_path: Path, tmp_p
 
 def test_sampler_diagnostics_missing_keys_read_as_dashes(store_path: Path, tmp_path: Path) -> None:
     text = "\n".join(sampler_diag.section(_page(store_path, "replay-paper-maps"), _figs(tmp_path)))
-    assert "| dqn | per | 6 | – | – | – | – | – |" in text
+    assert "| dqn | per | 6 | – | – | – | – | – | – | – | – | – |" in text
     assert "`batch_spread`: not recorded by these runs" in text
     assert not list(tmp_path.glob("diag_*.png")) and "### Diagnostics over training" not in text
 
@@ -388,7 +389,7 @@ def test_sampler_diagnostics_say_whether_per_dpp_is_more_diverse_and_whether_tha
     store_path: Path, tmp_path: Path
 ) -> None:
     text = "\n".join(sampler_diag.section(_page(store_path, "replay-generated"), _figs(tmp_path)))
-    assert "`batch_spread` P(per_dpp > per) = 1.00 [1.00, 1.00]" in text
+    assert "`batch_spread` P(per_dpp[paper] > per) = 1.00 [1.00, 1.00]" in text
     assert "goes with higher final success" in text
     assert "### Diagnostics over training" in text and "epochs 1-4" in text and "epochs 17-20" in text
     assert all((tmp_path / f"diag_{k}.png").stat().st_size > 0 for k in DIAG)
@@ -415,7 +416,7 @@ def test_crossing_sections_say_nothing_on_a_page_that_does_not_cross(store_path:
 
 def test_the_primary_comparison_counts_only_step_mechanisms_with_both_samplers() -> None:
     def run(step: str, sampler: str) -> dict[str, Any]:
-        return {"config": {"agent.name": step, "sampler.name": sampler}}
+        return {"config": {"agent.name": step, "sampler.name": sampler, "sampler.weights": "inclusion"}}
 
     runs = [run("dqn", "per"), run("nstep", "per"), run("nstep", "per_dpp"), run("elastic", "uniform")]
     page = SimpleNamespace(declared=PageSpec(primary=Comparison("per_dpp", "per")))
@@ -492,3 +493,19 @@ def test_a_users_own_grid_gets_the_sections_and_comparisons_it_declares(tmp_path
     assert "2. Every other comparison on this page is **exploratory**" in text
     assert "per_dpp" not in text and "PDED" not in text
     assert "--page-sections crossing --primary per,uniform --experiment mine" in text  # the command that remakes it
+
+
+def test_replay_decomposition_preset_crosses_eight_samplers_and_shares_the_crossing_cells() -> None:
+    exp = grid.expand(grid.load_preset("replay-decomposition"))
+    names = {(c.agent, replay.sampler_of({"config": c.config})) for c in exp.cells}
+    samplers_ = ("uniform", "per", "per_rank", "laber", "per_laber", "dpp", "per_dpp[paper]", "per_dpp")
+    assert names == {(a, s) for a in ("dqn", "nstep", "elastic") for s in samplers_}
+    assert len(exp.cells) == 24 * 3 * 10
+    rank = {(c.config["sampler.alpha"], c.config["sampler.beta0"]) for c in exp.cells if c.sampler == "per_rank"}
+    assert rank == {(0.7, 0.5)}  # Schaul et al.'s rank-based values, by the preset
+    mine = {c.key for c in exp.cells}
+    crossing = {c.key for c in grid.expand(grid.load_preset("replay-paper-maps")).cells}
+    assert crossing <= mine  # every cell of the crossing is a cell of the decomposition
+    page = _declared("replay-decomposition")
+    assert (page.primary.x, page.primary.y) == ("per_dpp", "per_laber")
+    assert (page.second.x, page.second.y) == ("per_laber", "per")

@@ -1,4 +1,4 @@
-"""pytest-benchmark microbenchmarks of the samplers (PER vs peers, greedy MAP vs numpy).
+"""pytest-benchmark microbenchmarks of the samplers (PER vs peers, every rule's sample + update, greedy MAP vs numpy).
 
 Run: ``.venv/bin/pytest tests/benchmarks/test_sampler_bench.py --benchmark-only``
 (add ``-m "not slow"`` to skip capacity 1e6). CI runs them with
@@ -42,6 +42,45 @@ def test_per(benchmark, capacity, lib, op):
     fn = mb.per_op(adapter(lib, capacity), op, td)
     fn()  # warm
     benchmark(fn)
+
+
+_RULES: dict[str, mb.RuleBench] = {}
+
+
+def rule_bench(name: str) -> mb.RuleBench:
+    if name not in _RULES:
+        _RULES[name] = mb.RuleBench(name, mb.RULE_CAPACITY, mb._data(mb.RULE_CAPACITY, seed=mb.RULE_CAPACITY))
+    return _RULES[name]
+
+
+@pytest.mark.benchmark(group="rules")
+@pytest.mark.parametrize("batch_size", mb.RULE_BATCHES)
+@pytest.mark.parametrize("name", mb.rule_names())
+def test_rule_sample_update(benchmark, name, batch_size):
+    benchmark.group = f"sample({batch_size}) + update({batch_size}) capacity={mb.RULE_CAPACITY:,}"
+    td = np.abs(np.random.default_rng(1).normal(size=batch_size)) + 0.01
+    fn = rule_bench(name).op(batch_size, td)
+    fn()  # warm
+    benchmark(fn)
+    assert rule_bench(name).buf.stats()["samples"] >= 2
+
+
+def test_rule_table_has_a_row_for_every_registered_rule():
+    """The page's rule table: every registered rule (laber and per_laber among them), both batch sizes, ratios."""
+    names = mb.rule_names()
+    assert sorted(names) == sorted(samplers.available())
+    assert {"uniform", "per", "dpp", "per_dpp", "laber", "per_laber"} <= set(names)
+    rules = mb.bench_rules(2_000, rounds=2, calls=2, batches=(8, 32))
+    assert set(rules) == {(n, b) for n in names for b in (8, 32)}
+    assert all(v > 0 for v in rules.values())
+    lines = mb.render_rules(rules, 2_000)
+    table = [line for line in lines if line.startswith("| ") and not line.startswith("| rule")]
+    assert [line.split(" | ")[0][2:] for line in table] == names
+    assert "| rule | sample(8) + update(8) | sample(32) + update(32) | / per (B = 8) | / per (B = 32) |" in lines
+    per_row = next(line for line in table if line.startswith("| per |"))
+    assert per_row.endswith("| 1.00x | 1.00x |")
+    page = mb.render({}, {(2_000, "ours", op): 1.0 for op in mb.PER_OPS}, [], {}, {}, True, "cmd", rules, 2_000)
+    assert "## Every rule: sample + update" in page and "| laber |" in page and "| per_laber |" in page
 
 
 GREEDY = [(k, m) for k in (256, 1024, 4096) for m in (32, 64, 128)]

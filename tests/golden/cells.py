@@ -45,11 +45,15 @@ _SHORT = {"train.epochs": 4, "train.epoch_steps": 500, "agent.learning_starts": 
 CELLS: dict[str, tuple[str, str, int, dict[str, Any]]] = {
     "dqn-uniform": ("dqn", "uniform", 0, {"env.map": "map1"}),
     "dqn-per": ("dqn", "per", 1, {"env.map": "map2"}),
+    "dqn-per_rank": ("dqn", "per_rank", 2, {"env.map": "map1", "sampler.alpha": 0.7, "sampler.beta0": 0.5}),
     "dqn-per_dpp-double": ("dqn", "per_dpp", 2, {"env.map": "map3", "agent.double": True}),
     "nstep-per": ("nstep", "per", 3, {"env.map": "sparse16@3", "env.random_start": True}),
+    "nstep-laber": ("nstep", "laber", 1, {"env.map": "map2"}),
     "elastic-uniform": ("elastic", "uniform", 0, {"env.map": "map1"}),
-    "pded": ("elastic", "per_dpp", 1, {"env.map": "map1"}),
-    "pded-multi": ("elastic", "per_dpp", 0, {"env.kind": "multi", "env.map": "multi_pair"}),
+    "elastic-per_laber": ("elastic", "per_laber", 0, {"env.map": "map3"}),
+    "elastic-per_dpp": ("elastic", "per_dpp", 2, {"env.map": "map2"}),
+    "pded": ("pded", "per_dpp", 1, {"env.map": "map1"}),
+    "pded-multi": ("pded", "per_dpp", 0, {"env.kind": "multi", "env.map": "multi_pair"}),
 }
 
 

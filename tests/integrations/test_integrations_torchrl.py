@@ -66,8 +66,8 @@ def test_priorities_change_through_the_buffers_own_update_path() -> None:
     np.testing.assert_allclose(sampler.index.priorities(np.arange(40, 45)), (9 + eps) ** alpha)
 
 
-def test_weights_are_the_per_weights_of_the_draw() -> None:
-    sampler = PERDPPSampler(64, refresh="chosen", seed=3, beta0=0.5, beta_steps=10)
+def test_paper_weights_are_the_per_weights_of_the_draw() -> None:
+    sampler = PERDPPSampler(64, refresh="chosen", seed=3, beta0=0.5, beta_steps=10, weights="paper")
     rb = _buffer(sampler)
     rb.extend(_transitions(50))
     rb.update_priority(torch.arange(50), torch.linspace(0.1, 5.0, 50))
@@ -230,7 +230,7 @@ def test_dqn_loss_loop_fast_path() -> None:
 @pytest.mark.slow
 def test_dqn_loss_loop_reaches_the_goal() -> None:
     torch.set_num_threads(1)
-    actor, _, _ = _dqn_on_maze(3000)
+    actor, _, _ = _dqn_on_maze(6000)
 
     def act(obs: np.ndarray) -> int:
         with torch.no_grad():

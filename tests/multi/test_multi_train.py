@@ -141,7 +141,8 @@ def test_multi_keys_need_multi_kind_and_leave_single_agent_hashes_alone() -> Non
         agents.config.build("dqn", overrides={"env.agents": 2})
     with pytest.raises(ValueError, match="env.placement_seed"):
         agents.config.build("dqn", overrides={"env.placement_seed": 2})
-    # A single-agent config hashes as it did before the multi keys and env.reward existed (stores keep their cells).
+    # A single-agent config hashes as it did before the multi keys, env.reward and sampler.weights existed
+    # (stores keep their cells).
     single = agents.config.build("dqn")
     assert agents.config_hash(single) == agents.config_hash(single.replace({"env.kind": "single"}))
     import hashlib
@@ -149,7 +150,7 @@ def test_multi_keys_need_multi_kind_and_leave_single_agent_hashes_alone() -> Non
     flat = {
         k: v
         for k, v in single.flat().items()
-        if k not in ("env.kind", "env.agents", "env.placement_seed", "env.reward")
+        if k not in ("env.kind", "env.agents", "env.placement_seed", "env.reward", "sampler.weights")
     }
     blob = json.dumps(flat, sort_keys=True, separators=(",", ":"))
     assert agents.config_hash(single) == hashlib.sha256(blob.encode()).hexdigest()

@@ -11,9 +11,9 @@ from perdpp import samplers
 from perdpp.samplers.batch import Batch
 
 NAMES = samplers.available()
-PRIORITISED = {"per", "per_dpp", "per_laber"}  # the rules that store priorities from TD errors
-#: Rules whose weights are LaBER's mean(p) / p_i, unbiased rather than max-normalised, so they may exceed 1.
-UNNORMALISED = {"laber", "per_laber"}
+PRIORITISED = {"per", "per_dpp", "per_laber", "per_rank"}  # the rules that store priorities from TD errors
+#: Rules whose weights may exceed 1: LaBER's mean(p) / p_i (unbiased, not max-normalised), per_dpp's inclusion.
+UNNORMALISED = {"laber", "per_laber", "per_dpp"}
 OBS = (2, 3)
 DTYPES = {
     "indices": np.int64,

@@ -1,8 +1,9 @@
 """The slot-index samplers against the storage-backed rules they restate.
 
 Fed the same transitions and the same generator seed, ``PERIndexSampler``,
-``PERDPPIndexSampler`` and ``DPPIndexSampler`` choose the same slots with the
-same weights as ``samplers.make("per" | "per_dpp" | "dpp")``.
+``PERDPPIndexSampler``, ``DPPIndexSampler``, ``LaBERIndexSampler`` and
+``PERLaBERIndexSampler`` choose the same slots with the same weights as
+``samplers.make("per" | "per_dpp" | "dpp" | "laber" | "per_laber")``.
 """
 
 from __future__ import annotations
@@ -12,6 +13,7 @@ import pytest
 
 from perdpp import samplers
 from perdpp.samplers import DPPIndexSampler, PERDPPIndexSampler, PERIndexSampler
+from perdpp.samplers.index_sampler import LaBERIndexSampler, PERLaBERIndexSampler
 from perdpp.samplers.registry import build_params
 
 CAP, D = 300, 3
@@ -48,7 +50,10 @@ def test_per_index_matches_per(weight_norm: str) -> None:
     assert idx.beta == buf.stats()["beta"]
 
 
-@pytest.mark.parametrize("params", [{}, {"kernel": "quality", "weight_norm": "batch"}, {"refresh": "chosen"}])
+@pytest.mark.parametrize(
+    "params",
+    [{}, {"kernel": "quality", "weight_norm": "batch"}, {"refresh": "chosen"}, {"weights": "paper"}],
+)
 def test_per_dpp_index_matches_per_dpp(params: dict) -> None:
     buf = samplers.make("per_dpp", CAP, D, seed=5, **params)
     idx = PERDPPIndexSampler(CAP, build_params("per_dpp", params), np.random.default_rng(5))
@@ -81,6 +86,73 @@ def test_dpp_index_matches_dpp() -> None:
         slots, w = idx.sample(16, 120, lambda s: samplers.transition_features(obs[s], act[s], rew[s], nobs[s]))
         np.testing.assert_array_equal(slots, batch.indices)
         assert np.all(w == 1)
+
+
+_LABER = {"laber": LaBERIndexSampler, "per_laber": PERLaBERIndexSampler}
+
+
+@pytest.mark.parametrize(
+    "name,params",
+    [("laber", {}), ("laber", {"candidate_multiple": 2, "eps": 0.5}), ("per_laber", {}), ("per_laber", {"alpha": 1.0})],
+)
+def test_laber_index_matches_laber(name: str, params: dict) -> None:
+    buf = samplers.make(name, CAP, D, seed=4, **params)
+    idx = _LABER[name](CAP, build_params(name, params), np.random.default_rng(4))
+    obs, act, rew, nobs, term = _data(450)
+    slots = buf.add(obs, act, rew, nobs, term)  # wraps the ring
+    idx.add(slots)
+    stored = np.empty(CAP, np.float32)
+    stored[slots[-CAP:]] = rew[-CAP:]
+
+    def td_of(s: np.ndarray) -> np.ndarray:
+        return np.abs(stored[s].astype(np.float64)) + 0.1 * (s % 7)
+
+    td_rng = np.random.default_rng(8)
+    above_one = False
+    for _ in range(8):
+        batch = buf.sample(16, td_fn=lambda cand: td_of(cand.indices))
+        chosen, weights = idx.sample(16, td_of)
+        np.testing.assert_array_equal(chosen, batch.indices)
+        assert np.array_equal(weights.view(np.uint32), batch.weights.view(np.uint32))  # bit for bit
+        np.testing.assert_array_equal(idx.candidate_rows, buf.group.sampler.candidate_rows[0])
+        above_one |= bool(weights.max() > 1.0)
+        td = td_rng.random(16) * 3
+        assert idx.update(chosen, td) == buf.update_priorities(batch.indices, td)
+    assert above_one  # LaBER's weights are not normalised by their maximum
+    assert idx.samples == buf.stats()["samples"]
+    if name == "per_laber":
+        np.testing.assert_array_equal(idx.tree.sums, buf.sampler.tree.sums)
+        assert idx.beta == buf.stats()["beta"] and idx.stats()["refreshed"] == buf.stats()["refreshed"]
+
+
+@pytest.mark.parametrize("name", ["laber", "per_laber"])
+def test_laber_index_state_round_trip_and_errors(name: str) -> None:
+    params = build_params(name, {})
+    a = _LABER[name](CAP, params, np.random.default_rng(0))
+    with pytest.raises(ValueError, match="empty"):
+        a.sample(4, lambda s: np.ones(s.shape[0]))
+    a.add(np.arange(100))
+    with pytest.raises(ValueError, match=rf"^{name} needs td_fn \(slots -> the candidates' \|TD\| \[K\]\)"):
+        a.sample(8)
+    with pytest.raises(ValueError, match="td_fn must return 32 values"):
+        a.sample(8, lambda s: np.ones(3))
+    with pytest.raises(ValueError, match="finite and >= 0"):
+        a.sample(8, lambda s: -np.ones(s.shape[0]))
+    with pytest.raises(ValueError, match="outside the filled part"):
+        a.update(np.array([100]), np.array([1.0]))
+
+    def td_of(s: np.ndarray) -> np.ndarray:
+        return (s % 11) / 3.0
+
+    a.sample(8, td_of)
+    b = _LABER[name](CAP, params, np.random.default_rng(99))
+    b.load_state_dict(a.state_dict())
+    for _ in range(3):
+        sa, wa = a.sample(16, td_of)
+        sb, wb = b.sample(16, td_of)
+        np.testing.assert_array_equal(sa, sb)
+        np.testing.assert_array_equal(wa, wb)
+    assert a.stats() == b.stats()
 
 
 def test_state_round_trip_continues_identically() -> None:

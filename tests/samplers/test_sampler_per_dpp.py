@@ -46,7 +46,7 @@ def test_dpp_more_diverse_than_uniform():
 
 def test_per_dpp_distinct_indices_and_per_weights(td_fn):
     rng = np.random.default_rng(1)
-    buf = samplers.make("per_dpp", 200, (3,), seed=5, alpha=0.6, beta0=0.4)
+    buf = samplers.make("per_dpp", 200, (3,), seed=5, alpha=0.6, beta0=0.4, weights="paper")
     buf.add(
         rng.normal(size=(150, 3)),
         rng.integers(0, 4, 150),
@@ -101,8 +101,8 @@ def test_refresh_chosen_never_calls_td_fn():
     assert len(set(b.indices.tolist())) == 8
 
 
-def test_shortfall_filled_by_priority_and_counted():
-    buf = samplers.make("per_dpp", 50, (2,), seed=0, refresh="chosen", alpha=1.0, eps=0.0)
+def test_paper_shortfall_filled_by_priority_and_counted():
+    buf = samplers.make("per_dpp", 50, (2,), seed=0, refresh="chosen", alpha=1.0, eps=0.0, weights="paper")
     rng = np.random.default_rng(0)
     buf.add(rng.normal(size=(20, 2)), np.zeros(20, int), np.zeros(20), rng.normal(size=(20, 2)), np.zeros(20, bool))
     td = np.zeros(20)
@@ -199,7 +199,7 @@ def test_no_candidate_rows_for_the_chosen_refresh_or_a_shortfall():
     buf.add(rng.normal(size=(20, 2)), np.zeros(20, int), np.zeros(20), rng.normal(size=(20, 2)), np.zeros(20, bool))
     buf.sample(4)
     assert buf.sampler.candidate_rows is None
-    short = samplers.make("per_dpp", 50, (2,), seed=0, alpha=1.0, eps=0.0)
+    short = samplers.make("per_dpp", 50, (2,), seed=0, alpha=1.0, eps=0.0, weights="paper")
     short.add(rng.normal(size=(20, 2)), np.zeros(20, int), np.zeros(20), rng.normal(size=(20, 2)), np.zeros(20, bool))
     td = np.full(20, 1e-3)
     td[3] = 1e6  # PER draws slot 3 almost always: fewer distinct candidates than the batch
@@ -208,42 +208,91 @@ def test_no_candidate_rows_for_the_chosen_refresh_or_a_shortfall():
     assert short.stats()["shortfall_filled"] > 0 and short.sampler.candidate_rows is None
 
 
-def test_stage_two_chooses_the_same_slots_from_candidates_in_any_order():
-    """Stratified draws arrive in slot order (the kernel then skips its stable sort); shuffled candidates
-    take the sort and must choose the same slots with the same first-draw priorities."""
+def test_inclusion_shortfall_rows_are_stage_one_draws():
+    """With the inclusion weights a shortfall repeats stage-one draws: every row is a candidate."""
+    buf = samplers.make("per_dpp", 50, (2,), seed=0, alpha=1.0, eps=0.0)
+    rng = np.random.default_rng(0)
+    buf.add(rng.normal(size=(20, 2)), np.zeros(20, int), np.zeros(20), rng.normal(size=(20, 2)), np.zeros(20, bool))
+    td = np.full(20, 1e-9)
+    td[3] = 1e6
+    buf.update_priorities(np.arange(20), td)
+    seen = []
+
+    def fn(c):
+        seen.append(c.indices.copy())
+        return np.where(c.indices == 3, 1e6, 1e-9)
+
+    b = buf.sample(4, td_fn=fn)
+    rows = buf.sampler.candidate_rows
+    assert buf.stats()["shortfall_filled"] > 0 and rows is not None
+    np.testing.assert_array_equal(seen[0][rows], b.indices[None])
+
+
+def _choose(buf, cand: np.ndarray, b: int, shuffle_u: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Stage two of per_dpp (its kernel, the diversity kernel) on the slots ``cand`` [1, K] of ``buf``."""
     from perdpp.samplers.per_dpp import _choose_kernel
 
+    k = cand.shape[1]
+    g = buf.storage.gather(cand)
+    chosen, prio, pos = (np.empty((1, b), dt) for dt in (np.int64, np.float64, np.int64))
+    _choose_kernel(
+        g.obs.reshape(1, k, -1),
+        g.next_obs.reshape(1, k, -1),
+        g.rewards,
+        g.actions,
+        cand,
+        (cand + 1.0) / 100.0,  # a priority per slot, whatever its position
+        np.ones((1, 128)),
+        False,
+        b,
+        0.0,
+        1e-10,
+        shuffle_u,
+        False,
+        chosen,
+        prio,
+        pos,
+        np.empty(1, np.int64),
+        np.empty((1, k), np.int64),
+        np.zeros(1, np.int64),
+        np.zeros((1, 8)),
+    )
+    assert np.array_equal(cand[0, pos[0]], chosen[0])
+    return chosen, prio, pos
+
+
+def test_stage_two_chooses_the_same_slots_from_candidates_in_any_order():
+    """Stratified draws arrive in slot order (the kernel then skips its stable sort); candidates in
+    another order take the sort and, with the same shuffle, choose the same slots and priorities."""
     buf = clustered_buffer("uniform", n=80)
     rng = np.random.default_rng(3)
     idx = np.sort(rng.integers(0, 80, 64)).astype(np.int64)[None]  # repeats, ascending
-    leaves = np.ones((1, 128))
-
-    def choose(cand: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        b = buf.storage.gather(cand)
-        chosen, prio, pos = (np.empty((1, 16), dt) for dt in (np.int64, np.float64, np.int64))
-        prio_drawn = (cand + 1.0) / 100.0  # a priority per slot, whatever its position
-        _choose_kernel(
-            b.obs.reshape(1, 64, -1),
-            b.next_obs.reshape(1, 64, -1),
-            b.rewards,
-            b.actions,
-            cand,
-            prio_drawn,
-            leaves,
-            False,
-            16,
-            0.0,
-            1e-10,
-            chosen,
-            prio,
-            pos,
-            np.empty(1, np.int64),
-            np.zeros(1, np.int64),
-        )
-        assert np.array_equal(cand[0, pos[0]], chosen[0])
-        return chosen, prio
-
-    shuffled = idx[:, rng.permutation(64)]
-    a, pa = choose(idx)
-    b, pb = choose(shuffled)
+    u = rng.random((1, 64))
+    a, pa, _ = _choose(buf, idx, 16, u)
+    b, pb, _ = _choose(buf, idx[:, rng.permutation(64)], 16, u)
     assert a.tolist() == b.tolist() and pa.tobytes() == pb.tobytes()
+
+
+def test_first_pick_is_random_among_the_distinct_candidates():
+    """Every first greedy gain ties with the diversity kernel: the shuffle makes the first pick uniform
+    over the distinct candidates, not the lowest slot."""
+    buf = clustered_buffer("uniform", n=80)
+    rng = np.random.default_rng(4)
+    idx = np.arange(0, 64, dtype=np.int64)[None]
+    firsts = np.array([_choose(buf, idx, 8, rng.random((1, 64)))[0][0, 0] for _ in range(3200)])
+    counts = np.bincount(firsts, minlength=64)
+    assert counts[0] < 100  # 50 expected; slot order would give 3200
+    chi2 = float(((counts - 50.0) ** 2 / 50.0).sum())
+    assert chi2 < 120  # 63 degrees of freedom: p < 1e-4 above this
+
+
+def test_stats_count_first_picks_and_the_centroid_correlation():
+    buf = clustered_buffer("per_dpp", refresh="chosen")
+    for _ in range(200):
+        buf.sample(16)
+    st = buf.stats()
+    assert st["selection_calls"] == 200
+    assert st["first_pick_lowest"] < 40  # about 200 / distinct candidates
+    n, sx, sy, sxx, syy, sxy = st["keep_centroid_sums"]
+    corr = (sxy / n - sx / n * sy / n) / np.sqrt((sxx / n - (sx / n) ** 2) * (syy / n - (sy / n) ** 2))
+    assert corr > 0.2  # the DPP keeps the outliers of a clustered buffer

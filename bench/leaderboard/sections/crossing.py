@@ -50,7 +50,8 @@ def section(page: Page, figs: FigureDir) -> list[str]:
     if second is not None:
         x = second.x + (f" ({second.x_label})" if second.x_label else "")
         y = second.y + (f" ({second.y_label})" if second.y_label else "")
-        named.append(f"**Second:** {second.what + ', ' if second.what else ''}{x} against {y}.")
+        pooled = "" if ":" in second.x else f", pooled over step mechanisms and {units} as the primary"
+        named.append(f"**Second:** {second.what + ', ' if second.what else ''}{x} against {y}{pooled}.")
     named.append("Every other comparison on this page is **exploratory**: read it as a lead, not a finding.")
     lines = [
         "## Comparisons named before the run",
@@ -88,24 +89,38 @@ def _named(page: Page, runs: list[dict[str, Any]]) -> list[str]:
                 ordering_verdict(ci),
             ]
         )
-    if second is None:
-        px = py = []
-    else:
+    if second is not None and ":" not in second.x:  # two samplers, pooled as the primary is
+        px, py, psteps = pooled_runs(runs, second.x, second.y)
+        if px and py:
+            ci = replay.poi(
+                replay.nested(px, final, by_step=True), replay.nested(py, final, by_step=True), reps=page.reps
+            )
+            rows.append(
+                [
+                    "second",
+                    f"{second.x} vs {second.y} (pooled over {', '.join(psteps)})",
+                    len(px),
+                    len(py),
+                    ci_prob(ci),
+                    ordering_verdict(ci),
+                ]
+            )
+    elif second is not None:
         (ps, _, pa), (bs, _, ba) = second.x.partition(":"), second.y.partition(":")
         px = [r for r in runs if replay.step_of(r) == ps and replay.sampler_of(r) == pa]
         py = [r for r in runs if replay.step_of(r) == bs and replay.sampler_of(r) == ba]
-    if px and py:
-        ci = replay.poi(replay.nested(px, final), replay.nested(py, final), reps=page.reps)
-        rows.append(
-            [
-                "second",
-                f"{replay.combo(ps, pa)} vs {replay.combo(bs, ba)}",
-                len(px),
-                len(py),
-                ci_prob(ci),
-                ordering_verdict(ci),
-            ]
-        )
+        if px and py:
+            ci = replay.poi(replay.nested(px, final), replay.nested(py, final), reps=page.reps)
+            rows.append(
+                [
+                    "second",
+                    f"{replay.combo(ps, pa)} vs {replay.combo(bs, ba)}",
+                    len(px),
+                    len(py),
+                    ci_prob(ci),
+                    ordering_verdict(ci),
+                ]
+            )
     if not rows:
         return []
     return [*table(["comparison", "X vs Y", "runs X", "runs Y", "P(X > Y) [95% CI]", "reading"], rows), ""]
@@ -118,7 +133,13 @@ def primary_runs(
     mechanisms (all empty when the page names no primary comparison)."""
     if page.declared.primary is None:
         return [], [], []
-    x_name, y_name = page.declared.primary.x, page.declared.primary.y
+    return pooled_runs(runs, page.declared.primary.x, page.declared.primary.y)
+
+
+def pooled_runs(
+    runs: list[dict[str, Any]], x_name: str, y_name: str
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]], list[str]]:
+    """The runs of samplers ``x_name`` and ``y_name`` in the step mechanisms both ran with, and those mechanisms."""
     steps = replay.ordered(
         {replay.step_of(r) for r in runs if replay.sampler_of(r) == x_name}
         & {replay.step_of(r) for r in runs if replay.sampler_of(r) == y_name},

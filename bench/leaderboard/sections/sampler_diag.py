@@ -1,11 +1,14 @@
 """Sampler diagnostics: how diverse each sampler's minibatches are, how concentrated its reuse is,
 and how many start cells it covers, per step mechanism; and whether PER-DPP's diversity goes with success.
 
-Each is a per-epoch curve key of a run (``agents.train``): ``batch_spread`` (mean pairwise distance of
+Each is a per-epoch curve key of a run (``agents.loop``): ``batch_spread`` (mean pairwise distance of
 the minibatch's features under one fixed reference kernel per run), ``batch_logdet`` (log-determinant of
 that kernel on the minibatch), ``reuse_top1`` (share of the epoch's draws that went to the most-drawn 1%
 of held transitions), ``reuse_gini`` (Gini coefficient of draw counts), ``start_cells`` (distinct grid
-cells the epoch's drawn transitions start from). A run without a key (an older run) shows ``–``.
+cells the epoch's drawn transitions start from), ``inclusion_cv`` and ``never_drawn`` (how evenly the
+importance weights correct what was drawn, and the share of transitions held all epoch never drawn), and
+per_dpp's ``first_pick_lowest`` and ``keep_centroid_corr`` (``agents.sampler_diagnostics`` defines each). A
+run without a key (an older run, or a key another sampler does not have) shows ``–``.
 """
 
 from __future__ import annotations
@@ -26,8 +29,12 @@ KEYS: dict[str, tuple[str, int]] = {
     "reuse_top1": ("draws to top 1% (%)", 1),
     "reuse_gini": ("Gini of draw counts", 3),
     "start_cells": ("start cells covered", 1),
+    "inclusion_cv": ("CV of IS-corrected inclusion", 2),
+    "never_drawn": ("never drawn (%)", 1),
+    "first_pick_lowest": ("first pick = lowest slot (%)", 1),
+    "keep_centroid_corr": ("kept vs distance from centroid (r)", 2),
 }
-_PERCENT = {"reuse_top1"}
+_PERCENT = {"reuse_top1", "never_drawn", "first_pick_lowest"}
 #: Epoch buckets of the curve tables.
 BUCKETS = 5
 MISSING = "–"
