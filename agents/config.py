@@ -44,7 +44,9 @@ def _f(
 class AgentConfig:
     """The learner: Q-network, DQN update, exploration."""
 
-    name: str = _f("dqn", f"learner: {' | '.join(LEARNERS)} (pded = elastic + per_dpp)", choices=LEARNERS)
+    name: str = _f(
+        "dqn", f"learner: {' | '.join(LEARNERS)} (pded = elastic + per_dpp with the paper's weights)", choices=LEARNERS
+    )
     hidden: tuple[int, ...] = _f((64, 64), "hidden layer sizes of the MLP Q-network, comma-separated")
     lr: float = _f(1e-3, "Adam learning rate", lo=0.0, lo_open=True)
     adam_eps: float = _f(1e-8, "Adam epsilon", lo=0.0, lo_open=True)
@@ -121,6 +123,14 @@ class ElasticConfig:
     )
 
 
+def _with_source(name: str) -> str:
+    """A sampler's name with where its rule comes from, as ``config --list`` shows it."""
+    from perdpp.samplers.registry import get
+
+    source = getattr(get(name), "source", "")
+    return f"{name} ({source})" if source else name
+
+
 def _sampler_config() -> type:
     """``SamplerConfig``: ``name`` and ``capacity``, then one key per parameter of the registered samplers.
 
@@ -131,7 +141,7 @@ def _sampler_config() -> type:
     from perdpp.samplers.registry import available, config_fields
 
     fields: list[tuple[str, Any, Any]] = [
-        ("name", str, _f("uniform", f"replay sampler: {' | '.join(available())}")),
+        ("name", str, _f("uniform", f"replay sampler: {' | '.join(_with_source(n) for n in available())}")),
         ("capacity", int, _f(50000, "replay capacity per seed (transitions or segments)", lo=1)),
     ]
     for name, (f, _) in config_fields().items():

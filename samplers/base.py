@@ -144,6 +144,8 @@ class Sampler(abc.ABC):
     """
 
     name: ClassVar[str] = ""
+    #: Where the rule comes from (shown by ``perdpp config --list``); empty for a rule without one.
+    source: ClassVar[str] = ""
     Params: ClassVar[type] = NoParams
     #: int64 [S, B] after a :meth:`sample` that passed candidates to ``td_fn``: the batch's rows as
     #: positions in that candidate batch (None for other rules, and where a row was not a candidate).

@@ -79,6 +79,8 @@ class DPPSampler(Sampler):
     Parameters: see :class:`DPPParams`.
     """
 
+    source = "the seed paper's DPP stage"
+
     Params = DPPParams
 
     def __init__(self, storage: RingStorage, rngs: list[np.random.Generator], params: DPPParams) -> None:

@@ -97,6 +97,8 @@ class LaBERSampler(Sampler):
     Priorities are not kept: updates are validated and ignored. Parameters: :class:`LaBERParams`.
     """
 
+    source = "Lahire, Geist and Rachelson 2022"
+
     Params = LaBERParams
 
     def __init__(self, storage: RingStorage, rngs: list[np.random.Generator], params: LaBERParams) -> None:

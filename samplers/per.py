@@ -201,6 +201,8 @@ class PERSampler(Sampler):
     Parameters: see :class:`PERParams`.
     """
 
+    source = "Schaul et al. 2016, proportional"
+
     Params = PERParams
 
     def __init__(self, storage: RingStorage, rngs: list[np.random.Generator], params: PERParams) -> None:

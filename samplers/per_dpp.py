@@ -437,6 +437,8 @@ class PERDPPSampler(PERSampler):
     Parameters: see :class:`PERDPPParams`.
     """
 
+    source = "the seed paper, Table 3.1"
+
     Params = PERDPPParams
 
     def __init__(self, storage: RingStorage, rngs: list[np.random.Generator], params: PERDPPParams) -> None:

@@ -52,6 +52,8 @@ class PERLaBERSampler(PERSampler):
     priority refresh O(K log_8 C) + O(K + B log K). Parameters: :class:`PERLaBERParams`.
     """
 
+    source = "Lahire, Geist and Rachelson 2022"
+
     Params = PERLaBERParams
 
     def __init__(self, storage: RingStorage, rngs: list[np.random.Generator], params: PERLaBERParams) -> None:

@@ -314,6 +314,8 @@ class PERRankSampler(Sampler):
     Parameters: see :class:`PERRankParams`.
     """
 
+    source = "Schaul et al. 2016, rank-based"
+
     Params = PERRankParams
 
     def __init__(self, storage: RingStorage, rngs: list[np.random.Generator], params: PERRankParams) -> None:

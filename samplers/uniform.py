@@ -19,6 +19,8 @@ class UniformSampler(Sampler):
     (validated) and ignored; ``td_fn`` is ignored. O(B D) per sample.
     """
 
+    source = "Mnih et al. 2015"
+
     Params = NoParams
 
     def __init__(self, storage: RingStorage, rngs: list[np.random.Generator], params: NoParams) -> None:

@@ -495,17 +495,25 @@ def test_a_users_own_grid_gets_the_sections_and_comparisons_it_declares(tmp_path
     assert "--page-sections crossing --primary per,uniform --experiment mine" in text  # the command that remakes it
 
 
-def test_replay_decomposition_preset_crosses_eight_samplers_and_shares_the_crossing_cells() -> None:
-    exp = grid.expand(grid.load_preset("replay-decomposition"))
+@pytest.mark.parametrize(
+    "preset, crossing, cells",
+    [
+        ("replay-decomposition", "replay-paper-maps", 24 * 3 * 10),
+        ("replay-decomposition-generated", "replay-generated", 24 * 30 * 3),
+    ],
+)
+def test_replay_decomposition_presets_cross_eight_samplers_and_share_the_crossing_cells(
+    preset: str, crossing: str, cells: int
+) -> None:
+    exp = grid.expand(grid.load_preset(preset))
     names = {(c.agent, replay.sampler_of({"config": c.config})) for c in exp.cells}
     samplers_ = ("uniform", "per", "per_rank", "laber", "per_laber", "dpp", "per_dpp[paper]", "per_dpp")
     assert names == {(a, s) for a in ("dqn", "nstep", "elastic") for s in samplers_}
-    assert len(exp.cells) == 24 * 3 * 10
+    assert len(exp.cells) == cells
     rank = {(c.config["sampler.alpha"], c.config["sampler.beta0"]) for c in exp.cells if c.sampler == "per_rank"}
     assert rank == {(0.7, 0.5)}  # Schaul et al.'s rank-based values, by the preset
     mine = {c.key for c in exp.cells}
-    crossing = {c.key for c in grid.expand(grid.load_preset("replay-paper-maps")).cells}
-    assert crossing <= mine  # every cell of the crossing is a cell of the decomposition
-    page = _declared("replay-decomposition")
+    assert {c.key for c in grid.expand(grid.load_preset(crossing)).cells} <= mine  # the crossing's cells are shared
+    page = _declared(preset)
     assert (page.primary.x, page.primary.y) == ("per_dpp", "per_laber")
     assert (page.second.x, page.second.y) == ("per_laber", "per")
