@@ -169,13 +169,15 @@ def test_plain_dqn_with_per_buffer_warns() -> None:
         model.learn(200)
 
 
-def _cartpole(buffer_cls, steps: int) -> tuple[PERDQN, list[float]]:
+def _cartpole(buffer_cls, steps: int, seed: int = 0, **buffer_kwargs) -> tuple[PERDQN, Monitor]:
+    """``steps`` of DQN on CartPole-v1 with ``buffer_cls(**buffer_kwargs)``; the model and its Monitor."""
     # rl-baselines3-zoo's CartPole-v1 DQN settings.
     env = Monitor(gym.make("CartPole-v1"))
     model = PERDQN(
         "MlpPolicy",
         env,
         replay_buffer_class=buffer_cls,
+        replay_buffer_kwargs=buffer_kwargs,
         learning_rate=2.3e-3,
         batch_size=64,
         buffer_size=100_000,
@@ -187,27 +189,59 @@ def _cartpole(buffer_cls, steps: int) -> tuple[PERDQN, list[float]]:
         exploration_fraction=0.16,
         exploration_final_eps=0.04,
         policy_kwargs=dict(net_arch=[256, 256]),
-        seed=0,
+        seed=seed,
         device="cpu",
     )
     model.learn(steps)
-    return model, env.get_episode_rewards()
+    return model, env
+
+
+def _second_half_mean(env: Monitor, steps: int) -> float:
+    """Mean return of the episodes that ended in the second half of ``steps`` training steps."""
+    returns = np.asarray(env.get_episode_rewards())
+    ends = np.cumsum(env.get_episode_lengths())
+    return float(returns[ends > steps // 2].mean())
+
+
+# The learning test's statistic: the mean, over seeds 0 and 1, of the mean return of the episodes
+# that ended in steps 15,000-30,000 (epsilon 0.04 by then). One seed's last 20 episodes was too
+# noisy: DQN on CartPole climbs and collapses, and across CPUs (torch's numbers differ) seed 0 of
+# PER-DPP gave 119 on one machine. Measured on a 2-core x86 box (seeds 0-5, 30,000 steps), the
+# per-seed values were PER 171 218 148 155 152 242, PER-DPP inclusion 144 182 228 177 251 221, PER-DPP
+# paper 323 142 177 201 262 153: the lowest mean of any two seeds 148, of seeds 0 and 1 163. A random
+# policy averages about 22; buffers broken so that nothing is learned (all IS weights 0, or the
+# terminations dropped) gave 13 and 10. The bar, 100 (4.5 times random, the pole held 100 steps on
+# average through the whole second half), leaves a CPU change room and a non-learner none.
+_CARTPOLE_STEPS, _CARTPOLE_SEEDS, _CARTPOLE_BAR = 30_000, (0, 1), 100.0
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("buffer_cls", [PERReplayBuffer, PERDPPReplayBuffer])
-def test_cartpole_learns(buffer_cls) -> None:
+@pytest.mark.parametrize(
+    ("buffer_cls", "buffer_kwargs"),
+    [
+        (PERReplayBuffer, {}),
+        (PERDPPReplayBuffer, dict(weights="inclusion")),
+        (PERDPPReplayBuffer, dict(weights="paper")),
+    ],
+    ids=["per", "per_dpp-inclusion", "per_dpp-paper"],
+)
+def test_cartpole_learns(buffer_cls, buffer_kwargs) -> None:
     torch.set_num_threads(1)
-    _, returns = _cartpole(buffer_cls, 30_000)
-    assert np.mean(returns[-20:]) >= 150
+    per_seed = []
+    for seed in _CARTPOLE_SEEDS:
+        model, env = _cartpole(buffer_cls, _CARTPOLE_STEPS, seed, **buffer_kwargs)
+        for name, value in buffer_kwargs.items():  # replay_buffer_kwargs reached the buffer
+            assert getattr(model.replay_buffer.params, name) == value
+        per_seed.append(_second_half_mean(env, _CARTPOLE_STEPS))
+    assert np.mean(per_seed) >= _CARTPOLE_BAR, f"second-half mean returns per seed {per_seed}"
 
 
 @pytest.mark.parametrize("buffer_cls", [PERReplayBuffer, PERDPPReplayBuffer])
 def test_cartpole_fast_path(buffer_cls) -> None:
     """CI's short run of the CartPole setup: three training rounds of 128 updates, priorities written."""
     torch.set_num_threads(1)
-    model, returns = _cartpole(buffer_cls, 1536)  # trains after steps 1024, 1280, 1536
-    assert model._n_updates == 3 * 128 and len(returns) > 10
+    model, env = _cartpole(buffer_cls, 1536)  # trains after steps 1024, 1280, 1536
+    assert model._n_updates == 3 * 128 and len(env.get_episode_rewards()) > 10
     assert np.unique(model.replay_buffer.priorities(np.arange(1536))).size > 100
 
 
