@@ -25,10 +25,22 @@ never stored twice even if two workers finish it.
 Faults: every SQLite or file-system error (a damaged page, a read-only file, a full
 disk, a path that cannot be a file, an incomplete schema) becomes a
 :class:`StoreError` with one line naming the file and what is wrong, which the CLI
-prints with exit code 2. Only ``perdpp bench``, before its workers start, and
+prints with exit code 2. Opening an existing store checks it first
+(:func:`integrity_problem`: SQLite's ``PRAGMA quick_check``, bounded by
+:data:`CHECK_MAX_BYTES`), so a damaged store is refused before anything reads or writes
+it, with the way to recover (:data:`RECOVER`). Only ``perdpp bench``, before its workers start, and
 ``perdpp import`` create a store; every other opening (workers, heartbeats, progress) needs the file to exist,
 and each write checks the file is still the one opened, so a store deleted or replaced
 during a run stops it instead of being recreated empty under the old write-ahead log.
+
+A cell is done when its row says ``done`` and it has a live run: a done row whose run is
+missing reads as pending everywhere (status, the cells a bench runs, claims), and
+registering an experiment writes it back as pending.
+
+Leases: a claim held by an owner on another host, or whose lease ends further ahead than
+any bench sets one (:data:`MAX_LEASE_S`) or whose claim time lies ahead of this clock, is
+a *foreign* lease (:meth:`Store.foreign_leases`); :meth:`Store.clear_leases` hands such
+claims back (``perdpp bench --clear-leases``).
 
 Results revisions (:mod:`perdpp.bench.revision`): a cell of another revision is
 another cell, so code at a newer revision finds its cells pending and runs them,
@@ -72,6 +84,24 @@ SCHEMA_VERSION = 1
 DEFAULT_STORE = "results/perdpp.db"
 #: Seconds a claim stays valid without renewal. Workers renew at a third of it.
 DEFAULT_LEASE_S = 30.0
+#: The longest lease a bench may take (``--lease-s``); a lease ending later than this from now,
+#: or claimed later than :data:`CLOCK_SKEW_S` from now, comes from the future (another clock, a bad row).
+MAX_LEASE_S = 86400.0
+CLOCK_SKEW_S = 60.0
+#: The ``last_error`` of a claim handed back by Ctrl-C or SIGTERM: such a cell is left, not failed.
+INTERRUPTED = "interrupted"
+#: A store (file and write-ahead log) up to this size is checked whole at open with ``PRAGMA quick_check``
+#: (about 50 ms for 300 runs of 50 epochs, 22 MB, and 0.4 s for 3,000 runs, 225 MB, with the file in the page
+#: cache; a cold read of 225 MB took 2.8 s). A larger one has its claim tables (:data:`CLAIM_TABLES`) checked
+#: at open, and a damaged page of its runs, epochs or finals is reported when a read reaches it.
+CHECK_MAX_BYTES = 256 * 2**20
+CLAIM_TABLES = ("meta", "experiments", "cells", "experiment_cells")
+#: How to recover from a damaged store, appended to its one line (``{path}``: the store).
+RECOVER = (
+    "nothing was written to it; save what can still be read with perdpp export --store {path} --salvage "
+    "--jsonl rescue.jsonl.xz and perdpp import rescue.jsonl.xz --store NEW.db (or perdpp import an earlier "
+    "export), then use NEW.db"
+)
 
 _SCHEMA = """
 CREATE TABLE meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -200,6 +230,13 @@ _REVISION_MIGRATION = (
 )
 
 
+#: A cell row ``c`` that is done: marked done and holding a live run (a done row whose run is gone is not).
+_DONE = "(c.state = 'done' AND EXISTS (SELECT 1 FROM runs r WHERE r.cell_key = c.cell_key AND r.superseded = 0))"
+#: The state a cell row ``c`` reads as: ``done`` only per :data:`_DONE`, a done row without its run ``pending``,
+#: NULL where an outer join found no cell.
+_STATE = f"(CASE WHEN c.state IS NULL OR c.state != 'done' THEN c.state WHEN {_DONE} THEN 'done' ELSE 'pending' END)"
+
+
 def cell_key(config_hash: str, seed: int, revision: int | None = None) -> str:
     """The store's key of a cell: ``<config hash>:<seed>``, then ``@r<revision>`` after revision 1.
 
@@ -247,12 +284,49 @@ def _fault(path: Path, exc: BaseException) -> StoreError:
     if "full" in low:
         return StoreError(f"{path}: disk full ({text}); free space and rerun the same command to resume")
     if "malformed" in low or "not a database" in low or "corrupt" in low:
-        return StoreError(f"{path}: damaged ({text}); restore it from a copy, or give a new --store file")
+        return damaged(path, text)
     if "no such table" in low or "no such column" in low:
         return StoreError(f"{path}: not a complete perdpp results store ({text})")
     if "unable to open" in low:
         return StoreError(f"{path}: cannot open ({text})")
     return StoreError(f"{path}: store error ({text})")
+
+
+def damaged(path: Path, what: str) -> StoreError:
+    """The one line of a damaged store: the file, what SQLite found, how to recover."""
+    what = " ".join(what.replace("*** in database main ***", "").split())
+    if len(what) > 120:
+        what = what[:117] + "..."
+    return StoreError(f"{path}: damaged ({what}); {RECOVER.format(path=path)}")
+
+
+def integrity_problem(con: sqlite3.Connection, size: int) -> str | None:
+    """SQLite's first complaint about the store open on ``con`` (None when it reads as sound).
+
+    The whole file when ``size`` (bytes of file and write-ahead log) is at most
+    :data:`CHECK_MAX_BYTES`, else the claim tables only. A check SQLite cannot even
+    start raises ``sqlite3.DatabaseError`` (the caller's fault handling names it damaged).
+    """
+    if size <= CHECK_MAX_BYTES:
+        checks = ["PRAGMA quick_check(1)"]
+    else:
+        have = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
+        checks = [f'PRAGMA quick_check("{t}")' for t in CLAIM_TABLES if t in have]
+    for q in checks:
+        rows = [str(r[0]) for r in con.execute(q)]
+        if rows != ["ok"]:
+            return "; ".join(rows)
+    return None
+
+
+def _store_bytes(path: Path) -> int:
+    """Bytes of the store file and its write-ahead log."""
+    size = path.stat().st_size
+    try:
+        size += Path(f"{path}-wal").stat().st_size
+    except OSError:
+        pass
+    return size
 
 
 _F = TypeVar("_F", bound=Callable[..., Any])
@@ -400,9 +474,14 @@ def _check_path(path: Path) -> None:
 
 
 class Store:
-    """A results store on one SQLite file. Cheap to open; one per process/thread."""
+    """A results store on one SQLite file. One per process/thread.
 
-    def __init__(self, path: str | os.PathLike[str], *, create: bool = True) -> None:
+    Opening an existing store runs :func:`integrity_problem` on it (``check``; off only for
+    reading what a damaged store still holds) and raises :class:`StoreError` before any
+    write when it finds damage.
+    """
+
+    def __init__(self, path: str | os.PathLike[str], *, create: bool = True, check: bool = True) -> None:
         self.path = Path(path)
         self._lock = threading.RLock()
         _check_path(self.path)
@@ -426,6 +505,11 @@ class Store:
             )
             self._con.row_factory = sqlite3.Row
             self._con.execute("PRAGMA busy_timeout = 60000")
+            if exists and check:
+                problem = integrity_problem(self._con, _store_bytes(self.path))
+                if problem is not None:
+                    self._con.close()
+                    raise damaged(self.path, problem)
             self._con.execute("PRAGMA journal_mode = WAL")
             self._con.execute("PRAGMA foreign_keys = ON")
             self._identity = self._file_identity()
@@ -549,6 +633,12 @@ class Store:
                     "INSERT INTO experiment_cells VALUES (?, ?, ?, ?)",
                     (name, c.cell_key, c.label or c.agent, c.variant),
                 )
+            con.execute(
+                "UPDATE cells AS c SET state = 'pending', owner = NULL, lease_expires = NULL, updated_at = ? "
+                f"WHERE c.state = 'done' AND NOT {_DONE} AND c.cell_key IN "
+                "(SELECT cell_key FROM experiment_cells WHERE experiment = ?)",
+                (now, name),
+            )
 
     @_guarded
     def reset_cells(self, cell_keys: Iterable[str]) -> int:
@@ -600,12 +690,15 @@ class Store:
 
     @_guarded
     def cell_states(self, cell_keys: Iterable[str]) -> dict[str, str]:
-        """State of each given cell (``pending``/``running``/``done``)."""
+        """State of each given cell (``pending``/``running``/``done``; done only with its live run)."""
         keys = list(cell_keys)
         out: dict[str, str] = {}
         for i in range(0, len(keys), 500):
             chunk = keys[i : i + 500]
-            q = f"SELECT cell_key, state FROM cells WHERE cell_key IN ({','.join('?' * len(chunk))})"
+            q = (
+                f"SELECT c.cell_key AS cell_key, {_STATE} AS state FROM cells c "
+                f"WHERE c.cell_key IN ({','.join('?' * len(chunk))})"
+            )
             out.update({r["cell_key"]: r["state"] for r in self._con.execute(q, chunk)})
         return out
 
@@ -615,16 +708,16 @@ class Store:
     def claim(self, owner: str, cell_keys: Sequence[str], lease_s: float = DEFAULT_LEASE_S) -> list[str]:
         """Atomically claim those of ``cell_keys`` that are free.
 
-        Free means pending, or running under a lease that expired or an owner
-        that died on this host. Returns the keys now held by ``owner``.
+        Free means pending (a done row without its run included), or running under a
+        lease that expired or an owner that died on this host. Returns the keys now held by ``owner``.
         """
         if not cell_keys:
             return []
         now = time.time()
         with self._write() as con:
             q = (
-                "SELECT cell_key, state, owner, lease_expires FROM cells "
-                f"WHERE cell_key IN ({','.join('?' * len(cell_keys))})"
+                f"SELECT c.cell_key AS cell_key, {_STATE} AS state, c.owner AS owner, "
+                f"c.lease_expires AS lease_expires FROM cells c WHERE c.cell_key IN ({','.join('?' * len(cell_keys))})"
             )
             rows = {r["cell_key"]: r for r in con.execute(q, list(cell_keys))}
             got = []
@@ -678,6 +771,68 @@ class Store:
                 [error, time.time(), owner, *cell_keys],
             )
 
+    @_guarded
+    def foreign_leases(self, cell_keys: Iterable[str]) -> list[dict[str, Any]]:
+        """The live claims on the given cells that this host cannot vouch for, in key order.
+
+        Each dict: ``cell_key``, ``owner``, ``host``, ``lease_expires``, ``claimed_at`` and
+        ``why``: ``"future"`` when the lease ends more than :data:`MAX_LEASE_S` (plus
+        :data:`CLOCK_SKEW_S`) from now or the claim was taken more than :data:`CLOCK_SKEW_S`
+        ahead of this clock (no bench of this code waits that out), else ``"host"`` for an
+        owner on another host (a bench there, or one gone whose lease will run out). Claims
+        of this host's live processes with a lease in range, expired leases and claims of
+        dead local processes (free to take) are not listed.
+        """
+        keys = list(cell_keys)
+        now = time.time()
+        here = socket.gethostname()
+        out = []
+        for i in range(0, len(keys), 500):
+            chunk = keys[i : i + 500]
+            q = (
+                "SELECT cell_key, owner, lease_expires, updated_at FROM cells WHERE state = 'running' "
+                f"AND lease_expires >= ? AND cell_key IN ({','.join('?' * len(chunk))})"
+            )
+            for r in self._con.execute(q, [now, *chunk]):
+                owner = str(r["owner"] or "")
+                host = owner.split(":")[0] if owner.count(":") == 2 else ""
+                future = r["lease_expires"] > now + MAX_LEASE_S + CLOCK_SKEW_S or r["updated_at"] > now + CLOCK_SKEW_S
+                if future:
+                    why = "future"
+                elif host != here:
+                    why = "host"
+                else:
+                    continue
+                out.append(
+                    {
+                        "cell_key": r["cell_key"],
+                        "owner": owner,
+                        "host": host,
+                        "lease_expires": float(r["lease_expires"]),
+                        "claimed_at": float(r["updated_at"]),
+                        "why": why,
+                    }
+                )
+        return sorted(out, key=lambda d: d["cell_key"])
+
+    @_guarded
+    def clear_leases(self, cell_keys: Iterable[str]) -> int:
+        """Hand back the :meth:`foreign_leases` claims on the given cells (pending, no error); returns how many.
+
+        A bench still running elsewhere that finishes such a cell commits it as usual
+        (a cell is stored once); it only loses the claim.
+        """
+        held = [d["cell_key"] for d in self.foreign_leases(cell_keys)]
+        with self._write() as con:
+            for i in range(0, len(held), 500):
+                chunk = held[i : i + 500]
+                con.execute(
+                    "UPDATE cells SET state = 'pending', owner = NULL, lease_expires = NULL, updated_at = ? "
+                    f"WHERE state = 'running' AND cell_key IN ({','.join('?' * len(chunk))})",
+                    [time.time(), *chunk],
+                )
+        return len(held)
+
     # -- results ---------------------------------------------------------------
 
     @_guarded
@@ -696,10 +851,12 @@ class Store:
         worker that lost its lease and finished anyway must not duplicate it.
         """
         with self._write() as con:
-            row = con.execute("SELECT * FROM cells WHERE cell_key = ?", (cell_key,)).fetchone()
+            row = con.execute(
+                f"SELECT c.*, {_STATE} AS done_state FROM cells c WHERE c.cell_key = ?", (cell_key,)
+            ).fetchone()
             if row is None:
                 raise KeyError(f"unknown cell {cell_key}")
-            if row["state"] == "done":
+            if row["done_state"] == "done":
                 return False
             _insert_run(
                 con,
@@ -963,13 +1120,15 @@ class Store:
     def status(self) -> list[ExperimentStatus]:
         """Done / running / failed / total cells per experiment.
 
-        Failed counts cells left after a failed attempt (``last_error`` set).
-        Running counts claims with a live lease whose owner is not a dead
-        process on this host, so a killed bench's cells show as left.
+        Done counts cells with their live run (a done row whose run is missing is left).
+        Failed counts cells left after a failed attempt (``last_error`` set, other than
+        :data:`INTERRUPTED`: a Ctrl-C or SIGTERM hands cells back as left). Running counts
+        claims with a live lease whose owner is not a dead process on this host, so a killed
+        bench's cells show as left.
         """
         now = time.time()
         rows = self._con.execute(
-            "SELECT e.name AS name, c.state AS state, c.owner AS owner, c.lease_expires AS lease, "
+            f"SELECT e.name AS name, {_STATE} AS state, c.owner AS owner, c.lease_expires AS lease, "
             "c.last_error AS last_error "
             "FROM experiments e LEFT JOIN experiment_cells ec ON ec.experiment = e.name "
             "LEFT JOIN cells c ON c.cell_key = ec.cell_key ORDER BY e.created_at, e.name"
@@ -988,7 +1147,7 @@ class Store:
                 if owner not in dead:
                     dead[owner] = _owner_is_dead_here(owner)
                 c[1] += 0 if dead[owner] else 1
-            if r["state"] == "pending" and r["last_error"] is not None:
+            if r["state"] == "pending" and r["last_error"] not in (None, INTERRUPTED):
                 c[3] += 1
         return [ExperimentStatus(name, d, run, tot, failed) for name, (d, run, tot, failed) in counts.items()]
 
@@ -1044,7 +1203,7 @@ class Store:
         """The experiment's cells without a finished run: ``label``, ``variant``, ``map``, ``seed``, grid order."""
         q = (
             "SELECT ec.label AS label, ec.variant AS variant, c.map AS map, c.seed AS seed FROM experiment_cells ec "
-            "JOIN cells c ON c.cell_key = ec.cell_key WHERE ec.experiment = ? AND c.state != 'done' ORDER BY ec.rowid"
+            f"JOIN cells c ON c.cell_key = ec.cell_key WHERE ec.experiment = ? AND NOT {_DONE} ORDER BY ec.rowid"
         )
         return [dict(r) for r in self._con.execute(q, (experiment,))]
 
@@ -1177,10 +1336,11 @@ def _json_default(obj: Any) -> Any:
     raise TypeError(f"not JSON serialisable: {type(obj).__name__}")
 
 
-def open_existing(path: str | os.PathLike[str]) -> Store:
+def open_existing(path: str | os.PathLike[str], *, check: bool = True) -> Store:
     """Open a store that must already exist (``status``, ``export``, ``leaderboard``).
 
     Raises ``StoreError`` (a ``UserError``) with the store's one-line reason (missing
     file, other schema version, damaged), so the commands need no conversion of their own.
+    ``check=False`` skips the integrity check, to read what a damaged store still holds.
     """
-    return Store(path, create=False)
+    return Store(path, create=False, check=check)

@@ -5,6 +5,13 @@ pairs, with ``--maps`` and ``--seeds``), a TOML experiment file
 (``--config``), or a shipped preset (``--preset``); flags given with a file or
 preset override its fields and ``--set`` adds config overrides. Every cell's
 configuration is validated before the store is touched.
+
+Before anything runs, an existing store is checked (a damaged one is refused) and
+the grid's cells claimed by a bench this host cannot vouch for are reported on one
+line: a claim from another host is waited for (until its lease runs out), a lease
+from the future stops the command; ``--clear-leases`` hands both kinds back first.
+SIGTERM stops the command as Ctrl-C does: finished cells stay, running ones are
+handed back, one line, exit code 143.
 """
 
 from __future__ import annotations
@@ -12,12 +19,21 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import signal
 import sys
+import threading
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
 
 from perdpp.bench.errors import UserError
 from perdpp.bench.executors import EXECUTORS
 from perdpp.bench.grid import Experiment, GridError, GridSpec, expand, load_file, load_preset, merge_flags, preset_names
-from perdpp.bench.store import DEFAULT_LEASE_S, DEFAULT_STORE, StoreError
+from perdpp.bench.store import DEFAULT_LEASE_S, DEFAULT_STORE, MAX_LEASE_S, Store, StoreError
+
+#: The exit code after SIGTERM (128 + 15, as a shell reports it).
+TERMINATED = 143
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -90,6 +106,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=DEFAULT_LEASE_S,
         metavar="S",
         help=f"claim lease in seconds, renewed by the worker (default {DEFAULT_LEASE_S:g})",
+    )
+    run.add_argument(
+        "--clear-leases",
+        action="store_true",
+        help="first hand back this grid's cells claimed from another host or with a lease from the future "
+        "(when the bench holding them is gone)",
     )
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=handle)
@@ -172,11 +194,77 @@ def capped_workers(asked: int, groups: int, cores: int | None = None) -> int:
     return asked
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised where Ctrl-C's ``KeyboardInterrupt`` is, so the same hand-back runs."""
+
+
+@contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """In the main thread, turn SIGTERM into :class:`Terminated` (once: a second SIGTERM
+    during the hand-back is ignored); the old handler is back afterwards."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def handler(signum: int, frame: object) -> None:
+        signal.signal(signal.SIGTERM, signal.SIG_IGN)
+        raise Terminated
+
+    old = signal.signal(signal.SIGTERM, handler)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, old)
+
+
+def _when(t: float) -> str:
+    return time.strftime("%Y-%m-%d %H:%M:%S", time.localtime(t)) if abs(t) < 1e11 else f"{t:.3g} s after 1970"
+
+
+def check_leases(store_path: str, exp: Experiment, clear: bool) -> None:
+    """Check an existing store and report the grid's foreign claims (see the module docstring).
+
+    Raises ``StoreError`` for a damaged store and ``UserError`` for leases from the future
+    (unless ``clear``); prints one line to stderr for claims from another host.
+    """
+    path = Path(store_path)
+    if not path.is_file() or path.stat().st_size == 0:
+        return
+    keys = [c.key for c in exp.cells]
+    with Store(path, create=False) as store:
+        held = store.foreign_leases(keys)
+        if not held:
+            return
+        owners = sorted({d["owner"] for d in held})
+        named = ", ".join(owners[:3]) + (f" and {len(owners) - 3} more" if len(owners) > 3 else "")
+        if clear:
+            n = store.clear_leases(keys)
+            print(
+                f"perdpp bench: --clear-leases: handed back {n} claimed cell(s) of {exp.name} ({named})",
+                file=sys.stderr,
+            )
+            return
+    future = [d for d in held if d["why"] == "future"]
+    if future:
+        d = max(future, key=lambda d: d["lease_expires"])
+        raise UserError(
+            f"perdpp bench: {len(future)} cell(s) of {exp.name} in {store_path} hold a lease from the future "
+            f"({d['owner']}: claimed {_when(d['claimed_at'])}, lease ends {_when(d['lease_expires'])}; this clock "
+            f"reads {_when(time.time())}), which no bench waits out: rerun with --clear-leases"
+        )
+    ends = max(d["lease_expires"] for d in held) - time.time()
+    print(
+        f"perdpp bench: {len(held)} cell(s) of {exp.name} are claimed by {named} (lease ends in {ends:.0f} s, "
+        f"renewed while that bench runs); waiting for them (if that bench is gone, rerun with --clear-leases)",
+        file=sys.stderr,
+    )
+
+
 def handle(args: argparse.Namespace) -> int:
     if args.workers < 1:
         raise UserError("--workers must be >= 1")
-    if not (math.isfinite(args.lease_s) and args.lease_s > 0):
-        raise UserError(f"--lease-s must be a finite number of seconds > 0, got {args.lease_s}")
+    if not (math.isfinite(args.lease_s) and 0 < args.lease_s <= MAX_LEASE_S):
+        raise UserError(f"--lease-s must be a number of seconds in (0, {MAX_LEASE_S:g}], got {args.lease_s}")
     if args.address and args.executor != "ray":
         raise UserError("--address needs --executor ray")
     if args.ship_wheel and args.executor != "ray":
@@ -216,8 +304,6 @@ def handle(args: argparse.Namespace) -> int:
             import ray  # noqa: F401
         except ImportError:
             raise UserError("--executor ray needs Ray: pip install 'perdpp-bench[ray]'") from None
-    import time
-
     from perdpp.bench.executors.experiment import run_experiment
 
     ray_init = None
@@ -234,17 +320,26 @@ def handle(args: argparse.Namespace) -> int:
         workers = capped_workers(args.workers, len(exp.groups()))
     t0 = time.monotonic()
     try:
-        out = run_experiment(
-            exp,
-            args.store,
-            executor=args.executor,
-            workers=workers,
-            fresh=args.fresh,
-            address=args.address,
-            lease_s=args.lease_s,
-            progress=not args.quiet,
-            ray_init=ray_init,
+        check_leases(args.store, exp, args.clear_leases)
+        with sigterm_as_interrupt():
+            out = run_experiment(
+                exp,
+                args.store,
+                executor=args.executor,
+                workers=workers,
+                fresh=args.fresh,
+                address=args.address,
+                lease_s=args.lease_s,
+                progress=not args.quiet,
+                ray_init=ray_init,
+            )
+    except Terminated:
+        print(
+            f"perdpp bench: terminated (SIGTERM); finished cells stay in {args.store} and running ones were "
+            f"handed back: rerun the same command to resume",
+            file=sys.stderr,
         )
+        return TERMINATED
     except (StoreError, ConnectionError) as exc:
         raise UserError(str(exc)) from None
     elsewhere = out.done_after - out.done_before - out.committed
