@@ -299,7 +299,7 @@ class ElasticSettings(Protocol):
 class StepMechanism:
     """How a learner stores its experience.
 
-    ``make(cfg, num_seeds, k, obs_dim)`` builds the collector; ``max_steps(cfg)`` is the
+    ``make(cfg, num_seeds, k, obs_dim, n_actions)`` builds the collector; ``max_steps(cfg)`` is the
     most env steps one stored transition can span (the length histograms' size);
     ``filled_after(cfg, k, n)``: env steps after which every seed's buffer is sure to hold
     n transitions, whatever the seed did (every env step has an acting agent; an agent's
@@ -307,22 +307,22 @@ class StepMechanism:
     ``max_steps - 1`` steps per agent are still pending).
     """
 
-    make: Callable[[ExperimentConfig, int, int, int], Collector]
+    make: Callable[[ExperimentConfig, int, int, int, int], Collector]
     max_steps: Callable[[ExperimentConfig], int]
     filled_after: Callable[[ExperimentConfig, int, int], int]
 
 
-def _elastic(cfg: ExperimentConfig, num_seeds: int, k: int, obs_dim: int) -> Collector:
-    feat_dim = N_ACTIONS if cfg.elastic.features == "q" else cfg.agent.hidden[-1]
+def _elastic(cfg: ExperimentConfig, num_seeds: int, k: int, obs_dim: int, n_actions: int) -> Collector:
+    feat_dim = n_actions if cfg.elastic.features == "q" else cfg.agent.hidden[-1]
     return Elastic(num_seeds, k, obs_dim, feat_dim, cfg.agent.gamma, cfg.elastic)
 
 
 STEP_MECHANISMS: dict[str, StepMechanism] = {
     # One transition per acting agent-step.
-    "dqn": StepMechanism(lambda cfg, s, k, d: OneStep(s * k), lambda cfg: 1, lambda cfg, k, n: n),
+    "dqn": StepMechanism(lambda cfg, s, k, d, a: OneStep(s * k), lambda cfg: 1, lambda cfg, k, n: n),
     # One transition per agent-step once n rewards follow it (an episode end flushes the rest).
     "nstep": StepMechanism(
-        lambda cfg, s, k, d: NStep(s * k, cfg.agent.n_step, cfg.agent.gamma),
+        lambda cfg, s, k, d, a: NStep(s * k, cfg.agent.n_step, cfg.agent.gamma),
         lambda cfg: cfg.agent.n_step,
         lambda cfg, k, n: n + k * (cfg.agent.n_step - 1),
     ),
@@ -339,9 +339,12 @@ if tuple(STEP_MECHANISMS) != LEARNERS:  # pragma: no cover - a learner named wit
     )
 
 
-def make_collector(cfg: ExperimentConfig, num_seeds: int, k: int, obs_dim: int) -> Collector:
-    """The step mechanism of ``cfg.agent.name`` over ``num_seeds * k`` agent streams."""
-    return STEP_MECHANISMS[cfg.agent.name].make(cfg, num_seeds, k, obs_dim)
+def make_collector(
+    cfg: ExperimentConfig, num_seeds: int, k: int, obs_dim: int, n_actions: int = N_ACTIONS
+) -> Collector:
+    """The step mechanism of ``cfg.agent.name`` over ``num_seeds * k`` agent streams (``n_actions``: the
+    length of a Q-value vector, which elastic clusters with ``elastic.features = q``)."""
+    return STEP_MECHANISMS[cfg.agent.name].make(cfg, num_seeds, k, obs_dim, n_actions)
 
 
 def first_update_step(cfg: ExperimentConfig, k: int) -> int:

@@ -171,11 +171,22 @@ SamplerConfig = _sampler_config()
 
 @dataclass(frozen=True)
 class EnvConfig:
-    """The maze."""
+    """The task: the maze, the multi-agent maze, or a Gymnasium id (``env.kind``)."""
 
-    map: str = _f("map1", "map1..map3, <family>@<seed> (e.g. sparse16@3), or a map file path")
-    max_episode_steps: int = _f(100, "episode truncation (a truncated episode is a failure)", lo=1)
-    random_start: bool = _f(False, "start training episodes from random free cells instead of the map's start")
+    map: str = _f(
+        "map1",
+        "map1..map3, <family>@<seed> (e.g. sparse16@3), or a map file path; with env.kind=gym the "
+        "Gymnasium id (e.g. CartPole-v1)",
+    )
+    max_episode_steps: int = _f(
+        100,
+        "maze episode truncation (a truncated episode is a failure); not for env.kind=gym, whose episodes "
+        "end at the id's registered time limit (CartPole-v1: 500)",
+        lo=1,
+    )
+    random_start: bool = _f(
+        False, "maze only: start training episodes from random free cells instead of the map's start"
+    )
     reward: str = _f(
         "paper",
         "paper: eq. 3.2 (+100 closer, -100 farther; a loop of closer moves earns almost as much "
@@ -187,8 +198,12 @@ class EnvConfig:
     kind: str = _f(
         "single",
         "single: the paper's maze, one agent | multi: the PettingZoo multi-agent maze, "
-        "parameter-shared agents (agents.multi; env.map may be a letters map such as multi_cross)",
-        choices=("single", "multi"),
+        "parameter-shared agents (agents.multi; env.map may be a letters map such as multi_cross) | "
+        "gym: the Gymnasium id in env.map (any with a Discrete action space and a 1-D float Box "
+        "observation; its registered time limit, not env.max_episode_steps; metric: episode return, "
+        "result agents.gym_result.GymRunResult; env.max_episode_steps, env.random_start, env.reward, "
+        "env.agents and env.placement_seed are refused off their defaults)",
+        choices=("single", "multi", "gym"),
     )
     agents: int = _f(
         0, "multi only: number of agents; 0 = every agent of a letters map, or 3 placed on a single-agent map", lo=0
@@ -201,7 +216,7 @@ class TrainConfig:
     """The paper's protocol: epochs of E env steps per seed."""
 
     epochs: int = _f(100, "number of epochs", lo=1)
-    epoch_steps: int = _f(500, "env steps per seed per epoch (must be >= env.max_episode_steps)", lo=1)
+    epoch_steps: int = _f(500, "env steps per seed per epoch (mazes: must be >= env.max_episode_steps)", lo=1)
     final_window: int = _f(
         10, "final convergence success = mean success rate of the last N epochs (all if fewer)", lo=1
     )
@@ -396,7 +411,9 @@ def validate(cfg: ExperimentConfig) -> None:
     names = sampler_names()
     if cfg.sampler.name not in names:
         raise ValueError(f"config key sampler.name: unknown sampler {cfg.sampler.name!r} (valid: {', '.join(names)})")
-    if cfg.train.epoch_steps < cfg.env.max_episode_steps:
+    if cfg.env.kind == "gym":
+        _validate_gym(cfg)
+    elif cfg.train.epoch_steps < cfg.env.max_episode_steps:
         raise ValueError(
             f"config key train.epoch_steps: {cfg.train.epoch_steps} is below env.max_episode_steps "
             f"{cfg.env.max_episode_steps} (every epoch must be able to end an episode)"
@@ -407,13 +424,27 @@ def validate(cfg: ExperimentConfig) -> None:
         )
     if cfg.agent.eps_end > cfg.agent.eps_start:
         raise ValueError("config key agent.eps_end: must not exceed agent.eps_start")
-    if cfg.env.kind == "single" and (cfg.env.agents or cfg.env.placement_seed):
+    if cfg.env.kind != "multi" and (cfg.env.agents or cfg.env.placement_seed):
         key = "env.agents" if cfg.env.agents else "env.placement_seed"
         raise ValueError(f"config key {key}: only meaningful with env.kind=multi")
     if cfg.env.kind == "multi" and cfg.env.reward != "paper":
         raise ValueError("config key env.reward: the multi-agent maze has the paper's reward only (valid: paper)")
     if cfg.elastic.min_samples > cfg.elastic.bank_size or cfg.elastic.min_cluster_size > cfg.elastic.bank_size:
         raise ValueError("config key elastic.min_cluster_size: must not exceed elastic.bank_size")
+
+
+def _validate_gym(cfg: ExperimentConfig) -> None:
+    """The maze-only keys stay at their defaults with ``env.kind = "gym"`` (the id itself is checked where the
+    task is made: ``envs.gym_spec.load_gym_task``)."""
+    env = cfg.env
+    if env.max_episode_steps != _FIELDS["env"]["max_episode_steps"].default:
+        raise ValueError(
+            "config key env.max_episode_steps: not with env.kind=gym (a Gymnasium task ends at its "
+            "registered time limit)"
+        )
+    for key in ("random_start", "reward"):
+        if getattr(env, key) != _FIELDS["env"][key].default:
+            raise ValueError(f"config key env.{key}: maze only, not with env.kind=gym")
 
 
 def build(agent: str, sampler: str | None = None, overrides: Mapping[str, object] | None = None) -> ExperimentConfig:

@@ -23,16 +23,23 @@ class Exploration:
     """Linear epsilon decay over env steps; each seed's draws come from that seed's own stream.
 
     Seed s draws, per block of ``block`` env steps, ``[block, k]`` coins and then
-    ``[block, k]`` random actions, so its actions depend on s alone (not on the other
+    ``[block, k]`` random actions in ``0 .. n_actions - 1``, so its actions depend on s alone (not on the other
     seeds of the group). The block size is part of each random stream: it comes from
     the task kind (``agents.tasks``), and changing it changes every run.
     """
 
     def __init__(
-        self, seeds: Sequence[int], k: int, block: int, eps_start: float, eps_end: float, decay_steps: int
+        self,
+        seeds: Sequence[int],
+        k: int,
+        block: int,
+        eps_start: float,
+        eps_end: float,
+        decay_steps: int,
+        n_actions: int = N_ACTIONS,
     ) -> None:
         self.rngs = [stream_rng(s, STREAM_EXPLORE) for s in seeds]
-        self.k, self.block = int(k), int(block)
+        self.k, self.block, self.n_actions = int(k), int(block), int(n_actions)
         self.eps_start, self.eps_end, self.decay = eps_start, eps_end, decay_steps
         self.coins = np.empty((len(self.rngs), self.block, self.k))
         self.random_actions = np.empty((len(self.rngs), self.block, self.k), np.int64)
@@ -48,7 +55,7 @@ class Exploration:
         if j == 0:
             for s, rng in enumerate(self.rngs):
                 self.coins[s] = rng.random((self.block, self.k))
-                self.random_actions[s] = rng.integers(0, N_ACTIONS, (self.block, self.k))
+                self.random_actions[s] = rng.integers(0, self.n_actions, (self.block, self.k))
         out = np.empty((len(self.rngs), self.k), np.int64)
         _choose_kernel(
             self.coins,

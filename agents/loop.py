@@ -27,7 +27,9 @@ clusters in the last fit; None otherwise), the end-of-epoch greedy rollout from 
 (``greedy_success``, ``greedy_length``, ``greedy_turns``, summed over agents, lengths None
 on failure; ``greedy_cycle``: it failed after entering a cell twice, so it loops forever),
 and the task env's own fields
-(multi-agent: ``agents.multi.result.MultiRunResult``).
+(multi-agent: ``agents.multi.result.MultiRunResult``; a Gymnasium task, ``env.kind = "gym"``:
+``agents.gym_result.GymRunResult``, where the success fields are None and the episode
+return is the metric).
 
 One env step, top to bottom: act epsilon-greedily on the online Q-values -> step the
 task env (episode ends reset at once; the true final observation is kept apart) ->
@@ -104,9 +106,9 @@ class TrainedGroup:
 EpochHook = Callable[[int, np.ndarray], None]
 
 
-def make_buffer(cfg: ExperimentConfig, seeds: Sequence[int], obs_dim: int) -> GroupedReplay:
+def make_buffer(cfg: ExperimentConfig, seeds: Sequence[int], obs_dim: int, n_actions: int = N_ACTIONS) -> GroupedReplay:
     """The grouped sampler of a lockstep group: one buffer and generator per seed, with the rule's ``sampler.*``
-    keys."""
+    keys; actions in ``0 .. n_actions - 1``."""
     sc = cfg.sampler
     params = {k: getattr(sc, k) for k in samplers.param_defaults(sc.name)}
     return samplers.make_group(
@@ -115,7 +117,7 @@ def make_buffer(cfg: ExperimentConfig, seeds: Sequence[int], obs_dim: int) -> Gr
         sc.capacity,
         (obs_dim,),
         seeds=[stream_seed(s, STREAM_SAMPLER) for s in seeds],
-        num_actions=N_ACTIONS,
+        num_actions=n_actions,
         **params,
     )
 
@@ -131,10 +133,11 @@ def train(
     """Train ``seeds`` of ``cfg`` in one lockstep group; one result per seed, in order.
 
     The result type is the task kind's (``agents.tasks``): ``RunResult`` for the maze,
-    ``MultiRunResult`` with ``env.kind = multi``. ``progress(done, total)`` is called with
-    env steps per seed, about 100 times per run. ``threads``: torch intra-op threads
-    (``torch.set_num_threads``, process-wide; None leaves torch's setting). Training runs
-    with ``torch.set_flush_denormal(True)`` and turns it off on return.
+    ``MultiRunResult`` with ``env.kind = multi``, ``GymRunResult`` with ``env.kind = gym``.
+    ``progress(done, total)`` is called with env steps per seed, about 100 times per run.
+    ``threads``: torch intra-op threads (``torch.set_num_threads``, process-wide; None
+    leaves torch's setting). Training runs with ``torch.set_flush_denormal(True)`` and
+    turns it off on return.
     """
     return train_group(cfg, seeds, progress, threads=threads, on_epoch=on_epoch).results
 
@@ -181,17 +184,17 @@ def _train_group(
     kind = task_kind(cfg)
     num = len(seeds)
     task = kind.env(cfg, num)
-    k, obs_dim = task.k, task.obs_dim
+    k, obs_dim, n_actions = task.k, task.obs_dim, task.n_actions
     streams = num * k
-    learner = Learner(a, seeds, obs_dim, N_ACTIONS)
-    buffer = make_buffer(cfg, seeds, obs_dim)
-    collector = make_collector(cfg, num, k, obs_dim)
-    explore = Exploration(seeds, k, kind.draw_block, a.eps_start, a.eps_end, a.eps_decay_steps)
+    learner = Learner(a, seeds, obs_dim, n_actions)
+    buffer = make_buffer(cfg, seeds, obs_dim, n_actions)
+    collector = make_collector(cfg, num, k, obs_dim, n_actions)
+    explore = Exploration(seeds, k, kind.draw_block, a.eps_start, a.eps_end, a.eps_decay_steps, n_actions)
     hidden_features = cfg.elastic.features == "hidden"
     max_len = max_stored_steps(cfg)
     first_update = first_update_step(cfg, k)
 
-    updater = Updater(learner, buffer, a.batch_size)
+    updater = Updater(learner, buffer, a.batch_size, cells=task.cells)
 
     log = EpochLog(num, max_len)
     probe = ValueProbe(num, k, obs_dim, tc.epoch_steps)
@@ -307,7 +310,8 @@ def _train_group(
     results = []
     for i, seed in enumerate(seeds):
         rates = [e["success_rate"] for e in curves[i]]
-        fin = final_success(rates, tc.final_window)
+        scored = all(r is not None for r in rates)  # a task without success (gym) has None rates
+        fin = final_success(rates, tc.final_window) if scored else None
         common = dict(
             agent=cfg.label,
             sampler=cfg.sampler.name,
@@ -315,7 +319,7 @@ def _train_group(
             config=flat,
             config_hash=chash,
             final_success=fin,
-            convergence_epoch=convergence_epoch(rates, fin),
+            convergence_epoch=convergence_epoch(rates, fin) if fin is not None else None,
             env_steps=total_steps,
             updates=learner.updates,
             wall_s=wall,

@@ -31,6 +31,7 @@ row per seed), per seed, over the updates of one epoch. Five keys per seed:
     ``envs.dynamics.observation_table``), which names one cell for a map's one
     goal; in the multi-agent observation (wider than ``envs.multi.observation.ID_START``)
     the agent's identity is part of the key, so it counts distinct (agent, cell) pairs.
+    None where the observations are not maze cells (``cells=False``: a Gymnasium task).
 ``inclusion_cv``
     How far the sampler's importance weights are from correcting what it drew, over
     the transitions held throughout the epoch (in the buffer at its start and not
@@ -323,11 +324,19 @@ class SamplerDiagnostics:
     doubling); the epoch's reductions happen in :meth:`close_epoch`.
     """
 
-    def __init__(self, storage: RingStorage, num_actions: int | None, diversity_every: int = DIVERSITY_EVERY) -> None:
+    def __init__(
+        self,
+        storage: RingStorage,
+        num_actions: int | None,
+        diversity_every: int = DIVERSITY_EVERY,
+        *,
+        cells: bool = True,
+    ) -> None:
         if diversity_every < 1:
             raise ValueError(f"diversity_every must be >= 1, got {diversity_every}")
         self.storage = storage
         self.num_actions = num_actions
+        self.cells = bool(cells)  # maze observations: count start cells (else start_cells is None)
         self.diversity_every = int(diversity_every)
         s, c = storage.num_groups, storage.capacity
         self.draws = np.zeros((s, c, 2), dtype=np.int64)  # [..., 0] count, [..., 1] its generation
@@ -377,7 +386,8 @@ class SamplerDiagnostics:
         u = self._epoch_updates
         if u >= self._keys.shape[0] or self._keys.shape[2] != b:
             self._keys = self._grown(self._keys, u + 1, (num, b))
-        cell_keys(batch.obs, ID_START, self._keys[u])
+        if self.cells:
+            cell_keys(batch.obs, ID_START, self._keys[u])
         if self.updates % self.diversity_every == 0 and b >= 2:
             m = self._measured
             if m >= self._spread.shape[0]:
@@ -426,7 +436,7 @@ class SamplerDiagnostics:
                     "batch_logdet": _mean_finite(self._logdet[:m, s]),
                     "reuse_top1": top_share(held),
                     "reuse_gini": gini(held),
-                    "start_cells": float(np.unique(self._keys[:u, s]).shape[0]),
+                    "start_cells": float(np.unique(self._keys[:u, s]).shape[0]) if self.cells else None,
                     "inclusion_cv": coefficient_of_variation(totals),
                     "never_drawn": float((counts == 0).mean()) if counts.size else None,
                     **{k: v[s] for k, v in selection.items()},

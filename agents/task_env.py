@@ -5,7 +5,8 @@ maze: k = 1). Every env step it takes actions ``[S, k]`` and gives an :class:`En
 at an epoch's end it runs the greedy evaluation and hands over the epoch's
 task-specific curve fields; at the run's end it builds each seed's result. The
 single-agent maze is :class:`MazeTask` here; the multi-agent one is
-:class:`agents.multi.env.MultiTask`. ``agents.tasks`` says which a configuration uses.
+:class:`agents.multi.env.MultiTask`, a Gymnasium task's
+:class:`agents.gym_task.GymTaskEnv`. ``agents.tasks`` says which a configuration uses.
 """
 
 from __future__ import annotations
@@ -18,6 +19,7 @@ import numpy as np
 from gymnasium.vector import AutoresetMode
 
 from perdpp import envs
+from perdpp.agents.collect import N_ACTIONS
 from perdpp.agents.config import ExperimentConfig
 from perdpp.agents.learner import Learner
 from perdpp.agents.result import RunResult
@@ -54,6 +56,8 @@ class TaskEnv(Protocol):
     num_seeds: int
     k: int
     obs_dim: int
+    n_actions: int  # actions 0 .. n_actions - 1 of every agent
+    cells: bool  # observations start with the maze's goal offset (the sampler diagnostics' start_cells)
 
     def reset(self, seeds: Sequence[int]) -> np.ndarray:
         """Start every seed's first episode; observations ``[S, k, D]`` float32."""
@@ -89,6 +93,8 @@ class MazeTask:
     """The paper's maze, one agent per seed: one ``envs.MazeVectorEnv`` with an env per seed."""
 
     k = 1
+    n_actions = N_ACTIONS
+    cells = True
 
     def __init__(self, cfg: ExperimentConfig, num_seeds: int) -> None:
         self.cfg = cfg

@@ -9,7 +9,8 @@
 - ``env``: the task env the loop drives (``agents.task_env.TaskEnv``);
 - ``draw_block``: env steps of exploration draws made at once per seed (part of every
   random stream, so fixed per kind);
-- ``load_map(cfg)``: the map a configuration trains on (for digests and checks);
+- ``load_map(cfg)``: the map a configuration trains on (for digests and checks; a Gymnasium
+  task's ``envs.gym_spec.GymTask``);
 - ``tunable`` (``perdpp tune`` can tune it) and ``heldout_eval`` (held-out maps apply).
 
 ``task_kind(cfg)`` looks a configuration's kind up; a kind is one entry here. Every kind
@@ -22,6 +23,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from perdpp.agents.gym_result import GymRunResult
 from perdpp.agents.multi.result import MultiRunResult
 from perdpp.agents.result import RunResult
 
@@ -42,6 +44,12 @@ def _multi_env(cfg: ExperimentConfig, num_seeds: int) -> TaskEnv:
     return MultiTask(cfg, num_seeds)
 
 
+def _gym_env(cfg: ExperimentConfig, num_seeds: int) -> TaskEnv:
+    from perdpp.agents.gym_task import GymTaskEnv
+
+    return GymTaskEnv(cfg, num_seeds)
+
+
 def _maze_map(cfg: ExperimentConfig) -> Any:
     from perdpp import envs
 
@@ -52,6 +60,12 @@ def _multi_map(cfg: ExperimentConfig) -> Any:
     from perdpp.agents.multi.env import multi_map_of
 
     return multi_map_of(cfg)
+
+
+def _gym_map(cfg: ExperimentConfig) -> Any:
+    from perdpp.agents.gym_task import gym_task_of
+
+    return gym_task_of(cfg)
 
 
 @dataclass(frozen=True)
@@ -89,6 +103,17 @@ TASK_KINDS: dict[str, TaskKind] = {
         env=_multi_env,
         draw_block=256,
         load_map=_multi_map,
+        tunable=False,
+        heldout_eval=False,
+    ),
+    "gym": TaskKind(
+        name="gym",
+        result_type=GymRunResult,
+        primary_metric="final_return",
+        sections=("gym_tasks",),
+        env=_gym_env,
+        draw_block=1024,
+        load_map=_gym_map,
         tunable=False,
         heldout_eval=False,
     ),

@@ -58,14 +58,18 @@ class GroupedBuffer(Protocol):
 
 
 class Updater:
-    """``step()`` runs one update of every seed of ``learner`` from ``buffer``."""
+    """``step()`` runs one update of every seed of ``learner`` from ``buffer``.
 
-    def __init__(self, learner: Learner, buffer: GroupedBuffer, batch_size: int) -> None:
+    ``cells``: the observations are maze observations, so the diagnostics count start cells
+    (``agents.sampler_diagnostics``); without, ``start_cells`` is None.
+    """
+
+    def __init__(self, learner: Learner, buffer: GroupedBuffer, batch_size: int, *, cells: bool = True) -> None:
         self.learner = learner
         self.buffer = buffer
         self.batch_size = batch_size
         self._td_s = 0.0
-        self.diagnostics = SamplerDiagnostics(buffer.storage, buffer.num_actions)
+        self.diagnostics = SamplerDiagnostics(buffer.storage, buffer.num_actions, cells=cells)
 
     def _td_fn(self, candidates: Batch) -> np.ndarray:
         t = time.perf_counter()

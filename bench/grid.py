@@ -349,8 +349,12 @@ def _map_digest(name: str, what: str, load: Callable[[], Any], multi: bool) -> s
         from perdpp.envs.multi import MULTI_MAPS
 
         msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        from perdpp.envs.gym_spec import is_gym_id
+
         if not multi and name in MULTI_MAPS:
             msg += " (a multi-agent map: set env.kind=multi)"
+        elif is_gym_id(name) and "Gymnasium" not in msg:
+            msg += " (a Gymnasium id: set env.kind=gym)"
         # envs' messages usually name the map already; do not say it twice.
         raise GridError(msg if repr(name) in msg else f"{what} {name!r}: {msg}") from None
 

@@ -4,8 +4,9 @@ A Gymnasium id is a task when ``gymnasium.make(id)`` builds an env with a ``Disc
 action space and a 1-D float ``Box`` observation. :func:`load_gym_task` makes the env
 once, checks both spaces and returns a :class:`GymTask`: the observation size, the
 action count and the episode time limit of the id's registration (its ``TimeLimit``
-wrapper, e.g. 500 steps for CartPole-v1). Any other id raises ``ValueError`` with one
-line naming the id and, for a space, the space and what is valid.
+wrapper, e.g. 500 steps for CartPole-v1; an id registered without one is refused).
+Any other id raises ``ValueError`` with one line naming the id and, for a space, the
+space and what is valid.
 """
 
 from __future__ import annotations
@@ -29,14 +30,15 @@ class GymTask:
 
     ``obs_dim``: the observation's length; ``n_actions`` and ``action_start`` (actions are
     ``action_start + 0 .. n_actions - 1``); ``max_episode_steps``: the registration's time
-    limit (None: the env never truncates); ``entry_point`` and ``kwargs``: its registration.
+    limit (an id without one is refused: a greedy episode must end); ``entry_point`` and
+    ``kwargs``: its registration.
     """
 
     id: str
     obs_dim: int
     n_actions: int
     action_start: int
-    max_episode_steps: int | None
+    max_episode_steps: int
     entry_point: str
     kwargs: str  # the registration's kwargs as canonical JSON
 
@@ -65,19 +67,31 @@ def load_gym_task(env_id: str) -> GymTask:
     try:
         spec = gym.spec(env_id)
     except gym.error.Error as exc:
-        raise ValueError(f"unknown Gymnasium id {env_id!r}: {_line(exc)}") from None
+        unknown = "unknown " if isinstance(exc, gym.error.UnregisteredEnv) else ""
+        raise ValueError(f"{unknown}Gymnasium id {env_id!r}: {_line(exc)}") from None
     try:
         env = gym.make(env_id)
     except Exception as exc:  # noqa: BLE001 - a third-party constructor can raise anything; one line says what
-        raise ValueError(f"Gymnasium id {env_id!r}: gymnasium.make failed ({type(exc).__name__}: {_line(exc)})") from None
+        raise ValueError(
+            f"Gymnasium id {env_id!r}: gymnasium.make failed ({type(exc).__name__}: {_line(exc)})"
+        ) from None
     try:
         act, obs = env.action_space, env.observation_space
     finally:
         env.close()
     if not isinstance(act, spaces.Discrete):
-        raise ValueError(f"Gymnasium id {env_id!r}: action space {act} is not supported (valid: {VALID_SPACES})")
+        raise ValueError(
+            f"Gymnasium id {env_id!r}: action space {_describe(act)} is not supported (valid: {VALID_SPACES})"
+        )
     if not isinstance(obs, spaces.Box) or len(obs.shape) != 1 or not np.issubdtype(obs.dtype, np.floating):
-        raise ValueError(f"Gymnasium id {env_id!r}: observation space {obs} is not supported (valid: {VALID_SPACES})")
+        raise ValueError(
+            f"Gymnasium id {env_id!r}: observation space {_describe(obs)} is not supported (valid: {VALID_SPACES})"
+        )
+    if spec.max_episode_steps is None:
+        raise ValueError(
+            f"Gymnasium id {env_id!r}: its registration has no time limit (max_episode_steps); "
+            "valid: ids whose episodes end at a registered limit"
+        )
     return GymTask(
         id=env_id,
         obs_dim=int(obs.shape[0]),
@@ -87,6 +101,26 @@ def load_gym_task(env_id: str) -> GymTask:
         entry_point=str(spec.entry_point),
         kwargs=json.dumps(spec.kwargs, sort_keys=True, default=repr),
     )
+
+
+def is_gym_id(name: str) -> bool:
+    """Whether ``name`` is a registered Gymnasium id (for hints where a maze map was expected)."""
+    try:
+        gym.spec(name)
+    except gym.error.Error:
+        return False
+    return True
+
+
+def _describe(space: spaces.Space) -> str:
+    """A space in one short line: ``Box(shape (4,), float32)``, ``Discrete(2)``, ``Tuple``..."""
+    if isinstance(space, spaces.Discrete):
+        return f"Discrete({space.n})"
+    shape = getattr(space, "shape", None)
+    dtype = getattr(space, "dtype", None)
+    if shape is not None and dtype is not None:
+        return f"{type(space).__name__}(shape {tuple(shape)}, {dtype})"
+    return type(space).__name__
 
 
 def _line(exc: BaseException) -> str:

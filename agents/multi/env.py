@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from perdpp import envs
+from perdpp.agents.collect import N_ACTIONS
 from perdpp.agents.config import ExperimentConfig
 from perdpp.agents.learner import Learner
 from perdpp.agents.multi.metrics import JointLog
@@ -38,6 +39,9 @@ def multi_map_of(cfg: ExperimentConfig) -> MultiMap:
 
 class MultiTask:
     """k parameter-sharing agents per seed on the multi-agent maze (see the module docstring)."""
+
+    n_actions = N_ACTIONS
+    cells = True
 
     def __init__(self, cfg: ExperimentConfig, num_seeds: int) -> None:
         self.cfg = cfg

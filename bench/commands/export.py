@@ -36,6 +36,11 @@ epoch objects), and the file is xz-compressed: a third of the size of format 1
 
 --experiment selects (repeatable; default every experiment); with --jsonl its
 cells and those experiments only.
+
+--salvage (with --jsonl only) reads a store that is refused as damaged: the copy of the
+done cells needs only the cells, runs and experiment tables (the epochs and finals rows
+are derived again from each run's result when ``perdpp import`` puts the file into a new
+store). When the damage lies in those tables too, it says so in one line.
 """
 
 from __future__ import annotations
@@ -51,7 +56,7 @@ from pathlib import Path
 from typing import Any
 
 from perdpp.bench.errors import UserError
-from perdpp.bench.store import DEFAULT_STORE, EPOCH_COLUMNS, FINAL_COLUMNS, Store, open_existing
+from perdpp.bench.store import DEFAULT_STORE, EPOCH_COLUMNS, FINAL_COLUMNS, Store, StoreError, open_existing
 
 #: Per-epoch diagnostics of every single-agent run's curve (``agents.train``, ``agents.value_probe``,
 #: the sampler diagnostics), written to curves.csv beside the paper's columns; empty for a run
@@ -144,7 +149,15 @@ MULTI_FINAL_COLUMNS = (
     "sum_optimal_turns",
     "best_sum_path_length",
 )
-RESULT_COLUMNS = (*FINAL_COLUMNS, *(c for c in MULTI_FINAL_COLUMNS if c not in FINAL_COLUMNS), "heldout_success")
+#: The final metrics of a Gymnasium-task run (``agents.gym_result.GymRunResult``; empty in maze rows, as the
+#: maze's success columns are in these).
+GYM_FINAL_COLUMNS = ("final_return", "final_episodes", "greedy_return", "best_greedy_return", "max_episode_steps")
+RESULT_COLUMNS = (
+    *FINAL_COLUMNS,
+    *(c for c in MULTI_FINAL_COLUMNS if c not in FINAL_COLUMNS),
+    "heldout_success",
+    *GYM_FINAL_COLUMNS,
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -172,7 +185,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--metric",
         default=None,
-        help="with --rliable: the per-run score (default final_success, final_joint_success for multi-agent runs)",
+        help="with --rliable: the per-run score (default final_success, final_joint_success for multi-agent "
+        "runs, final_return for Gymnasium tasks)",
+    )
+    p.add_argument(
+        "--salvage",
+        action="store_true",
+        help="with --jsonl: read a store refused as damaged, for perdpp import into a new store",
     )
     p.add_argument("--json", action="store_true", help="print what was written as one JSON object")
     p.set_defaults(func=handle)
@@ -343,15 +362,27 @@ def handle(args: argparse.Namespace) -> int:
         raise UserError(f"export: give --csv DIR, --rliable FILE and/or --jsonl FILE{JSONL_SUFFIX}")
     if args.rliable and len(args.experiment) > 1:
         raise UserError("--rliable: give one --experiment (the scores are one experiment's)")
-    store = open_existing(args.store)
+    if args.salvage and (args.csv or args.rliable or not args.jsonl):
+        raise UserError(
+            f"--salvage: give --jsonl FILE{JSONL_SUFFIX} only (the done cells that can be read, for perdpp import)"
+        )
+    store = open_existing(args.store, check=not args.salvage)
     report: dict[str, Any] = {}
     try:
         if args.jsonl:
-            chosen = _chosen_experiments(store, args.experiment)
             try:
+                chosen = _chosen_experiments(store, args.experiment)
                 counts = export_jsonl(store, Path(args.jsonl), chosen)
             except OSError as exc:
                 raise UserError(f"{args.jsonl}: cannot write ({exc.strerror})") from None
+            except StoreError as exc:
+                if not args.salvage:
+                    raise
+                raise UserError(
+                    f"{args.store}: --salvage: the damage lies in the cells or runs themselves "
+                    f"({str(exc).partition('(')[2].partition(')')[0]}); restore from an earlier perdpp export "
+                    f"--jsonl file with perdpp import"
+                ) from None
             report["jsonl"] = {"file": args.jsonl, **counts}
         if args.rliable:
             payload = rliable_scores(store, args.experiment[0] if args.experiment else None, args.metric)

@@ -118,7 +118,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 #: The final metrics a result must hold as finite numbers where it holds them (a NaN would rank on every page).
-FINAL_METRICS = (*FINAL_COLUMNS, "final_joint_success")
+FINAL_METRICS = (*FINAL_COLUMNS, "final_joint_success", "final_return")
 
 
 class ImportFileError(UserError):

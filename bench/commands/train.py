@@ -3,9 +3,13 @@
 Example::
 
     perdpp train --agent pded --map map1 --seeds 0-9 --epochs 100 --set agent.lr=5e-4 --json
+    perdpp train --agent dqn --env CartPole-v1 --seeds 0-9 --set train.epoch_steps=5000
 
-``--json`` prints one JSON object per seed (the task kind's result, ``agents.RunResult`` or
-``agents.multi.MultiRunResult``, as ``to_dict``), one per line.
+``--env`` takes ``single`` (the paper's maze), ``multi`` (the multi-agent maze), ``gym``
+with ``--map`` a Gymnasium id, or a Gymnasium id itself (``env.kind = gym``, ``env.map``
+the id). ``--json`` prints one JSON object per seed (the task kind's result,
+``agents.RunResult``, ``agents.multi.MultiRunResult`` or ``agents.gym_result.GymRunResult``,
+as ``to_dict``), one per line.
 Progress (a bar with ETA) goes to stderr unless ``--quiet``.
 """
 
@@ -21,6 +25,7 @@ from perdpp.bench.grid import GridError, parse_set
 
 if TYPE_CHECKING:  # the command imports torch (through agents) only when it runs
     from perdpp.agents.config import ExperimentConfig
+    from perdpp.agents.gym_result import GymRunResult
     from perdpp.agents.multi.result import MultiRunResult
     from perdpp.agents.result import RunResult
 
@@ -66,8 +71,13 @@ def build_config(
     try:
         task_kind(cfg).load_map(cfg)
     except ValueError as exc:
-        flag = "--map" if cfg.env.kind == "single" else "--map/--num-agents"
-        raise UserError(f"{flag}: {str(exc).splitlines()[0]}") from None
+        from perdpp.envs.gym_spec import is_gym_id
+
+        flag = {"single": "--map", "multi": "--map/--num-agents", "gym": "--env"}[cfg.env.kind]
+        hint = (
+            f" (a Gymnasium id: give --env {cfg.env.map})" if cfg.env.kind != "gym" and is_gym_id(cfg.env.map) else ""
+        )
+        raise UserError(f"{flag}: {str(exc).splitlines()[0]}{hint}") from None
     return cfg
 
 
@@ -95,11 +105,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument(
         "--env",
-        choices=("single", "multi"),
         default="single",
+        metavar="single|multi|gym|GYM_ID",
         help="single: the paper's maze; multi: the PettingZoo multi-agent maze, one parameter-shared "
         "Q-network per seed (map: a letters map such as multi_cross, or a single-agent map with "
-        "--num-agents placed agents)",
+        "--num-agents placed agents); a Gymnasium id such as CartPole-v1 (or gym with --map the id): "
+        "any with a Discrete action space and a 1-D float Box observation, episodes ending at its "
+        "registered time limit, scored by episode return",
     )
     p.add_argument(
         "--num-agents",
@@ -202,6 +214,8 @@ def _run(args: argparse.Namespace) -> int:
             print(json.dumps(r.to_dict()))
     elif cfg.env.kind == "multi":
         _print_multi_table(cfg, results)
+    elif cfg.env.kind == "gym":
+        _print_gym_table(cfg, results)
     else:
         _print_table(cfg, results)
     return 0
@@ -209,6 +223,8 @@ def _run(args: argparse.Namespace) -> int:
 
 def _env_keys(args: argparse.Namespace) -> dict[str, object]:
     """The config keys that ``--env`` and its flags set."""
+    if args.env not in ("single", "multi"):
+        return _gym_keys(args)
     if args.env == "single":
         if args.num_agents is not None or args.placement_seed:
             raise UserError(
@@ -225,6 +241,34 @@ def _env_keys(args: argparse.Namespace) -> dict[str, object]:
     if args.placement_seed:
         keys["env.placement_seed"] = args.placement_seed
     return keys
+
+
+def _gym_keys(args: argparse.Namespace) -> dict[str, object]:
+    """``--env gym --map ID`` or ``--env ID``: ``env.kind = gym`` with the id in ``env.map``."""
+    if args.num_agents is not None or args.placement_seed:
+        raise UserError(f"{'--num-agents' if args.num_agents is not None else '--placement-seed'} needs --env multi")
+    if args.env == "gym":
+        if args.map is None:
+            raise UserError("--env gym needs --map with a Gymnasium id (e.g. --map CartPole-v1), or give --env ID")
+        return {"env.kind": "gym"}
+    if args.map is not None:
+        raise UserError(f"--map: not with --env {args.env} (the Gymnasium id is the task)")
+    return {"env.kind": "gym", "env.map": args.env}
+
+
+def _print_gym_table(cfg: ExperimentConfig, results: Sequence[GymRunResult]) -> None:
+    r0 = results[0]
+    print(
+        f"{cfg.label} + {cfg.sampler.name} on {r0.map} (time limit {r0.max_episode_steps} steps), "
+        f"{cfg.train.epochs} epochs x {cfg.train.epoch_steps} steps, final window {cfg.train.final_window} epochs"
+    )
+    print(f"{'seed':>5} {'final return':>12} {'episodes':>8} {'greedy':>7} {'best greedy':>11} {'steps/s':>8}")
+    for r in results:
+        fin = "-" if r.final_return is None else f"{r.final_return:.1f}"
+        print(
+            f"{r.seed:>5} {fin:>12} {r.final_episodes:>8} {r.greedy_return:>7.1f} {r.best_greedy_return:>11.1f} "
+            f"{r.steps_per_s:>8.0f}"
+        )
 
 
 def _print_multi_table(cfg: ExperimentConfig, results: Sequence[MultiRunResult]) -> None:

@@ -3,7 +3,8 @@
 A :class:`Row` is the runs of one (label, variant) on one map; a :class:`Page`
 is everything one experiment's page is built from. Runs are split by task kind
 (``env.kind``): single-agent runs make the rows, multi-agent runs are kept in
-``Page.multi`` for the multi-agent sections.
+``Page.multi`` for the multi-agent sections and Gymnasium-task runs in ``Page.gym``
+for theirs.
 
 A metric is read by name through :meth:`Row.values`; a name that is not a field
 of a run's result raises :class:`UnknownMetric`, so a renamed field fails loudly
@@ -90,13 +91,14 @@ class Page:
     rows: dict[str, list[Row]]  # map -> rows in first-seen order
     reps: int
     multi: list[dict[str, Any]] = field(default_factory=list)  # multi-agent runs (env.kind=multi)
+    gym: list[dict[str, Any]] = field(default_factory=list)  # Gymnasium-task runs (env.kind=gym)
     source: str = ""  # the store, as the header names it
     declared: PageSpec = field(default_factory=PageSpec)  # its sections and comparisons (bench.leaderboard.page_spec)
 
     @property
     def all_runs(self) -> list[dict[str, Any]]:
-        """Single- and multi-agent runs (the header's provenance covers both)."""
-        return self.runs + self.multi
+        """Every run of the page, of every task kind (the header's provenance covers them all)."""
+        return self.runs + self.multi + self.gym
 
     def row(self, map_name: str, name: str) -> Row | None:
         return next((r for r in self.rows.get(map_name, []) if r.name == name), None)
@@ -135,7 +137,8 @@ class FigureDir:
 def build_page(name: str, meta: dict[str, Any], everything: list[dict[str, Any]], reps: int, source: str = "") -> Page:
     """Group runs (in grid order) into rows per map, keeping the grid's order."""
     multi = [r for r in everything if task_kind(r) == "multi"]
-    runs = [r for r in everything if task_kind(r) != "multi"]
+    gym = [r for r in everything if task_kind(r) == "gym"]
+    runs = [r for r in everything if task_kind(r) not in ("multi", "gym")]
     rows: dict[str, dict[tuple[str, str], Row]] = {}
     for r in runs:
         key = (r["label"], r["variant"])
@@ -149,7 +152,7 @@ def build_page(name: str, meta: dict[str, Any], everything: list[dict[str, Any]]
             row.runs.sort(key=lambda r: r["seed"])
         ordered[m] = sorted(by_key.values(), key=lambda row: first[(row.label, row.variant)])
     declared = of_experiment(meta, preset_page)
-    return Page(name, meta, runs, list(rows), ordered, reps, multi, source, declared)
+    return Page(name, meta, runs, list(rows), ordered, reps, multi=multi, gym=gym, source=source, declared=declared)
 
 
 def collect(store: Store, experiment: dict[str, Any], reps: int, source: str = "") -> Page:

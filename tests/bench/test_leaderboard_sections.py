@@ -100,7 +100,7 @@ def test_rows_keep_grid_order_and_multi_runs_are_apart() -> None:
 
 def test_every_section_in_the_page_order_resolves() -> None:
     order = sections.page_order()
-    assert order[0] == "header" and order[-2:] == ["multi_maps", "multi_seeds"]
+    assert order[0] == "header" and order[-3:] == ["multi_maps", "multi_seeds", "gym_tasks"]
     for name in order:
         assert callable(sections.get(name))
     with pytest.raises(KeyError, match="no leaderboard section 'nope'.*vs_paper"):
