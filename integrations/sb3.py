@@ -49,7 +49,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 from torch.nn import functional as F
 
 from perdpp.samplers import PERDPPIndexSampler, PERIndexSampler, transition_features
-from perdpp.samplers.index_sampler import LaBERIndexSampler, PERLaBERIndexSampler, SlotTdFn
+from perdpp.samplers.index_sampler import LaBERIndexSampler, PERLaBERIndexSampler, PERRankIndexSampler, SlotTdFn
 from perdpp.samplers.registry import build_params
 
 
@@ -236,6 +236,23 @@ class PERReplayBuffer(ReplayBuffer):
         self.index_sampler.load_state_dict(sampler_state)
 
 
+class PERRankReplayBuffer(PERReplayBuffer):
+    """SB3 ``ReplayBuffer`` with rank-based prioritized sampling (Schaul et al. 2016).
+
+    ``P(i) ~ rank(i)^-alpha`` over the slots sorted by stored ``|TD|`` (new transitions
+    at the running maximum, so at the top), exact stratified draws, weights
+    ``(rank / N)^(alpha beta)``. Keyword parameters after SB3's: those of
+    :class:`perdpp.samplers.per_rank.PERRankParams` (the rank paper's alpha 0.7 and
+    beta0 0.5 are not the defaults: pass them) and ``seed``.
+    """
+
+    rule: ClassVar[str] = "per_rank"
+    index_sampler: PERRankIndexSampler  # type: ignore[assignment]
+
+    def _make_index_sampler(self, rng: np.random.Generator) -> PERRankIndexSampler:  # type: ignore[override]
+        return PERRankIndexSampler(self.buffer_size * self.n_envs, self.params, rng)
+
+
 class PERDPPReplayBuffer(PERReplayBuffer):
     """SB3 ``ReplayBuffer`` with PER-DPP sampling (the seed paper's section 3.1).
 
@@ -373,7 +390,8 @@ class PERDQN(DQN):
     def _attach_td_fn(self) -> None:
         if not isinstance(self.replay_buffer, PERReplayBuffer):
             raise ValueError(
-                "PERDQN trains from PERReplayBuffer, PERDPPReplayBuffer, LaBERReplayBuffer or PERLaBERReplayBuffer, "
+                "PERDQN trains from PERReplayBuffer, PERRankReplayBuffer, PERDPPReplayBuffer, LaBERReplayBuffer or "
+                "PERLaBERReplayBuffer, "
                 f"got {type(self.replay_buffer).__name__}; pass replay_buffer_class=PERReplayBuffer (the default) "
                 "or one of the others"
             )
@@ -423,6 +441,7 @@ __all__ = [
     "PERDPPReplayBuffer",
     "PERDQN",
     "PERLaBERReplayBuffer",
+    "PERRankReplayBuffer",
     "PERReplayBuffer",
     "PrioritizedReplayBufferSamples",
 ]

@@ -52,7 +52,7 @@ from torchrl.data.replay_buffers.storages import Storage
 
 from perdpp.samplers import DPPIndexSampler, PERDPPIndexSampler, PERIndexSampler
 from perdpp.samplers.features import standardise_rows
-from perdpp.samplers.index_sampler import LaBERIndexSampler, PERLaBERIndexSampler, SlotTdFn
+from perdpp.samplers.index_sampler import LaBERIndexSampler, PERLaBERIndexSampler, PERRankIndexSampler, SlotTdFn
 from perdpp.samplers.registry import build_params
 
 NestedKey = str | tuple[str, ...]
@@ -272,6 +272,27 @@ class PERSampler(PrioritizedSampler):
         state = super().__getstate__()
         state.pop("td_fn", None)  # a closure over the learner: set it again after unpickling
         return state
+
+
+class PERRankSampler(PERSampler):
+    """TorchRL sampler with rank-based PER (Schaul et al. 2016) over its own exact rank order.
+
+    ``P(i) ~ rank(i)^-alpha`` over the slots sorted by stored ``|TD|`` (``update_priority``
+    stores ``|TD|``; new data gets the running maximum), stratified draws,
+    ``priority_weight`` ``(rank / N)^(alpha beta)`` (float32, in (0, 1]). Parameters:
+    :class:`perdpp.samplers.per_rank.PERRankParams` (no ``eps``: a rank does not depend on
+    the scale of ``|TD|``) and ``seed``.
+    """
+
+    rule = "per_rank"
+
+    def _make_index(self, rng: np.random.Generator) -> PERRankIndexSampler:  # type: ignore[override]
+        return PERRankIndexSampler(self._max_capacity, self.params, rng)
+
+    @property
+    def default_priority(self) -> float:
+        """The |TD| key new data gets: the running maximum."""
+        return float(self.index.max_key[0])
 
 
 class PERDPPSampler(PERSampler):
@@ -516,6 +537,7 @@ __all__ = [
     "LaBERSampler",
     "PERDPPSampler",
     "PERLaBERSampler",
+    "PERRankSampler",
     "PERSampler",
     "storage_features",
 ]

@@ -37,6 +37,7 @@ from perdpp.samplers.index_sampler import (
     PERDPPIndexSampler,
     PERIndexSampler,
     PERLaBERIndexSampler,
+    PERRankIndexSampler,
 )
 from perdpp.samplers.registry import ENTRY_POINT_GROUP, available, get, make, make_group, param_defaults, register
 
@@ -50,6 +51,7 @@ __all__ = [
     "PERDPPIndexSampler",
     "PERIndexSampler",
     "PERLaBERIndexSampler",
+    "PERRankIndexSampler",
     "ReplayBuffer",
     "Sampler",
     "available",

@@ -1,4 +1,4 @@
-"""PER, DPP, PER-DPP, LaBER and PER-LaBER over the slot indices of a storage someone else owns.
+"""PER, rank-based PER, DPP, PER-DPP, LaBER and PER-LaBER over the slot indices of a storage someone else owns.
 
 The rules of :mod:`samplers.per`, :mod:`samplers.dpp`, :mod:`samplers.per_dpp`,
 :mod:`samplers.laber` and :mod:`samplers.per_laber` read transitions from the
@@ -33,6 +33,10 @@ from perdpp.samplers.laber import LaBERParams, subsample
 from perdpp.samplers.per import PERParams, annealed_beta, draw_kernel, on_add_kernel, update_kernel
 from perdpp.samplers.per_dpp import PERDPPParams, _candidate_probability, _inclusion_weights, shuffle_pairs
 from perdpp.samplers.per_laber import PERLaBERParams
+from perdpp.samplers.per_rank import PERRankParams, rank_mass_prefix
+from perdpp.samplers.per_rank import draw_kernel as rank_draw_kernel
+from perdpp.samplers.per_rank import on_add_kernel as rank_add_kernel
+from perdpp.samplers.per_rank import update_kernel as rank_update_kernel
 from perdpp.samplers.sum_tree import SumTree
 
 #: Slots int64 [K] -> DPP features float [K, F].
@@ -226,6 +230,127 @@ class PERIndexSampler:
             "max_priority": float(self.max_prio[0]),
             "total_priority": float(self.tree.sums[0, 0]),
         }
+
+
+class PERRankIndexSampler:
+    """Rank-based PER over ``capacity`` slots: the rule of :class:`samplers.per_rank.PERRankSampler` on its kernels.
+
+    Each slot's key is its stored ``|TD|`` (new and overwritten slots get the running
+    maximum key, initially 1); the slots are kept sorted by key, exactly; a draw takes
+    ``B`` stratified ranks of ``P(r) ~ r^-alpha`` and weights ``(r / N)^(alpha beta)``
+    (``weight_norm="batch"``: over the batch's largest rank). ``rng`` draws every
+    uniform, ``B`` per :meth:`sample`. Cost: add and update O(N + M log N), sample
+    O(B log N).
+    """
+
+    def __init__(self, capacity: int, params: PERRankParams, rng: np.random.Generator) -> None:
+        self.capacity = _check_capacity(capacity)
+        self.params = params
+        self.rng = rng
+        self._norm = 0 if params.weight_norm == "buffer" else 1
+        self.samples = 0
+        self.beta = float(params.beta0)
+        self.rank_mass = rank_mass_prefix(self.capacity, float(params.alpha))
+        self.clear()
+
+    @property
+    def needs_td_fn(self) -> bool:
+        """False: the rank draw needs no fresh |TD| of candidates."""
+        return False
+
+    def clear(self) -> None:
+        """Forget every key (an emptied storage); the beta schedule keeps its count."""
+        self.keys = np.zeros((1, self.capacity), dtype=np.float64)
+        self.order = np.zeros((1, self.capacity), dtype=np.int64)
+        self.count = np.zeros(1, dtype=np.int64)
+        self.max_key = np.ones(1, dtype=np.float64)
+        self._scratch = np.empty(self.capacity, dtype=np.int64)
+
+    def __len__(self) -> int:
+        return int(self.count[0])
+
+    def add(self, slots: np.ndarray) -> None:
+        """Slots int64 [N] were (over)written: they get the running maximum key and move to rank 1's side."""
+        slots = np.ascontiguousarray(slots, dtype=np.int64).reshape(-1)
+        if slots.size == 0:
+            return
+        lo, hi = int(slots.min()), int(slots.max())
+        if lo < 0 or hi >= self.capacity:
+            raise ValueError(f"slots must lie in [0, {self.capacity}), got {lo}..{hi}")
+        groups = np.zeros(slots.size, dtype=np.int64)
+        if rank_add_kernel(self.keys, self.order, self.count, self.max_key, groups, slots, self._scratch) >= 0:
+            raise RuntimeError("per_rank: the rank order no longer matches its keys")
+
+    def update(self, slots: np.ndarray, td_errors: np.ndarray) -> int:
+        """Keys of ``slots`` int64 [B] from ``|TD|`` ``td_errors`` [B]; returns how many were set.
+
+        NaN, inf, negative values or slots outside the filled part raise ValueError before anything is written.
+        """
+        idx = np.ascontiguousarray(slots, dtype=np.int64).reshape(1, -1)
+        td = np.ascontiguousarray(td_errors, dtype=np.float64).reshape(1, -1)
+        if td.shape != idx.shape:
+            raise ValueError(f"td_errors must have {idx.shape[1]} entries (one per slot), got {td.shape[1]}")
+        code, info = rank_update_kernel(
+            self.keys, self.order, self.count, self.max_key, _NO_META, False, idx, idx, td, self._scratch
+        )
+        if code == 1:
+            check_td(td)
+        if code == 2:
+            raise ValueError(f"slot {int(idx[0, info])} is outside the filled part of the buffer [0, {len(self)})")
+        if code == 3:
+            raise RuntimeError("per_rank: the rank order no longer matches its keys")
+        return int(info)
+
+    def priorities(self, slots: np.ndarray) -> np.ndarray:
+        """Stored keys (the ``|TD|`` the ranks sort) float64 [B] of ``slots``."""
+        return self.keys[0, np.asarray(slots, dtype=np.int64)]
+
+    def sample(self, batch_size: int) -> tuple[np.ndarray, np.ndarray]:
+        """``batch_size`` slots drawn with replacement, and their IS weights: int64 [B], float32 [B]."""
+        b = _check_batch_size(batch_size)
+        if self.count[0] == 0:
+            raise ValueError("cannot sample from an empty buffer")
+        self.beta = annealed_beta(self.params, self.samples)
+        self.samples += 1
+        u = np.empty((1, b), dtype=np.float64)
+        self.rng.random(out=u[0])
+        idx = np.empty((1, b), dtype=np.int64)
+        rank = np.empty((1, b), dtype=np.int64)
+        w = np.empty((1, b), dtype=np.float32)
+        exponent = float(self.params.alpha) * self.beta
+        rank_draw_kernel(self.rank_mass, self.order, self.count, u, exponent, self._norm, idx, rank, w)
+        return idx[0], w[0]
+
+    def state_dict(self) -> dict[str, Any]:
+        """Plain, picklable state: keys, order, fill, running maximum, schedule and generator."""
+        n = len(self)
+        return {
+            "capacity": self.capacity,
+            "keys": self.keys[0].copy(),
+            "order": self.order[0, :n].copy(),
+            "count": n,
+            "max_key": float(self.max_key[0]),
+            "samples": int(self.samples),
+            "beta": float(self.beta),
+            "rng": self.rng.bit_generator.state,
+        }
+
+    def load_state_dict(self, state: dict[str, Any]) -> None:
+        """Restore :meth:`state_dict` output."""
+        if int(state["capacity"]) != self.capacity:
+            raise ValueError(f"state is for capacity {state['capacity']}, this sampler has {self.capacity}")
+        self.clear()
+        n = int(state["count"])
+        self.keys[0] = np.asarray(state["keys"], dtype=np.float64)
+        self.order[0, :n] = np.asarray(state["order"], dtype=np.int64)
+        self.count[0] = n
+        self.max_key[0] = float(state["max_key"])
+        self.samples = int(state["samples"])
+        self.beta = float(state["beta"])
+        self.rng.bit_generator.state = state["rng"]
+
+    def stats(self) -> dict[str, Any]:
+        return {"samples": self.samples, "beta": self.beta, "max_key": float(self.max_key[0])}
 
 
 class PERDPPIndexSampler(PERIndexSampler):
