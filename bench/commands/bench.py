@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import signal
 import sys
 import threading
@@ -26,6 +27,7 @@ import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
+from types import FrameType
 
 from perdpp.bench.errors import UserError
 from perdpp.bench.executors import EXECUTORS
@@ -198,6 +200,23 @@ class Terminated(KeyboardInterrupt):
     """SIGTERM, raised where Ctrl-C's ``KeyboardInterrupt`` is, so the same hand-back runs."""
 
 
+#: Seconds after which a SIGTERM that arrived inside the JIT compiler's callbacks is delivered again.
+REDELIVER_S = 0.2
+
+
+def sigterm_handler(signum: int, frame: FrameType | None) -> None:
+    """Raise :class:`Terminated` once (later SIGTERMs are ignored). A signal that lands in llvmlite's ctypes
+    callbacks (numba compiling a kernel) is sent again after :data:`REDELIVER_S`: an exception raised
+    there is printed and dropped, and the bench would go on."""
+    if frame is not None and "llvmlite" in frame.f_code.co_filename:
+        timer = threading.Timer(REDELIVER_S, os.kill, (os.getpid(), signal.SIGTERM))
+        timer.daemon = True
+        timer.start()
+        return
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    raise Terminated
+
+
 @contextmanager
 def sigterm_as_interrupt() -> Iterator[None]:
     """In the main thread, turn SIGTERM into :class:`Terminated` (once: a second SIGTERM
@@ -206,11 +225,7 @@ def sigterm_as_interrupt() -> Iterator[None]:
         yield
         return
 
-    def handler(signum: int, frame: object) -> None:
-        signal.signal(signal.SIGTERM, signal.SIG_IGN)
-        raise Terminated
-
-    old = signal.signal(signal.SIGTERM, handler)
+    old = signal.signal(signal.SIGTERM, sigterm_handler)
     try:
         yield
     finally:

@@ -344,3 +344,27 @@ def test_a_copy_of_a_damaged_store_keeps_the_original(damaged: Path, tmp_path: P
     with pytest.raises(StoreError, match="damaged"):
         Store(copy)
     assert copy.read_bytes() == damaged.read_bytes()
+
+
+def test_a_sigterm_inside_the_jit_compilers_callbacks_is_delivered_again(monkeypatch: pytest.MonkeyPatch) -> None:
+    """An exception raised in llvmlite's ctypes callbacks is dropped, so there the handler re-sends the signal."""
+    from types import SimpleNamespace
+
+    from perdpp.bench.commands import bench as bench_cmd
+
+    sent: list[tuple[int, int]] = []
+    monkeypatch.setattr(bench_cmd, "REDELIVER_S", 0.0)
+    monkeypatch.setattr(bench_cmd.os, "kill", lambda pid, sig: sent.append((pid, sig)))
+    in_compiler = SimpleNamespace(f_code=SimpleNamespace(co_filename="/x/site-packages/llvmlite/binding/ee.py"))
+    bench_cmd.sigterm_handler(signal.SIGTERM, in_compiler)  # returns: no exception to be swallowed
+    deadline = time.monotonic() + 5
+    while not sent and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert sent == [(os.getpid(), signal.SIGTERM)]
+    old = signal.getsignal(signal.SIGTERM)
+    try:
+        with pytest.raises(bench_cmd.Terminated):
+            bench_cmd.sigterm_handler(signal.SIGTERM, SimpleNamespace(f_code=SimpleNamespace(co_filename="loop.py")))
+        assert signal.getsignal(signal.SIGTERM) == signal.SIG_IGN  # once: later ones are ignored
+    finally:
+        signal.signal(signal.SIGTERM, old)
