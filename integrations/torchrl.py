@@ -142,7 +142,37 @@ def _load_state(path: str | Path) -> dict[str, Any]:
         return pickle.load(f)
 
 
-class PERSampler(PrioritizedSampler):
+class _IndexState:
+    """State of a sampler whose rule lives in ``self.index`` (an index sampler) and whose name is ``self.rule``:
+    emptied, saved and restored through the index; ``td_fn``, a closure over the learner, is not pickled."""
+
+    rule: str
+    index: Any
+
+    def _empty(self) -> None:
+        self.index.clear()
+
+    def state_dict(self) -> dict[str, Any]:
+        return {"rule": self.rule, "index": self.index.state_dict()}
+
+    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
+        if state_dict.get("rule") != self.rule:
+            raise ValueError(f"state is of a {state_dict.get('rule')!r} sampler, this one is {self.rule!r}")
+        self.index.load_state_dict(state_dict["index"])
+
+    def dumps(self, path: str | Path) -> None:
+        _dump_state(self.state_dict(), path)
+
+    def loads(self, path: str | Path) -> None:
+        self.load_state_dict(_load_state(path))
+
+    def __getstate__(self) -> dict[str, Any]:
+        state = super().__getstate__()  # type: ignore[misc]
+        state.pop("td_fn", None)  # set it again after unpickling
+        return state
+
+
+class PERSampler(_IndexState, PrioritizedSampler):
     """Proportional PER (Schaul et al. 2016) for TorchRL on the suite's sum-tree kernels.
 
     Args:
@@ -248,30 +278,6 @@ class PERSampler(PrioritizedSampler):
         self._sync(storage)
         slots, weights = self.index.sample(batch_size)
         return torch.from_numpy(slots), {"priority_weight": torch.from_numpy(weights)}
-
-    # state -------------------------------------------------------------------------
-
-    def _empty(self) -> None:
-        self.index.clear()
-
-    def state_dict(self) -> dict[str, Any]:
-        return {"rule": self.rule, "index": self.index.state_dict()}
-
-    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
-        if state_dict.get("rule") != self.rule:
-            raise ValueError(f"state is of a {state_dict.get('rule')!r} sampler, this one is {self.rule!r}")
-        self.index.load_state_dict(state_dict["index"])
-
-    def dumps(self, path: str | Path) -> None:
-        _dump_state(self.state_dict(), path)
-
-    def loads(self, path: str | Path) -> None:
-        self.load_state_dict(_load_state(path))
-
-    def __getstate__(self) -> dict[str, Any]:
-        state = super().__getstate__()
-        state.pop("td_fn", None)  # a closure over the learner: set it again after unpickling
-        return state
 
 
 class PERRankSampler(PERSampler):
@@ -400,7 +406,7 @@ class PERLaBERSampler(PERSampler):
         return torch.from_numpy(slots), {"priority_weight": torch.from_numpy(weights)}
 
 
-class LaBERSampler(Sampler):
+class LaBERSampler(_IndexState, Sampler):
     """LaBER (Lahire, Geist and Rachelson 2022) for TorchRL: uniform candidates, their |TD|, LaBER's subsample.
 
     Args:
@@ -464,28 +470,6 @@ class LaBERSampler(Sampler):
         self._sync(storage)
         slots, weights = self.index.sample(batch_size, _candidate_td_fn(self, storage))
         return torch.from_numpy(slots), {"priority_weight": torch.from_numpy(weights)}
-
-    def _empty(self) -> None:
-        self.index.clear()
-
-    def state_dict(self) -> dict[str, Any]:
-        return {"rule": self.rule, "index": self.index.state_dict()}
-
-    def load_state_dict(self, state_dict: dict[str, Any]) -> None:
-        if state_dict.get("rule") != self.rule:
-            raise ValueError(f"state is of a {state_dict.get('rule')!r} sampler, this one is {self.rule!r}")
-        self.index.load_state_dict(state_dict["index"])
-
-    def dumps(self, path: str | Path) -> None:
-        _dump_state(self.state_dict(), path)
-
-    def loads(self, path: str | Path) -> None:
-        self.load_state_dict(_load_state(path))
-
-    def __getstate__(self) -> dict[str, Any]:
-        state = super().__getstate__()
-        state.pop("td_fn", None)  # a closure over the learner: set it again after unpickling
-        return state
 
 
 class DPPSampler(Sampler):
