@@ -61,6 +61,16 @@ def _check_capacity(capacity: Any) -> int:
     return int(capacity)
 
 
+def _written_slots(slots: Any, capacity: int) -> np.ndarray:
+    """Slots given to an ``add`` as int64 [N], each in ``[0, capacity)`` (else ValueError)."""
+    out = np.ascontiguousarray(slots, dtype=np.int64).reshape(-1)
+    if out.size:
+        lo, hi = int(out.min()), int(out.max())
+        if lo < 0 or hi >= capacity:
+            raise ValueError(f"slots must lie in [0, {capacity}), got {lo}..{hi}")
+    return out
+
+
 def _fresh_td(td_fn: SlotTdFn, cand: np.ndarray) -> np.ndarray:
     """``td_fn(cand)`` as float64 [K], one finite value >= 0 per candidate, or ValueError."""
     td = np.asarray(td_fn(cand), dtype=np.float64).reshape(-1)
@@ -116,17 +126,13 @@ class PERIndexSampler:
 
     def add(self, slots: np.ndarray) -> None:
         """Slots int64 [N] were (over)written: they get the running maximum priority."""
-        slots = np.ascontiguousarray(slots, dtype=np.int64).reshape(-1)
+        slots = _written_slots(slots, self.capacity)
         if slots.size == 0:
             return
-        lo, hi = int(slots.min()), int(slots.max())
-        if lo < 0 or hi >= self.capacity:
-            raise ValueError(f"slots must lie in [0, {self.capacity}), got {lo}..{hi}")
         groups = _GROUP0 if slots.size == 1 else np.zeros(slots.size, dtype=np.int64)
         t = self.tree
         on_add_kernel(t.sums, t.mins, t.offsets, t.depth, groups, slots, self.max_prio)
-        if hi >= self.size[0]:
-            self.size[0] = hi + 1
+        self.size[0] = max(int(self.size[0]), int(slots.max()) + 1)
 
     def update(self, slots: np.ndarray, td_errors: np.ndarray) -> int:
         """Priorities of ``slots`` int64 [B] from ``|TD|`` ``td_errors`` [B]; returns how many were set.
@@ -271,12 +277,9 @@ class PERRankIndexSampler:
 
     def add(self, slots: np.ndarray) -> None:
         """Slots int64 [N] were (over)written: they get the running maximum key and move to rank 1's side."""
-        slots = np.ascontiguousarray(slots, dtype=np.int64).reshape(-1)
+        slots = _written_slots(slots, self.capacity)
         if slots.size == 0:
             return
-        lo, hi = int(slots.min()), int(slots.max())
-        if lo < 0 or hi >= self.capacity:
-            raise ValueError(f"slots must lie in [0, {self.capacity}), got {lo}..{hi}")
         groups = np.zeros(slots.size, dtype=np.int64)
         if rank_add_kernel(self.keys, self.order, self.count, self.max_key, groups, slots, self._scratch) >= 0:
             raise RuntimeError("per_rank: the rank order no longer matches its keys")
@@ -590,13 +593,10 @@ class LaBERIndexSampler:
 
     def add(self, slots: np.ndarray) -> None:
         """Slots int64 [N] were (over)written; the filled prefix grows to cover them."""
-        slots = np.ascontiguousarray(slots, dtype=np.int64).reshape(-1)
+        slots = _written_slots(slots, self.capacity)
         if slots.size == 0:
             return
-        lo, hi = int(slots.min()), int(slots.max())
-        if lo < 0 or hi >= self.capacity:
-            raise ValueError(f"slots must lie in [0, {self.capacity}), got {lo}..{hi}")
-        self.size = max(self.size, hi + 1)
+        self.size = max(self.size, int(slots.max()) + 1)
 
     def update(self, slots: np.ndarray, td_errors: np.ndarray) -> int:
         """Validates ``slots`` [B] and ``|TD|`` ``td_errors`` [B] as PER's update does; stores nothing, returns 0."""
