@@ -30,7 +30,14 @@ from perdpp.samplers.dpp import DPPParams
 from perdpp.samplers.greedy_map import greedy_map_stats
 from perdpp.samplers.ieee_math import power_of
 from perdpp.samplers.laber import LaBERParams, subsample
-from perdpp.samplers.per import PERParams, annealed_beta, draw_kernel, on_add_kernel, update_kernel
+from perdpp.samplers.per import (
+    PERParams,
+    annealed_beta,
+    draw_kernel,
+    on_add_kernel,
+    unsaturated_priority,
+    update_kernel,
+)
 from perdpp.samplers.per_dpp import PERDPPParams, _candidate_probability, _inclusion_weights, shuffle_pairs
 from perdpp.samplers.per_laber import PERLaBERParams
 from perdpp.samplers.per_rank import PERRankParams, rank_mass_prefix
@@ -149,9 +156,9 @@ class PERIndexSampler:
         # The same guard as per's: a priority the sum tree cannot add up without overflow is refused.
         limit = float(np.finfo(np.float64).max) / (2.0 * self.capacity)
         if prio.size and not prio.max() <= limit and np.isfinite(td).all() and (td >= 0).all():
-            worst = int(np.argmax(prio))
+            worst = float(td.reshape(-1)[int(np.argmax(prio))])
             raise ValueError(
-                f"update: td {float(td.reshape(-1)[worst])!r} gives priority {float(prio.reshape(-1)[worst]):.3g}, "
+                f"update: td {worst!r} gives priority {unsaturated_priority(worst, p.eps, p.alpha):.3g}, "
                 f"which would overflow the sum tree (at most {limit:.3g} per slot with capacity {self.capacity}); "
                 "the TD errors have diverged"
             )
@@ -431,6 +438,8 @@ class PERDPPIndexSampler(PERIndexSampler):
             raise ValueError(
                 "per_dpp with refresh='candidates' needs td_fn (the candidates' |TD|); pass one or use refresh='chosen'"
             )
+        if self.size[0] == 0:
+            raise ValueError("cannot sample from an empty buffer")
         if self.size[0] < b:
             raise ValueError(f"per_dpp draws {b} distinct transitions but the buffer holds only {int(self.size[0])}")
         beta = self._next_beta()

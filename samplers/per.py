@@ -53,6 +53,13 @@ def annealed_beta(params: PERParams, calls: int) -> float:
     return params.beta0 + (1.0 - params.beta0) * frac
 
 
+def unsaturated_priority(td: float, eps: float, alpha: float) -> float:
+    """``(|td| + eps) ** alpha`` in plain float64, ``inf`` past the largest float: the value an overflow error
+    reports (the stored priorities' pow saturates near 8e307). O(1)."""
+    with np.errstate(over="ignore"):
+        return float(np.power(abs(float(td)) + eps, alpha))
+
+
 @njit(cache=True)
 def on_add_kernel(sums, mins, offsets, depth, groups, slots, max_prio):
     """New transitions get their group's running maximum priority. O(N depth 8)."""
@@ -229,10 +236,17 @@ class PERSampler(Sampler):
         # negative/NaN/inf td (checking td itself) before it writes anything.
         base = np.abs(td_errors) + self.params.eps
         prio = power_of(base, self.params.alpha, base.dtype)
-        if prio.size and not prio.max() <= self._max_prio_allowed and np.isfinite(td_errors).all():
+        # A negative td is left to the kernel, whose error names it (its |td| may also overflow).
+        if (
+            prio.size
+            and not prio.max() <= self._max_prio_allowed
+            and np.isfinite(td_errors).all()
+            and (td_errors >= 0).all()
+        ):
             worst = np.unravel_index(int(np.argmax(prio)), prio.shape)
             raise ValueError(
-                f"update_priorities: td {td_errors[worst]!r} gives priority {prio[worst]:.3g}, which "
+                f"update_priorities: td {td_errors[worst]!r} gives priority "
+                f"{unsaturated_priority(td_errors[worst], self.params.eps, self.params.alpha):.3g}, which "
                 f"would overflow the sum tree (at most {self._max_prio_allowed:.3g} per slot with "
                 f"capacity {self.storage.capacity}); the TD errors have diverged"
             )
