@@ -34,6 +34,7 @@ from perdpp.samplers.per import (
     PERParams,
     annealed_beta,
     draw_kernel,
+    max_priority,
     on_add_kernel,
     unsaturated_priority,
     update_kernel,
@@ -154,7 +155,7 @@ class PERIndexSampler:
         p = self.params
         prio = power_of(np.abs(td) + p.eps, p.alpha)
         # The same guard as per's: a priority the sum tree cannot add up without overflow is refused.
-        limit = float(np.finfo(np.float64).max) / (2.0 * self.capacity)
+        limit = max_priority(self.capacity)
         if prio.size and not prio.max() <= limit and np.isfinite(td).all() and (td >= 0).all():
             worst = float(td.reshape(-1)[int(np.argmax(prio))])
             raise ValueError(

@@ -47,10 +47,21 @@ class PERParams:
         check_choice("weight_norm", self.weight_norm, ("buffer", "batch"))
 
 
+#: Below ``exp(709)`` (8.218e307), where ``ieee_math.power_of`` saturates: only a capacity-1 tree gets this far.
+_BELOW_SATURATION = 8.2e307
+
+
 def annealed_beta(params: PERParams, calls: int) -> float:
     """IS exponent for the ``calls``-th sample (from 0): ``beta0`` annealed linearly to 1 over ``beta_steps``."""
     frac = min(1.0, calls / params.beta_steps)
     return params.beta0 + (1.0 - params.beta0) * frac
+
+
+def max_priority(capacity: int) -> float:
+    """The largest priority a slot may hold: every leaf at it still sums to a finite float64 total (an overflow
+    would make every draw land on one slot), and it lies below where the stored pow saturates (about 8.22e307,
+    ``exp(ieee_math.EXP_HIGH)``), so a priority that saturated is refused, never stored as the cap. O(1)."""
+    return min(float(np.finfo(np.float64).max) / (2.0 * capacity), _BELOW_SATURATION)
 
 
 def unsaturated_priority(td: float, eps: float, alpha: float) -> float:
@@ -216,9 +227,7 @@ class PERSampler(Sampler):
         super().__init__(storage, rngs, params)
         self.tree = SumTree(storage.num_groups, storage.capacity)
         self.max_prio = np.ones(storage.num_groups, dtype=np.float64)
-        # Every leaf at this value still sums to a finite total (a float64 overflow
-        # would make every draw land on one slot).
-        self._max_prio_allowed = float(np.finfo(np.float64).max) / (2.0 * storage.capacity)
+        self._max_prio_allowed = max_priority(storage.capacity)
         self._norm = _NORM_BUFFER if params.weight_norm == "buffer" else _NORM_BATCH
         self.beta = float(params.beta0)
 

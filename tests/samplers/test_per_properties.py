@@ -271,11 +271,6 @@ def test_a_priority_the_sum_tree_cannot_hold_is_refused(
     assert np.unique(idx).size > 1 and np.isfinite(w).all()
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="the overflow guard reads the stored pow, which saturates at exp(709) ~ 8.22e307: with capacity 1 "
-    "(limit 8.99e307) an infinite priority passes and is stored as 8.22e307",
-)
 @pytest.mark.parametrize(("rule", "flavour"), SUMMING)
 def test_an_infinite_priority_is_refused_at_capacity_one(rule: str, flavour: str) -> None:
     path = filled(rule, flavour, np.array([0.5]), alpha=2.0)
