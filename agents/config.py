@@ -60,8 +60,20 @@ class AgentConfig:
     )
     batch_size: int = _f(32, "transitions per seed per gradient update", lo=1)
     learning_starts: int = _f(1000, "env steps per seed before the first update", lo=0)
-    train_freq: int = _f(1, "env steps between gradient updates (1 = one update per env step)", lo=1)
-    target_period: int = _f(500, "gradient updates between hard copies of the online net into the target net", lo=1)
+    train_freq: int = _f(1, "env steps between training steps (1 = one training step per env step)", lo=1)
+    gradient_steps: int = _f(
+        1, "gradient updates at each training step, each on its own sampled batch (SB3's gradient_steps)", lo=1
+    )
+    target_period: int = _f(
+        500, "hard copies of the online net into the target net every this many agent.target_unit", lo=1
+    )
+    target_unit: str = _f(
+        "updates",
+        "what agent.target_period counts: updates (gradient updates) | env_steps (env steps per seed: the "
+        "copy follows the training of every step t with t % target_period == 0 from the first update on, "
+        "as CleanRL and SB3 count theirs)",
+        choices=("updates", "env_steps"),
+    )
     eps_start: float = _f(1.0, "epsilon-greedy: initial exploration probability", lo=0.0, hi=1.0)
     eps_end: float = _f(0.05, "epsilon-greedy: final exploration probability", lo=0.0, hi=1.0)
     eps_decay_steps: int = _f(20000, "env steps over which epsilon decays linearly from eps_start to eps_end", lo=1)
@@ -219,6 +231,12 @@ class TrainConfig:
     epoch_steps: int = _f(500, "env steps per seed per epoch (mazes: must be >= env.max_episode_steps)", lo=1)
     final_window: int = _f(
         10, "final convergence success = mean success rate of the last N epochs (all if fewer)", lo=1
+    )
+    eval_episodes: int = _f(
+        0,
+        "gym only: greedy episodes per seed after the last epoch, from the seed's evaluation stream (the "
+        "first reset seeded, the rest continuing it); their mean return is the result's eval_return",
+        lo=0,
     )
 
 
@@ -413,6 +431,11 @@ def validate(cfg: ExperimentConfig) -> None:
         raise ValueError(f"config key sampler.name: unknown sampler {cfg.sampler.name!r} (valid: {', '.join(names)})")
     if cfg.env.kind == "gym":
         _validate_gym(cfg)
+    elif cfg.train.eval_episodes:
+        raise ValueError(
+            "config key train.eval_episodes: only with env.kind=gym (a maze's greedy evaluation is its "
+            "end-of-epoch rollout)"
+        )
     elif cfg.train.epoch_steps < cfg.env.max_episode_steps:
         raise ValueError(
             f"config key train.epoch_steps: {cfg.train.epoch_steps} is below env.max_episode_steps "

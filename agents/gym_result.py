@@ -6,6 +6,9 @@ import dataclasses
 from dataclasses import dataclass, field
 from typing import Any
 
+#: Training episodes in ``last100_return``: the window CleanRL's benchmark tables and the MinAtar paper score by.
+RETURN_WINDOW = 100
+
 
 @dataclass
 class GymRunResult:
@@ -16,8 +19,12 @@ class GymRunResult:
     success fields do not exist here. ``final_return``: the mean, over the last
     ``train.final_window`` epochs that ended an episode, of each epoch's mean return of the
     training episodes that ended in it (exploration included); None when none did.
-    Greedy fields are one greedy episode per epoch from the seed's fixed evaluation reset
-    seed. Times in seconds, for the whole lockstep group (``group_seeds``) as in
+    ``last100_return``: the mean return of the run's last ``RETURN_WINDOW`` training episodes
+    (all if fewer; None when none ended), CleanRL's and MinAtar's score. ``eval_return`` and
+    ``eval_return_std``: mean and standard deviation (ddof 0) of the returns of the
+    ``train.eval_episodes`` greedy episodes after training (None when it is 0), the
+    rl-baselines3-zoo's score. Greedy fields are one greedy episode per epoch from the seed's
+    fixed evaluation reset seed. Times in seconds, for the whole lockstep group (``group_seeds``) as in
     :class:`agents.RunResult`.
 
     The per-epoch ``curve`` has the loop's fields (``agents.loop``) with ``success_rate``,
@@ -51,6 +58,10 @@ class GymRunResult:
     d_hist: list[int]  # stored transitions by length: d_hist[i] counts steps == i + 1
     curve: list[dict[str, Any]]
     group_seeds: list[int] = field(default_factory=list)
+    last100_return: float | None = None  # see the class docstring
+    eval_return: float | None = None
+    eval_return_std: float | None = None
+    eval_episodes: int = 0
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-able dict of every field."""

@@ -14,18 +14,22 @@ termination does not.
 Evaluation after each epoch: one greedy episode per seed on a second env, reset every
 time with the seed's evaluation stream (``STREAM_EVAL``), so every epoch starts the same
 state; its return and length are the curve's ``greedy_return`` / ``greedy_length``.
+With ``train.eval_episodes`` = E > 0, :meth:`GymTaskEnv.evaluate` runs E greedy episodes per
+seed after training on the evaluation env: the first reset with the seed's evaluation
+stream, the later ones continuing the env's generator.
 The result is :class:`agents.gym_result.GymRunResult`.
 """
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
 
 from perdpp.agents.config import ExperimentConfig
-from perdpp.agents.gym_result import GymRunResult
+from perdpp.agents.gym_result import RETURN_WINDOW, GymRunResult
 from perdpp.agents.learner import Learner
 from perdpp.agents.seeds import STREAM_ENV, STREAM_EVAL, stream_seed
 from perdpp.agents.task_env import EnvStep
@@ -56,6 +60,9 @@ class GymTaskEnv:
         self.eval_seeds: list[int] = []
         self._acting = np.ones((num_seeds, 1), bool)
         self._no_success = np.zeros(num_seeds, bool)
+        self._running = np.zeros(num_seeds)  # each seed's return so far in its current training episode
+        self._recent: list[deque[float]] = [deque(maxlen=RETURN_WINDOW) for _ in range(num_seeds)]
+        self._evaluation: list[np.ndarray] = []  # per seed, the returns of the final evaluation episodes
 
     def _obs(self, o: Any) -> np.ndarray:
         return np.asarray(o, np.float32).reshape(self.obs_dim)
@@ -79,10 +86,13 @@ class GymTaskEnv:
             real_next[s, 0] = self._obs(o)
             reward[s], terminated[s], truncated[s] = float(r), bool(te), bool(tr)
         done = terminated | truncated
+        self._running += reward
         if done.any():
             state = real_next.copy()
             for s in np.flatnonzero(done):
                 state[s, 0] = self._obs(self.envs[s].reset()[0])
+                self._recent[s].append(float(self._running[s]))
+                self._running[s] = 0.0
         return EnvStep(
             state,
             real_next,
@@ -124,6 +134,28 @@ class GymTaskEnv:
             for s in range(num)
         ]
 
+    def evaluate(self, learner: Learner, episodes: int) -> None:
+        """``episodes`` greedy episodes per seed on the evaluation envs (module docstring); kept for the result."""
+        num, start = self.num_seeds, self.task.action_start
+        returns = np.zeros((num, episodes))
+        obs = np.zeros((num, 1, self.obs_dim), np.float32)
+        for s, env in enumerate(self.eval_envs):
+            obs[s, 0] = self._obs(env.reset(seed=self.eval_seeds[s])[0])
+        done_eps = np.zeros(num, np.int64)
+        while (done_eps < episodes).any():
+            q, _ = learner.q_values(obs)
+            a = np.asarray(q)[:, 0].argmax(axis=1)
+            for s in np.flatnonzero(done_eps < episodes):
+                env = self.eval_envs[s]
+                o, r, te, tr, _ = env.step(int(a[s]) + start)
+                returns[s, done_eps[s]] += float(r)
+                if te or tr:
+                    done_eps[s] += 1
+                    if done_eps[s] < episodes:
+                        o = env.reset()[0]
+                obs[s, 0] = self._obs(o)
+        self._evaluation = list(returns)
+
     def close_epoch(self, episodes: np.ndarray) -> list[dict[str, Any]]:
         return [
             {"success_rate": None, "start_cells": None, **({} if int(e) else {"mean_return": None})} for e in episodes
@@ -159,4 +191,8 @@ class GymTaskEnv:
             max_episode_steps=self.task.max_episode_steps,
             obs_dim=self.obs_dim,
             n_actions=self.n_actions,
+            last100_return=float(np.mean(self._recent[i])) if self._recent[i] else None,
+            eval_return=float(np.mean(self._evaluation[i])) if self._evaluation else None,
+            eval_return_std=float(np.std(self._evaluation[i])) if self._evaluation else None,
+            eval_episodes=len(self._evaluation[i]) if self._evaluation else 0,
         )

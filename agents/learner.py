@@ -437,7 +437,8 @@ class Learner:
         ``candidate_rows`` int64 ``[S, B]``: where ``batch`` is rows of the candidate batch of the
         last :meth:`td_errors` call (same networks since), their positions there; the forward
         pass is then taken from that call's (see :meth:`_update_forward`). Copies the online
-        net into the target net every ``target_period`` updates.
+        net into the target net every ``target_period`` updates when ``agent.target_unit`` is
+        ``updates`` (with ``env_steps`` the training loop calls :meth:`sync_target`).
         """
         q, q_next, acts, q_next_online = self._update_forward(batch, candidate_rows)
         grad_q, td_abs, loss = self._fused_loss(q, q_next, q_next_online, batch)
@@ -445,12 +446,16 @@ class Learner:
         self._backward(acts, grad_q)
         self.opt.step(self._grad)
         self.updates += 1
-        if self.updates % self.cfg.target_period == 0:
-            self._target_np[...] = self._online
-            self._target_cache.version += 1
+        if self.cfg.target_unit == "updates" and self.updates % self.cfg.target_period == 0:
+            self.sync_target()
         self.last_loss = loss
         self.last_td = td_abs
         return td_abs
+
+    def sync_target(self) -> None:
+        """Copy every seed's online net into its target net."""
+        self._target_np[...] = self._online
+        self._target_cache.version += 1
 
     # -- persistence ----------------------------------------------------------
     def state_dict(self) -> dict[str, object]:

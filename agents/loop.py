@@ -38,8 +38,11 @@ step mechanism (``agents.collect.STEP_MECHANISMS``) turns the acting agents' ste
 stored transitions (one-step, n-step window, or elastic segments) -> ``sampler.add`` ->
 from the first update step on (``agents.collect.first_update_step``: ``agent.learning_starts``,
 or later where a step mechanism might not yet have stored a batch; a step that depends on
-the configuration alone, so a seed is itself in any group), every ``train_freq`` steps:
-``sample`` (per_dpp asks for fresh TD errors of its candidates) -> ``Learner.update`` -> ``update_priorities``.
+the configuration alone, so a seed is itself in any group), every ``train_freq`` steps,
+``gradient_steps`` times: ``sample`` (per_dpp asks for fresh TD errors of its candidates) ->
+``Learner.update`` -> ``update_priorities``; then, with ``agent.target_unit = env_steps``, the
+target copy of every ``target_period``-th step. After the last epoch, a task env with
+``evaluate`` (Gymnasium tasks, ``train.eval_episodes`` > 0) runs its greedy evaluation episodes.
 """
 
 from __future__ import annotations
@@ -193,6 +196,7 @@ def _train_group(
     hidden_features = cfg.elastic.features == "hidden"
     max_len = max_stored_steps(cfg)
     first_update = first_update_step(cfg, k)
+    by_env_steps = a.target_unit == "env_steps"
 
     updater = Updater(learner, buffer, a.batch_size, cells=task.cells)
 
@@ -245,7 +249,7 @@ def _train_group(
             log.stored(groups, rows.steps)
         t4 = time.perf_counter()
 
-        # -- learn: one update per train_freq env steps, TD errors back to the sampler ---
+        # -- learn: gradient_steps updates every train_freq env steps, TD errors back to the sampler ---
         learn_s = sampler_s = 0.0
         if not ready and step >= first_update:
             ready = True
@@ -255,8 +259,12 @@ def _train_group(
                     f"fewer than agent.batch_size {a.batch_size}"
                 )
         if ready and step % a.train_freq == 0:
-            learn_s, sampler_s = updater.step()
-            log.loss(learner.last_loss, learner.last_td)
+            for _ in range(a.gradient_steps):
+                dl, ds = updater.step()
+                learn_s, sampler_s = learn_s + dl, sampler_s + ds
+                log.loss(learner.last_loss, learner.last_td)
+        if ready and by_env_steps and step % a.target_period == 0:
+            learner.sync_target()
 
         # -- record episodes (an episode belongs to the epoch in which it ends) ----------
         log.step(st.step_reward, st.ended, st.success)
@@ -305,6 +313,8 @@ def _train_group(
         clock.step_done(step)
 
     wall = clock.finish(collector.clustering_s)
+    if tc.eval_episodes:  # after the clock: steps_per_s and wall_s time the training alone
+        task.evaluate(learner, tc.eval_episodes)
     flat = cfg.flat()
     chash = config_hash(cfg)
     results = []

@@ -23,6 +23,9 @@ An experiment spec (TOML file, preset, or flags) has these fields::
     "train.epochs" = 100
     [sweep]                             # crossed with everything else
     "elastic.rule" = ["table", "section"]
+    [by_map."Acrobot-v1"]               # overrides for one map's cells only (after
+    "agent.lr" = 6.3e-4                 #   [set], before a run's own): a protocol whose
+                                        #   settings differ per task
 
 Nested TOML tables under ``set``/``sweep`` flatten to dotted keys, so
 ``[set.train] epochs = 5`` equals ``"train.epochs" = 5``.
@@ -55,6 +58,7 @@ SPEC_FIELDS = (
     "group_size",
     "set",
     "sweep",
+    "by_map",
     "page",
 )
 _MAP_RANGE = re.compile(r"^(?P<family>[A-Za-z][\w-]*)@(?P<lo>\d+)-(?P<hi>\d+)$")
@@ -80,6 +84,8 @@ class GridSpec:
     group_size: int = 0
     set: dict[str, Any] = field(default_factory=dict)
     sweep: dict[str, list[Any]] = field(default_factory=dict)
+    #: Per map (as ``maps`` names it, or one member of an expanded family), overrides of its cells alone.
+    by_map: dict[str, dict[str, Any]] = field(default_factory=dict)
     #: The page's declared sections and comparisons (``bench.leaderboard.page_spec``), as its ``[page]`` table.
     page: dict[str, Any] = field(default_factory=dict)
     source: str = "flags"
@@ -240,6 +246,9 @@ def spec_from_mapping(data: Mapping[str, Any], origin: str, *, default_name: str
             if not isinstance(v, list) or not v:
                 raise GridError(f"{origin}: sweep.{k} must be a non-empty list of values")
         spec.sweep = sweep
+    if "by_map" in data:
+        by_map = _want_table(data["by_map"], origin, "by_map")
+        spec.by_map = {str(m): _flatten(_want_table(t, origin, f"by_map.{m}")) for m, t in by_map.items()}
     if "page" in data:
         spec.page = _page(data["page"], origin)
     return spec
@@ -448,6 +457,11 @@ def expand(spec: GridSpec) -> Experiment:
     digests: dict[tuple[Any, ...], str] = {}  # one load per distinct task
     if "env.map" in spec.set or "env.map" in spec.sweep:
         raise GridError("config key env.map: give maps with --maps (or maps = [...] in the file), not --set")
+    for mp, own_set in spec.by_map.items():
+        if mp not in maps:
+            raise GridError(f"by_map.{mp}: not one of the grid's maps (valid: {', '.join(maps)})")
+        if "env.map" in own_set:
+            raise GridError(f"by_map.{mp}: env.map is the table's own name, not a key in it")
     sweep_variants = variants(spec.sweep)
     from perdpp.bench.limits import MAX_CELLS
 
@@ -460,7 +474,7 @@ def expand(spec: GridSpec) -> Experiment:
     cells: list[Cell] = []
     seen: set[str] = set()
     for (agent, sampler, own), mp, (vname, vset) in itertools.product(pairs, maps, sweep_variants):
-        overrides = {**spec.set, **own, **vset, "env.map": mp}
+        overrides = {**spec.set, **spec.by_map.get(mp, {}), **own, **vset, "env.map": mp}
         vname = ",".join([*(f"{k}={v}" for k, v in own.items()), *([vname] if vname else [])])
         try:
             cfg = agent_config.build(agent, sampler, overrides)

@@ -12,7 +12,15 @@ names::
     primary = { x = "per_dpp", y = "per", question = "does the DPP stage add anything?" }
     second = { x = "elastic:per_dpp", y = "elastic:uniform", what = "the paper's comparison",
                x_label = "PDED", y_label = "Elastic DQN" }
+    [page.reference]                                       # published values the page checks us against
+    source = "CleanRL dqn.py, docs/rl-algorithms/dqn.md"   # where they come from
+    score = "last100_return"                               # our result field scored as the source scores
+    spread = "std over 3 seeds"                            # what the published +- is
+    values = { "CartPole-v1" = [488.69, 16.11] }           # task -> [published mean, its +-]
+    run = "dqn+uniform"                                    # the row compared (default dqn+uniform)
 
+``reference`` (with the ``reference`` section) names published values and how they were
+scored; the section judges each task by the rule it states (``sections.reference``).
 ``primary`` compares two samplers, pooled over the step mechanisms both ran with and over
 the maps; ``second`` compares two combinations ``step:sampler``, or two samplers pooled as
 the primary is; everything else on the page is exploratory. A sampler is named as the
@@ -25,17 +33,21 @@ the preset its source names, and otherwise shows the task kind's sections.
 from __future__ import annotations
 
 import json
+import math
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
 
 #: Sections a page can add after its header (the rest come from its task kinds).
-EXTRA_SECTIONS = ("crossing", "levelling", "transfer", "profiles", "sampler_diag")
+EXTRA_SECTIONS = ("crossing", "levelling", "transfer", "profiles", "sampler_diag", "reference")
 #: The page layouts: the ordinary one, and the elastic study's (its rules first, its follow-ups joined).
 LAYOUTS = ("default", "elastic-rule")
-_FIELDS = ("sections", "replace", "layout", "primary", "second")
+_FIELDS = ("sections", "replace", "layout", "primary", "second", "reference")
 _PRIMARY = ("x", "y", "question")
 _SECOND = ("x", "y", "what", "x_label", "y_label")
+_REFERENCE = ("source", "score", "spread", "values", "run")
+#: The result fields a reference may score by (``agents.gym_result.GymRunResult``).
+REFERENCE_SCORES = ("last100_return", "eval_return", "final_return")
 
 
 class PageSpecError(ValueError):
@@ -55,6 +67,26 @@ class Comparison:
 
 
 @dataclass(frozen=True)
+class Reference:
+    """Published values a page checks its runs against: per task, the published mean and its +-."""
+
+    source: str
+    score: str
+    spread: str
+    values: Mapping[str, tuple[float, float]]
+    run: str = "dqn+uniform"
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "source": self.source,
+            "score": self.score,
+            "spread": self.spread,
+            "values": {k: list(v) for k, v in self.values.items()},
+            "run": self.run,
+        }
+
+
+@dataclass(frozen=True)
 class PageSpec:
     """The declared page of one experiment (see the module docstring)."""
 
@@ -63,6 +95,7 @@ class PageSpec:
     layout: str = "default"
     primary: Comparison | None = None
     second: Comparison | None = None
+    reference: Reference | None = None
 
     def to_dict(self) -> dict[str, Any]:
         """The ``[page]`` table of this spec (empty fields left out)."""
@@ -78,6 +111,8 @@ class PageSpec:
             if c is not None:
                 keys = _PRIMARY if name == "primary" else _SECOND
                 out[name] = {k: getattr(c, k) for k in keys if getattr(c, k)}
+        if self.reference is not None:
+            out["reference"] = self.reference.to_dict()
         return out
 
 
@@ -109,6 +144,34 @@ def _comparison(value: Any, where: str, keys: tuple[str, ...], combos: bool) -> 
     return Comparison(**{k: value[k] for k in keys if k in value})
 
 
+def _reference(value: Any, where: str) -> Reference:
+    if not isinstance(value, Mapping):
+        raise PageSpecError(f"{where} must be a table with {', '.join(_REFERENCE[:4])}")
+    unknown = sorted(set(value) - set(_REFERENCE))
+    if unknown:
+        raise PageSpecError(f"{where}: unknown field {unknown[0]!r} (valid: {', '.join(_REFERENCE)})")
+    for k in ("source", "score", "spread", "run"):
+        if k in value and (not isinstance(value[k], str) or not value[k]):
+            raise PageSpecError(f"{where}.{k} must be a non-empty string, got {json.dumps(value[k])[:60]}")
+        if k != "run" and k not in value:
+            raise PageSpecError(f"{where}.{k} is missing")
+    if value["score"] not in REFERENCE_SCORES:
+        raise PageSpecError(f"{where}.score: unknown score {value['score']!r} (valid: {', '.join(REFERENCE_SCORES)})")
+    values = value.get("values")
+    if not isinstance(values, Mapping) or not values:
+        raise PageSpecError(f"{where}.values must be a table of task = [published mean, its +-]")
+    out: dict[str, tuple[float, float]] = {}
+    for task, pair in values.items():
+        ok = isinstance(pair, list) and len(pair) == 2
+        ok = ok and all(isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x) for x in pair)
+        if not ok or pair[1] < 0:
+            raise PageSpecError(
+                f"{where}.values.{task} must be [published mean, its +- (>= 0)], got {json.dumps(pair)[:60]}"
+            )
+        out[str(task)] = (float(pair[0]), float(pair[1]))
+    return Reference(value["source"], value["score"], value["spread"], out, value.get("run", "dqn+uniform"))
+
+
 def from_mapping(data: Any, origin: str) -> PageSpec:
     """A spec from a decoded ``[page]`` table; ``origin`` names its file in errors."""
     where = f"{origin}: page"
@@ -131,7 +194,10 @@ def from_mapping(data: Any, origin: str) -> PageSpec:
         raise PageSpecError(f"{where}.layout: unknown layout {layout!r} (valid: {', '.join(LAYOUTS)})")
     primary = _comparison(data["primary"], f"{where}.primary", _PRIMARY, False) if "primary" in data else None
     second = _comparison(data["second"], f"{where}.second", _SECOND, True) if "second" in data else None
-    return PageSpec(sections, dict(replace), layout, primary, second)
+    reference = _reference(data["reference"], f"{where}.reference") if "reference" in data else None
+    if (reference is None) != ("reference" not in sections):
+        raise PageSpecError(f"{where}: the reference section and a reference table go together (give both or neither)")
+    return PageSpec(sections, dict(replace), layout, primary, second, reference)
 
 
 def of_experiment(meta: Mapping[str, Any], preset_page: Callable[[str], Mapping[str, Any] | None]) -> PageSpec:

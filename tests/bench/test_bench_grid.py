@@ -146,7 +146,10 @@ def test_run_with_its_own_overrides() -> None:
     [
         ("sections = ['crossing', 'nope']", "page.sections: unknown section 'nope' (valid: crossing,"),
         ("layout = 'fancy'", "page.layout: unknown layout 'fancy' (valid: default, elastic-rule)"),
-        ("colour = 'red'", "page: unknown field 'colour' (valid: sections, replace, layout, primary, second)"),
+        (
+            "colour = 'red'",
+            "page: unknown field 'colour' (valid: sections, replace, layout, primary, second, reference)",
+        ),
         ("primary = { x = 'per' }", "page.primary.y must be a sampler name"),
         ("second = { x = 'per_dpp', y = 'elastic:uniform' }", "page.second.y must be a sampler name like x"),
         ("second = { x = 'elastic:per_dpp', y = 'per' }", "page.second.y must be a combination step:sampler like x"),

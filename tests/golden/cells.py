@@ -26,8 +26,10 @@ from perdpp import agents
 
 GOLDEN = Path(__file__).with_name("golden_cells.json")
 
-#: Timing fields differ between any two runs; ``group_seeds`` names the group a seed trained in.
+#: Timing fields differ between any two runs; ``group_seeds`` names the group a seed trained in; ``config``
+#: (every key's value) is left to ``config_hash``, which stays, so a key added at its default moves no fingerprint.
 _NOT_RESULTS = {
+    "config",
     "wall_s",
     "clustering_s",
     "steps_per_s",
