@@ -48,6 +48,11 @@ class ProgressBar:
         self._drawn = float("-inf")
         self._tty = bool(getattr(self.stream, "isatty", lambda: False)())
 
+    @property
+    def done_before(self) -> int:
+        """Cells already done when the bar started (counted in every line's done)."""
+        return self._done0
+
     def line(self, done: int, running: int, partial: float = 0.0, now: float | None = None) -> str:
         """The text of the progress line (also used by tests).
 

@@ -50,7 +50,9 @@ class Monitor:
     def _draw(self) -> None:
         assert self._store is not None
         self._store.check_file()
-        self._bar.update(*counts(self._store, self._keys))
+        done, running, partial = counts(self._store, self._keys)
+        # ``keys`` are the cells this run has to do; the bar counts the experiment's cells, those done before too.
+        self._bar.update(self._bar.done_before + done, running, partial)
 
     def _run(self) -> None:
         try:

@@ -128,6 +128,16 @@ def test_progress_line_counts_and_eta() -> None:
     assert len(buf.getvalue().splitlines()) == 2
 
 
+def test_a_resumed_run_counts_the_cells_done_before_it(tmp_path: Path, capsys) -> None:
+    path = str(tmp_path / "s.db")
+    assert run_experiment(_exp("0-1"), path, runner=fake_runner).committed == 2
+    capsys.readouterr()
+    assert run_experiment(_exp("0-3"), path, runner=fake_runner, progress=True).committed == 2
+    lines = [line for line in capsys.readouterr().err.splitlines() if " done, " in line]
+    assert lines and lines[-1].split("] ")[1].startswith("4/4 done, 0 running, 0 left")
+    assert all(int(line.split("] ")[1].split("/")[0]) >= 2 for line in lines)  # never below the 2 done before
+
+
 def test_seed_result_does_not_depend_on_its_lockstep_group(tmp_path: Path) -> None:
     """Why a cell is one seed: resuming a subset of a group must give the same numbers."""
     sets = [
