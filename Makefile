@@ -24,8 +24,9 @@ $(STAMP): pyproject.toml
 	$(BIN)/pip install -q -e .
 	touch $(STAMP)
 
+# The test extras, and MinAtar (GPL-3.0, an optional extra) so that its integration is tested.
 $(TEST_STAMP): $(STAMP) pyproject.toml
-	$(BIN)/pip install -q -e '.[test]'
+	$(BIN)/pip install -q -e '.[test,minatar]'
 	touch $(TEST_STAMP)
 
 # The main job: a small benchmark grid into results/perdpp.db (about 10 s, 45 s

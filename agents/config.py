@@ -211,8 +211,9 @@ class EnvConfig:
         "single",
         "single: the paper's maze, one agent | multi: the PettingZoo multi-agent maze, "
         "parameter-shared agents (agents.multi; env.map may be a letters map such as multi_cross) | "
-        "gym: the Gymnasium id in env.map (any with a Discrete action space and a 1-D float Box "
-        "observation; its registered time limit, not env.max_episode_steps; metric: episode return, "
+        "gym: the Gymnasium id in env.map (any with a Discrete action space and a float or boolean Box "
+        "observation, flattened; MinAtar/ ids with the minatar extra; its registered time limit, not "
+        "env.max_episode_steps; metric: episode return, "
         "result agents.gym_result.GymRunResult; env.max_episode_steps, env.random_start, env.reward, "
         "env.agents and env.placement_seed are refused off their defaults)",
         choices=("single", "multi", "gym"),

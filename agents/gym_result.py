@@ -47,7 +47,7 @@ class GymRunResult:
     greedy_length: int  # its env steps
     best_greedy_return: float  # the highest end-of-epoch greedy return
     best_epoch: int  # the first epoch (1-based) that reached it
-    max_episode_steps: int  # the registration's time limit
+    max_episode_steps: int | None  # the registration's time limit (None: a MinAtar id, whose games all end)
     obs_dim: int
     n_actions: int
     env_steps: int

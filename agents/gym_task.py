@@ -13,7 +13,10 @@ termination does not.
 
 Evaluation after each epoch: one greedy episode per seed on a second env, reset every
 time with the seed's evaluation stream (``STREAM_EVAL``), so every epoch starts the same
-state; its return and length are the curve's ``greedy_return`` / ``greedy_length``.
+state; its return and length are the curve's ``greedy_return`` / ``greedy_length``. A
+greedy episode of an id without a time limit (MinAtar's) is cut at
+``envs.gym_spec.UNLIMITED_EVAL_STEPS``. Observations of any shape reach the learner
+flattened to float32 (a boolean one as 0/1).
 With ``train.eval_episodes`` = E > 0, :meth:`GymTaskEnv.evaluate` runs E greedy episodes per
 seed after training on the evaluation env: the first reset with the seed's evaluation
 stream, the later ones continuing the env's generator.
@@ -113,6 +116,7 @@ class GymTaskEnv:
         ret = np.zeros(num)
         length = np.zeros(num, np.int64)
         done = np.zeros(num, bool)
+        cap = self.task.eval_step_limit
         while not done.all():
             q, _ = learner.q_values(obs)
             a = np.asarray(q)[:, 0].argmax(axis=1)
@@ -121,7 +125,7 @@ class GymTaskEnv:
                 obs[s, 0] = self._obs(o)
                 ret[s] += float(r)
                 length[s] += 1
-                done[s] = te or tr
+                done[s] = te or tr or length[s] >= cap
         return [
             {
                 "success": None,
@@ -142,6 +146,8 @@ class GymTaskEnv:
         for s, env in enumerate(self.eval_envs):
             obs[s, 0] = self._obs(env.reset(seed=self.eval_seeds[s])[0])
         done_eps = np.zeros(num, np.int64)
+        length = np.zeros(num, np.int64)
+        cap = self.task.eval_step_limit
         while (done_eps < episodes).any():
             q, _ = learner.q_values(obs)
             a = np.asarray(q)[:, 0].argmax(axis=1)
@@ -149,8 +155,10 @@ class GymTaskEnv:
                 env = self.eval_envs[s]
                 o, r, te, tr, _ = env.step(int(a[s]) + start)
                 returns[s, done_eps[s]] += float(r)
-                if te or tr:
+                length[s] += 1
+                if te or tr or length[s] >= cap:
                     done_eps[s] += 1
+                    length[s] = 0
                     if done_eps[s] < episodes:
                         o = env.reset()[0]
                 obs[s, 0] = self._obs(o)

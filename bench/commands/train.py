@@ -110,7 +110,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="single: the paper's maze; multi: the PettingZoo multi-agent maze, one parameter-shared "
         "Q-network per seed (map: a letters map such as multi_cross, or a single-agent map with "
         "--num-agents placed agents); a Gymnasium id such as CartPole-v1 (or gym with --map the id): "
-        "any with a Discrete action space and a 1-D float Box observation, episodes ending at its "
+        "any with a Discrete action space and a float or boolean Box observation, episodes ending at its "
         "registered time limit, scored by episode return",
     )
     p.add_argument(
@@ -258,8 +258,9 @@ def _gym_keys(args: argparse.Namespace) -> dict[str, object]:
 
 def _print_gym_table(cfg: ExperimentConfig, results: Sequence[GymRunResult]) -> None:
     r0 = results[0]
+    limit = "no time limit" if r0.max_episode_steps is None else f"time limit {r0.max_episode_steps} steps"
     print(
-        f"{cfg.label} + {cfg.sampler.name} on {r0.map} (time limit {r0.max_episode_steps} steps), "
+        f"{cfg.label} + {cfg.sampler.name} on {r0.map} ({limit}), "
         f"{cfg.train.epochs} epochs x {cfg.train.epoch_steps} steps, final window {cfg.train.final_window} epochs"
     )
     print(f"{'seed':>5} {'final return':>12} {'episodes':>8} {'greedy':>7} {'best greedy':>11} {'steps/s':>8}")

@@ -57,7 +57,7 @@ def section(page: Page, figs: FigureDir) -> list[str]:
     for task, rows in _groups(page).items():
         limit = rows[next(iter(rows))][0]["result"].get("max_episode_steps")
         lines += [
-            f"### {task} (time limit {limit} steps)",
+            f"### {task} ({'no time limit' if limit is None else f'time limit {limit} steps'})",
             "",
             "| agent + sampler | seeds | final return IQM [95% CI] | mean +- std | seeds without a return | "
             "greedy return (mean) | best greedy return (mean) | env steps/s per seed |",
