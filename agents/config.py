@@ -48,8 +48,16 @@ class AgentConfig:
         "dqn", f"learner: {' | '.join(LEARNERS)} (pded = elastic + per_dpp with the paper's weights)", choices=LEARNERS
     )
     hidden: tuple[int, ...] = _f((64, 64), "hidden layer sizes of the MLP Q-network, comma-separated")
-    lr: float = _f(1e-3, "Adam learning rate", lo=0.0, lo_open=True)
+    lr: float = _f(1e-3, "the optimiser's learning rate", lo=0.0, lo_open=True)
     adam_eps: float = _f(1e-8, "Adam epsilon", lo=0.0, lo_open=True)
+    optimizer: str = _f(
+        "adam",
+        "adam (Kingma and Ba, as torch.optim.Adam) | rmsprop (as torch.optim.RMSprop without momentum; agents.rmsprop)",
+        choices=("adam", "rmsprop"),
+    )
+    rmsprop_alpha: float = _f(0.99, "rmsprop: smoothing constant of the averages (torch's alpha)", lo=0.0, hi=1.0)
+    rmsprop_eps: float = _f(1e-8, "rmsprop: added to the root of the mean square", lo=0.0, lo_open=True)
+    rmsprop_centered: bool = _f(False, "rmsprop: centred (divide by the gradient's estimated standard deviation)")
     gamma: float = _f(
         0.9,
         "discount factor per env step (the paper reward pays +100 per closer step, so with gamma >~ 0.95 a "
@@ -77,6 +85,7 @@ class AgentConfig:
     eps_start: float = _f(1.0, "epsilon-greedy: initial exploration probability", lo=0.0, hi=1.0)
     eps_end: float = _f(0.05, "epsilon-greedy: final exploration probability", lo=0.0, hi=1.0)
     eps_decay_steps: int = _f(20000, "env steps over which epsilon decays linearly from eps_start to eps_end", lo=1)
+    eps_decay_start: int = _f(0, "env step at which the decay begins (epsilon is eps_start before it)", lo=0)
     loss: str = _f(
         "huber",
         "TD loss: huber (smooth L1, delta 1) | mse; weighted by the sampler's IS weights",

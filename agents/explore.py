@@ -37,16 +37,18 @@ class Exploration:
         eps_end: float,
         decay_steps: int,
         n_actions: int = N_ACTIONS,
+        decay_start: int = 0,
     ) -> None:
         self.rngs = [stream_rng(s, STREAM_EXPLORE) for s in seeds]
         self.k, self.block, self.n_actions = int(k), int(block), int(n_actions)
-        self.eps_start, self.eps_end, self.decay = eps_start, eps_end, decay_steps
+        self.eps_start, self.eps_end, self.decay, self.decay_start = eps_start, eps_end, decay_steps, decay_start
         self.coins = np.empty((len(self.rngs), self.block, self.k))
         self.random_actions = np.empty((len(self.rngs), self.block, self.k), np.int64)
 
     def epsilon(self, step: int) -> float:
-        """Epsilon at env step ``step`` (0-based)."""
-        frac = min(1.0, step / self.decay)
+        """Epsilon at env step ``step`` (0-based): ``eps_start`` until ``decay_start``, then linear to ``eps_end``
+        over ``decay_steps``."""
+        frac = min(1.0, (step - self.decay_start) / self.decay) if step > self.decay_start else 0.0
         return self.eps_start + frac * (self.eps_end - self.eps_start)
 
     def choose(self, step: int, greedy: np.ndarray) -> np.ndarray:

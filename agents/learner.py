@@ -25,6 +25,7 @@ from perdpp.agents import mlp, qnet
 from perdpp.agents.config import AgentConfig
 from perdpp.agents.discount import gamma_powers
 from perdpp.agents.distinct_rows import distinct_rows
+from perdpp.agents.rmsprop import RMSprop
 from perdpp.agents.target_cache import TargetCache
 
 
@@ -226,6 +227,13 @@ def _np(x: np.ndarray | Tensor) -> np.ndarray:
     return np.ascontiguousarray(x.numpy() if isinstance(x, Tensor) else x, np.float32)
 
 
+def _optimizer(cfg: AgentConfig, flat: np.ndarray) -> mlp.Adam | RMSprop:
+    """The ``agent.optimizer`` of every seed over the flat online parameters ``[S, n]``."""
+    if cfg.optimizer == "rmsprop":
+        return RMSprop(flat, cfg.lr, alpha=cfg.rmsprop_alpha, eps=cfg.rmsprop_eps, centered=cfg.rmsprop_centered)
+    return mlp.Adam(flat, cfg.lr, eps=cfg.adam_eps)
+
+
 class Learner:
     """Online and target networks plus Adam state for S seeds; acts and updates in lockstep.
 
@@ -265,7 +273,7 @@ class Learner:
         self.params = qnet.views(self.flat, self.shapes)
         self.target = qnet.views(self.target_flat, self.shapes)
         self.net = mlp.Mlp(self.shapes)
-        self.opt = mlp.Adam(self._online, cfg.lr, eps=cfg.adam_eps)
+        self.opt = _optimizer(cfg, self._online)
         self._grad = np.zeros_like(online)  # flat [S, n] gradient, rewritten every update
         self._gamma_np = gamma_powers(cfg.gamma, 1025).astype(np.float32)  # gamma ** k by lookup (k = stored steps)
         self._huber = cfg.loss == "huber"

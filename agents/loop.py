@@ -192,7 +192,9 @@ def _train_group(
     learner = Learner(a, seeds, obs_dim, n_actions)
     buffer = make_buffer(cfg, seeds, obs_dim, n_actions)
     collector = make_collector(cfg, num, k, obs_dim, n_actions)
-    explore = Exploration(seeds, k, kind.draw_block, a.eps_start, a.eps_end, a.eps_decay_steps, n_actions)
+    explore = Exploration(
+        seeds, k, kind.draw_block, a.eps_start, a.eps_end, a.eps_decay_steps, n_actions, a.eps_decay_start
+    )
     hidden_features = cfg.elastic.features == "hidden"
     max_len = max_stored_steps(cfg)
     first_update = first_update_step(cfg, k)
