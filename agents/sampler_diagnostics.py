@@ -116,7 +116,8 @@ def reference_scale(
 ) -> tuple[np.ndarray, np.ndarray, float]:
     """``(mean, scale, bandwidth)`` of the reference kernel from one buffer's first ``n`` slots.
 
-    ``rec`` float32 [C, W], ``meta`` int64 [C, 4] of one group (``RingStorage`` layout).
+    ``rec`` float32 [>= n, >= 2 d + 1], ``meta`` int64 [C, 4] of one group: a float32 ``RingStorage``'s
+    ``rec[s]``, or ``transition_rows(s, n)`` of either layout.
     Features ``[s, s', r, onehot(a)]``, F = 2 d + 1 + ``n_actions``; ``scale`` is
     ``1 / std`` (0 where the feature is constant, per_dpp's rule in
     :func:`samplers.features.standardise_rows`). O(n F) plus the median's pairs.
@@ -360,7 +361,10 @@ class SamplerDiagnostics:
         n_act = self.num_actions
         if n_act is None:  # a buffer that takes any action: the ones held at the first update
             n_act = int(max(st.meta[s, : sizes[s], ACTION].max() for s in range(st.num_groups))) + 1
-        self.reference = [reference_scale(st.rec[s], st.meta[s], d, int(sizes[s]), n_act) for s in range(st.num_groups)]
+        self.reference = [
+            reference_scale(st.transition_rows(s, int(sizes[s])), st.meta[s], d, int(sizes[s]), n_act)
+            for s in range(st.num_groups)
+        ]
         self._mean = np.stack([r[0] for r in self.reference])
         self._scale = np.stack([r[1] for r in self.reference])
         self._bandwidth = np.array([r[2] for r in self.reference])

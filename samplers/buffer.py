@@ -38,6 +38,11 @@ class ReplayBuffer:
     def obs_shape(self) -> tuple[int, ...]:
         return self.storage.obs_shape
 
+    @property
+    def obs_dtype(self) -> np.dtype:
+        """How observations are stored: float32, or bool (0/1 bytes); batches are float32 either way."""
+        return self.storage.obs_dtype
+
     def __len__(self) -> int:
         return int(self.storage.size[0])
 
@@ -49,8 +54,8 @@ class ReplayBuffer:
         ``steps`` is the number of env rewards accumulated in ``reward`` (1 for
         one-step DQN, d+1 for an elastic segment). Returns the slots int64 [N].
         """
-        obs = np.asarray(obs, dtype=np.float32)
-        next_obs = np.asarray(next_obs, dtype=np.float32)
+        obs = self.storage.as_obs(obs)
+        next_obs = self.storage.as_obs(next_obs)
         single = obs.ndim == len(self.storage.obs_shape)
         if single:
             n = 1

@@ -8,7 +8,7 @@ import numpy as np
 
 from perdpp.samplers.base import GroupTdFn, Sampler, check_int, check_real
 from perdpp.samplers.batch import Batch
-from perdpp.samplers.features import storage_features_t
+from perdpp.samplers.features import slot_features_t
 from perdpp.samplers.greedy_map import greedy_map_t, median_pairwise_distance_t
 from perdpp.samplers.registry import param, register
 from perdpp.samplers.storage import RingStorage
@@ -59,7 +59,7 @@ def select_diverse(
     Returns ``(positions int64 [m] into slots, number filled by quality)``.
     Features: :mod:`samplers.features`. O(m^2 K + m K F).
     """
-    xt = storage_features_t(storage.rec, storage.meta, storage.obs_dim, s, slots)
+    xt = slot_features_t(storage.obs_rec, storage.rec, storage.reward_col, storage.meta, storage.obs_dim, s, slots)
     h = bandwidth if bandwidth else median_pairwise_distance_t(xt)  # 0 or None: the median heuristic
     q = np.ones(slots.shape[0], dtype=np.float64) if quality is None else quality
     out = np.empty(m, dtype=np.int64)

@@ -154,10 +154,12 @@ def _fill_onehot(xt, base, codes):
 
 
 @njit(cache=True)
-def storage_features_t(rec, meta, d, s, indices):
+def slot_features_t(obs_rec, rec, reward_col, meta, d, s, indices):
     """Standardised features ``[2D + 1 + A, K]`` float64 of slots ``indices`` [K] of group ``s``.
 
-    Reads the ring storage directly (no intermediate Batch). O(K (D + A)).
+    Reads the ring storage directly (no intermediate Batch): ``obs_rec``, ``rec``,
+    ``reward_col`` and ``meta`` of a :class:`~samplers.storage.RingStorage` of either
+    layout (a bool layout's 0/1 bytes give the features float32 0/1 would). O(K (D + A)).
     """
     k = indices.shape[0]
     actions = np.empty(k, dtype=np.int64)
@@ -167,11 +169,19 @@ def storage_features_t(rec, meta, d, s, indices):
     xt = np.zeros((2 * d + 1 + n_act, k), dtype=np.float64)
     for j in range(k):
         slot = indices[j]
-        for c in range(2 * d + 1):
-            xt[c, j] = rec[s, slot, c]
+        row = obs_rec[s, slot]
+        for c in range(2 * d):
+            xt[c, j] = row[c]
+        xt[2 * d, j] = rec[s, slot, reward_col]
     _fill_onehot(xt, 2 * d + 1, codes)
     standardise_rows(xt)
     return xt
+
+
+@njit(cache=True)
+def storage_features_t(rec, meta, d, s, indices):
+    """:func:`slot_features_t` of a float32 layout's ``rec`` (reward in column ``2D``)."""
+    return slot_features_t(rec, rec, 2 * d, meta, d, s, indices)
 
 
 @njit(cache=True)

@@ -32,8 +32,9 @@ class GroupedReplay:
         seeds: list[int],
         params: Any,
         num_actions: int | None = None,
+        obs_dtype: Any = np.float32,
     ) -> None:
-        self.storage = RingStorage(num_groups, capacity, obs_shape)
+        self.storage = RingStorage(num_groups, capacity, obs_shape, obs_dtype)
         self.num_actions = num_actions  # None: only negative actions are refused
         self.seeds = list(seeds)
         self.rngs = [np.random.default_rng(s) for s in self.seeds]
@@ -57,6 +58,11 @@ class GroupedReplay:
     def obs_shape(self) -> tuple[int, ...]:
         return self.storage.obs_shape
 
+    @property
+    def obs_dtype(self) -> np.dtype:
+        """How observations are stored: float32, or bool (0/1 bytes); batches are float32 either way."""
+        return self.storage.obs_dtype
+
     def sizes(self) -> np.ndarray:
         """int64 [S]: transitions held by each buffer."""
         return self.storage.size.copy()
@@ -75,15 +81,16 @@ class GroupedReplay:
 
         ``obs``/``next_obs`` [N, *obs_shape]; ``action``, ``reward``,
         ``terminated``, ``steps`` [N] (``steps`` may be a scalar). Rows of one
-        group are written in order. NaN/inf observations or rewards and
-        ``steps < 1`` are rejected (ValueError) before anything is written.
+        group are written in order. NaN/inf observations or rewards,
+        ``steps < 1`` and, with obs_dtype bool, observations with an element
+        other than 0 or 1 are rejected (ValueError) before anything is written.
         """
         groups = np.asarray(groups, dtype=np.int64)
         if groups.ndim == 0:
             groups = groups.reshape(1)
         n = groups.shape[0]
-        obs = np.asarray(obs, dtype=np.float32)
-        next_obs = np.asarray(next_obs, dtype=np.float32)
+        obs = self.storage.as_obs(obs)
+        next_obs = self.storage.as_obs(next_obs)
         expect = (n,) + self.storage.obs_shape
         if obs.shape != expect or next_obs.shape != expect:
             raise ValueError(f"obs and next_obs must have shape {expect}, got {obs.shape} and {next_obs.shape}")

@@ -130,7 +130,9 @@ def _sample_kernel(
     u,
     beta,
     norm,
+    obs_rec,
     rec,
+    reward_col,
     meta,
     d,
     out_idx,
@@ -146,7 +148,8 @@ def _sample_kernel(
 ):
     """:func:`draw_kernel` with the data gather fused in.
 
-    Outputs as :func:`draw_kernel`, plus the gathered rows (obs ``[S, B, D]``).
+    Outputs as :func:`draw_kernel`, plus the gathered rows (obs ``[S, B, D]``) read from the
+    storage's ``obs_rec``, ``rec``, ``reward_col``, ``meta`` (either layout, :func:`~samplers.storage.gather_rows`).
     Returns the first group whose total priority is not positive, or -1, and
     the touch-pass sum (returned so the compiler cannot drop those loads).
     O(S B (8 depth + D)).
@@ -154,8 +157,10 @@ def _sample_kernel(
     bad, touch = draw_kernel(sums, mins, offsets, depth, u, beta, norm, out_idx, out_p, out_w)
     if bad >= 0:
         return bad, touch
-    touch += touch_rows(rec, meta, out_idx)
-    gather_rows(rec, meta, d, out_idx, out_obs, out_act, out_rew, out_nobs, out_term, out_steps, out_gen)
+    touch += touch_rows(obs_rec, rec, reward_col, meta, out_idx)
+    gather_rows(
+        obs_rec, rec, reward_col, meta, d, out_idx, out_obs, out_act, out_rew, out_nobs, out_term, out_steps, out_gen
+    )
     return -1, touch
 
 
@@ -325,7 +330,9 @@ class PERSampler(Sampler):
             u,
             beta,
             self._norm,
+            st.obs_rec,
             st.rec,
+            st.reward_col,
             st.meta,
             st.obs_dim,
             out.indices,

@@ -14,6 +14,8 @@ from collections.abc import Callable, Sequence
 from importlib.metadata import entry_points
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 if TYPE_CHECKING:
     from perdpp.samplers.base import Sampler
     from perdpp.samplers.buffer import ReplayBuffer
@@ -163,6 +165,7 @@ def make_group(
     seeds: Sequence[int],
     *,
     num_actions: int | None = None,
+    obs_dtype: Any = np.float32,
     **params: Any,
 ) -> GroupedReplay:
     """``num_groups`` independent buffers of rule ``name`` driven in lockstep.
@@ -170,9 +173,13 @@ def make_group(
     Buffer ``s`` draws only from ``np.random.default_rng(seeds[s])``, so it
     behaves exactly like ``make(name, capacity, obs_shape, seed=seeds[s], **params)``
     fed the same transitions. ``num_actions``: actions outside ``[0, num_actions)``
-    are refused on ``add`` (without it, negative ones are).
+    are refused on ``add`` (without it, negative ones are). ``obs_dtype``: how
+    observations are stored, float32 (default) or bool (one byte per element, for
+    observations that are all 0 or 1, which ``add`` checks; see
+    :mod:`samplers.storage`). Batches are float32 either way, with the same values.
     """
     from perdpp.samplers.group import GroupedReplay
+    from perdpp.samplers.storage import check_obs_dtype
 
     cls = get(name)
     p = build_params(name, params)
@@ -187,7 +194,9 @@ def make_group(
         isinstance(num_actions, bool) or not isinstance(num_actions, int) or num_actions < 1
     ):
         raise ValueError(f"num_actions must be an integer >= 1, got {num_actions!r}")
-    return GroupedReplay(cls, num_groups, capacity, _obs_shape(obs_shape), seeds, p, num_actions)
+    return GroupedReplay(
+        cls, num_groups, capacity, _obs_shape(obs_shape), seeds, p, num_actions, check_obs_dtype(obs_dtype)
+    )
 
 
 def make(
@@ -197,14 +206,17 @@ def make(
     seed: int = 0,
     *,
     num_actions: int | None = None,
+    obs_dtype: Any = np.float32,
     **params: Any,
 ) -> ReplayBuffer:
     """A replay buffer of ``capacity`` transitions sampled by rule ``name``.
 
     ``params`` are the rule's parameters (see ``param_defaults(name)``).
     Unknown names or parameters, and bad values, raise ValueError. ``num_actions``
-    as in :func:`make_group`.
+    and ``obs_dtype`` as in :func:`make_group`.
     """
     from perdpp.samplers.buffer import ReplayBuffer
 
-    return ReplayBuffer(make_group(name, 1, capacity, obs_shape, [seed], num_actions=num_actions, **params))
+    return ReplayBuffer(
+        make_group(name, 1, capacity, obs_shape, [seed], num_actions=num_actions, obs_dtype=obs_dtype, **params)
+    )
