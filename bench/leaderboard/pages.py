@@ -14,6 +14,7 @@ from perdpp.bench.leaderboard.data import write_data
 from perdpp.bench.leaderboard.format import slug, table
 from perdpp.bench.leaderboard.model import FigureDir, Page, collect
 from perdpp.bench.leaderboard.page_spec import PageSpec, of_experiment
+from perdpp.bench.leaderboard.sections import reference
 from perdpp.bench.store import Store
 
 
@@ -74,6 +75,28 @@ def _kept_index_rows(index: Path, in_store: set[str]) -> list[list[str]]:
     return kept
 
 
+#: The page that gathers every reference section's verdicts.
+REFERENCE_PAGE = "reference.md"
+
+
+def _write_reference(out: Path, rows: list[list[str]], in_store: set[str], label: str) -> Path:
+    """``reference.md``: the verdict rows of this store's pages, then the rows an existing file holds for pages
+    still in the folder whose experiments this store lacks (as :func:`_kept_index_rows` keeps index rows)."""
+    path = out / REFERENCE_PAGE
+    kept = []
+    if path.exists():
+        for line in path.read_text(encoding="utf-8").splitlines():
+            m = _INDEX_ROW.match(line)
+            if m and m["name"] not in in_store and (out / m["page"]).exists():
+                kept.append([f"[{m['name']}]({m['page']})", *(c.strip() for c in m["rest"].split(" | "))])
+    now = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
+    lines = reference.summary_intro()
+    lines += [f"Generated {now} from `{label}` by `perdpp leaderboard`; each linked page names its commits.", ""]
+    lines += table(reference.SUMMARY_HEADER, kept + rows)
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
 def write_leaderboards(
     store: Store,
     out: str | Path = DEFAULT_OUT,
@@ -98,6 +121,7 @@ def write_leaderboards(
     label = store_label or str(store.path)
     status = {s.name: s for s in store.status()}
     written, index_rows = [], []
+    reference_rows: list[list[str]] = []
     chosen = {e["name"] for e in known}
     for exp in store.experiments():
         page_path = out / f"{slug(exp['name'])}.md"
@@ -112,6 +136,7 @@ def write_leaderboards(
         elif exp["name"] in chosen:
             page = collect(store, exp, reps, label)
             written.append(render_page(page, out))
+            reference_rows += reference.summary_rows(page, page_path.name)
             written += write_data(page, out, varying_keys(page))
             commits = sorted({r["git_commit"][:8] for r in page.all_runs})
         elif not page_path.exists():
@@ -127,6 +152,8 @@ def write_leaderboards(
                 ", ".join(f"`{c}`" for c in commits) or "-",
             ]
         )
+    if reference_rows or (out / REFERENCE_PAGE).exists():
+        written.append(_write_reference(out, reference_rows, {e["name"] for e in store.experiments()}, label))
     index_rows = _kept_index_rows(out / "index.md", {e["name"] for e in store.experiments()}) + index_rows
     now = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     index = [

@@ -164,3 +164,17 @@ values = { "CartPole-v1" = [20.0, 100.0], "Acrobot-v1" = [-90.0, 5.0] }
     assert "| Acrobot-v1 | 0 |" in page and "not judged (no run)" in page
     ref = page.split("## Against published numbers")[1].split("\n## ")[0]
     assert ref.count("| CartPole-v1 | ") == 4  # the verdict row and three seeds
+    summary = (out / "reference.md").read_text()
+    assert "Rule, fixed before the runs:" in summary
+    assert "| [ref](ref.md) | CartPole-v1 | a test | 3 |" in summary and "| [ref](ref.md) | Acrobot-v1 |" in summary
+    # A later store without this experiment keeps its rows while its page is in the folder.
+    other = str(tmp_path / "other.db")
+    assert (
+        main(
+            ["bench", "--runs", "dqn", "--maps", "CartPole-v1", "--experiment", "x", "--store", other, "--quiet"]
+            + [a for k, v in TINY.items() for a in ("--set", f"{k}={v}")]
+        )
+        == 0
+    )
+    assert main(["leaderboard", "--store", other, "--out", str(out), "--reps", "100"]) == 0
+    assert (out / "reference.md").read_text().count("| [ref](ref.md) |") == 2

@@ -106,3 +106,41 @@ def section(page: Page, figs: FigureDir) -> list[str]:
             f"| {v.task} | {s} | {'n/a' if np.isnan(x) else f'{x:.2f}'} |" for s, x in zip(v.seeds, v.scores)
         ]
     return [*lines, "", *seed_lines, ""]
+
+
+#: The summary page's table: one row per (experiment, task) of every page that declares a reference.
+SUMMARY_HEADER = ("protocol", "task", "source", "seeds", "our IQM [95% CI]", "our central 90%", "published", "verdict")
+
+
+def summary_rows(page: Page, page_file: str) -> list[list[str]]:
+    """The summary page's rows of ``page`` (none without a reference), its link ``page_file``."""
+    ref = page.declared.reference
+    if ref is None:
+        return []
+    rows = []
+    for v in verdicts(page, ref):
+        rows.append(
+            [
+                f"[{page.name}]({page_file})",
+                v.task,
+                ref.source,
+                str(v.scores.size),
+                ci_num(v.iqm) if v.iqm is not None else "n/a",
+                f"[{v.central[0]:.1f}, {v.central[1]:.1f}]" if v.central is not None else "n/a",
+                f"{v.published:g} +- {v.spread:g}",
+                verdict_word(v),
+            ]
+        )
+    return rows
+
+
+def summary_intro() -> list[str]:
+    """The summary page's opening: what it shows and the rule its verdicts follow."""
+    return [
+        "# Our DQN against published numbers",
+        "",
+        "Each row is one task of an experiment that copies a published protocol (its page, linked, names every "
+        "hyperparameter, the source's score and where we differ); the score per seed is computed as the source "
+        f"computes it. Rule, fixed before the runs: {RULE}.",
+        "",
+    ]
