@@ -109,9 +109,12 @@ class TrainedGroup:
 EpochHook = Callable[[int, np.ndarray], None]
 
 
-def make_buffer(cfg: ExperimentConfig, seeds: Sequence[int], obs_dim: int, n_actions: int = N_ACTIONS) -> GroupedReplay:
+def make_buffer(
+    cfg: ExperimentConfig, seeds: Sequence[int], obs_dim: int, n_actions: int = N_ACTIONS, obs_dtype: Any = np.float32
+) -> GroupedReplay:
     """The grouped sampler of a lockstep group: one buffer and generator per seed, with the rule's ``sampler.*``
-    keys; actions in ``0 .. n_actions - 1``."""
+    keys; actions in ``0 .. n_actions - 1``; observations stored as ``obs_dtype`` (float32, or bool for a task
+    whose observations are boolean)."""
     sc = cfg.sampler
     params = {k: getattr(sc, k) for k in samplers.param_defaults(sc.name)}
     return samplers.make_group(
@@ -121,6 +124,7 @@ def make_buffer(cfg: ExperimentConfig, seeds: Sequence[int], obs_dim: int, n_act
         (obs_dim,),
         seeds=[stream_seed(s, STREAM_SAMPLER) for s in seeds],
         num_actions=n_actions,
+        obs_dtype=obs_dtype,
         **params,
     )
 
@@ -190,7 +194,7 @@ def _train_group(
     k, obs_dim, n_actions = task.k, task.obs_dim, task.n_actions
     streams = num * k
     learner = Learner(a, seeds, obs_dim, n_actions)
-    buffer = make_buffer(cfg, seeds, obs_dim, n_actions)
+    buffer = make_buffer(cfg, seeds, obs_dim, n_actions, getattr(task, "obs_dtype", np.float32))
     collector = make_collector(cfg, num, k, obs_dim, n_actions)
     explore = Exploration(
         seeds, k, kind.draw_block, a.eps_start, a.eps_end, a.eps_decay_steps, n_actions, a.eps_decay_start

@@ -94,14 +94,23 @@ def check_config(cfg: Any, group: int = 1) -> None:
 
 def group_bytes(cfg: Any, group: int) -> tuple[int, int]:
     """``(replay, networks)``: bytes a lockstep group of ``group`` seeds allocates at least."""
+    import numpy as np
+
     from perdpp.agents import qnet
     from perdpp.envs.dynamics import ACTIONS, OBS_SIZE
     from perdpp.samplers.storage import storage_bytes
     from perdpp.samplers.sum_tree import tree_layout
 
+    obs_dim, n_actions, obs_dtype = OBS_SIZE, len(ACTIONS), np.float32
+    if cfg.env.kind == "gym":
+        from perdpp.envs.gym_spec import load_gym_task
+
+        task = load_gym_task(cfg.env.map)
+        obs_dim, n_actions = task.obs_dim, task.n_actions
+        obs_dtype = np.bool_ if task.obs_bool else np.float32
     capacity = int(cfg.sampler.capacity)
-    replay = storage_bytes(group, capacity, OBS_SIZE)
-    if cfg.sampler.name in ("per", "per_dpp"):
+    replay = storage_bytes(group, capacity, obs_dim, obs_dtype)
+    if cfg.sampler.name in ("per", "per_dpp", "per_laber"):
         replay += group * 2 * 8 * int(tree_layout(capacity)[1][-1])  # sum and min trees, float64
-    params = sum(r * c for r, c in qnet.param_shapes(OBS_SIZE, list(cfg.agent.hidden), len(ACTIONS)))
+    params = sum(r * c for r, c in qnet.param_shapes(obs_dim, list(cfg.agent.hidden), n_actions))
     return replay, group * NET_COPIES * 4 * params

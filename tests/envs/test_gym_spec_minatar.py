@@ -82,3 +82,18 @@ def test_dqn_trains_on_minatar_and_a_seed_is_itself_in_a_group(sampler: str) -> 
 
 def _timeless(curve: list[dict]) -> list[dict]:
     return [{k: v for k, v in e.items() if k not in ("wall_s", "clustering_s")} for e in curve]
+
+
+def test_minatar_observations_are_stored_as_booleans() -> None:
+    from perdpp.agents.gym_task import GymTaskEnv
+    from perdpp.agents.loop import make_buffer
+    from perdpp.bench.limits import group_bytes
+
+    cfg = build("dqn", "uniform", TINY)
+    task = GymTaskEnv(cfg, 1)
+    assert task.obs_dtype == np.bool_
+    buf = make_buffer(cfg, [0], task.obs_dim, task.n_actions, task.obs_dtype)
+    assert buf.obs_dtype == np.bool_
+    big = build("dqn", "uniform", {**TINY, "sampler.capacity": 100_000})
+    replay, _ = group_bytes(big, 10)
+    assert replay < 1.0e9  # float32 storage of 10 seeds x 100k Breakout transitions would take 3.3 GB
