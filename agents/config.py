@@ -47,7 +47,16 @@ class AgentConfig:
     name: str = _f(
         "dqn", f"learner: {' | '.join(LEARNERS)} (pded = elastic + per_dpp with the paper's weights)", choices=LEARNERS
     )
-    hidden: tuple[int, ...] = _f((64, 64), "hidden layer sizes of the MLP Q-network, comma-separated")
+    hidden: tuple[int, ...] = _f(
+        (64, 64), "hidden layer sizes of the MLP Q-network (network=minatar: its one dense layer), comma-separated"
+    )
+    network: str = _f(
+        "mlp",
+        "the Q-network: mlp (ReLU layers of agent.hidden; agents.mlp) | minatar (the MinAtar paper's: one 3x3 "
+        "convolution to 16 channels, stride 1, no padding, ReLU, one dense ReLU layer of agent.hidden, an output "
+        "per action; agents.convnet), for image observations (height, width, channels)",
+        choices=("mlp", "minatar"),
+    )
     lr: float = _f(1e-3, "the optimiser's learning rate", lo=0.0, lo_open=True)
     adam_eps: float = _f(1e-8, "Adam epsilon", lo=0.0, lo_open=True)
     optimizer: str = _f(
@@ -454,6 +463,12 @@ def validate(cfg: ExperimentConfig) -> None:
     if cfg.sampler.capacity < cfg.agent.batch_size:
         raise ValueError(
             f"config key sampler.capacity: {cfg.sampler.capacity} is below agent.batch_size {cfg.agent.batch_size}"
+        )
+    if cfg.agent.network == "minatar" and (cfg.env.kind != "gym" or len(cfg.agent.hidden) != 1):
+        key = "env.kind" if cfg.env.kind != "gym" else "agent.hidden"
+        raise ValueError(
+            f"config key {key}: agent.network=minatar takes an image observation (env.kind=gym, a MinAtar/ id) and "
+            "one dense layer (agent.hidden=128, the paper's)"
         )
     if cfg.agent.eps_end > cfg.agent.eps_start:
         raise ValueError("config key agent.eps_end: must not exceed agent.eps_start")

@@ -58,6 +58,7 @@ class GymTaskEnv:
         self.num_seeds = num_seeds
         self.obs_dim = self.task.obs_dim
         self.obs_dtype = np.bool_ if self.task.obs_bool else np.float32  # how the replay stores observations
+        self.obs_shape = self.task.obs_shape  # what a convolutional network sees (agent.network)
         self.n_actions = self.task.n_actions
         self.envs = [make_env(self.task) for _ in range(num_seeds)]
         self.eval_envs = [make_env(self.task) for _ in range(num_seeds)]

@@ -21,8 +21,9 @@ import torch
 from numba import njit
 from torch import Tensor
 
-from perdpp.agents import mlp, qnet
+from perdpp.agents import convnet, mlp, qnet
 from perdpp.agents.config import AgentConfig
+from perdpp.agents.convnet import ConvNet
 from perdpp.agents.discount import gamma_powers
 from perdpp.agents.distinct_rows import distinct_rows
 from perdpp.agents.rmsprop import RMSprop
@@ -227,6 +228,24 @@ def _np(x: np.ndarray | Tensor) -> np.ndarray:
     return np.ascontiguousarray(x.numpy() if isinstance(x, Tensor) else x, np.float32)
 
 
+def _network(
+    cfg: AgentConfig, seeds: list[int], obs_dim: int, n_actions: int, obs_shape: Sequence[int] | None
+) -> tuple[mlp.Mlp | ConvNet, list[tuple[int, int]], np.ndarray]:
+    """The ``agent.network``'s passes, its per-layer shapes (``agents.qnet`` views) and every seed's initial
+    parameters ``[S, n]``; ``ValueError`` when a convolutional network meets an observation that is no image."""
+    if cfg.network == "minatar":
+        shape = tuple(int(x) for x in (obs_shape or (obs_dim,)))
+        if len(shape) != 3:
+            raise ValueError(
+                f"config key agent.network: minatar needs an image observation (height, width, channels), got "
+                f"shape {shape} (valid for it: a Gymnasium id such as MinAtar/Breakout-v0)"
+            )
+        net = ConvNet(shape, n_actions, hidden=cfg.hidden[0])
+        return net, list(net.shapes), convnet.init_flat(seeds, shape, n_actions, hidden=cfg.hidden[0]).numpy()
+    shapes = qnet.param_shapes(obs_dim, cfg.hidden, n_actions)
+    return mlp.Mlp(shapes), shapes, qnet.init_flat(seeds, obs_dim, cfg.hidden, n_actions).numpy()
+
+
 def _optimizer(cfg: AgentConfig, flat: np.ndarray) -> mlp.Adam | RMSprop:
     """The ``agent.optimizer`` of every seed over the flat online parameters ``[S, n]``."""
     if cfg.optimizer == "rmsprop":
@@ -256,15 +275,20 @@ class Learner:
     """
 
     def __init__(
-        self, cfg: AgentConfig, seeds: Sequence[int], obs_dim: int, n_actions: int, shortcuts: bool = True
+        self,
+        cfg: AgentConfig,
+        seeds: Sequence[int],
+        obs_dim: int,
+        n_actions: int,
+        shortcuts: bool = True,
+        obs_shape: Sequence[int] | None = None,
     ) -> None:
         self.cfg = cfg
         self.shortcuts = shortcuts
         self.seeds = list(seeds)
         self.n_actions = n_actions
         n = len(self.seeds)
-        self.shapes = qnet.param_shapes(obs_dim, cfg.hidden, n_actions)
-        online = qnet.init_flat(self.seeds, obs_dim, cfg.hidden, n_actions).numpy()
+        self.net, self.shapes, online = _network(cfg, self.seeds, obs_dim, n_actions, obs_shape)
         self._both = np.ascontiguousarray(np.stack([online, online]))  # [2, S, n]
         self._online, self._target_np = self._both[0], self._both[1]
         self._joint = self._both.reshape(2 * n, -1)
@@ -272,7 +296,6 @@ class Learner:
         self.flat, self.target_flat = self.both[0], self.both[1]
         self.params = qnet.views(self.flat, self.shapes)
         self.target = qnet.views(self.target_flat, self.shapes)
-        self.net = mlp.Mlp(self.shapes)
         self.opt = _optimizer(cfg, self._online)
         self._grad = np.zeros_like(online)  # flat [S, n] gradient, rewritten every update
         self._gamma_np = gamma_powers(cfg.gamma, 1025).astype(np.float32)  # gamma ** k by lookup (k = stored steps)

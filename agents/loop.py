@@ -193,7 +193,7 @@ def _train_group(
     task = kind.env(cfg, num)
     k, obs_dim, n_actions = task.k, task.obs_dim, task.n_actions
     streams = num * k
-    learner = Learner(a, seeds, obs_dim, n_actions)
+    learner = Learner(a, seeds, obs_dim, n_actions, obs_shape=getattr(task, "obs_shape", None))
     buffer = make_buffer(cfg, seeds, obs_dim, n_actions, getattr(task, "obs_dtype", np.float32))
     collector = make_collector(cfg, num, k, obs_dim, n_actions)
     explore = Exploration(

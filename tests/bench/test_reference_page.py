@@ -109,6 +109,17 @@ def test_rule_consistent_needs_both_conditions() -> None:
     assert judge(np.array([1.0, np.nan]), 1.0, 0.0, reps=100)[2] is None
 
 
+def test_the_minatar_preset_copies_the_papers_dqn() -> None:
+    pytest.importorskip("minatar", reason="the optional minatar extra is not installed")
+    exp = expand(load_preset("minatar-dqn"))
+    assert len(exp.cells) == 20 and len(exp.groups()) == 4  # 2 games x 2 groups of 5 seeds
+    c = exp.cells[0].config
+    assert (c["agent.network"], c["agent.optimizer"], c["agent.rmsprop_centered"]) == ("minatar", "rmsprop", True)
+    assert (c["agent.lr"], c["agent.rmsprop_alpha"], c["agent.rmsprop_eps"]) == (2.5e-4, 0.95, 0.01)
+    assert (c["agent.batch_size"], c["sampler.capacity"], c["agent.learning_starts"]) == (32, 100000, 5000)
+    assert (c["agent.target_period"], c["agent.eps_decay_start"], c["agent.eps_decay_steps"]) == (1000, 5000, 100000)
+
+
 @pytest.mark.parametrize("name", ["cleanrl-dqn", "zoo-dqn"])
 def test_reference_presets_expand_with_their_published_settings(name: str) -> None:
     exp = expand(load_preset(name))
