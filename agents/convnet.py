@@ -25,7 +25,7 @@ Layouts (seed s's network is the flat float32 row ``flat[s]`` of ``param_count``
 
 ``to_torch`` and ``from_torch`` map this to PyTorch's ``Conv2d`` and ``Linear`` parameters
 (NCHW images, ``Flatten`` of ``[F, OH, OW]``); ``init_flat`` draws PyTorch's default
-initialisation, seed by seed.
+distribution, seed by seed, as ``agents.qnet.init_flat`` draws it (the same on every CPU).
 
 The order. "From b" means a sum starts at ``b`` and adds its terms one by one in the order
 given, each product rounded, then the sum:
@@ -811,40 +811,26 @@ def init_flat(
 ) -> torch.Tensor:
     """Initial parameters of every seed, flat ``[S, n]`` (this module's layout).
 
-    Seed s draws from its own ``torch.Generator`` seeded with ``stream_seed(s, STREAM_INIT)``
-    (as ``agents.qnet.init_flat``), with PyTorch's defaults and in its order: what
-    :func:`torch_module` draws from a global generator seeded the same way (``Conv2d``
-    weight, bias, then each ``Linear``'s; weights ``kaiming_uniform_(a=sqrt(5))``, biases
-    ``U(-1/sqrt(fan_in), 1/sqrt(fan_in))``, which is that bound for the weights too; the
-    convolution's fan-in is ``9 C``). So a seed gets the same network in any group.
+    PyTorch's default distribution for ``Conv2d`` and ``Linear``, ``U(-1/sqrt(fan_in),
+    1/sqrt(fan_in))`` for weights and biases (the convolution's fan-in is ``9 C``), drawn
+    as ``agents.qnet.init_flat`` draws it: seed s from its own ``torch.Generator`` seeded
+    with ``stream_seed(s, STREAM_INIT)``, each parameter in this layout's order as
+    ``(torch.rand(size) * 2 - 1) * bound``. Not ``torch.nn.init``'s own calls: their
+    ``uniform_`` rounds differently under another ATen vector capability (a fresh module
+    differs under ``ATEN_CPU_CAPABILITY=default``), while ``torch.rand`` and elementwise
+    scaling round the same everywhere. So a seed gets the same network in any group and
+    on any CPU.
     """
-    h, w, c = (int(v) for v in in_shape)
-    oh, ow = h - KERNEL + 1, w - KERNEL + 1
-    param_shapes(in_shape, n_actions, conv_channels, hidden)  # validates
-    torch_shapes = [
-        (conv_channels, c, KERNEL, KERNEL),
-        (conv_channels,),
-        (hidden, oh * ow * conv_channels),
-        (hidden,),
-        (n_actions, hidden),
-        (n_actions,),
-    ]
-    per_seed: list[list[torch.Tensor]] = [[] for _ in torch_shapes]
+    shapes = param_shapes(in_shape, n_actions, conv_channels, hidden)  # validates
+    rows = []
     for s in seeds:
         g = torch.Generator().manual_seed(stream_seed(s, STREAM_INIT))
-        weight = None
-        for i, shape in enumerate(torch_shapes):
-            t = torch.empty(shape, dtype=torch.float32)
-            with torch.no_grad():
-                if i % 2 == 0:
-                    torch.nn.init.kaiming_uniform_(t, a=math.sqrt(5), generator=g)
-                    weight = t
-                else:
-                    fan_in = torch.nn.init._calculate_fan_in_and_fan_out(weight)[0]
-                    bound = 1.0 / math.sqrt(fan_in)
-                    torch.nn.init.uniform_(t, -bound, bound, generator=g)
-            per_seed[i].append(t)
-    return from_torch([torch.stack(ts) for ts in per_seed], in_shape)
+        parts = []
+        for i, (r, c) in enumerate(shapes):
+            bound = 1.0 / math.sqrt(shapes[i - (i % 2)][0])  # a bias takes its weight's fan-in
+            parts.append((torch.rand(r * c, generator=g, dtype=torch.float32) * 2.0 - 1.0) * bound)
+        rows.append(torch.cat(parts))
+    return torch.stack(rows).contiguous()
 
 
 class ConvNet:

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import hashlib
 import math
+import os
 
 import numpy as np
 import pytest
@@ -351,18 +353,40 @@ def test_backward_takes_picked_rows() -> None:
 # -- initialisation and layout --------------------------------------------------------------------------------------
 
 
-def test_init_matches_a_fresh_torch_module() -> None:
-    """Seed s's row is a freshly constructed ``torch_module`` seeded with ``stream_seed(s, STREAM_INIT)``, read into
-    this layout, bit for bit; the same in any group; within PyTorch's default bounds."""
+def test_init_is_qnets_draw_in_this_layout() -> None:
+    """Seed s's row is ``torch.rand`` from its own generator, scaled to PyTorch's default bounds per parameter,
+    bit for bit; the same in any group; within those bounds."""
     in_shape, n_act = (10, 10, 7), 3
     flat = convnet.init_flat([3, 1, 4], in_shape, n_act)
+    shapes = convnet.param_shapes(in_shape, n_act)
     for row, s in enumerate([3, 1, 4]):
-        with torch.random.fork_rng():
-            torch.manual_seed(stream_seed(s, STREAM_INIT))
-            module = convnet.torch_module(in_shape, n_act)
-        tensors = [p.detach().unsqueeze(0) for p in module.parameters()]
-        assert bits_equal(convnet.from_torch(tensors, in_shape).numpy()[0], flat[row].numpy())
+        g = torch.Generator().manual_seed(stream_seed(s, STREAM_INIT))
+        want = [
+            (torch.rand(r * c, generator=g) * 2.0 - 1.0) * (1.0 / math.sqrt(shapes[i - i % 2][0]))
+            for i, (r, c) in enumerate(shapes)
+        ]
+        assert bits_equal(torch.cat(want).numpy(), flat[row].numpy())
     assert bits_equal(convnet.init_flat([4], in_shape, n_act).numpy()[0], flat[2].numpy())
+
+
+def test_init_is_the_same_under_a_scalar_aten() -> None:
+    """torch.nn.init's uniform_ rounds differently with ATen's vector capability; this init does not."""
+    import subprocess
+    import sys
+
+    code = (
+        "import hashlib; from perdpp.agents import convnet; "
+        "print(hashlib.sha256(convnet.init_flat([0, 5], (10, 10, 4), 6).numpy().tobytes()).hexdigest())"
+    )
+    here = hashlib.sha256(convnet.init_flat([0, 5], (10, 10, 4), 6).numpy().tobytes()).hexdigest()
+    env = {**os.environ, "ATEN_CPU_CAPABILITY": "default"}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True, timeout=300)
+    assert out.stdout.strip() == here
+
+
+def test_init_within_pytorchs_default_bounds() -> None:
+    in_shape, n_act = (10, 10, 7), 3
+    flat = convnet.init_flat([3], in_shape, n_act)
     net = convnet.ConvNet(in_shape, n_act)
     fan_ins = [9 * 7, 9 * 7, 8 * 8 * 16, 8 * 8 * 16, 128, 128]
     for part, fan_in in zip(layers(flat[0].numpy(), net), fan_ins):

@@ -16,6 +16,7 @@ usage: .venv/bin/python tests/golden/cells.py check [CELL ...]   (prints JSON fi
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import json
 import platform
 import sys
@@ -56,7 +57,46 @@ CELLS: dict[str, tuple[str, str, int, dict[str, Any]]] = {
     "elastic-per_dpp": ("elastic", "per_dpp", 2, {"env.map": "map2"}),
     "pded": ("pded", "per_dpp", 1, {"env.map": "map1"}),
     "pded-multi": ("pded", "per_dpp", 0, {"env.kind": "multi", "env.map": "multi_pair"}),
+    "dqn-cartpole-zoo": (
+        "dqn",
+        "uniform",
+        1,
+        {
+            "env.kind": "gym",
+            "env.map": "CartPole-v1",
+            "agent.reward_scale": 1.0,
+            "agent.train_freq": 16,
+            "agent.gradient_steps": 8,
+            "agent.target_unit": "env_steps",
+            "agent.target_period": 10,
+            "train.eval_episodes": 2,
+        },
+    ),
 }
+#: The MinAtar cell (the convolutional network, RMSProp, boolean replay): where the optional extra is installed.
+_MINATAR = {
+    "dqn-minatar": (
+        "dqn",
+        "per",
+        0,
+        {
+            "env.kind": "gym",
+            "env.map": "MinAtar/Breakout-v0",
+            "agent.network": "minatar",
+            "agent.hidden": "128",
+            "agent.optimizer": "rmsprop",
+            "agent.rmsprop_alpha": 0.95,
+            "agent.rmsprop_eps": 0.01,
+            "agent.rmsprop_centered": True,
+            "agent.reward_scale": 1.0,
+            "sampler.capacity": 2000,
+        },
+    ),
+}
+
+
+if importlib.util.find_spec("minatar") is not None:
+    CELLS.update(_MINATAR)
 
 
 def _timeless(x: Any) -> Any:
