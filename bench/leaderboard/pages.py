@@ -163,6 +163,9 @@ def write_leaderboards(
         f"Results revision of this code: {revision.RESULTS_REVISION} (each page names its runs' revisions).",
         "",
     ]
+    if (out / REFERENCE_PAGE).exists():
+        link = f"[{REFERENCE_PAGE}]({REFERENCE_PAGE})"
+        index += [f"Our DQN against published numbers, every protocol on one page: {link}.", ""]
     index += table(["experiment", "what", "cells done", "commits"], index_rows)
     idx = out / "index.md"
     idx.write_text("\n".join(index) + "\n", encoding="utf-8")
