@@ -717,6 +717,18 @@ def _backward_kernel(flat, geo, x, h0, h1, g2, grad, g1, g1t, h0t, g0t, g0):  # 
 # -- the network --------------------------------------------------------------------------------------------------
 
 
+def image_shape(obs_shape: Sequence[int]) -> tuple[int, int, int]:
+    """``obs_shape`` as ``(H, W, C)``; the ``ValueError`` of ``agent.network = minatar`` (one line) for an
+    observation that is no image this network takes."""
+    shape = tuple(int(x) for x in obs_shape)
+    if len(shape) != 3 or shape[0] < KERNEL or shape[1] < KERNEL or shape[2] < 1:
+        raise ValueError(
+            f"config key agent.network: minatar needs an image observation (height, width, channels), got "
+            f"shape {shape} (valid for it: a Gymnasium id such as MinAtar/Breakout-v0)"
+        )
+    return shape  # type: ignore[return-value]
+
+
 def param_shapes(
     in_shape: Sequence[int], n_actions: int, conv_channels: int = 16, hidden: int = 128
 ) -> list[tuple[int, int]]:

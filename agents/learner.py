@@ -23,7 +23,7 @@ from torch import Tensor
 
 from perdpp.agents import convnet, mlp, qnet
 from perdpp.agents.config import AgentConfig
-from perdpp.agents.convnet import ConvNet
+from perdpp.agents.convnet import ConvNet, image_shape
 from perdpp.agents.discount import gamma_powers
 from perdpp.agents.distinct_rows import distinct_rows
 from perdpp.agents.rmsprop import RMSprop
@@ -234,12 +234,7 @@ def _network(
     """The ``agent.network``'s passes, its per-layer shapes (``agents.qnet`` views) and every seed's initial
     parameters ``[S, n]``; ``ValueError`` when a convolutional network meets an observation that is no image."""
     if cfg.network == "minatar":
-        shape = tuple(int(x) for x in (obs_shape or (obs_dim,)))
-        if len(shape) != 3:
-            raise ValueError(
-                f"config key agent.network: minatar needs an image observation (height, width, channels), got "
-                f"shape {shape} (valid for it: a Gymnasium id such as MinAtar/Breakout-v0)"
-            )
+        shape = image_shape(obs_shape or (obs_dim,))
         net = ConvNet(shape, n_actions, hidden=cfg.hidden[0])
         return net, list(net.shapes), convnet.init_flat(seeds, shape, n_actions, hidden=cfg.hidden[0]).numpy()
     shapes = qnet.param_shapes(obs_dim, cfg.hidden, n_actions)

@@ -102,15 +102,22 @@ def group_bytes(cfg: Any, group: int) -> tuple[int, int]:
     from perdpp.samplers.sum_tree import tree_layout
 
     obs_dim, n_actions, obs_dtype = OBS_SIZE, len(ACTIONS), np.float32
+    obs_shape: tuple[int, ...] = (OBS_SIZE,)
     if cfg.env.kind == "gym":
         from perdpp.envs.gym_spec import load_gym_task
 
         task = load_gym_task(cfg.env.map)
-        obs_dim, n_actions = task.obs_dim, task.n_actions
+        obs_dim, n_actions, obs_shape = task.obs_dim, task.n_actions, task.obs_shape
         obs_dtype = np.bool_ if task.obs_bool else np.float32
     capacity = int(cfg.sampler.capacity)
     replay = storage_bytes(group, capacity, obs_dim, obs_dtype)
     if cfg.sampler.name in ("per", "per_dpp", "per_laber"):
         replay += group * 2 * 8 * int(tree_layout(capacity)[1][-1])  # sum and min trees, float64
-    params = sum(r * c for r, c in qnet.param_shapes(obs_dim, list(cfg.agent.hidden), n_actions))
+    if cfg.agent.network == "minatar":
+        from perdpp.agents import convnet
+
+        shapes = convnet.param_shapes(convnet.image_shape(obs_shape), n_actions, hidden=cfg.agent.hidden[0])
+    else:
+        shapes = qnet.param_shapes(obs_dim, list(cfg.agent.hidden), n_actions)
+    params = sum(r * c for r, c in shapes)
     return replay, group * NET_COPIES * 4 * params

@@ -103,3 +103,20 @@ def test_bad_conv_configs_are_one_line(overrides: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match) as exc:
         build("dqn", "uniform", {**TINY, **overrides})
     assert "\n" not in str(exc.value)
+
+
+def test_the_cli_refuses_the_conv_network_off_images_in_one_line(capsys: pytest.CaptureFixture[str]) -> None:
+    from perdpp.bench.cli import main
+
+    argv = ["train", "--agent", "dqn", "--env", "CartPole-v1", "--set", "agent.network=minatar"]
+    assert main([*argv, "--set", "agent.hidden=128"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and "minatar needs an image observation" in err and "shape (4,)" in err
+
+
+def test_the_memory_bound_counts_the_conv_network() -> None:
+    from perdpp.bench.limits import group_bytes
+
+    _, nets = group_bytes(build("dqn", "uniform", TINY), 10)
+    params = 36 * 16 + 16 + 1024 * 128 + 128 + 128 * 6 + 6
+    assert nets >= 10 * 4 * params
