@@ -147,11 +147,8 @@ def test_multi_keys_need_multi_kind_and_leave_single_agent_hashes_alone() -> Non
     assert agents.config_hash(single) == agents.config_hash(single.replace({"env.kind": "single"}))
     import hashlib
 
-    flat = {
-        k: v
-        for k, v in single.flat().items()
-        if k not in ("env.kind", "env.agents", "env.placement_seed", "env.reward", "sampler.weights")
-    }
+    # Every key added since (multi, env.reward, sampler.weights, the protocol keys...) is left out at its default.
+    flat = {k: v for k, v in single.flat().items() if k in agents.config._HASHED_ALWAYS}
     blob = json.dumps(flat, sort_keys=True, separators=(",", ":"))
     assert agents.config_hash(single) == hashlib.sha256(blob.encode()).hexdigest()
     multi = [_cfg("dqn"), _cfg("dqn", **{"env.agents": 2}), _cfg("dqn", **{"env.placement_seed": 1})]
