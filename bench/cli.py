@@ -22,6 +22,7 @@ from collections.abc import Sequence
 
 from perdpp import __version__
 from perdpp.bench.errors import UserError
+from perdpp.bench.executors.lifecycle import stacks_on_usr1
 
 # Order is the order shown in --help.
 COMMANDS = (
@@ -85,6 +86,7 @@ def build_parser(only: str | None = None) -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    stacks_on_usr1()
     try:
         argv = list(sys.argv[1:] if argv is None else argv)
         first = argv[0].replace("-", "_") if argv else ""

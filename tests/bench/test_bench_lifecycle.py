@@ -52,6 +52,20 @@ def _gone(pid: int, within: float = 10.0) -> bool:
     return False
 
 
+def _communicate(proc: subprocess.Popen, timeout: float) -> tuple[str, str]:
+    """``proc.communicate(timeout)``; past the timeout, every process of its group prints its Python stacks
+    (SIGUSR1) and is killed, and the test fails with what they printed."""
+    try:
+        return proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        pass
+    os.killpg(proc.pid, signal.SIGUSR1)
+    time.sleep(2.0)
+    os.killpg(proc.pid, signal.SIGKILL)
+    out, err = proc.communicate()
+    pytest.fail(f"still running {timeout:.0f} s after Ctrl-C; the stacks of its processes:\n{err}")
+
+
 def _wait_for(what, within: float = 120.0) -> None:  # noqa: ANN001
     end = time.monotonic() + within
     while time.monotonic() < end:
@@ -171,16 +185,13 @@ def test_ctrl_c_of_bench_with_workers_prints_one_line(tmp_path: Path) -> None:
     _wait_for(lambda: _running(store) >= 2)
     workers = _children(proc.pid)
     os.killpg(proc.pid, signal.SIGINT)  # as the terminal sends it: to every process of the group
-    out, err = proc.communicate(timeout=60)
+    out, err = _communicate(proc, 60)
     assert proc.returncode == 130
     assert err.strip().splitlines() == ["perdpp: interrupted"], err
     assert all(_gone(w) for w in workers)
     assert _running(store) == 0  # the workers handed their cells back
 
 
-# Slow: inside the whole fast suite on 2 loaded cores the tune process has outlived the 60 s after Ctrl-C
-# (alone, and with tests/agents and tests/bench, it passes in 2 s); make test-all runs it.
-@pytest.mark.slow
 def test_ctrl_c_of_tune_with_workers_prints_one_line(tmp_path: Path) -> None:
     storage = tmp_path / "t.log"
     here = REPO / "tests" / "tune"
@@ -227,7 +238,7 @@ def test_ctrl_c_of_tune_with_workers_prints_one_line(tmp_path: Path) -> None:
     _wait_for(trials_running, 60)
     workers = _children(proc.pid)
     os.killpg(proc.pid, signal.SIGINT)
-    out, err = proc.communicate(timeout=60)
+    out, err = _communicate(proc, 60)
     assert proc.returncode == 130
     assert err.strip().splitlines() == ["perdpp: interrupted"], err
     assert all(_gone(w) for w in workers)
