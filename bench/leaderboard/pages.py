@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 import datetime as _dt
 import re
 from collections.abc import Sequence
@@ -10,7 +11,7 @@ from pathlib import Path
 from perdpp.bench import revision, stats
 from perdpp.bench.grid import preset_page
 from perdpp.bench.leaderboard import DEFAULT_OUT, elastic_rule, sections
-from perdpp.bench.leaderboard.data import write_data
+from perdpp.bench.leaderboard.data import DATA_DIR, write_data
 from perdpp.bench.leaderboard.format import slug, table
 from perdpp.bench.leaderboard.model import FigureDir, Page, collect
 from perdpp.bench.leaderboard.page_spec import PageSpec, of_experiment
@@ -79,6 +80,23 @@ def _kept_index_rows(index: Path, in_store: set[str]) -> list[list[str]]:
 REFERENCE_PAGE = "reference.md"
 
 
+def _write_reference_data(out: Path, rows: list[list[str]], in_store: set[str]) -> Path:
+    """``data/reference.csv``: every seed of the summary's rows, kept as :func:`_write_reference` keeps rows."""
+    path = out / DATA_DIR / "reference.csv"
+    path.parent.mkdir(parents=True, exist_ok=True)
+    kept: list[list[str]] = []
+    if path.exists():
+        with open(path, newline="", encoding="utf-8") as fh:
+            old = list(csv.reader(fh))
+        if old and tuple(old[0]) == reference.SEED_HEADER:
+            kept = [r for r in old[1:] if r and r[0] not in in_store and (out / f"{slug(r[0])}.md").exists()]
+    with open(path, "w", newline="", encoding="utf-8") as fh:
+        w = csv.writer(fh)
+        w.writerow(reference.SEED_HEADER)
+        w.writerows(kept + rows)
+    return path
+
+
 def _write_reference(out: Path, rows: list[list[str]], in_store: set[str], label: str) -> Path:
     """``reference.md``: the verdict rows of this store's pages, then the rows an existing file holds for pages
     still in the folder whose experiments this store lacks (as :func:`_kept_index_rows` keeps index rows)."""
@@ -91,7 +109,11 @@ def _write_reference(out: Path, rows: list[list[str]], in_store: set[str], label
                 kept.append([f"[{m['name']}]({m['page']})", *(c.strip() for c in m["rest"].split(" | "))])
     now = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     lines = reference.summary_intro()
-    lines += [f"Generated {now} from `{label}` by `perdpp leaderboard`; each linked page names its commits.", ""]
+    lines += [
+        f"Generated {now} from `{label}` by `perdpp leaderboard`; each linked page names its commits. Every seed's "
+        f"score: [`{DATA_DIR}/reference.csv`]({DATA_DIR}/reference.csv).",
+        "",
+    ]
     lines += table(reference.SUMMARY_HEADER, kept + rows)
     path.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return path
@@ -122,6 +144,7 @@ def write_leaderboards(
     status = {s.name: s for s in store.status()}
     written, index_rows = [], []
     reference_rows: list[list[str]] = []
+    reference_seeds: list[list[str]] = []
     chosen = {e["name"] for e in known}
     for exp in store.experiments():
         page_path = out / f"{slug(exp['name'])}.md"
@@ -137,6 +160,7 @@ def write_leaderboards(
             page = collect(store, exp, reps, label)
             written.append(render_page(page, out))
             reference_rows += reference.summary_rows(page, page_path.name)
+            reference_seeds += reference.seed_rows(page)
             written += write_data(page, out, varying_keys(page))
             commits = sorted({r["git_commit"][:8] for r in page.all_runs})
         elif not page_path.exists():
@@ -153,7 +177,9 @@ def write_leaderboards(
             ]
         )
     if reference_rows or (out / REFERENCE_PAGE).exists():
-        written.append(_write_reference(out, reference_rows, {e["name"] for e in store.experiments()}, label))
+        in_store = {e["name"] for e in store.experiments()}
+        written.append(_write_reference(out, reference_rows, in_store, label))
+        written.append(_write_reference_data(out, reference_seeds, in_store))
     index_rows = _kept_index_rows(out / "index.md", {e["name"] for e in store.experiments()}) + index_rows
     now = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     index = [

@@ -35,6 +35,43 @@ SAMPLERS: tuple[str, ...] = (
 )
 
 
+@dataclass(frozen=True)
+class Score:
+    """What a crossing compares runs by: a result field, its name on the page, and whether it is a rate
+    (shown in %, comparable across maps) or a task's own number (a return, compared within its task only)."""
+
+    key: str
+    name: str
+    rate: bool
+
+
+#: Mazes: the final convergence success (a rate). Gymnasium tasks: the mean return of each seed's last 100
+#: training episodes, CleanRL's and the MinAtar paper's score (returns, on each task's own scale).
+MAZE_SCORE = Score("final_success", "final success", True)
+GYM_SCORE = Score("last100_return", "last-100-episode return", False)
+
+
+def is_gym(run: dict[str, Any]) -> bool:
+    """A Gymnasium-task run (``env.kind = "gym"``)."""
+    return run["config"].get("env.kind") == "gym"
+
+
+def score_of(runs: Iterable[dict[str, Any]]) -> Score:
+    """The score of a crossing's runs: :data:`GYM_SCORE` when they are Gymnasium-task runs."""
+    return GYM_SCORE if any(is_gym(r) for r in runs) else MAZE_SCORE
+
+
+def final(run: dict[str, Any]) -> float | None:
+    """The run's score (:func:`score_of` for its own kind); None when it has none."""
+    v = run["result"].get((GYM_SCORE if is_gym(run) else MAZE_SCORE).key)
+    return None if v is None else float(v)
+
+
+def crossing_runs(maze: Sequence[dict[str, Any]], gym: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """The runs a crossing page crosses: its maze runs, or its Gymnasium-task runs when it has no maze run."""
+    return list(maze) if maze else list(gym)
+
+
 def step_of(run: dict[str, Any]) -> str:
     """The run's step mechanism: its learner, ``agent.name``."""
     return str(run["config"].get("agent.name"))

@@ -3,6 +3,7 @@ the rule that judges our seeds against a published value, and the presets that u
 
 from __future__ import annotations
 
+import csv
 from pathlib import Path
 
 import numpy as np
@@ -178,6 +179,20 @@ values = { "CartPole-v1" = [20.0, 100.0], "Acrobot-v1" = [-90.0, 5.0] }
     summary = (out / "reference.md").read_text()
     assert "Rule, fixed before the runs:" in summary
     assert "| [ref](ref.md) | CartPole-v1 | a test | 3 |" in summary and "| [ref](ref.md) | Acrobot-v1 |" in summary
+    assert "[`data/reference.csv`](data/reference.csv)" in summary
+    seeds = list(csv.DictReader((out / "data" / "reference.csv").open()))
+    assert [(r["experiment"], r["task"], r["seed"]) for r in seeds] == [
+        ("ref", "CartPole-v1", str(s)) for s in range(3)
+    ]
+    scores = [
+        float(line.split(" | ")[2].strip(" |"))
+        for line in ref.splitlines()
+        if line.startswith("| CartPole-v1 | ") and line.count(" | ") == 2
+    ]
+    assert [round(float(r["score"]), 2) for r in seeds] == scores and {r["score_key"] for r in seeds} == {
+        "last100_return"
+    }
+    assert {r["verdict"] for r in seeds} <= {"consistent", "inconsistent"} and seeds[0]["published"] == "20.0"
     # A later store without this experiment keeps its rows while its page is in the folder.
     other = str(tmp_path / "other.db")
     assert (
@@ -189,3 +204,4 @@ values = { "CartPole-v1" = [20.0, 100.0], "Acrobot-v1" = [-90.0, 5.0] }
     )
     assert main(["leaderboard", "--store", other, "--out", str(out), "--reps", "100"]) == 0
     assert (out / "reference.md").read_text().count("| [ref](ref.md) |") == 2
+    assert len(list(csv.DictReader((out / "data" / "reference.csv").open()))) == 3

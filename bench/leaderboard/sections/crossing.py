@@ -5,7 +5,11 @@ names before the run (``[page]``: a primary one between two samplers, pooled ove
 mechanisms and maps or families, and a second one between two combinations), then every
 combination's IQM per map or family and each sampler's probability of improvement over
 uniform within its step mechanism (exploratory), and the grid's wall time. Generated
-families are strata whose maps are resampled too (:mod:`..replay`).
+families are strata whose maps are resampled too (:mod:`..replay`). The score is the
+run's final success on mazes and its last-100-episode return on Gymnasium tasks
+(:data:`..replay.GYM_SCORE`), where each task is a stratum and no IQM pools tasks (their
+returns are on different scales; probabilities of improvement, compared within a task,
+do pool).
 """
 
 from __future__ import annotations
@@ -14,38 +18,35 @@ import datetime as _dt
 from typing import Any
 
 from perdpp.bench.leaderboard import replay
-from perdpp.bench.leaderboard.format import ci_pct, ci_prob, table
+from perdpp.bench.leaderboard.format import ci_num, ci_pct, ci_prob, table
 from perdpp.bench.leaderboard.model import FigureDir, Page
 from perdpp.bench.leaderboard.paper import ordering_verdict
 
 
-def final(run: dict[str, Any]) -> float | None:
-    v = run["result"].get("final_success")
-    return None if v is None else float(v)
-
-
 def section(page: Page, figs: FigureDir) -> list[str]:
     """Nothing unless the page crosses two or more step mechanisms with two or more samplers."""
-    runs = page.runs
+    runs = replay.crossing_runs(page.runs, page.gym)
     if not replay.is_crossing(runs):
         return []
+    score = replay.score_of(runs)
     by_cell = replay.cells(runs)
-    strata = replay.strata(page.maps)
-    generated = any("@" in m for m in page.maps)
-    unit, units = ("family", "families") if generated else ("map", "maps")
+    maps = page.maps if page.runs else list(dict.fromkeys(str(r["map"]) for r in runs))
+    strata = replay.strata(maps)
+    generated = any("@" in m for m in maps)
+    unit, units = ("family", "families") if generated else ("map", "maps") if score.rate else ("task", "tasks")
     spread = (
         "the bootstrap is stratified by family and resamples maps within each family, then seeds within each drawn map"
         if generated
-        else "the bootstrap is stratified by map and resamples seeds"
+        else f"the bootstrap is stratified by {unit} and resamples seeds"
     )
     named = []
     primary, second = page.declared.primary, page.declared.second
     if primary is not None:
         head = f"{primary.x} against {primary.y}" + (f": {primary.question}" if primary.question else ".")
         named.append(
-            f"**Primary:** {head} Probability of improvement in final success, pooled over step mechanisms and "
+            f"**Primary:** {head} Probability of improvement in {score.name}, pooled over step mechanisms and "
             f"{units} (a {primary.x} run is compared with {primary.y} runs of its own step "
-            f"mechanism on its own map)."
+            f"mechanism on its own {'map' if generated else unit})."
         )
     if second is not None:
         x = second.x + (f" ({second.x_label})" if second.x_label else "")
@@ -58,17 +59,18 @@ def section(page: Page, figs: FigureDir) -> list[str]:
         "",
         *(f"{i}. {text}" for i, text in enumerate(named, 1)),
         "",
-        f"P(X > Y) is the chance that a random seed of X ends with a higher final success than a random seed of "
-        f"Y on the same map (ties count half), averaged over maps{' and families' if generated else ''}; "
+        f"P(X > Y) is the chance that a random seed of X ends with a higher {score.name} than a random seed of "
+        f"Y on the same {unit if not generated else 'map'} (ties count half), averaged over "
+        f"{units if not generated else 'maps and families'}; "
         f"95% CI: {spread}. 0.5 means no "
         "difference. Reading: *supported* (X better) when the whole interval is above 0.5, *contradicted* when it "
         "is below, *inconclusive* when it contains 0.5.",
         "",
     ]
     lines += _named(page, runs)
-    lines += _grid(page, by_cell, strata, units)
-    lines += _over_uniform(page, by_cell, strata, unit, units)
-    lines += wall_lines(page.runs)
+    lines += _grid(page, by_cell, strata, units, score)
+    lines += _over_uniform(page, by_cell, strata, unit, units, score)
+    lines += wall_lines(runs)
     return lines
 
 
@@ -78,7 +80,9 @@ def _named(page: Page, runs: list[dict[str, Any]]) -> list[str]:
     primary, second = page.declared.primary, page.declared.second
     x, y, steps = primary_runs(runs, page)
     if x and y and primary is not None:
-        ci = replay.poi(replay.nested(x, final, by_step=True), replay.nested(y, final, by_step=True), reps=page.reps)
+        ci = replay.poi(
+            replay.nested(x, replay.final, by_step=True), replay.nested(y, replay.final, by_step=True), reps=page.reps
+        )
         rows.append(
             [
                 "primary",
@@ -93,7 +97,9 @@ def _named(page: Page, runs: list[dict[str, Any]]) -> list[str]:
         px, py, psteps = pooled_runs(runs, second.x, second.y)
         if px and py:
             ci = replay.poi(
-                replay.nested(px, final, by_step=True), replay.nested(py, final, by_step=True), reps=page.reps
+                replay.nested(px, replay.final, by_step=True),
+                replay.nested(py, replay.final, by_step=True),
+                reps=page.reps,
             )
             rows.append(
                 [
@@ -110,7 +116,7 @@ def _named(page: Page, runs: list[dict[str, Any]]) -> list[str]:
         px = [r for r in runs if replay.step_of(r) == ps and replay.sampler_of(r) == pa]
         py = [r for r in runs if replay.step_of(r) == bs and replay.sampler_of(r) == ba]
         if px and py:
-            ci = replay.poi(replay.nested(px, final), replay.nested(py, final), reps=page.reps)
+            ci = replay.poi(replay.nested(px, replay.final), replay.nested(py, replay.final), reps=page.reps)
             rows.append(
                 [
                     "second",
@@ -150,19 +156,38 @@ def pooled_runs(
     return x, y, steps
 
 
-def _grid(page: Page, by_cell: dict[tuple[str, str], list[dict[str, Any]]], strata: list[str], units: str) -> list[str]:
-    """IQM final success of every combination, per stratum and over all of them."""
-    head = ["step mechanism", "sampler", "runs", *strata, f"all {units}"]
+def _grid(
+    page: Page,
+    by_cell: dict[tuple[str, str], list[dict[str, Any]]],
+    strata: list[str],
+    units: str,
+    score: replay.Score,
+) -> list[str]:
+    """IQM score of every combination, per stratum and (for a rate) over all of them: returns of different
+    tasks are on different scales, so they are not pooled."""
+    show = ci_pct if score.rate else ci_num
+    head = ["step mechanism", "sampler", "runs", *strata, *([f"all {units}"] if score.rate else [])]
     rows = []
     for (step, sampler), rs in by_cell.items():
-        sc = replay.nested(rs, final)
-        cols = [ci_pct(replay.iqm_ci(sc.only([s]), reps=page.reps)) if s in sc.data else "n/a" for s in strata]
-        rows.append([step, sampler, len(rs), *cols, ci_pct(replay.iqm_ci(sc, reps=page.reps))])
-    return ["### Final success of every combination (IQM % [95% CI])", "", *table(head, rows), ""]
+        sc = replay.nested(rs, replay.final)
+        cols = [show(replay.iqm_ci(sc.only([s]), reps=page.reps)) if s in sc.data else "n/a" for s in strata]
+        pooled = [show(replay.iqm_ci(sc, reps=page.reps))] if score.rate else []
+        rows.append([step, sampler, len(rs), *cols, *pooled])
+    title = (
+        "### Final success of every combination (IQM % [95% CI])"
+        if score.rate
+        else f"### {score.name[0].upper()}{score.name[1:]} of every combination (IQM [95% CI], per task)"
+    )
+    return [title, "", *table(head, rows), ""]
 
 
 def _over_uniform(
-    page: Page, by_cell: dict[tuple[str, str], list[dict[str, Any]]], strata: list[str], unit: str, units: str
+    page: Page,
+    by_cell: dict[tuple[str, str], list[dict[str, Any]]],
+    strata: list[str],
+    unit: str,
+    units: str,
+    score: replay.Score,
 ) -> list[str]:
     """Each sampler's probability of improvement over uniform within its step mechanism (exploratory)."""
     rows = []
@@ -170,7 +195,7 @@ def _over_uniform(
         base = by_cell.get((step, "uniform"))
         if sampler == "uniform" or not base:
             continue
-        x, y = replay.nested(rs, final), replay.nested(base, final)
+        x, y = replay.nested(rs, replay.final), replay.nested(base, replay.final)
         cols = [ci_prob(replay.poi(x.only([s]), y.only([s]), reps=page.reps)) for s in strata]
         agg = replay.poi(x, y, reps=page.reps)
         rows.append([step, f"{sampler} vs uniform", *cols, ci_prob(agg), ordering_verdict(agg)])
@@ -179,7 +204,7 @@ def _over_uniform(
     return [
         "### Each sampler against uniform, within its step mechanism (exploratory)",
         "",
-        f"P(sampler > uniform) in final success [95% CI], per {unit} and over all {units}.",
+        f"P(sampler > uniform) in {score.name} [95% CI], per {unit} and over all {units}.",
         "",
         *table(["step mechanism", "comparison", *strata, f"all {units}", "reading (all)"], rows),
         "",

@@ -12,7 +12,6 @@ import numpy as np
 from perdpp.bench.leaderboard import replay
 from perdpp.bench.leaderboard.format import table
 from perdpp.bench.leaderboard.model import FigureDir, Page
-from perdpp.bench.leaderboard.sections.crossing import final
 from perdpp.bench.leaderboard.sections.transfer import success
 
 #: The thresholds tabulated, as rates.
@@ -29,6 +28,14 @@ def shares(values: np.ndarray, taus: tuple[float, ...] = TAUS) -> list[float]:
 def section(page: Page, figs: FigureDir) -> list[str]:
     """Nothing unless the page crosses step mechanisms with samplers."""
     if not replay.is_crossing(page.runs):
+        if replay.is_crossing(page.gym):
+            return [
+                "## Performance profiles",
+                "",
+                "Not drawn for Gymnasium tasks: a profile pools runs over tasks, and returns are on each task's own "
+                "scale (the suite defines no normalised score for them).",
+                "",
+            ]
         return []
     by_cell = replay.cells(page.runs)
     head = ["step mechanism", "sampler", "runs", *(f"> {t:g}" for t in TAUS)]
@@ -41,7 +48,7 @@ def section(page: Page, figs: FigureDir) -> list[str]:
     ]
     rows = []
     for (step, sampler), rs in by_cell.items():
-        vals = replay.nested(rs, final).pooled()
+        vals = replay.nested(rs, replay.final).pooled()
         rows.append([step, sampler, len(vals), *(f"{100 * s:.0f}" for s in shares(vals))])
     lines += [*table(head, rows), ""]
     held = {k: replay.nested(rs, success).pooled() for k, rs in by_cell.items()}

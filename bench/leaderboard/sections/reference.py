@@ -108,6 +108,24 @@ def section(page: Page, figs: FigureDir) -> list[str]:
     return [*lines, "", *seed_lines, ""]
 
 
+#: The summary's per-seed CSV (``data/reference.csv``): one row per (experiment, task, seed).
+SEED_HEADER = ("experiment", "task", "seed", "row", "score_key", "score", "published", "published_spread", "verdict")
+
+
+def seed_rows(page: Page) -> list[list[str]]:
+    """``page``'s rows of the summary's per-seed CSV (none without a reference)."""
+    ref = page.declared.reference
+    if ref is None:
+        return []
+    rows = []
+    for v in verdicts(page, ref):
+        word = verdict_word(v).strip("*")
+        for s, x in zip(v.seeds, v.scores):
+            score = "" if np.isnan(x) else repr(float(x))
+            rows.append([page.name, v.task, str(s), ref.run, ref.score, score, repr(v.published), repr(v.spread), word])
+    return rows
+
+
 #: The summary page's table: one row per (experiment, task) of every page that declares a reference.
 SUMMARY_HEADER = ("protocol", "task", "source", "seeds", "our IQM [95% CI]", "our central 90%", "published", "verdict")
 

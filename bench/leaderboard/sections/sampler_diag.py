@@ -13,6 +13,8 @@ run without a key (an older run, or a key another sampler does not have) shows `
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from perdpp.bench import figures, stats
@@ -20,7 +22,7 @@ from perdpp.bench.leaderboard import replay
 from perdpp.bench.leaderboard.format import ci_prob, table
 from perdpp.bench.leaderboard.model import FigureDir, Page
 from perdpp.bench.leaderboard.paper import ordering_verdict
-from perdpp.bench.leaderboard.sections.crossing import final, primary_runs
+from perdpp.bench.leaderboard.sections.crossing import primary_runs
 
 #: The diagnostic curve keys, with how the page names them and the decimals it shows.
 KEYS: dict[str, tuple[str, int]] = {
@@ -64,9 +66,10 @@ def buckets(epochs: int, n: int = BUCKETS) -> list[slice]:
 
 def section(page: Page, figs: FigureDir) -> list[str]:
     """Nothing unless the page crosses step mechanisms with samplers."""
-    if not replay.is_crossing(page.runs):
+    runs = replay.crossing_runs(page.runs, page.gym)
+    if not replay.is_crossing(runs):
         return []
-    by_cell = replay.cells(page.runs)
+    by_cell = replay.cells(runs)
     lines = [
         "## Sampler diagnostics",
         "",
@@ -80,9 +83,9 @@ def section(page: Page, figs: FigureDir) -> list[str]:
     for (step, sampler), rs in by_cell.items():
         rows.append([step, sampler, len(rs), *(_num(_mean([replay.curve_mean(r, k) for r in rs]), k) for k in KEYS)])
     lines += [*table(["step mechanism", "sampler", "runs", *(name for name, _ in KEYS.values())], rows), ""]
-    lines += reading(page)
-    epochs = max((len(r["result"].get("curve") or []) for r in page.runs), default=0)
-    recorded = [k for k in KEYS if any(replay.curve_mean(r, k) is not None for r in page.runs)]
+    lines += reading(page, runs)
+    epochs = max((len(r["result"].get("curve") or []) for r in runs), default=0)
+    recorded = [k for k in KEYS if any(replay.curve_mean(r, k) is not None for r in runs)]
     if epochs and recorded:
         parts = buckets(epochs)
         head = ["step mechanism", "sampler", *(f"epochs {p.start + 1}-{p.stop}" for p in parts)]
@@ -100,18 +103,18 @@ def section(page: Page, figs: FigureDir) -> list[str]:
                 for (step, sampler), rs in by_cell.items()
             ]
             lines += [f"**{name}** (`{key}`)", "", *table(head, body), ""]
-            lines += curve_figure(page, figs, key)
+            lines += curve_figure(page, runs, figs, key)
     return lines
 
 
-def curve_figure(page: Page, figs: FigureDir, key: str) -> list[str]:
+def curve_figure(page: Page, runs: list[dict[str, Any]], figs: FigureDir, key: str) -> list[str]:
     """One diagnostic per epoch, one line per sampler (step mechanisms pooled): IQM over runs with its band.
 
     No figure when no run records ``key``.
     """
     series: dict[str, figures.Band] = {}
-    for sampler in replay.ordered({replay.sampler_of(r) for r in page.runs}, replay.SAMPLERS):
-        curves = [r["result"].get("curve") or [] for r in page.runs if replay.sampler_of(r) == sampler]
+    for sampler in replay.ordered({replay.sampler_of(r) for r in runs}, replay.SAMPLERS):
+        curves = [r["result"].get("curve") or [] for r in runs if replay.sampler_of(r) == sampler]
         xs, pts, los, his = [], [], [], []
         for e in range(max((len(c) for c in curves), default=0)):
             vals = [float(c[e][key]) for c in curves if e < len(c) and c[e].get(key) is not None]
@@ -139,9 +142,23 @@ def curve_figure(page: Page, figs: FigureDir, key: str) -> list[str]:
     return figs.link(f"{name} per epoch", file)
 
 
-def reading(page: Page) -> list[str]:
-    """The sentence the data gives: does per_dpp sample more diversely than per, and does that go with success."""
-    x, y, _ = primary_runs(page.runs, page)
+def within_task_ranks(runs: list[dict[str, Any]]) -> list[float | None]:
+    """Each run's score as its mid-rank among the runs of its own task, over that task's run count
+    (in (0, 1]): returns of different tasks on one scale of their order. None for a run without a score."""
+    values = [replay.final(r) for r in runs]
+    out: list[float | None] = [None] * len(runs)
+    for task in {r["map"] for r in runs}:
+        idx = [i for i, r in enumerate(runs) if r["map"] == task and values[i] is not None]
+        v = np.array([values[i] for i in idx], dtype=float)
+        for i, x in zip(idx, v):
+            out[i] = float(((v < x).sum() + 0.5 * (v == x).sum() + 0.5) / len(v))
+    return out
+
+
+def reading(page: Page, runs: list[dict[str, Any]]) -> list[str]:
+    """The sentence the data gives: does per_dpp sample more diversely than per, and does that go with
+    the score (on Gymnasium tasks its rank within the run's task, since returns differ in scale)."""
+    x, y, _ = primary_runs(runs, page)
     if not x or not y:
         return []
     x_name, y_name = page.declared.primary.x, page.declared.primary.y
@@ -159,25 +176,29 @@ def reading(page: Page) -> list[str]:
         f"each step mechanism and map: {'; '.join(words)}."
     )
     both = x + y
+    score = replay.score_of(both)
     spread = [replay.curve_mean(r, "batch_spread") for r in both]
-    pairs = [(s, final(r)) for s, r in zip(spread, both) if s is not None and final(r) is not None]
+    outcome = [replay.final(r) for r in both] if score.rate else within_task_ranks(both)
+    what = score.name if score.rate else f"{score.name} (its rank within the run's task)"
+    goal = "success" if score.rate else "the score"
+    pairs = [(s, o) for s, o in zip(spread, outcome) if s is not None and o is not None]
     if len(pairs) >= 3:
         rho, lo, hi = rho_ci(np.array(pairs))
         if rho == rho:
             sign = (
-                "goes with higher final success"
+                f"goes with higher {what}"
                 if lo > 0
-                else "goes with lower final success"
+                else f"goes with lower {what}"
                 if hi < 0
-                else "shows no clear relation to final success (the interval includes 0)"
+                else f"shows no clear relation to {what} (the interval includes 0)"
             )
             text += (
-                f" **Does that go with success?** Over the {len(pairs)} {x_name} and {y_name} runs, a run's "
+                f" **Does that go with {goal}?** Over the {len(pairs)} {x_name} and {y_name} runs, a run's "
                 f"mean `batch_spread` {sign}: Spearman's rho = {rho:.2f} [95% CI {lo:.2f}, {hi:.2f}] "
                 "(bootstrap over runs; an association, not a cause)."
             )
         else:
-            text += " **Does that go with success?** No spread in the values to rank."
+            text += f" **Does that go with {goal}?** No spread in the values to rank."
     return [text, ""]
 
 
