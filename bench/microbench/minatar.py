@@ -15,10 +15,7 @@ ratio.
 
 from __future__ import annotations
 
-import datetime as _dt
-import os
 import platform
-import statistics
 import time
 from pathlib import Path
 from typing import Any
@@ -26,7 +23,8 @@ from typing import Any
 import torch
 
 from perdpp import agents
-from perdpp.bench.executors.provenance import git_info, machine_info, version_of
+from perdpp.bench.executors.provenance import version_of
+from perdpp.bench.microbench._page import medians, ratio_rows, when_and_where
 
 ENV_ID = "MinAtar/Breakout-v0"
 #: The settings of both sides (the minatar-dqn preset's, learning from frame 500).
@@ -136,18 +134,11 @@ def measure(quick: bool = False, repeats: int | None = None) -> dict[str, list[d
 
 
 def page(data: dict[str, list[dict[str, Any]]], quick: bool) -> str:
-    med = {k: statistics.median(m["steps_per_s"] for m in v) for k, v in data.items() if "steps_per_s" in v[0]}
-    sb3 = med.get("sb3 dqn")
-    commit, dirty = git_info()
-    load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
+    sb3 = medians(data).get("sb3 dqn")
     lines = [
         "# Training throughput on MinAtar Breakout: our DQN against Stable-Baselines3 DQN",
         "",
-        f"- date: {_dt.datetime.now(_dt.UTC).strftime('%Y-%m-%d %H:%M UTC')}; commit {commit[:7]}"
-        f"{' (dirty)' if dirty else ''}",
-        f"- machine: {machine_info()['cpu']}, {os.cpu_count()} cores, {platform.system()} {platform.release()}; "
-        f"load average at the end {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} (other jobs share the cores: "
-        "compare ratios, not absolute figures)",
+        *when_and_where(),
         f"- versions: python {platform.python_version()}, torch {torch.__version__}, numba {version_of('numba')}, "
         f"minatar {version_of('minatar')}, stable-baselines3 {version_of('stable-baselines3')}",
         "- settings: the MinAtar paper's DQN on MinAtar/Breakout-v0 (network 3x3 conv 16 - dense 128; centred "
@@ -158,19 +149,11 @@ def page(data: dict[str, list[dict[str, Any]]], quick: bool) -> str:
         f"in no row): {data.get('warm-up', [{'wall_s': float('nan')}])[0]['wall_s']:.1f} s.",
         "- command: `perdpp microbench minatar --out leaderboards/`",
         "",
-        "| row | frames/s (aggregate) | x SB3 | target | met |",
-        "|---|---|---|---|---|",
+        "`x sb3 dqn` is the median row over the median SB3 run; `per repeat` the range of row / SB3 within each "
+        "interleaved repeat.",
+        "",
+        *ratio_rows(data, (name for name, _ in ROWS), "sb3 dqn", TARGETS, "frames/s"),
     ]
-    for name, _ in ROWS:
-        if name not in med:
-            continue
-        ratio = med[name] / sb3 if sb3 else None
-        tgt = TARGETS.get(name)
-        met = "" if tgt is None or ratio is None else ("yes" if ratio >= tgt else "no")
-        lines.append(
-            f"| {name} | {med[name]:,.0f} | {'' if ratio is None else f'{ratio:.2f}'} | "
-            f"{'' if tgt is None else f'>= {tgt:g}x'} | {met} |"
-        )
     if sb3 is None:
         lines += ["", "stable-baselines3 is not installed (`pip install stable-baselines3`): no ratios."]
     return "\n".join(lines) + "\n"

@@ -13,10 +13,7 @@ reports medians and ratios to SB3's median.
 
 from __future__ import annotations
 
-import datetime as _dt
-import os
 import platform
-import statistics
 import time
 from pathlib import Path
 from typing import Any
@@ -24,7 +21,8 @@ from typing import Any
 import torch
 
 from perdpp import agents
-from perdpp.bench.executors.provenance import git_info, machine_info, version_of
+from perdpp.bench.executors.provenance import version_of
+from perdpp.bench.microbench._page import medians, ratio_rows, when_and_where
 from perdpp.bench.microbench._profiling import profile_table
 
 COMMON = {
@@ -87,11 +85,6 @@ def _sb3(steps: int) -> dict[str, Any] | None:
     return {"steps_per_s": steps / wall, "wall_s": wall}
 
 
-def _git() -> str:
-    commit, dirty = git_info()
-    return f"{commit[:7]}{' (dirty)' if dirty else ''}"
-
-
 ROWS = (
     ("sb3 dqn", "sb3", 1),
     ("dqn S=1", "dqn", 1),
@@ -134,23 +127,13 @@ def measure(quick: bool = False, repeats: int | None = None) -> dict[str, list[d
     return {k: v for k, v in out.items() if v}
 
 
-def _medians(data: dict[str, list[dict[str, Any]]]) -> dict[str, float]:
-    return {k: statistics.median(m["steps_per_s"] for m in v) for k, v in data.items() if "steps_per_s" in v[0]}
-
-
 def page(data: dict[str, list[dict[str, Any]]], quick: bool) -> str:
-    med = _medians(data)
-    sb3 = med.get("sb3 dqn")
-    targets = TARGETS
+    sb3 = medians(data).get("sb3 dqn")
     warm = data.get("warm-up", [{}])[0]
-    load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
     lines = [
         "# Training throughput: agents vs Stable-Baselines3 DQN",
         "",
-        f"- date: {_dt.datetime.now(_dt.UTC).strftime('%Y-%m-%d %H:%M UTC')}; commit {_git()}",
-        f"- machine: {machine_info()['cpu']}, {os.cpu_count()} cores, {platform.system()} {platform.release()}; "
-        f"load average at the end {load[0]:.1f} / {load[1]:.1f} / {load[2]:.1f} (other jobs share the cores: "
-        "compare ratios, not absolute figures)",
+        *when_and_where(),
         f"- versions: python {platform.python_version()}, torch {torch.__version__}, numpy {version_of('numpy')}, "
         f"numba {version_of('numba')}, scikit-learn {version_of('scikit-learn')}, gymnasium {version_of('gymnasium')}, "
         f"stable-baselines3 {version_of('stable-baselines3')}",
@@ -174,22 +157,8 @@ def page(data: dict[str, list[dict[str, Any]]], quick: bool) -> str:
         "`x SB3` is the median row over the median SB3 run; `per repeat` the range of row / SB3 within each "
         "interleaved repeat (how much the ratio moves with the machine's load).",
         "",
-        "| row | env steps/s (aggregate) | x SB3 | per repeat | target | met |",
-        "|---|---|---|---|---|---|",
+        *ratio_rows(data, (name for name, _, _ in ROWS), "sb3 dqn", TARGETS, "env steps/s"),
     ]
-    sb3_runs = [m["steps_per_s"] for m in data.get("sb3 dqn", []) if "steps_per_s" in m]
-    for name, _, _ in ROWS:
-        if name not in med:
-            continue
-        ratio = med[name] / sb3 if sb3 else None
-        per = [m["steps_per_s"] / b for m, b in zip(data[name], sb3_runs)] if name != "sb3 dqn" else []
-        spread = f"{min(per):.2f}-{max(per):.2f}" if per else ""
-        tgt = targets.get(name)
-        met = "" if tgt is None or ratio is None else ("yes" if ratio >= tgt else "no")
-        lines.append(
-            f"| {name} | {med[name]:,.0f} | {'' if ratio is None else f'{ratio:.2f}'} | {spread} | "
-            f"{'' if tgt is None else f'>= {tgt:g}x'} | {met} |"
-        )
     if sb3 is None:
         lines += [
             "",
@@ -233,7 +202,7 @@ def run(out: Path, quick: bool = False) -> str:
     """
     data = measure(quick)
     text = page(data, quick)
-    med = _medians(data)
+    med = medians(data)
     sb3 = med.get("sb3 dqn")
     missed = [name for name, tgt in TARGETS.items() if sb3 and name in med and med[name] / sb3 < tgt]
     for name in missed:
