@@ -67,6 +67,7 @@ import os
 import re
 import socket
 import sqlite3
+import sys
 import threading
 import time
 import uuid
@@ -77,6 +78,7 @@ from pathlib import Path
 from typing import Any, TypeVar
 
 from perdpp.bench import revision as _revision
+from perdpp.bench import store_files, wal_scan
 from perdpp.bench.errors import UserError
 from perdpp.bench.liveness import process_gone
 
@@ -292,12 +294,16 @@ def _fault(path: Path, exc: BaseException) -> StoreError:
     return StoreError(f"{path}: store error ({text})")
 
 
+class DamagedStore(StoreError):
+    """The store's file (with its write-ahead log) does not read as a sound database."""
+
+
 def damaged(path: Path, what: str) -> StoreError:
     """The one line of a damaged store: the file, what SQLite found, how to recover."""
     what = " ".join(what.replace("*** in database main ***", "").split())
     if len(what) > 120:
         what = what[:117] + "..."
-    return StoreError(f"{path}: damaged ({what}); {RECOVER.format(path=path)}")
+    return DamagedStore(f"{path}: damaged ({what}); {RECOVER.format(path=path)}")
 
 
 def integrity_problem(con: sqlite3.Connection, size: int) -> str | None:
@@ -421,17 +427,17 @@ def _owner_is_dead_here(owner: str | None) -> bool:
     return process_gone(parts[0], pid)
 
 
-def sqlite_uri(path: Path, *, read_only: bool = False) -> str:
-    """The SQLite URI of the file ``path``, every character of its name percent-encoded where a URI
-    would read it (``#``, ``?``, ``%``, a ``file:`` prefix are then just characters of the name)."""
-    return path.resolve().as_uri() + ("?mode=ro" if read_only else "")
-
-
 def _read_schema_version(path: Path) -> int | None:
     """The schema version of an existing store, read without writing to it."""
     try:
-        con = sqlite3.connect(sqlite_uri(path, read_only=True), uri=True, timeout=30.0)
-    except sqlite3.Error as exc:
+        con = store_files.connect_read_only(path, timeout=30.0)
+    except store_files.SidecarProblem as exc:
+        raise StoreError(f"{path}: {exc}") from None
+    except sqlite3.DatabaseError as exc:
+        if "malformed" in str(exc):
+            raise _fault(path, exc) from None
+        if "not a database" in str(exc):
+            raise StoreError(f"{path}: not a perdpp results store ({exc})") from None
         raise StoreError(f"{path}: cannot open as a results store ({exc})") from None
     try:
         tables = {r[0] for r in con.execute("SELECT name FROM sqlite_master WHERE type = 'table'")}
@@ -481,10 +487,35 @@ class Store:
     write when it finds damage.
     """
 
-    def __init__(self, path: str | os.PathLike[str], *, create: bool = True, check: bool = True) -> None:
+    def __init__(
+        self, path: str | os.PathLike[str], *, create: bool = True, check: bool = True, read_only: bool = False
+    ) -> None:
         self.path = Path(path)
         self._lock = threading.RLock()
         _check_path(self.path)
+        try:
+            self._open(create, check, read_only)
+        except DamagedStore:
+            # A write-ahead log left by a file this one replaced reads as damage; the file alone may be sound.
+            if not (self.path.is_file() and store_files.has_log(self.path) and store_files.sound_alone(self.path)):
+                raise
+            try:
+                moved = store_files.set_aside(self.path)
+            except OSError as exc:
+                raise StoreError(
+                    f"{self.path}: its write-ahead log does not fit the file (the file alone is sound) and cannot "
+                    f"be set aside ({exc.strerror or exc}); move {self.path.name}-wal and -shm away while no "
+                    "process uses the store"
+                ) from None
+            print(
+                f"perdpp: {self.path}: its write-ahead log does not fit the file (left by a file this one "
+                f"replaced); set aside as {', '.join(m.name for m in moved)}, the store reads as its file holds",
+                file=sys.stderr,
+            )
+            self._open(create, check, read_only)
+
+    def _open(self, create: bool, check: bool, read_only: bool) -> None:
+        """Open the connection (see :class:`Store`); ``read_only`` never writes, even the journal mode."""
         exists = self.path.exists() and self.path.stat().st_size > 0
         if exists:
             version = _read_schema_version(self.path)
@@ -497,12 +528,20 @@ class Store:
                 )
         if not exists and not create:
             raise StoreError(f"{self.path}: no such results store")
+        if exists and check:
+            self._check_log(read_only)  # before any connection that could write: its closing would fold the log
         try:
-            self.path.parent.mkdir(parents=True, exist_ok=True)
-            # Autocommit mode: transactions are opened explicitly with BEGIN IMMEDIATE.
-            self._con = sqlite3.connect(
-                sqlite_uri(self.path), uri=True, timeout=60.0, isolation_level=None, check_same_thread=False
-            )
+            if read_only:
+                self._con = store_files.connect_read_only(self.path, timeout=60.0)
+                self._con.isolation_level = None
+            else:
+                self.path.parent.mkdir(parents=True, exist_ok=True)
+                if exists:
+                    store_files.fix_modes(self.path)
+                # Autocommit mode: transactions are opened explicitly with BEGIN IMMEDIATE.
+                self._con = sqlite3.connect(
+                    store_files.uri(self.path), uri=True, timeout=60.0, isolation_level=None, check_same_thread=False
+                )
             self._con.row_factory = sqlite3.Row
             self._con.execute("PRAGMA busy_timeout = 60000")
             if exists and check:
@@ -510,6 +549,10 @@ class Store:
                 if problem is not None:
                     self._con.close()
                     raise damaged(self.path, problem)
+            if read_only:
+                self._identity = self._file_identity()
+                self._revisioned = "revision" in self._columns("cells")
+                return
             self._con.execute("PRAGMA journal_mode = WAL")
             self._con.execute("PRAGMA foreign_keys = ON")
             self._identity = self._file_identity()
@@ -525,8 +568,32 @@ class Store:
             if create:
                 self._add_revision_columns()
             self._revisioned = "revision" in self._columns("cells")
+        except store_files.SidecarProblem as exc:
+            raise StoreError(f"{self.path}: {exc}") from None
         except (sqlite3.Error, OSError) as exc:
             raise _fault(self.path, exc) from None
+
+    def _check_log(self, read_only: bool) -> None:
+        """Committed transactions after a damaged frame of the write-ahead log, which SQLite drops without a word
+        (:mod:`..wal_scan`): one warning line when reading, a refusal before writing (a write would reset the
+        log and lose them for good). Two scans must agree, so a log another process is appending to at that
+        moment is not mistaken for a damaged one."""
+        wal = store_files.sidecar(self.path, "-wal")
+        first = wal_scan.scan(wal)
+        if first is None or not first.lost_commits:
+            return
+        time.sleep(0.1)
+        again = wal_scan.scan(wal)
+        if again is None or again.lost_commits != first.lost_commits:
+            return
+        what = (
+            f"{wal.name}: {first.lost_commits} committed transaction(s) lie after a damaged frame, and SQLite "
+            "reads the store without them"
+        )
+        if read_only:
+            print(f"perdpp: {self.path}: {what}; read as of before the damage", file=sys.stderr)
+            return
+        raise StoreError(f"{self.path}: damaged ({what}); {RECOVER.format(path=self.path)}")
 
     def _columns(self, table: str) -> set[str]:
         return {r[1] for r in self._con.execute(f'PRAGMA table_info("{table}")')}
@@ -1343,4 +1410,4 @@ def open_existing(path: str | os.PathLike[str], *, check: bool = True) -> Store:
     file, other schema version, damaged), so the commands need no conversion of their own.
     ``check=False`` skips the integrity check, to read what a damaged store still holds.
     """
-    return Store(path, create=False, check=check)
+    return Store(path, create=False, check=check, read_only=True)

@@ -52,6 +52,17 @@ def _gone(pid: int, within: float = 10.0) -> bool:
     return False
 
 
+#: ``python -m perdpp.bench ARGS`` with Ctrl-C at its default: a process started in the background by a
+#: non-interactive shell (``nohup make test &``, many CI runners) inherits SIGINT ignored, and Python keeps it
+#: ignored, so the Ctrl-C these tests send would reach nothing.
+PERDPP = [
+    sys.executable,
+    "-c",
+    "import os, signal, sys; signal.signal(signal.SIGINT, signal.SIG_DFL); "
+    "os.execv(sys.executable, [sys.executable, '-m', 'perdpp.bench', *sys.argv[1:]])",
+]
+
+
 def _communicate(proc: subprocess.Popen, timeout: float) -> tuple[str, str]:
     """``proc.communicate(timeout)``; past the timeout, every process of its group prints its Python stacks
     (SIGUSR1) and is killed, and the test fails with what they printed."""
@@ -121,9 +132,7 @@ LONG = [
 def _bench(store: Path, *extra: str, env: dict[str, str] | None = None) -> subprocess.Popen[str]:
     return subprocess.Popen(
         [
-            sys.executable,
-            "-m",
-            "perdpp.bench",
+            *PERDPP,
             "bench",
             "--runs",
             "dqn",
@@ -202,9 +211,7 @@ def test_ctrl_c_of_tune_with_workers_prints_one_line(tmp_path: Path) -> None:
     )
     proc = subprocess.Popen(
         [
-            sys.executable,
-            "-m",
-            "perdpp.bench",
+            *PERDPP,
             "tune",
             "--trainer",
             "tune_synthetic:Trainer",
