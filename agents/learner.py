@@ -204,6 +204,16 @@ class Diverged(ValueError):
     settings that usually cause it."""
 
 
+class Degenerate(Diverged):
+    """Training stopped where it has stopped learning: an update whose importance-sampling weights are all tiny
+    (below :data:`SMALL_WEIGHT` for a seed) left that seed's network unchanged bit for bit."""
+
+
+#: A seed's minibatch whose importance-sampling weights all lie below this is watched: if its update then changes
+#: none of the seed's parameters, the weights have scaled the gradient below what float32 parameters can take.
+SMALL_WEIGHT = 1e-6
+
+
 #: One forward pass over a batch: online Q(obs), target Q(next_obs), online activations, online Q(next_obs)
 #: (Double DQN only, else a [1, 1, 1] placeholder); float32 arrays.
 _Pass = tuple[np.ndarray, np.ndarray, list[np.ndarray], np.ndarray]
@@ -377,6 +387,26 @@ class Learner:
             "a smaller agent.lr or agent.reward_scale keeps the values finite"
         )
 
+    @staticmethod
+    def _small_weights(weights: np.ndarray) -> np.ndarray:
+        """The seeds (rows of ``weights`` ``[S, B]``) whose every weight is below :data:`SMALL_WEIGHT`."""
+        w = np.asarray(weights)
+        if w.size == 0:
+            return np.zeros(0, np.int64)
+        return np.flatnonzero(~(w.reshape(w.shape[0], -1).max(axis=1) >= SMALL_WEIGHT))
+
+    def _check_moved(self, watched: np.ndarray, before: np.ndarray, weights: np.ndarray) -> None:
+        """Raise :class:`Degenerate` for the first watched seed whose parameters this update left unchanged."""
+        for i, s in enumerate(watched):
+            if np.array_equal(self._online[s], before[i]):
+                top = float(np.asarray(weights)[s].max())
+                raise Degenerate(
+                    f"training degenerate: seed {self.seeds[s]}'s update {self.updates} changed no parameter: every "
+                    f"importance-sampling weight of its minibatch is below {SMALL_WEIGHT:g} (the largest {top:.3g}), "
+                    "which scales the gradient below what float32 parameters can take; the priorities span too "
+                    "much: a smaller sampler.alpha (or a larger sampler.eps) keeps learning going"
+                )
+
     def _candidate_forward(self, batch: Any) -> tuple[_Pass, np.ndarray | None]:
         """:meth:`_forward_pair` over the candidates, each distinct value computed once.
 
@@ -466,12 +496,16 @@ class Learner:
         net into the target net every ``target_period`` updates when ``agent.target_unit`` is
         ``updates`` (with ``env_steps`` the training loop calls :meth:`sync_target`).
         """
+        watched = self._small_weights(batch.weights)
+        before = self._online[watched].copy() if watched.size else None
         q, q_next, acts, q_next_online = self._update_forward(batch, candidate_rows)
         grad_q, td_abs, loss = self._fused_loss(q, q_next, q_next_online, batch)
         self._check_finite(loss, "TD loss")
         self._backward(acts, grad_q)
         self.opt.step(self._grad)
         self.updates += 1
+        if before is not None:
+            self._check_moved(watched, before, batch.weights)
         if self.cfg.target_unit == "updates" and self.updates % self.cfg.target_period == 0:
             self.sync_target()
         self.last_loss = loss

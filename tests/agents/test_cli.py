@@ -152,3 +152,25 @@ def test_a_diverging_training_stops_with_one_line(capsys: pytest.CaptureFixture[
     err = capsys.readouterr().err
     assert code == 2 and err.count("\n") == 1
     assert err.startswith("perdpp: training diverged: seed 0's TD loss is nan at update 1 (agent.lr 1e+30")
+
+
+def test_priorities_that_stop_learning_stop_training_in_one_line(capsys) -> None:  # noqa: ANN001
+    # alpha 50: the sampled transitions' IS weights fall to ~1e-19, and an update soon moves no parameter.
+    code = main(
+        ["train", "--agent", "dqn", "--sampler", "per", "--map", "map1", "--seeds", "0", "--quiet"]
+        + ["--set", "sampler.alpha=50", "--set", "train.epochs=2", "--set", "train.epoch_steps=600"]
+        + ["--set", "agent.learning_starts=100"]
+    )
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1, err
+    assert err.startswith("perdpp: training degenerate: seed 0's update ") and "changed no parameter" in err
+    assert "a smaller sampler.alpha" in err
+
+
+def test_small_weights_that_still_move_the_network_are_not_degenerate(capsys) -> None:  # noqa: ANN001
+    code = main(
+        ["train", "--agent", "dqn", "--sampler", "per", "--map", "map1", "--seeds", "0", "--quiet"]
+        + ["--set", "sampler.alpha=1", "--set", "train.epochs=2", "--set", "train.epoch_steps=600"]
+        + ["--set", "agent.learning_starts=100"]
+    )
+    assert code == 0, capsys.readouterr().err
