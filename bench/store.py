@@ -499,20 +499,41 @@ class Store:
             # A write-ahead log left by a file this one replaced reads as damage; the file alone may be sound.
             if not (self.path.is_file() and store_files.has_log(self.path) and store_files.sound_alone(self.path)):
                 raise
-            try:
-                moved = store_files.set_aside(self.path)
-            except OSError as exc:
-                raise StoreError(
-                    f"{self.path}: its write-ahead log does not fit the file (the file alone is sound) and cannot "
-                    f"be set aside ({exc.strerror or exc}); move {self.path.name}-wal and -shm away while no "
-                    "process uses the store"
-                ) from None
-            print(
-                f"perdpp: {self.path}: its write-ahead log does not fit the file (left by a file this one "
-                f"replaced); set aside as {', '.join(m.name for m in moved)}, the store reads as its file holds",
-                file=sys.stderr,
-            )
+            self._set_log_aside("the file alone is sound")
             self._open(create, check, read_only)
+
+    def _set_log_aside(self, why: str) -> None:
+        """Rename a write-ahead log that is not this file's (and its index) out of the way, with one line."""
+        try:
+            moved = store_files.set_aside(self.path)
+        except OSError as exc:
+            raise StoreError(
+                f"{self.path}: its write-ahead log does not fit the file ({why}) and cannot be set aside "
+                f"({exc.strerror or exc}); move {self.path.name}-wal and -shm away while no process uses the store"
+            ) from None
+        print(
+            f"perdpp: {self.path}: its write-ahead log does not fit the file (left by a file this one replaced: "
+            f"{why}); set aside as {', '.join(m.name for m in moved)}, the store reads as its file holds",
+            file=sys.stderr,
+        )
+
+    def _check_identity(self) -> None:
+        """Set aside a write-ahead log written for another store file (its store id is not the file's)."""
+        mine = store_files.file_store_id(self.path)
+        if mine is None:
+            return
+        try:
+            con = store_files.connect_read_only(self.path, timeout=30.0)
+        except (store_files.SidecarProblem, sqlite3.Error):
+            return  # the opening below says what is wrong
+        try:
+            row = con.execute("SELECT value FROM meta WHERE key = 'store_id'").fetchone()
+        except sqlite3.Error:
+            return
+        finally:
+            con.close()
+        if row is not None and row[0] != mine:
+            self._set_log_aside(f"the log is store {row[0][:8]}'s, the file store {mine[:8]}")
 
     def _open(self, create: bool, check: bool, read_only: bool) -> None:
         """Open the connection (see :class:`Store`); ``read_only`` never writes, even the journal mode."""
@@ -528,8 +549,10 @@ class Store:
                 )
         if not exists and not create:
             raise StoreError(f"{self.path}: no such results store")
+        if exists and store_files.has_log(self.path):
+            self._check_identity()  # before any connection that could write: its closing would fold the log
         if exists and check:
-            self._check_log(read_only)  # before any connection that could write: its closing would fold the log
+            self._check_log(read_only)
         try:
             if read_only:
                 self._con = store_files.connect_read_only(self.path, timeout=60.0)
@@ -565,6 +588,8 @@ class Store:
                                 con.execute(stmt)
                         con.execute("INSERT INTO meta VALUES ('schema_version', ?)", (str(SCHEMA_VERSION),))
                         con.execute("INSERT INTO meta VALUES ('created_at', ?)", (repr(time.time()),))
+                        con.execute("INSERT INTO meta VALUES ('store_id', ?)", (uuid.uuid4().hex,))
+            self._add_store_id()
             if create:
                 self._add_revision_columns()
             self._revisioned = "revision" in self._columns("cells")
@@ -594,6 +619,13 @@ class Store:
             print(f"perdpp: {self.path}: {what}; read as of before the damage", file=sys.stderr)
             return
         raise StoreError(f"{self.path}: damaged ({what}); {RECOVER.format(path=self.path)}")
+
+    def _add_store_id(self) -> None:
+        """Give a store made without one its random id (``meta.store_id``)."""
+        if self._con.execute("SELECT 1 FROM meta WHERE key = 'store_id'").fetchone() is not None:
+            return
+        with self._write() as con:
+            con.execute("INSERT OR IGNORE INTO meta VALUES ('store_id', ?)", (uuid.uuid4().hex,))
 
     def _columns(self, table: str) -> set[str]:
         return {r[1] for r in self._con.execute(f'PRAGMA table_info("{table}")')}
@@ -654,6 +686,9 @@ class Store:
                 con.execute("ROLLBACK")
             raise
         else:
+            # Every transaction rewrites the row holding the store's id, so its write-ahead log always holds the
+            # page with it: a log beside another file is then told apart (store_files.file_store_id).
+            con.execute("UPDATE meta SET value = value WHERE key = 'store_id'")
             con.execute("COMMIT")
 
     # -- experiments and cells -------------------------------------------------

@@ -9,9 +9,12 @@ index (``-shm``).
   writable again and this user owns them, they are given the file's mode, so the store is not still
   reported read-only; sidecars of another user are reported in one line.
 - A log that is not the file's own (the file was replaced, by a copy or a move, and the old ``-wal`` stayed
-  beside it): SQLite would apply the old log's pages to the new file and read it as damaged. When the file
-  alone is sound and the file with the log is not, the log and its index are set aside under a new name
-  (never deleted) and the store reads as what its file holds.
+  beside it): SQLite would apply the old log's pages to the new file, which then reads as the old store, or
+  as damaged. Every store holds a random id (``meta.store_id``) and every write transaction rewrites its row,
+  so a log always holds the page with its own store's id: when that id is not the one the file alone holds,
+  or when the file alone is sound and the file with the log is not (a store made before ids), the log and
+  its index are set aside under a new name (never deleted) and the store reads as what its file holds. A
+  log of the same store beside an older copy of its file (a backup put back) is not told apart.
 """
 
 from __future__ import annotations
@@ -116,6 +119,20 @@ def sound_alone(path: Path) -> bool:
                 con.close()
         except sqlite3.DatabaseError:
             return False
+
+
+def file_store_id(path: Path) -> str | None:
+    """The store id (``meta.store_id``) the file itself holds, its write-ahead log left out (SQLite reads an
+    immutable file without the log); None when the file holds none or cannot be read so."""
+    try:
+        con = sqlite3.connect(uri(path, immutable=True), uri=True)
+        try:
+            row = con.execute("SELECT value FROM meta WHERE key = 'store_id'").fetchone()
+        finally:
+            con.close()
+    except sqlite3.Error:
+        return None
+    return None if row is None else str(row[0])
 
 
 def has_log(path: Path) -> bool:

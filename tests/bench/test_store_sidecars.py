@@ -19,16 +19,25 @@ from perdpp.bench.store import Store, StoreError, open_existing
 
 REPO = Path(__file__).resolve().parents[2]
 
-#: Writes N transactions into the store at ARGV[1] (its meta table, key prefix ARGV[3]) and ends without
-#: closing, so the write-ahead log keeps its frames (no checkpoint).
+#: Writes N transactions into the store at ARGV[1] (meta rows, key prefix ARGV[3]) and ends without closing,
+#: so the write-ahead log keeps its frames (no checkpoint). ARGV[4] "perdpp": through perdpp's store (as a
+#: bench writes), else with plain SQLite (as code from before store ids did).
 WRITER = """
 import os, sqlite3, sys
-con = sqlite3.connect(sys.argv[1], isolation_level=None)
-con.execute("PRAGMA wal_autocheckpoint = 0")
-for i in range(int(sys.argv[2])):
-    con.execute("BEGIN IMMEDIATE")
-    con.execute("INSERT INTO meta VALUES (?, ?)", (f"{sys.argv[3]}{i}", "x" * 3000))
-    con.execute("COMMIT")
+if sys.argv[4] == "perdpp":
+    from perdpp.bench.store import Store
+    st = Store(sys.argv[1], create=False)
+    st._con.execute("PRAGMA wal_autocheckpoint = 0")
+    for i in range(int(sys.argv[2])):
+        with st._write() as con:
+            con.execute("INSERT INTO meta VALUES (?, ?)", (f"{sys.argv[3]}{i}", "x" * 3000))
+else:
+    con = sqlite3.connect(sys.argv[1], isolation_level=None)
+    con.execute("PRAGMA wal_autocheckpoint = 0")
+    for i in range(int(sys.argv[2])):
+        con.execute("BEGIN IMMEDIATE")
+        con.execute("INSERT INTO meta VALUES (?, ?)", (f"{sys.argv[3]}{i}", "x" * 3000))
+        con.execute("COMMIT")
 os._exit(0)
 """
 
@@ -41,8 +50,8 @@ def _store(path: Path, which: str, rows: int = 0) -> Path:
     return path
 
 
-def _log(path: Path, n: int, prefix: str = "w") -> None:
-    subprocess.run([sys.executable, "-c", WRITER, str(path), str(n), prefix], check=True)
+def _log(path: Path, n: int, prefix: str = "w", writer: str = "perdpp") -> None:
+    subprocess.run([sys.executable, "-c", WRITER, str(path), str(n), prefix, writer], check=True, cwd=REPO)
 
 
 def _meta(st: Store, key: str) -> str | None:
@@ -50,13 +59,25 @@ def _meta(st: Store, key: str) -> str | None:
     return None if row is None else row[0]
 
 
+def _drop_id(path: Path) -> None:
+    """Make ``path`` a store from before store ids."""
+    con = sqlite3.connect(path)
+    con.execute("DELETE FROM meta WHERE key = 'store_id'")
+    con.commit()
+    con.close()
+
+
+@pytest.mark.parametrize("ids", [True, False], ids=["store-ids", "stores-made-before-ids"])
 def test_a_log_left_by_a_replaced_file_is_set_aside_and_the_file_reads_as_it_is(
-    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], ids: bool
 ) -> None:
     a = _store(tmp_path / "s.db", "A", rows=40)
-    _log(a, 20)
-    assert (tmp_path / "s.db-wal").stat().st_size > 0
     b = _store(tmp_path / "b.db", "B")
+    if not ids:
+        _drop_id(a)
+        _drop_id(b)
+    _log(a, 20, writer="perdpp" if ids else "sqlite")
+    assert (tmp_path / "s.db-wal").stat().st_size > 0
     shutil.copyfile(b, a)  # the user puts another store's file in place; the old log stays beside it
     with open_existing(a) as st:
         assert _meta(st, "which") == "B" and _meta(st, "w0") is None
@@ -64,15 +85,42 @@ def test_a_log_left_by_a_replaced_file_is_set_aside_and_the_file_reads_as_it_is(
     assert err.count("\n") == 1 and "its write-ahead log does not fit the file" in err
     stale = sorted(p.name for p in tmp_path.iterdir() if ".stale-" in p.name)
     assert [n.split(".stale-")[0] for n in stale] == ["s.db-shm", "s.db-wal"]
+    assert "left by a file this one replaced" in err  # the log's pages do not fit: read as damaged, file sound
     with Store(a, create=False) as st:  # and it is writable as itself
         st._con.execute("INSERT INTO meta VALUES ('after', '1')")
     assert not capsys.readouterr().err
 
 
+def test_a_log_of_another_store_is_set_aside_though_the_mix_reads_as_a_sound_store(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    # Two small stores of one layout: the old log's pages fit the new file, and SQLite would read store A.
+    a = _store(tmp_path / "s.db", "A")
+    _log(a, 3)
+    b = _store(tmp_path / "b.db", "B")
+    shutil.copyfile(b, a)
+    with open_existing(a) as st:
+        assert _meta(st, "which") == "B" and _meta(st, "w0") is None
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and "the log is store " in err and "set aside as s.db-wal.stale-" in err
+
+
+def test_a_store_keeps_its_id_and_every_write_logs_it(tmp_path: Path) -> None:
+    a = _store(tmp_path / "s.db", "A")
+    with Store(a, create=False) as st:
+        first = _meta(st, "store_id")
+    with Store(a, create=False) as st:
+        assert _meta(st, "store_id") == first and len(first or "") == 32
+    _log(a, 1, writer="sqlite")
+    with Store(a, create=False) as st:
+        st.register_experiment("e", [], source="test")
+    assert _meta(open_existing(a), "store_id") == first
+
+
 def test_a_damaged_store_with_a_log_of_its_own_is_still_refused(tmp_path: Path) -> None:
     a = _store(tmp_path / "s.db", "A", rows=40)
     zero_leaf_page(a, "meta")  # damage the file itself, in a page the log does not hold: no set-aside can help
-    _log(a, 2)
+    _log(a, 2, writer="sqlite")  # perdpp would refuse to write into it
     with pytest.raises(StoreError, match="damaged"):
         open_existing(a).close()
     assert not [p for p in tmp_path.iterdir() if ".stale-" in p.name]
