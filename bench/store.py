@@ -268,11 +268,6 @@ class CellConflict(StoreError):
     """A copied cell is already done in the store with other results."""
 
 
-def _member_keys(con: sqlite3.Connection) -> set[str]:
-    """Keys of the cells that belong to some experiment."""
-    return {r[0] for r in con.execute("SELECT DISTINCT cell_key FROM experiment_cells")}
-
-
 def _fault(path: Path, exc: BaseException) -> StoreError:
     """The one-line ``StoreError`` for an SQLite or OS error on the store at ``path``."""
     text = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
@@ -477,6 +472,128 @@ def _check_path(path: Path) -> None:
             if not parent.is_dir():
                 raise StoreError(f"{path}: {parent} is not a folder")
             return
+
+
+#: The tables a copy of a store's done cells is made from (the epochs and finals follow from each run's result).
+_COPIED = ("experiments", "experiment_cells", "cells", "runs")
+#: Row-by-row reading: rowids per range query, and how many empty ranges past the last row read end a table
+#: whose largest rowid cannot be read.
+_SALVAGE_CHUNK = 512
+_SALVAGE_EMPTY_RUN = 128
+
+
+@dataclass(frozen=True)
+class Salvage:
+    """What :meth:`Store.salvage_done_cells` could not read: rows per table (rowids whose lookup failed) and
+    the done cells it kept without their cell row."""
+
+    lost: dict[str, int]
+    without_cell_row: int
+    experiments: list[dict[str, Any]] = field(default_factory=list)  # the experiment rows that could be read
+
+    def line(self, cells: int) -> str:
+        """One line for the user: what was saved, what was lost."""
+        lost = ", ".join(f"{t} {n}" for t, n in self.lost.items() if n)
+        text = f"{cells} done cell(s) saved"
+        if lost:
+            text += f"; rows that could not be read: {lost} (restore those from an earlier perdpp export --jsonl file)"
+        if self.without_cell_row:
+            text += f"; {self.without_cell_row} of the saved cells from their run alone (their cell row is lost)"
+        return text
+
+
+def _readable_rows(con: sqlite3.Connection, table: str) -> tuple[list[dict[str, Any]], int]:
+    """Every row of ``table`` SQLite can still read (as dicts with ``_rowid_``), and how many rowids it could not:
+    whole at once if it can, else by rowid ranges, a failing range halved down to single rowids."""
+    q = f'SELECT rowid AS _rowid_, * FROM "{table}"'
+    try:
+        return [dict(r) for r in con.execute(q + " ORDER BY rowid")], 0
+    except sqlite3.DatabaseError:
+        pass
+    try:
+        top = con.execute(f'SELECT max(rowid) FROM "{table}"').fetchone()[0]
+    except sqlite3.DatabaseError:
+        top = None
+    rows: list[dict[str, Any]] = []
+    lost = 0
+
+    def read(lo: int, hi: int) -> int:
+        """Rows of rowids ``lo..hi`` into ``rows``; returns how many were read."""
+        nonlocal lost
+        try:
+            got = [dict(r) for r in con.execute(q + " WHERE rowid BETWEEN ? AND ? ORDER BY rowid", (lo, hi))]
+        except sqlite3.DatabaseError:
+            if lo == hi:
+                lost += 1
+                return 0
+            mid = (lo + hi) // 2
+            return read(lo, mid) + read(mid + 1, hi)
+        rows.extend(got)
+        return len(got)
+
+    lo, empty = 1, 0
+    while (top is not None and lo <= top) or (top is None and empty < _SALVAGE_EMPTY_RUN):
+        n = read(lo, lo + _SALVAGE_CHUNK - 1)
+        empty = 0 if n else empty + 1
+        lo += _SALVAGE_CHUNK
+    return rows, lost
+
+
+def _join_done(
+    tables: Mapping[str, Sequence[Mapping[str, Any]]],
+    experiments: Sequence[str] | None,
+    copy_of: Callable[[Mapping[str, Any]], dict[str, Any]],
+    *,
+    orphan_runs: bool = False,
+) -> list[dict[str, Any]]:
+    """The done cells of ``tables`` (rows of :data:`_COPIED`, in rowid order) as :meth:`Store.done_cells` gives
+    them. ``orphan_runs``: a live run whose cell row is missing counts as done (salvage)."""
+    order = [e["name"] for e in sorted(tables["experiments"], key=lambda e: (e["created_at"], e["name"]))]
+    chosen = order if experiments is None else [n for n in order if n in set(experiments)]
+    rank = {n: i for i, n in enumerate(chosen)}
+    cells = {c["cell_key"]: c for c in tables["cells"]}
+    live = {r["cell_key"]: r for r in tables["runs"] if not r["superseded"]}
+
+    def done(key: str) -> bool:
+        c = cells.get(key)
+        return key in live and (c["state"] == "done" if c is not None else orphan_runs)
+
+    members: dict[str, list[dict[str, Any]]] = {}
+    counts: dict[str, int] = {}
+    for r in tables["experiment_cells"]:
+        if not done(r["cell_key"]):
+            continue
+        index = counts.get(r["experiment"], 0)
+        counts[r["experiment"]] = index + 1
+        if r["experiment"] in rank:
+            members.setdefault(r["cell_key"], []).append(
+                {"name": r["experiment"], "label": r["label"], "variant": r["variant"], "index": index}
+            )
+    in_some = {r["cell_key"] for r in tables["experiment_cells"]}
+    out = []
+    for key, run in live.items():
+        if not done(key):
+            continue
+        mine = members.get(key)
+        if mine is None and (experiments is not None or key in in_some):
+            continue  # not chosen, or only in experiments not chosen
+        c = cells.get(key)
+        claim = (
+            {"claim_owner": c["owner"], "claim_attempts": c["attempts"], "claim_progress": c["progress"]}
+            | {"claim_updated_at": c["updated_at"]}
+            if c is not None
+            else {"claim_owner": None, "claim_attempts": 1, "claim_progress": 1.0}
+            | {"claim_updated_at": run["finished_at"]}
+        )
+        d = copy_of({**run, **claim})
+        d["experiments"] = sorted(mine or [], key=lambda m: (rank[m["name"]], m["index"]))
+        out.append(d)
+
+    def position(d: dict[str, Any]) -> tuple[Any, ...]:
+        first = d["experiments"][0] if d["experiments"] else None
+        return (0, rank[first["name"]], first["index"], "") if first else (1, 0, 0, d["cell_key"])
+
+    return sorted(out, key=position)
 
 
 class Store:
@@ -993,14 +1110,21 @@ class Store:
 
     # -- copies of cells (perdpp export --jsonl / perdpp import) ---------------
 
-    def _copy_of(self, row: sqlite3.Row) -> dict[str, Any]:
-        """A done cell's row joined with its live run, as :meth:`done_cells` describes one."""
+    #: One done cell's live run with its cell row's claim fields (the row :meth:`_copy_of` reads).
+    _COPY_QUERY = (
+        "SELECT r.*, c.owner AS claim_owner, c.attempts AS claim_attempts, c.progress AS claim_progress, "
+        "c.updated_at AS claim_updated_at FROM cells c JOIN runs r ON r.cell_key = c.cell_key "
+        "AND r.superseded = 0 WHERE c.state = 'done'"
+    )
+
+    def _copy_of(self, row: Mapping[str, Any]) -> dict[str, Any]:
+        """A done cell's live run joined with its cell row's claim fields, as :meth:`done_cells` describes one."""
         return {
             "cell_key": row["cell_key"],
             "run_id": int(row["run_id"]),
             "config_hash": row["config_hash"],
             "seed": int(row["seed"]),
-            "revision": int(row["revision"] or 1) if "revision" in row.keys() else 1,
+            "revision": int(row["revision"] or 1) if "revision" in row else 1,
             "agent": row["agent"],
             "sampler": row["sampler"],
             "map": row["map"],
@@ -1025,12 +1149,6 @@ class Store:
             },
         }
 
-    _COPY_QUERY = (
-        "SELECT r.*, c.owner AS claim_owner, c.attempts AS claim_attempts, c.progress AS claim_progress, "
-        "c.updated_at AS claim_updated_at FROM cells c JOIN runs r ON r.cell_key = c.cell_key "
-        "AND r.superseded = 0 WHERE c.state = 'done'"
-    )
-
     @_guarded
     def done_cells(self, experiments: Sequence[str] | None = None) -> list[dict[str, Any]]:
         """Every done cell with its live run, as plain JSON data: what rebuilds it in another store.
@@ -1047,38 +1165,21 @@ class Store:
         first experiment a cell belongs to (the store's experiment order), then grid order;
         cells of no experiment by key. The same store gives the same list.
         """
-        order = [e["name"] for e in self.experiments()]
-        chosen = order if experiments is None else [n for n in order if n in set(experiments)]
-        rank = {n: i for i, n in enumerate(chosen)}
-        members: dict[str, list[dict[str, Any]]] = {}
-        counts: dict[str, int] = {}
-        q = (
-            "SELECT ec.experiment AS experiment, ec.cell_key AS cell_key, ec.label AS label, ec.variant AS variant "
-            "FROM experiment_cells ec JOIN cells c ON c.cell_key = ec.cell_key WHERE c.state = 'done' "
-            "AND EXISTS (SELECT 1 FROM runs r WHERE r.cell_key = c.cell_key AND r.superseded = 0) ORDER BY ec.rowid"
-        )
-        for r in self._con.execute(q):
-            index = counts.get(r["experiment"], 0)
-            counts[r["experiment"]] = index + 1
-            if r["experiment"] in rank:
-                members.setdefault(r["cell_key"], []).append(
-                    {"name": r["experiment"], "label": r["label"], "variant": r["variant"], "index": index}
-                )
-        in_some = _member_keys(self._con)
-        out = []
-        for row in self._con.execute(self._COPY_QUERY):
-            mine = members.get(row["cell_key"])
-            if mine is None and (experiments is not None or row["cell_key"] in in_some):
-                continue  # not chosen, or only in experiments not chosen
-            d = self._copy_of(row)
-            d["experiments"] = sorted(mine or [], key=lambda m: (rank[m["name"]], m["index"]))
-            out.append(d)
+        tables = {t: list(self._con.execute(f'SELECT rowid AS _rowid_, * FROM "{t}" ORDER BY rowid')) for t in _COPIED}
+        return _join_done(tables, experiments, self._copy_of)
 
-        def position(d: dict[str, Any]) -> tuple[Any, ...]:
-            first = d["experiments"][0] if d["experiments"] else None
-            return (0, rank[first["name"]], first["index"], "") if first else (1, 0, 0, d["cell_key"])
-
-        return sorted(out, key=position)
+    @_guarded
+    def salvage_done_cells(self, experiments: Sequence[str] | None = None) -> tuple[list[dict[str, Any]], Salvage]:
+        """:meth:`done_cells` of a damaged store, read row by row: every row SQLite can still read of the tables
+        a copy needs, and what could not be read. A live run whose cell row is lost is a done cell still (a run is
+        written only when its cell is done), with the claim bookkeeping of its finish."""
+        tables, lost = {}, {}
+        for t in _COPIED:
+            tables[t], lost[t] = _readable_rows(self._con, t)
+        cells = _join_done(tables, experiments, self._copy_of, orphan_runs=True)
+        rows = sorted(tables["experiments"], key=lambda e: (e["created_at"], e["name"]))
+        have = {c["cell_key"] for c in tables["cells"]}
+        return cells, Salvage(lost, sum(1 for c in cells if c["cell_key"] not in have), rows)
 
     @_guarded
     def import_cells(
@@ -1134,7 +1235,7 @@ class Store:
                     )
                 row = con.execute(self._COPY_QUERY + " AND c.cell_key = ?", (c["cell_key"],)).fetchone()
                 if row is not None:
-                    here = self._copy_of(row)
+                    here = self._copy_of(dict(row))
                     differ = [k for k in _CONTENT_KEYS if _canonical(here[k]) != _canonical(c[k])]
                     if not differ:
                         counts["present"] += 1

@@ -40,7 +40,8 @@ cells and those experiments only.
 --salvage (with --jsonl only) reads a store that is refused as damaged: the copy of the
 done cells needs only the cells, runs and experiment tables (the epochs and finals rows
 are derived again from each run's result when ``perdpp import`` puts the file into a new
-store). When the damage lies in those tables too, it says so in one line.
+store). Where the damage lies in those tables too, they are read row by row
+(:meth:`Store.salvage_done_cells`) and one line says how many rows could not be read.
 """
 
 from __future__ import annotations
@@ -51,12 +52,21 @@ import json
 import lzma
 import os
 import shutil
+import sys
 import tempfile
 from pathlib import Path
 from typing import Any
 
 from perdpp.bench.errors import UserError
-from perdpp.bench.store import DEFAULT_STORE, EPOCH_COLUMNS, FINAL_COLUMNS, Store, StoreError, open_existing
+from perdpp.bench.store import (
+    DEFAULT_STORE,
+    EPOCH_COLUMNS,
+    FINAL_COLUMNS,
+    Salvage,
+    Store,
+    StoreError,
+    open_existing,
+)
 
 #: Per-epoch diagnostics of every single-agent run's curve (``agents.train``, ``agents.value_probe``,
 #: the sampler diagnostics), written to curves.csv beside the paper's columns; empty for a run
@@ -270,12 +280,24 @@ def _chosen_experiments(store: Store, names: list[str]) -> list[str] | None:
 
 def jsonl_records(store: Store, experiments: list[str] | None = None) -> list[dict[str, Any]]:
     """The ``--jsonl`` lines' objects for the chosen experiments, in file order (see the module docstring)."""
+    return _records(store.experiments(), store.done_cells(experiments), experiments)
+
+
+def salvage_records(store: Store, experiments: list[str] | None = None) -> tuple[list[dict[str, Any]], Salvage]:
+    """:func:`jsonl_records` of a damaged store, read row by row, and what could not be read."""
+    done, found = store.salvage_done_cells(experiments)
+    return _records(found.experiments, done, experiments), found
+
+
+def _records(
+    experiment_rows: list[dict[str, Any]], done: list[dict[str, Any]], experiments: list[str] | None
+) -> list[dict[str, Any]]:
     chosen = set(experiments) if experiments is not None else None
     lines = []
-    for e in store.experiments():
+    for e in experiment_rows:
         if chosen is None or e["name"] in chosen:
             lines.append({"kind": "experiment", "format": JSONL_FORMAT, **{k: e[k] for k in EXPERIMENT_FIELDS}})
-    for cell in store.done_cells(experiments):
+    for cell in done:
         result = (
             {**cell["result"], "curve": pack_curve(cell["result"]["curve"])}
             if "curve" in cell["result"]
@@ -290,13 +312,20 @@ def jsonl_line(record: dict[str, Any]) -> bytes:
     return json.dumps(record, sort_keys=True, separators=(",", ":")).encode("utf-8") + b"\n"
 
 
-def export_jsonl(store: Store, out: Path, experiments: list[str] | None = None) -> dict[str, int]:
-    """Write ``out`` (xz JSON lines, written beside and moved into place whole); returns line counts."""
+def export_jsonl(
+    store: Store,
+    out: Path,
+    experiments: list[str] | None = None,
+    records: list[dict[str, Any]] | None = None,
+) -> dict[str, int]:
+    """Write ``out`` (xz JSON lines, written beside and moved into place whole; ``records``, or the store's
+    :func:`jsonl_records`); returns line counts."""
     if not out.name.endswith(JSONL_SUFFIX):
         raise UserError(
             f"--jsonl {out}: the file name must end {JSONL_SUFFIX} (e.g. leaderboards/data/quick{JSONL_SUFFIX})"
         )
-    records = jsonl_records(store, experiments)
+    if records is None:
+        records = jsonl_records(store, experiments)
     out.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", dir=out.parent)
     try:
@@ -372,7 +401,10 @@ def handle(args: argparse.Namespace) -> int:
         if args.jsonl:
             try:
                 chosen = _chosen_experiments(store, args.experiment)
-                counts = export_jsonl(store, Path(args.jsonl), chosen)
+                records, found = salvage_records(store, chosen) if args.salvage else (None, None)
+                counts = export_jsonl(store, Path(args.jsonl), chosen, records)
+                if found is not None:
+                    print(f"perdpp export: --salvage: {found.line(counts['cells'])}", file=sys.stderr)
             except OSError as exc:
                 raise UserError(f"{args.jsonl}: cannot write ({exc.strerror})") from None
             except StoreError as exc:

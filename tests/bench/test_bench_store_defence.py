@@ -146,15 +146,52 @@ def test_salvage_is_for_jsonl_only(damaged: Path, tmp_path: Path, capsys, cli) -
     _one_line(err, "--salvage", "--jsonl")
 
 
-def test_salvage_of_damaged_runs_says_an_earlier_export_is_needed(tmp_path: Path, capsys, cli) -> None:
+def test_salvage_of_damaged_runs_saves_the_rest_row_by_row(tmp_path: Path, capsys, cli) -> None:
     path = _store(tmp_path / "s.db")
     zero_leaf_page(path, "runs")
-    code, _, err = cli(
-        "export", "--store", str(path), "--salvage", "--jsonl", str(tmp_path / "r.jsonl.xz"), capsys=capsys
+    rescue = tmp_path / "r.jsonl.xz"
+    code, _, err = cli("export", "--store", str(path), "--salvage", "--jsonl", str(rescue), capsys=capsys)
+    assert code == 0, err
+    line = _one_line(
+        err, "--salvage", "done cell(s) saved", "rows that could not be read: runs ", "earlier perdpp export"
     )
-    assert code == 2
-    _one_line(err, "--salvage", "earlier perdpp export")
-    assert not (tmp_path / "r.jsonl.xz").exists()
+    saved = int(line.split("--salvage: ")[1].split()[0])
+    assert 0 < saved < 6
+    new = tmp_path / "new.db"
+    assert cli("import", str(rescue), "--store", str(new), capsys=capsys)[0] == 0
+    with Store(new, create=False) as st:
+        assert st.count_runs() == saved
+
+
+def test_salvage_keeps_a_finished_run_whose_cell_row_is_lost(tmp_path: Path, capsys, cli) -> None:
+    path = _store(tmp_path / "s.db", done=6, total=400)  # enough cell rows for several leaf pages
+    with sqlite3.connect(path) as con:
+        leaves = [r[0] for r in con.execute("SELECT pageno FROM dbstat WHERE name = 'cells' AND pagetype = 'leaf'")]
+        first = con.execute("SELECT cell_key FROM cells ORDER BY rowid LIMIT 1").fetchone()[0]
+    assert len(leaves) >= 2
+    size = 4096
+    with open(path, "r+b") as f:  # the first leaf: it holds the done cells (registered first)
+        f.seek((leaves[0] - 1) * size)
+        f.write(b"\0" * size)
+    rescue = tmp_path / "r.jsonl.xz"
+    code, _, err = cli("export", "--store", str(path), "--salvage", "--jsonl", str(rescue), capsys=capsys)
+    assert code == 0, err
+    line = _one_line(err, "6 done cell(s) saved", "rows that could not be read: cells ")
+    assert "of the saved cells from their run alone (their cell row is lost)" in line
+    new = tmp_path / "new.db"
+    assert cli("import", str(rescue), "--store", str(new), capsys=capsys)[0] == 0
+    with Store(new, create=False) as st:
+        assert st.count_runs() == 6
+        assert st._con.execute("SELECT state FROM cells WHERE cell_key = ?", (first,)).fetchone()[0] == "done"
+
+
+def test_done_cells_and_their_row_by_row_salvage_agree_on_a_sound_store(tmp_path: Path) -> None:
+    path = _store(tmp_path / "s.db", done=4, total=6)
+    with Store(path, create=False) as st:
+        plain = st.done_cells()
+        salvaged, found = st.salvage_done_cells()
+    assert salvaged == plain and len(plain) == 4
+    assert found.lost == {"experiments": 0, "experiment_cells": 0, "cells": 0, "runs": 0} and not found.without_cell_row
 
 
 def test_a_store_over_the_bound_checks_its_claim_tables_only(tmp_path: Path, monkeypatch) -> None:
