@@ -237,8 +237,8 @@ def _ranks(v: np.ndarray) -> np.ndarray:
 
 
 def is_crossing(runs: Sequence[dict[str, Any]]) -> bool:
-    """True when the runs cross at least two step mechanisms with at least two samplers."""
-    return len({step_of(r) for r in runs}) >= 2 and len({sampler_of(r) for r in runs}) >= 2
+    """True when the runs compare at least two samplers, under one step mechanism or several."""
+    return len({sampler_of(r) for r in runs}) >= 2
 
 
 def cells(runs: Iterable[dict[str, Any]]) -> dict[tuple[str, str], list[dict[str, Any]]]:

@@ -143,3 +143,13 @@ def test_within_task_ranks_are_mid_ranks_over_the_tasks_run_count() -> None:
     assert sampler_diag.within_task_ranks(runs) == [1 / 3, 2.5 / 3, 2.5 / 3, 1.0, 0.5, None]
     assert replay.score_of(runs) is replay.GYM_SCORE
     assert replay.final(runs[0]) == 10.0 and replay.final(runs[5]) is None
+
+
+def test_one_step_mechanism_with_several_samplers_is_a_crossing(store_path: Path, tmp_path: Path) -> None:
+    from perdpp.bench.leaderboard.sections import crossing
+
+    page = _page(store_path)
+    page.gym = [r for r in page.gym if r["config"]["agent.name"] == "dqn"]
+    text = "\n".join(crossing.section(page, FigureDir(tmp_path, tmp_path.name)))
+    primary = next(line for line in text.splitlines() if line.startswith("| primary |"))
+    assert "per_dpp vs per_laber (pooled over dqn)" in primary and "| 8 | 8 |" in primary

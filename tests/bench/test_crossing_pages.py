@@ -409,7 +409,7 @@ def test_pages_show_the_sections_their_presets_declare() -> None:
 
 def test_crossing_sections_say_nothing_on_a_page_that_does_not_cross(store_path: Path, tmp_path: Path) -> None:
     page = _page(store_path, "replay-paper-maps")
-    page.runs = [r for r in page.runs if r["config"]["agent.name"] == "dqn"]
+    page.runs = [r for r in page.runs if r["config"]["sampler.name"] == "uniform"]
     for name in _declared("replay-generated").sections:
         assert sections.get(name)(page, _figs(tmp_path)) == []
 
@@ -517,3 +517,44 @@ def test_replay_decomposition_presets_cross_eight_samplers_and_share_the_crossin
     page = _declared(preset)
     assert (page.primary.x, page.primary.y) == ("per_dpp", "per_laber")
     assert (page.second.x, page.second.y) == ("per_laber", "per")
+
+
+@pytest.mark.parametrize(
+    "preset, reference, steps, samplers_, cells",
+    [
+        (
+            "replay-decomposition-gym",
+            "cleanrl-dqn",
+            ("dqn", "nstep"),
+            ("uniform", "per", "per_rank", "laber", "per_laber", "per_dpp"),
+            12 * 2 * 10,
+        ),
+        (
+            "replay-decomposition-minatar",
+            "minatar-dqn",
+            ("dqn",),
+            ("uniform", "per", "per_laber", "per_dpp"),
+            4 * 2 * 5,
+        ),
+    ],
+)
+def test_the_decomposition_on_gymnasium_tasks_runs_each_published_protocol_and_shares_its_uniform_cells(
+    preset: str, reference: str, steps: tuple[str, ...], samplers_: tuple[str, ...], cells: int
+) -> None:
+    exp = grid.expand(grid.load_preset(preset))
+    assert {(c.agent, replay.sampler_of({"config": c.config})) for c in exp.cells} == {
+        (a, s) for a in steps for s in samplers_
+    }
+    assert len(exp.cells) == cells
+    ref = grid.expand(grid.load_preset(reference))
+    uniform = {c.key for c in exp.cells if c.sampler == "uniform" and c.agent == "dqn"}
+    assert uniform and uniform <= {c.key for c in ref.cells}  # the reference page's runs are these cells
+    protocol = {
+        k: v for k, v in ref.cells[0].config.items() if k.startswith(("agent.", "train.")) and k != "agent.name"
+    }
+    for c in exp.cells:  # every cell under the reference protocol (n-step only adds its n)
+        assert {k: c.config[k] for k in protocol} == protocol
+    if preset.endswith("minatar"):
+        assert {c.config["sampler.beta_steps"] for c in exp.cells if c.sampler != "uniform"} == {500000}
+    page = _declared(preset)
+    assert (page.primary.x, page.primary.y) == ("per_dpp", "per_laber") and "crossing" in page.sections

@@ -24,7 +24,7 @@ from perdpp.bench.leaderboard.paper import ordering_verdict
 
 
 def section(page: Page, figs: FigureDir) -> list[str]:
-    """Nothing unless the page crosses two or more step mechanisms with two or more samplers."""
+    """Nothing unless the page compares two or more samplers (under one step mechanism or several)."""
     runs = replay.crossing_runs(page.runs, page.gym)
     if not replay.is_crossing(runs):
         return []

@@ -44,7 +44,7 @@ def _span(first: int, last: int) -> str:
 
 
 def section(page: Page, figs: FigureDir) -> list[str]:
-    """Nothing unless the page crosses step mechanisms with samplers."""
+    """Nothing unless the page compares two or more samplers."""
     if not replay.is_crossing(page.runs):
         return []
     strata = replay.strata(page.maps)

@@ -26,7 +26,7 @@ def shares(values: np.ndarray, taus: tuple[float, ...] = TAUS) -> list[float]:
 
 
 def section(page: Page, figs: FigureDir) -> list[str]:
-    """Nothing unless the page crosses step mechanisms with samplers."""
+    """Nothing unless the page compares two or more samplers."""
     if not replay.is_crossing(page.runs):
         if replay.is_crossing(page.gym):
             return [

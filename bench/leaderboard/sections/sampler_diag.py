@@ -65,7 +65,7 @@ def buckets(epochs: int, n: int = BUCKETS) -> list[slice]:
 
 
 def section(page: Page, figs: FigureDir) -> list[str]:
-    """Nothing unless the page crosses step mechanisms with samplers."""
+    """Nothing unless the page compares two or more samplers."""
     runs = replay.crossing_runs(page.runs, page.gym)
     if not replay.is_crossing(runs):
         return []

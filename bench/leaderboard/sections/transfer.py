@@ -51,7 +51,7 @@ def stretch(recs: list[dict[str, Any]]) -> list[float]:
 
 
 def section(page: Page, figs: FigureDir) -> list[str]:
-    """Nothing unless the page crosses step mechanisms with samplers and its runs have held-out results."""
+    """Nothing unless the page compares two or more samplers and its runs have held-out results."""
     runs = [r for r in page.runs if r["result"].get("heldout")]
     if not replay.is_crossing(page.runs) or not runs:
         return []
