@@ -38,13 +38,14 @@ from __future__ import annotations
 
 import warnings
 from collections.abc import Callable
-from typing import Any, ClassVar, NamedTuple
+from typing import Any, ClassVar
 
 import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3 import DQN
 from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 from torch.nn import functional as F
 
@@ -53,17 +54,31 @@ from perdpp.samplers.index_sampler import LaBERIndexSampler, PERLaBERIndexSample
 from perdpp.samplers.registry import build_params
 
 
-class PrioritizedReplayBufferSamples(NamedTuple):
-    """SB3's ``ReplayBufferSamples`` fields, plus IS ``weights`` float32 [B, 1] and the ``indices`` int64 [B]."""
+class PrioritizedReplayBufferSamples(ReplayBufferSamples):
+    """SB3's ``ReplayBufferSamples`` (an instance of it: its six fields, as a tuple), with the IS ``weights``
+    float32 [B, 1] and the slots ``indices`` int64 [B] as attributes."""
 
-    observations: th.Tensor
-    actions: th.Tensor
-    next_observations: th.Tensor
-    dones: th.Tensor
-    rewards: th.Tensor
-    discounts: th.Tensor | None
     weights: th.Tensor
     indices: np.ndarray
+
+    def __new__(
+        cls,
+        observations: th.Tensor,
+        actions: th.Tensor,
+        next_observations: th.Tensor,
+        dones: th.Tensor,
+        rewards: th.Tensor,
+        discounts: th.Tensor | None,
+        weights: th.Tensor,
+        indices: np.ndarray,
+    ) -> PrioritizedReplayBufferSamples:
+        self = super().__new__(cls, observations, actions, next_observations, dones, rewards, discounts)
+        self.weights = weights
+        self.indices = indices
+        return self
+
+    def __reduce__(self) -> tuple[Any, ...]:
+        return (type(self), (*self, self.weights, self.indices))
 
 
 #: Candidate samples (``PrioritizedReplayBufferSamples``) -> their |TD| float [K].
@@ -95,8 +110,12 @@ class PERReplayBuffer(ReplayBuffer):
     """SB3 ``ReplayBuffer`` with proportional prioritized sampling (Schaul et al. 2016).
 
     Keyword parameters after SB3's: ``alpha``, ``beta0``, ``beta_steps``,
-    ``eps``, ``weight_norm`` (see :class:`perdpp.samplers.per.PERParams`) and
-    ``seed``. New transitions get the running maximum priority. Unknown
+    ``eps``, ``weight_norm`` (see :class:`perdpp.samplers.per.PERParams`),
+    ``seed``, and ``n_steps``/``gamma`` (n-step returns, as SB3's ``NStepReplayBuffer``
+    computes them: a sample's reward is the discounted sum up to ``n_steps`` stored
+    rewards, stopping at the episode's end, a timeout or the newest transition, and
+    ``discounts`` is gamma to the number of steps summed; ``PERDQN(n_steps=...)`` passes
+    both). New transitions get the running maximum priority. Unknown
     parameters, dict observations, non-Discrete actions and
     ``optimize_memory_usage=True`` raise ValueError.
     """
@@ -114,9 +133,16 @@ class PERReplayBuffer(ReplayBuffer):
         optimize_memory_usage: bool = False,
         handle_timeout_termination: bool = True,
         seed: int | None = None,
+        n_steps: int = 1,
+        gamma: float = 0.99,
         **params: Any,
     ) -> None:
         _check_spaces(type(self).__name__, observation_space, action_space, optimize_memory_usage)
+        if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
+            raise ValueError(f"{type(self).__name__}: n_steps must be an integer >= 1, got {n_steps!r}")
+        if not isinstance(gamma, (int, float)) or not 0.0 <= float(gamma) <= 1.0:
+            raise ValueError(f"{type(self).__name__}: gamma must be a number in [0, 1], got {gamma!r}")
+        self.n_steps, self.gamma = int(n_steps), float(gamma)
         self.params = build_params(self.rule, params)
         super().__init__(
             buffer_size,
@@ -191,14 +217,17 @@ class PERReplayBuffer(ReplayBuffer):
         self, slots: np.ndarray, weights: np.ndarray, env: VecNormalize | None = None
     ) -> PrioritizedReplayBufferSamples:
         """The transitions in ``slots`` int64 [B] as SB3 samples (``dones`` exclude timeouts, as SB3's)."""
-        if self.n_envs == 1:
-            pos, env_idx = slots, 0
-        else:
-            pos, env_idx = np.divmod(slots, self.n_envs)
+        slots = np.asarray(slots, dtype=np.int64)
+        pos, env_idx = np.divmod(slots, self.n_envs)
         obs = self._normalize_obs(self.observations[pos, env_idx], env)
-        next_obs = self._normalize_obs(self.next_observations[pos, env_idx], env)
-        dones = (self.dones[pos, env_idx] * (1 - self.timeouts[pos, env_idx])).reshape(-1, 1)
-        rewards = self._normalize_reward(self.rewards[pos, env_idx].reshape(-1, 1), env)
+        discounts = None
+        if self.n_steps == 1:
+            last = pos
+            rewards = self._normalize_reward(self.rewards[pos, env_idx].reshape(-1, 1), env)
+        else:
+            last, rewards, discounts = self._n_step(pos, env_idx, env)
+        next_obs = self._normalize_obs(self.next_observations[last, env_idx], env)
+        dones = (self.dones[last, env_idx] * (1 - self.timeouts[last, env_idx])).reshape(-1, 1)
         dev = self.device
         return PrioritizedReplayBufferSamples(
             th.as_tensor(obs, device=dev),
@@ -206,10 +235,35 @@ class PERReplayBuffer(ReplayBuffer):
             th.as_tensor(next_obs, device=dev),
             th.as_tensor(dones, device=dev),
             th.as_tensor(rewards, device=dev),
-            None,
+            None if discounts is None else th.as_tensor(discounts, device=dev),
             th.as_tensor(np.asarray(weights, dtype=np.float32).reshape(-1, 1), device=dev),
-            np.asarray(slots, dtype=np.int64),
+            slots,
         )
+
+    def _n_step(
+        self, pos: np.ndarray, env_idx: np.ndarray, env: VecNormalize | None
+    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The n-step view of the transitions at ``pos`` (per row of ``env_idx``): the position of the last step
+        summed, the discounted reward sums float32 [B, 1] and gamma ** steps float32 [B, 1].
+
+        A row sums stored rewards from ``pos`` on, through the first step that ends its episode (done or
+        timeout) and never past the newest transition of the buffer (beyond it lie older episodes or nothing),
+        at most ``n_steps`` of them."""
+        n = self.n_steps
+        k = np.arange(n)
+        seq = (pos[:, None] + k) % self.buffer_size  # [B, n]
+        newest = (self.pos - 1) % self.buffer_size
+        within = (newest - pos) % self.buffer_size + 1  # steps from pos to the newest transition, inclusive
+        ends = np.logical_or(self.dones[seq, env_idx[:, None]], self.timeouts[seq, env_idx[:, None]])
+        ends |= k[None, :] >= (within[:, None] - 1)  # the newest transition ends every row that reaches it
+        ends[:, n - 1] = True
+        steps = ends.argmax(axis=1) + 1  # steps summed, 1..n
+        mask = k[None, :] < steps[:, None]
+        r = self._normalize_reward(self.rewards[seq, env_idx[:, None]], env).astype(np.float32)
+        powers = np.float32(self.gamma) ** k.astype(np.float32)
+        rewards = (r * powers[None, :] * mask).sum(axis=1, keepdims=True, dtype=np.float32)
+        discounts = (np.float32(self.gamma) ** steps.astype(np.float32)).reshape(-1, 1)
+        return seq[np.arange(seq.shape[0]), steps - 1], rewards, discounts
 
     def _count_unupdated(self) -> None:
         self._unupdated += 1
@@ -366,6 +420,7 @@ def _check_env_actions(env: Any) -> None:
 class PERDQN(DQN):
     """SB3's ``DQN`` trained from a prioritized buffer (default :class:`PERReplayBuffer`).
 
+    ``n_steps`` (DQN's) trains on n-step returns: it is passed to the buffer with ``gamma``.
     ``train()`` is DQN's (target network, Huber loss, gradient clipping) with
     the per-sample loss multiplied by the buffer's IS weights (LaBER's as they
     are, above 1 included), and ``|TD|`` of the batch written back as
@@ -384,7 +439,19 @@ class PERDQN(DQN):
         super().__init__(policy, env, *args, replay_buffer_class=replay_buffer_class or PERReplayBuffer, **kwargs)
 
     def _setup_model(self) -> None:
-        super()._setup_model()
+        if self.n_steps > 1:
+            # DQN's own n-step setting reaches the prioritized buffer (SB3 sets up n-step only for its own).
+            kw = self.replay_buffer_kwargs
+            for key, value in (("n_steps", self.n_steps), ("gamma", self.gamma)):
+                if key in kw and kw[key] != value:
+                    raise ValueError(
+                        f"PERDQN: replay_buffer_kwargs {key}={kw[key]!r} differs from the model's {key}={value!r}; "
+                        "give it once (the model's is passed to the buffer)"
+                    )
+            kw.update(n_steps=self.n_steps, gamma=self.gamma)
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message=r"`n_steps=\d+` is ignored because a custom")
+            super()._setup_model()
         self._attach_td_fn()
 
     def _attach_td_fn(self) -> None:

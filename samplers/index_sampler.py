@@ -376,8 +376,11 @@ class PERDPPIndexSampler(PERIndexSampler):
     ``inclusion`` the rest of the batch is stage-one draws taken again and the weights are
     corrected by each slot's keep rate (counts per slot since it was written); with
     ``paper`` the rest is the highest-priority slots not drawn and the weights are PER's
-    with the priorities the candidates were drawn with. Requires at least ``B`` filled
-    slots. Cost: the PER draw, the refresh (the caller's forward pass on K), greedy MAP
+    with the priorities the candidates were drawn with. With fewer than ``B`` filled slots
+    the batch still has ``B`` rows, as a uniform replay buffer's would: every filled slot
+    can be kept, and the shortfall rule fills the rest (``paper``: the top-priority slots
+    not drawn run out, then stage-one draws are taken again, each with PER's weight). Cost:
+    the PER draw, the refresh (the caller's forward pass on K), greedy MAP
     O(B^2 K + B K F).
     """
 
@@ -441,8 +444,6 @@ class PERDPPIndexSampler(PERIndexSampler):
             )
         if self.size[0] == 0:
             raise ValueError("cannot sample from an empty buffer")
-        if self.size[0] < b:
-            raise ValueError(f"per_dpp draws {b} distinct transitions but the buffer holds only {int(self.size[0])}")
         beta = self._next_beta()
         k = p.candidate_multiple * b
         cand, drawn_prio, _ = self._draw(k, beta)
@@ -483,10 +484,16 @@ class PERDPPIndexSampler(PERIndexSampler):
                 positions[m:] = np.minimum((shuffle_u[m:b] * k).astype(np.int64), k - 1)
                 chosen[m:] = cand[positions[m:]]
                 prio[m:] = drawn_prio[positions[m:]]
-            else:
-                extra = self._top_priority_excluding(uniq, b - m)
-                chosen[m:] = extra
-                prio[m:] = self.tree.leaves(0)[extra]
+            else:  # the highest-priority slots not drawn, then (fewer than B filled) stage-one draws again
+                top = min(b - m, int(self.size[0]) - uniq.shape[0])
+                if top:
+                    extra = self._top_priority_excluding(uniq, top)
+                    chosen[m : m + top] = extra
+                    prio[m : m + top] = self.tree.leaves(0)[extra]
+                if m + top < b:
+                    again = np.minimum((shuffle_u[m + top : b] * k).astype(np.int64), k - 1)
+                    chosen[m + top :] = cand[again]
+                    prio[m + top :] = drawn_prio[again]
         p_min = min(drawn_min, float(prio.min())) if p.weight_norm == "buffer" else float(prio.min())
         if not self._inclusion:
             return chosen, power_of(prio / p_min, -beta, np.float32)

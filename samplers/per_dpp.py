@@ -460,7 +460,8 @@ class PERDPPSampler(PERSampler):
             self.kept_count[groups, slots] = 0.0
 
     def sample(self, batch_size: int, td_fn: GroupTdFn | None = None) -> Batch:
-        self._check_can_sample(batch_size, distinct=True)
+        # Distinct where it can be: a buffer holding fewer than B transitions still gives B rows (the shortfall fill).
+        self._check_can_sample(batch_size, distinct=False)
         p = self.params
         if p.refresh == "candidates" and td_fn is None:
             raise ValueError(
@@ -522,10 +523,18 @@ class PERDPPSampler(PERSampler):
         self.candidate_rows = positions if p.refresh == "candidates" and all_candidates else None
         if not all_candidates:
             for s in short:
+                # The highest-priority transitions not drawn; where the buffer runs out of them (fewer than B
+                # stored), stage-one draws again at the positions the unused shuffle uniforms give.
                 m = int(n_distinct[s])
-                extra = self._top_priority_excluding(s, distinct[s, :m], batch_size - m)
-                chosen[s, m:] = extra
-                prio[s, m:] = self.tree.leaves(s)[extra]
+                top = min(batch_size - m, int(st.size[s]) - m)
+                if top:
+                    extra = self._top_priority_excluding(s, distinct[s, :m], top)
+                    chosen[s, m : m + top] = extra
+                    prio[s, m : m + top] = self.tree.leaves(s)[extra]
+                if m + top < batch_size:
+                    again = np.minimum((shuffle_u[s, m + top : batch_size] * k).astype(np.int64), k - 1)
+                    chosen[s, m + top :] = cand.indices[s, again]
+                    prio[s, m + top :] = drawn_prio[s, again]
         if p.weight_norm == "buffer":
             p_min = np.minimum(drawn_min, prio.min(axis=1))
         else:

@@ -336,20 +336,19 @@ def test_a_million_updates_leave_no_drift(rule: str, flavour: str) -> None:
 
 @pytest.mark.parametrize(("rule", "flavour"), PATHS)
 def test_fewer_items_than_the_batch_is_the_same_on_every_path(rule: str, flavour: str) -> None:
-    """``per``, ``per_rank`` and ``per_laber`` draw with replacement, so any batch once an item is stored;
-    ``per_dpp`` draws distinct items and refuses a batch larger than the buffer. An empty buffer is refused."""
+    """Once an item is stored every path gives a whole batch, as a uniform replay buffer does: ``per``,
+    ``per_rank`` and ``per_laber`` draw with replacement; ``per_dpp`` keeps every stored item (it cannot keep
+    more distinct ones) and its shortfall rule fills the rest. An empty buffer is refused."""
     path = make(rule, flavour, 16)
     with pytest.raises(ValueError, match="empty buffer"):
         path.sample(4)
     path.add(3)
+    idx, w = path.sample(8)
+    assert idx.shape == (8,) and set(idx.tolist()) <= {0, 1, 2} and (w > 0).all() and np.isfinite(w).all()
     if rule == "per_dpp":
-        with pytest.raises(ValueError, match="per_dpp draws 8 distinct transitions but .* holds only 3"):
-            path.sample(8)
+        assert set(idx.tolist()) == {0, 1, 2}  # all three kept before any repeat
         idx, _ = path.sample(3)
         np.testing.assert_array_equal(np.sort(idx), [0, 1, 2])
-    else:
-        idx, w = path.sample(8)
-        assert idx.shape == (8,) and set(idx.tolist()) <= {0, 1, 2} and (w > 0).all()
 
 
 # seeding ------------------------------------------------------------------------

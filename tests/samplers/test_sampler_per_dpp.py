@@ -146,11 +146,21 @@ def test_quality_kernel_prefers_high_priority():
 
 
 def test_too_few_transitions_for_distinct_batch():
-    for name in ("dpp", "per_dpp"):
-        buf = samplers.make(name, 10, (2,), seed=0)
-        buf.add(np.zeros((3, 2)), np.zeros(3, int), np.zeros(3), np.zeros((3, 2)), np.zeros(3, bool))
-        with pytest.raises(ValueError, match="distinct"):
-            buf.sample(4, td_fn=lambda c: np.ones(len(c)))
+    # dpp (uniform candidates, weights 1) has no shortfall rule: it refuses; per_dpp keeps every stored
+    # transition and fills the rest by its weights rule, in both weight variants.
+    buf = samplers.make("dpp", 10, (2,), seed=0)
+    buf.add(np.zeros((3, 2)), np.zeros(3, int), np.zeros(3), np.zeros((3, 2)), np.zeros(3, bool))
+    with pytest.raises(ValueError, match="distinct"):
+        buf.sample(4)
+    for weights in ("inclusion", "paper"):
+        buf = samplers.make("per_dpp", 10, (2,), seed=0, weights=weights)
+        obs = np.arange(6, dtype=np.float64).reshape(3, 2)
+        buf.add(obs, np.zeros(3, int), np.zeros(3), obs + 1, np.zeros(3, bool))
+        b = buf.sample(8, td_fn=lambda c: np.ones(len(c)))
+        idx = np.asarray(b.indices).reshape(-1)
+        assert idx.shape == (8,) and set(idx.tolist()) == {0, 1, 2}
+        w = np.asarray(b.weights).reshape(-1)
+        assert np.isfinite(w).all() and (w > 0).all()
 
 
 def test_features_from_storage_match_array_features():

@@ -1,0 +1,121 @@
+"""The SB3 buffers' n-step returns against SB3's own ``NStepReplayBuffer``; ``PERDQN(n_steps=...)`` trains on
+them; samples are ``ReplayBufferSamples``; a buffer smaller than the batch gives whole batches."""
+
+from __future__ import annotations
+
+import pickle
+import warnings
+
+import numpy as np
+import pytest
+from gymnasium import spaces
+
+pytest.importorskip("stable_baselines3")
+torch = pytest.importorskip("torch")
+
+from stable_baselines3.common.buffers import NStepReplayBuffer  # noqa: E402
+from stable_baselines3.common.type_aliases import ReplayBufferSamples  # noqa: E402
+
+from perdpp.integrations.sb3 import (  # noqa: E402
+    PERDQN,
+    LaBERReplayBuffer,
+    PERDPPReplayBuffer,
+    PERLaBERReplayBuffer,
+    PERRankReplayBuffer,
+    PERReplayBuffer,
+)
+
+D = 3
+OBS = spaces.Box(-np.inf, np.inf, shape=(D,), dtype=np.float32)
+ACT = spaces.Discrete(4)
+ALL = [PERReplayBuffer, PERRankReplayBuffer, PERDPPReplayBuffer, LaBERReplayBuffer, PERLaBERReplayBuffer]
+
+
+def _fill(bufs: list, steps: int, n_envs: int, seed: int = 0) -> None:
+    """The same random transitions (with terminations and timeouts) into every buffer."""
+    rng = np.random.default_rng(seed)
+    for _ in range(steps):
+        obs = rng.normal(size=(n_envs, D)).astype(np.float32)
+        nobs = rng.normal(size=(n_envs, D)).astype(np.float32)
+        act = rng.integers(0, 4, size=(n_envs, 1))
+        rew = rng.normal(size=n_envs).astype(np.float32)
+        done = rng.random(n_envs) < 0.15
+        infos = [{"TimeLimit.truncated": bool(d and rng.random() < 0.4)} for d in done]
+        for b in bufs:
+            b.add(obs, nobs, act, rew, done, infos)
+
+
+@pytest.mark.parametrize("n_envs", [1, 3])
+@pytest.mark.parametrize("steps", [4, 40], ids=["not-full", "wrapped"])
+@pytest.mark.parametrize("n", [2, 5])
+def test_n_step_samples_equal_sb3s_own(n_envs: int, steps: int, n: int) -> None:
+    size = 16
+    ours = PERReplayBuffer(size, OBS, ACT, n_envs=n_envs, n_steps=n, gamma=0.9, seed=0)
+    sb3 = NStepReplayBuffer(size, OBS, ACT, n_envs=n_envs, n_steps=n, gamma=0.9)
+    _fill([ours, sb3], steps, n_envs)
+    batch = np.arange(sb3.buffer_size if sb3.full else sb3.pos)  # SB3 keeps buffer_size // n_envs positions
+    np.random.seed(5)  # SB3 draws the rows' envs from numpy's global generator: draw the same ones here
+    theirs = sb3._get_samples(batch)
+    np.random.seed(5)
+    envs = np.random.randint(0, n_envs, size=batch.shape)
+    mine = ours.gather(batch * n_envs + envs, np.ones(batch.size, np.float32))
+    for field in ("observations", "actions", "next_observations", "dones", "rewards", "discounts"):
+        np.testing.assert_array_equal(getattr(mine, field).numpy(), getattr(theirs, field).numpy(), err_msg=field)
+
+
+def test_one_step_buffers_give_no_discounts_and_n_step_ones_do() -> None:
+    one = PERReplayBuffer(8, OBS, ACT, seed=0)
+    three = PERReplayBuffer(8, OBS, ACT, seed=0, n_steps=3)
+    _fill([one, three], 6, 1)
+    assert one.sample(4).discounts is None
+    assert three.sample(4).discounts.shape == (4, 1)
+
+
+@pytest.mark.parametrize("bad", [0, -1, 1.5, True])
+def test_bad_n_steps_is_one_line(bad: object) -> None:
+    with pytest.raises(ValueError, match="n_steps must be an integer >= 1"):
+        PERReplayBuffer(8, OBS, ACT, n_steps=bad)
+
+
+def test_perdqn_passes_its_n_steps_to_the_buffer_without_sb3s_warning() -> None:
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        model = PERDQN("MlpPolicy", "CartPole-v1", n_steps=3, gamma=0.95, learning_starts=40, seed=0, verbose=0)
+    assert (model.replay_buffer.n_steps, model.replay_buffer.gamma) == (3, 0.95)
+    model.learn(120)
+    d = model.replay_buffer.sample(16).discounts.reshape(-1).numpy()
+    powers = np.array([0.95, 0.95**2, 0.95**3], dtype=np.float32)
+    assert np.isclose(d[:, None], powers[None, :]).any(axis=1).all() and np.isclose(d, powers[2]).any()
+    with pytest.raises(ValueError, match="replay_buffer_kwargs n_steps=2 differs from the model's n_steps=3"):
+        PERDQN("MlpPolicy", "CartPole-v1", n_steps=3, replay_buffer_kwargs={"n_steps": 2})
+
+
+@pytest.mark.parametrize("cls", ALL, ids=lambda c: c.__name__)
+def test_samples_are_sb3s_replay_buffer_samples_with_weights_and_slots(cls: type) -> None:
+    buf = cls(32, OBS, ACT, seed=0)
+    buf.set_td_fn(lambda s: np.abs(s.rewards.numpy().reshape(-1)) + 0.1)
+    _fill([buf], 20, 1)
+    s = buf.sample(8)
+    assert isinstance(s, ReplayBufferSamples) and len(s) == len(ReplayBufferSamples._fields)
+    assert s.weights.shape == (8, 1) and s.indices.shape == (8,)
+    t = pickle.loads(pickle.dumps(s))
+    np.testing.assert_array_equal(t.indices, s.indices)
+    np.testing.assert_array_equal(t.weights.numpy(), s.weights.numpy())
+
+
+@pytest.mark.parametrize("cls", ALL, ids=lambda c: c.__name__)
+def test_a_buffer_holding_fewer_than_the_batch_gives_a_whole_batch(cls: type) -> None:
+    buf = cls(32, OBS, ACT, seed=0)
+    buf.set_td_fn(lambda s: np.abs(s.rewards.numpy().reshape(-1)) + 0.1)
+    _fill([buf], 3, 1)
+    s = buf.sample(8)
+    assert s.observations.shape == (8, D) and set(s.indices.tolist()) <= {0, 1, 2}
+    assert torch.isfinite(s.weights).all() and (s.weights > 0).all()
+
+
+def test_perdqn_with_per_dpp_trains_from_a_buffer_smaller_than_its_batch() -> None:
+    model = PERDQN(
+        "MlpPolicy", "CartPole-v1", replay_buffer_class=PERDPPReplayBuffer, learning_starts=4, batch_size=32, seed=0
+    )
+    model.learn(40)
+    assert model._n_updates > 0
