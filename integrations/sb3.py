@@ -92,10 +92,15 @@ _UNUPDATED_WARN = 100
 def _check_spaces(
     owner: str, observation_space: spaces.Space, action_space: spaces.Space, optimize_memory_usage: bool
 ) -> None:
-    if not isinstance(observation_space, spaces.Box):
+    if isinstance(observation_space, spaces.Dict):
         raise ValueError(
-            f"{owner} takes Box observations (any shape), got {type(observation_space).__name__}; "
-            "flatten Dict observations first (gymnasium.wrappers.FlattenObservation)"
+            f"{owner} takes the observation spaces SB3's ReplayBuffer stores (Box, Discrete, MultiDiscrete, "
+            "MultiBinary), not Dict; flatten it first (gymnasium.wrappers.FlattenObservation)"
+        )
+    if not isinstance(observation_space, (spaces.Box, spaces.Discrete, spaces.MultiDiscrete, spaces.MultiBinary)):
+        raise ValueError(
+            f"{owner} takes the observation spaces SB3's ReplayBuffer stores (Box, Discrete, MultiDiscrete, "
+            f"MultiBinary), got {type(observation_space).__name__}"
         )
     if not isinstance(action_space, spaces.Discrete):
         raise ValueError(f"{owner} takes a Discrete action space (DQN), got {action_space}")
@@ -410,6 +415,15 @@ class PERLaBERReplayBuffer(_LaBERSampling):
 
 def _check_env_actions(env: Any) -> None:
     space = getattr(env, "action_space", None)
+    if isinstance(env, str):  # an id, as SB3 takes one: its registered action space, without stepping it
+        import gymnasium as gym
+
+        try:
+            made = gym.make(env)
+        except Exception:  # noqa: BLE001 - SB3 reports an id it cannot make in its own words
+            return
+        space = made.action_space
+        made.close()
     if space is not None and not isinstance(space, spaces.Discrete):
         raise ValueError(
             f"PERDQN needs a Discrete action space (it picks argmax Q), got {space}; "
@@ -465,7 +479,16 @@ class PERDQN(DQN):
         self.replay_buffer.set_td_fn(self.td_errors)
 
     def load_replay_buffer(self, path: Any, truncate_last_traj: bool = True) -> None:
+        """SB3's, refusing (ValueError) a buffer that is not one of this module's, with the model's buffer kept."""
+        kept = getattr(self, "replay_buffer", None)
         super().load_replay_buffer(path, truncate_last_traj)
+        if not isinstance(self.replay_buffer, PERReplayBuffer):
+            got = type(self.replay_buffer).__name__
+            self.replay_buffer = kept
+            raise ValueError(
+                f"PERDQN.load_replay_buffer: {path} holds a {got}, not one of PERReplayBuffer, PERRankReplayBuffer, "
+                "PERDPPReplayBuffer, LaBERReplayBuffer or PERLaBERReplayBuffer; the model keeps its buffer"
+            )
         self._attach_td_fn()
 
     def _q_and_target(self, data: PrioritizedReplayBufferSamples) -> tuple[th.Tensor, th.Tensor]:

@@ -145,7 +145,7 @@ def test_save_and_load_keep_training(tmp_path) -> None:
 
 def test_bad_use_is_a_clear_error() -> None:
     dict_obs = spaces.Dict({"a": OBS})
-    with pytest.raises(ValueError, match="Box observations.*FlattenObservation"):
+    with pytest.raises(ValueError, match="not Dict; flatten it first.*FlattenObservation"):
         PERReplayBuffer(10, dict_obs, ACT)
     with pytest.raises(ValueError, match="optimize_memory_usage=False"):
         PERReplayBuffer(10, OBS, ACT, optimize_memory_usage=True)

@@ -119,3 +119,42 @@ def test_perdqn_with_per_dpp_trains_from_a_buffer_smaller_than_its_batch() -> No
     )
     model.learn(40)
     assert model._n_updates > 0
+
+
+@pytest.mark.parametrize(
+    "space", [spaces.Discrete(5), spaces.MultiDiscrete([3, 4]), spaces.MultiBinary(6)], ids=lambda s: type(s).__name__
+)
+@pytest.mark.parametrize("cls", [PERReplayBuffer, PERDPPReplayBuffer], ids=lambda c: c.__name__)
+def test_the_observation_spaces_sb3s_buffer_stores_are_taken(space: spaces.Space, cls: type) -> None:
+    buf = cls(16, space, ACT, seed=0)
+    buf.set_td_fn(lambda s: np.ones(len(s.indices)))
+    space.seed(0)
+    for _ in range(10):
+        buf.add(np.array([space.sample()]), np.array([space.sample()]), np.array([[1]]), np.ones(1), np.zeros(1), [{}])
+    s = buf.sample(4)
+    assert s.observations.shape[0] == 4 and torch.isfinite(s.weights).all()
+
+
+def test_a_dict_observation_space_is_one_line_naming_the_valid_ones() -> None:
+    d = spaces.Dict({"a": OBS})
+    with pytest.raises(ValueError, match="Box, Discrete, MultiDiscrete, MultiBinary\\), not Dict"):
+        PERReplayBuffer(8, d, ACT)
+
+
+def test_a_continuous_action_env_id_is_the_readmes_value_error() -> None:
+    with pytest.raises(ValueError, match="PERDQN needs a Discrete action space"):
+        PERDQN("MlpPolicy", "Pendulum-v1")
+
+
+def test_loading_a_plain_sb3_buffer_is_refused_and_the_model_keeps_its_own(tmp_path) -> None:  # noqa: ANN001
+    from stable_baselines3 import DQN
+
+    plain = DQN("MlpPolicy", "CartPole-v1", learning_starts=10, seed=0)
+    plain.learn(30)
+    plain.save_replay_buffer(tmp_path / "plain.pkl")
+    model = PERDQN("MlpPolicy", "CartPole-v1", learning_starts=10, seed=0)
+    mine = model.replay_buffer
+    with pytest.raises(ValueError, match="holds a ReplayBuffer, not one of PERReplayBuffer"):
+        model.load_replay_buffer(tmp_path / "plain.pkl")
+    assert model.replay_buffer is mine
+    model.learn(30)  # trains on as before
