@@ -127,7 +127,11 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="multi: seed that places the agents' starts and goals on a single-agent map (default 0)",
     )
     p.add_argument("--json", action="store_true", help="print one JSON object per seed, one per line")
-    p.add_argument("--save", metavar="DIR", help="write the trained networks, config and results to DIR")
+    p.add_argument(
+        "--save",
+        metavar="DIR",
+        help="write the trained networks, config and results to DIR (maze and Gymnasium runs; perdpp eval DIR)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=_run)
 
@@ -168,8 +172,8 @@ def _run(args: argparse.Namespace) -> int:
     cfg = build_config(
         args.agent, args.sampler, args.sets, map_spec=args.map, epochs=args.epochs, extra=_env_keys(args)
     )
-    if args.save and cfg.env.kind != "single":
-        raise UserError(f"--save is not available with --env {cfg.env.kind}")
+    if args.save and cfg.env.kind not in ("single", "gym"):
+        raise UserError(f"--save is not available with --env {cfg.env.kind} (valid: --env single, or a Gymnasium id)")
     if args.save:
         from perdpp.agents.persist import check_save_target
 
