@@ -40,6 +40,7 @@ supported.
 from __future__ import annotations
 
 import pickle
+import warnings
 from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
@@ -70,6 +71,39 @@ def _as_slots(index: Any) -> np.ndarray:
     if isinstance(index, torch.Tensor):
         return index.detach().to("cpu", torch.int64).numpy().reshape(-1)
     return np.asarray(index, dtype=np.int64).reshape(-1)
+
+
+def _written(index: Any) -> np.ndarray:
+    """The slots of an ``add``/``extend``/``mark_update`` call; index -1 (an item a writer did not keep, as
+    ``TensorDictMaxValueWriter`` marks it) is dropped."""
+    slots = _as_slots(index)
+    return slots[slots >= 0] if slots.size and slots.min() < 0 else slots
+
+
+class EmptyStorageError(RuntimeError, ValueError):
+    """Sampling an empty storage: TorchRL's own samplers raise ``RuntimeError`` (this message), the suite's a
+    ``ValueError``; this is both."""
+
+
+def _begin_sample(sampler: Any, storage: Storage) -> None:
+    """What every ``sample`` does first: a 1-D storage that holds something; slots it holds that the sampler
+    never saw get the running maximum; and, when the replay buffer was given a ``generator`` (TorchRL sets
+    it as the sampler's ``_rng``), the sampler's draws follow it: its numpy generator is seeded from one draw
+    of that generator per call."""
+    _check_storage(type(sampler).__name__, storage)
+    if len(storage) == 0:
+        raise EmptyStorageError(_EMPTY_STORAGE)
+    sync = getattr(sampler, "_sync", None)
+    if sync is not None:
+        sync(storage)
+    gen = getattr(sampler, "_rng", None)
+    if isinstance(gen, torch.Generator):
+        seed = int(torch.randint(0, 2**62, (1,), generator=gen, device=gen.device).item())
+        sampler.index.rng = np.random.default_rng(seed)
+
+
+#: TorchRL's message for sampling an empty storage.
+_EMPTY_STORAGE = "Cannot sample from an empty storage (an empty buffer)."
 
 
 def _check_storage(owner: str, storage: Storage) -> None:
@@ -159,6 +193,7 @@ class _IndexState:
         if state_dict.get("rule") != self.rule:
             raise ValueError(f"state is of a {state_dict.get('rule')!r} sampler, this one is {self.rule!r}")
         self.index.load_state_dict(state_dict["index"])
+        self.params = getattr(self.index, "params", getattr(self, "params", None))  # an alpha set before saving
 
     def dumps(self, path: str | Path) -> None:
         _dump_state(self.state_dict(), path)
@@ -182,6 +217,10 @@ class PERSampler(_IndexState, PrioritizedSampler):
         seed: seed of the sampler's own generator.
 
     ``sample`` returns the slots and ``{"priority_weight": w}``, float32 IS weights in (0, 1].
+    ``alpha`` and ``beta`` can be set (TorchRL's ``ParameterScheduler`` anneals them); the
+    replay buffer's ``generator`` drives the draws when given; items a writer did not keep
+    (index -1) are skipped; an empty storage raises TorchRL's ``RuntimeError`` (also a
+    ``ValueError``). ``max_priority_within_buffer=True`` is refused (see ``__init__``).
     """
 
     rule = "per"
@@ -189,6 +228,12 @@ class PERSampler(_IndexState, PrioritizedSampler):
     # PrioritizedSampler.__init__ is not called: it builds TorchRL's C++ segment
     # trees (whose extension may not load); these samplers keep their own.
     def __init__(self, max_capacity: int, *, seed: int | None = None, **params: Any) -> None:
+        if params.pop("max_priority_within_buffer", False):
+            raise ValueError(
+                f"{type(self).__name__}: max_priority_within_buffer=True is not supported: new data gets the running "
+                "maximum priority (Schaul et al.'s rule); the maximum over the items held now would need a max tree "
+                "beside the sum and min trees, which these samplers do not keep"
+            )
         self._max_capacity = int(max_capacity)
         self.params = build_params(self.rule, params)
         self.index = self._make_index(_rng(seed))
@@ -213,7 +258,15 @@ class PERSampler(_IndexState, PrioritizedSampler):
 
     @alpha.setter
     def alpha(self, value: float) -> None:
-        raise AttributeError(f"{type(self).__name__}.alpha is fixed at construction ({self.params.alpha})")
+        """As TorchRL's: the stored priorities follow the new exponent at once (from alpha 0 they cannot, and
+        keep their value until updated, with a warning), so ``ParameterScheduler`` can anneal it."""
+        if not self.index.set_alpha(value):
+            warnings.warn(
+                f"{type(self).__name__}: alpha set from 0 to {value}; the stored priorities (all equal at alpha 0) "
+                "keep their value until they are next updated",
+                stacklevel=2,
+            )
+        self.params = self.index.params
 
     @property
     def beta(self) -> float:
@@ -222,10 +275,9 @@ class PERSampler(_IndexState, PrioritizedSampler):
 
     @beta.setter
     def beta(self, value: float) -> None:
-        raise AttributeError(
-            f"{type(self).__name__}.beta follows its schedule (beta0={self.params.beta0}, "
-            f"beta_steps={self.params.beta_steps})"
-        )
+        """A value set here (by ``ParameterScheduler``, say) is used by every later draw in place of the
+        sampler's own beta0 -> 1 schedule."""
+        self.index.set_beta(value)
 
     @property
     def default_priority(self) -> float:
@@ -248,13 +300,13 @@ class PERSampler(_IndexState, PrioritizedSampler):
     # writes ------------------------------------------------------------------------
 
     def add(self, index: int | torch.Tensor) -> None:
-        self.index.add(_as_slots(index))
+        self.index.add(_written(index))
 
     def extend(self, index: torch.Tensor | tuple) -> None:
-        self.index.add(_as_slots(index))
+        self.index.add(_written(index))
 
     def mark_update(self, index: int | torch.Tensor, *, storage: Storage | None = None) -> None:
-        self.index.add(_as_slots(index))
+        self.index.add(_written(index))
 
     @torch.no_grad()
     def update_priority(
@@ -262,8 +314,7 @@ class PERSampler(_IndexState, PrioritizedSampler):
     ) -> None:
         """Priorities of ``index`` from ``priority`` (|TD|, scalar or one per index); index -1 is skipped."""
         if storage is not None:
-            _check_storage(type(self).__name__, storage)
-        self._sync(storage)
+            _begin_sample(self, storage)
         slots, prio = _slot_priorities(index, priority)
         if slots.size:
             self.index.update(slots, prio)
@@ -274,8 +325,7 @@ class PERSampler(_IndexState, PrioritizedSampler):
         return len(storage)
 
     def sample(self, storage: Storage, batch_size: int) -> tuple[torch.Tensor, dict]:
-        _check_storage(type(self).__name__, storage)
-        self._sync(storage)
+        _begin_sample(self, storage)
         slots, weights = self.index.sample(batch_size)
         return torch.from_numpy(slots), {"priority_weight": torch.from_numpy(weights)}
 
@@ -340,8 +390,7 @@ class PERDPPSampler(PERSampler):
         self.td_fn = td_fn
 
     def sample(self, storage: Storage, batch_size: int) -> tuple[torch.Tensor, dict]:
-        _check_storage(type(self).__name__, storage)
-        self._sync(storage)
+        _begin_sample(self, storage)
         slot_td = None
         if self.index.needs_td_fn:
             fn = getattr(self, "td_fn", None)
@@ -400,8 +449,7 @@ class PERLaBERSampler(PERSampler):
         self.td_fn = td_fn
 
     def sample(self, storage: Storage, batch_size: int) -> tuple[torch.Tensor, dict]:
-        _check_storage(type(self).__name__, storage)
-        self._sync(storage)
+        _begin_sample(self, storage)
         slots, weights = self.index.sample(batch_size, _candidate_td_fn(self, storage))
         return torch.from_numpy(slots), {"priority_weight": torch.from_numpy(weights)}
 
@@ -448,13 +496,13 @@ class LaBERSampler(_IndexState, Sampler):
                 self.index.add(np.arange(len(self.index), n, dtype=np.int64))
 
     def add(self, index: int | torch.Tensor) -> None:
-        self.index.add(_as_slots(index))
+        self.index.add(_written(index))
 
     def extend(self, index: torch.Tensor | tuple) -> None:
-        self.index.add(_as_slots(index))
+        self.index.add(_written(index))
 
     def mark_update(self, index: int | torch.Tensor, *, storage: Storage | None = None) -> None:
-        self.index.add(_as_slots(index))
+        self.index.add(_written(index))
 
     @torch.no_grad()
     def update_priority(
@@ -466,8 +514,7 @@ class LaBERSampler(_IndexState, Sampler):
         self.index.update(slots, prio)
 
     def sample(self, storage: Storage, batch_size: int) -> tuple[torch.Tensor, dict]:
-        _check_storage(type(self).__name__, storage)
-        self._sync(storage)
+        _begin_sample(self, storage)
         slots, weights = self.index.sample(batch_size, _candidate_td_fn(self, storage))
         return torch.from_numpy(slots), {"priority_weight": torch.from_numpy(weights)}
 
@@ -490,7 +537,7 @@ class DPPSampler(Sampler):
         self.feature_keys = tuple(feature_keys)
 
     def sample(self, storage: Storage, batch_size: int) -> tuple[torch.Tensor, dict]:
-        _check_storage(type(self).__name__, storage)
+        _begin_sample(self, storage)
         slots, weights = self.index.sample(
             batch_size, len(storage), lambda s: storage_features(storage, s, self.feature_keys)
         )

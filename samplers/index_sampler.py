@@ -20,12 +20,13 @@ candidates' scores LaBER and PER-LaBER subsample by).
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from typing import Any
 
 import numpy as np
 
-from perdpp.samplers.base import check_td
+from perdpp.samplers.base import check_real, check_td
 from perdpp.samplers.dpp import DPPParams
 from perdpp.samplers.greedy_map import greedy_map_stats
 from perdpp.samplers.ieee_math import power_of
@@ -119,7 +120,31 @@ class PERIndexSampler:
         self._norm = 0 if params.weight_norm == "buffer" else 1
         self.samples = 0
         self.beta = float(params.beta0)
+        self.beta_fixed: float | None = None  # set_beta: a value a caller's schedule drives, in place of ours
         self.clear()
+
+    def set_beta(self, value: float) -> None:
+        """From now on every draw uses IS exponent ``value`` (in [0, 1]) instead of the beta0 -> 1 schedule."""
+        check_real("beta", value, low=0.0, high=1.0)
+        self.beta_fixed = self.beta = float(value)
+
+    def set_alpha(self, value: float) -> bool:
+        """Priority exponent ``value`` (>= 0) from now on. Stored priorities ``(|td| + eps) ** alpha`` are raised to
+        ``value / alpha`` so they follow it at once; from alpha 0 they cannot be (every priority is 1 there) and
+        keep that until updated. Returns False in that case."""
+        check_real("alpha", value, low=0.0)
+        old = float(self.params.alpha)
+        if float(value) == old:
+            return True
+        self.params = dataclasses.replace(self.params, alpha=float(value))
+        if old == 0.0:
+            return False
+        n = int(self.size[0])
+        ratio = float(value) / old
+        leaves = power_of(self.tree.leaves(0)[:n].copy(), ratio)
+        self.tree.set(np.zeros(n, dtype=np.int64), np.arange(n, dtype=np.int64), leaves)
+        self.max_prio[0] = float(power_of(self.max_prio.copy(), ratio)[0])
+        return True
 
     def clear(self) -> None:
         """Forget every priority (an emptied storage); the beta schedule keeps its count."""
@@ -186,7 +211,7 @@ class PERIndexSampler:
     # sampling --------------------------------------------------------------------
 
     def _next_beta(self) -> float:
-        self.beta = annealed_beta(self.params, self.samples)
+        self.beta = annealed_beta(self.params, self.samples) if self.beta_fixed is None else self.beta_fixed
         self.samples += 1
         return self.beta
 
@@ -221,6 +246,8 @@ class PERIndexSampler:
             "size": int(self.size[0]),
             "samples": int(self.samples),
             "beta": float(self.beta),
+            "beta_fixed": self.beta_fixed,
+            "alpha": float(self.params.alpha),
             "rng": self.rng.bit_generator.state,
         }
 
@@ -235,6 +262,9 @@ class PERIndexSampler:
         self.size = np.array([state["size"]], dtype=np.int64)
         self.samples = int(state["samples"])
         self.beta = float(state["beta"])
+        self.beta_fixed = None if state.get("beta_fixed") is None else float(state["beta_fixed"])
+        if "alpha" in state and float(state["alpha"]) != float(self.params.alpha):  # the leaves already follow it
+            self.params = dataclasses.replace(self.params, alpha=float(state["alpha"]))
         self.rng.bit_generator.state = state["rng"]
 
     def stats(self) -> dict[str, Any]:
@@ -264,8 +294,23 @@ class PERRankIndexSampler:
         self._norm = 0 if params.weight_norm == "buffer" else 1
         self.samples = 0
         self.beta = float(params.beta0)
+        self.beta_fixed: float | None = None
         self.rank_mass = rank_mass_prefix(self.capacity, float(params.alpha))
         self.clear()
+
+    def set_beta(self, value: float) -> None:
+        """From now on every draw uses IS exponent ``value`` (in [0, 1]) instead of the beta0 -> 1 schedule."""
+        check_real("beta", value, low=0.0, high=1.0)
+        self.beta_fixed = self.beta = float(value)
+
+    def set_alpha(self, value: float) -> bool:
+        """Rank exponent ``value`` (>= 0) from now on: the ranks' masses are recomputed (a rank does not depend on
+        alpha, so nothing stored changes). Returns True."""
+        check_real("alpha", value, low=0.0)
+        if float(value) != float(self.params.alpha):
+            self.params = dataclasses.replace(self.params, alpha=float(value))
+            self.rank_mass = rank_mass_prefix(self.capacity, float(value))
+        return True
 
     @property
     def needs_td_fn(self) -> bool:
@@ -321,7 +366,7 @@ class PERRankIndexSampler:
         b = _check_batch_size(batch_size)
         if self.count[0] == 0:
             raise ValueError("cannot sample from an empty buffer")
-        self.beta = annealed_beta(self.params, self.samples)
+        self.beta = annealed_beta(self.params, self.samples) if self.beta_fixed is None else self.beta_fixed
         self.samples += 1
         u = np.empty((1, b), dtype=np.float64)
         self.rng.random(out=u[0])
@@ -343,6 +388,8 @@ class PERRankIndexSampler:
             "max_key": float(self.max_key[0]),
             "samples": int(self.samples),
             "beta": float(self.beta),
+            "beta_fixed": self.beta_fixed,
+            "alpha": float(self.params.alpha),
             "rng": self.rng.bit_generator.state,
         }
 
@@ -358,6 +405,9 @@ class PERRankIndexSampler:
         self.max_key[0] = float(state["max_key"])
         self.samples = int(state["samples"])
         self.beta = float(state["beta"])
+        self.beta_fixed = None if state.get("beta_fixed") is None else float(state["beta_fixed"])
+        if "alpha" in state:
+            self.set_alpha(float(state["alpha"]))
         self.rng.bit_generator.state = state["rng"]
 
     def stats(self) -> dict[str, Any]:
