@@ -80,7 +80,7 @@ def _kept_index_rows(index: Path, in_store: set[str]) -> list[list[str]]:
 REFERENCE_PAGE = "reference.md"
 
 
-def _write_reference_data(out: Path, rows: list[list[str]], in_store: set[str]) -> Path:
+def _write_reference_data(out: Path, rows: list[list[str]], written_now: set[str]) -> Path:
     """``data/reference.csv``: every seed of the summary's rows, kept as :func:`_write_reference` keeps rows."""
     path = out / DATA_DIR / "reference.csv"
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -89,7 +89,7 @@ def _write_reference_data(out: Path, rows: list[list[str]], in_store: set[str]) 
         with open(path, newline="", encoding="utf-8") as fh:
             old = list(csv.reader(fh))
         if old and tuple(old[0]) == reference.SEED_HEADER:
-            kept = [r for r in old[1:] if r and r[0] not in in_store and (out / f"{slug(r[0])}.md").exists()]
+            kept = [r for r in old[1:] if r and r[0] not in written_now and (out / f"{slug(r[0])}.md").exists()]
     with open(path, "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
         w.writerow(reference.SEED_HEADER)
@@ -97,15 +97,15 @@ def _write_reference_data(out: Path, rows: list[list[str]], in_store: set[str]) 
     return path
 
 
-def _write_reference(out: Path, rows: list[list[str]], in_store: set[str], label: str) -> Path:
-    """``reference.md``: the verdict rows of this store's pages, then the rows an existing file holds for pages
-    still in the folder whose experiments this store lacks (as :func:`_kept_index_rows` keeps index rows)."""
+def _write_reference(out: Path, rows: list[list[str]], written_now: set[str], label: str) -> Path:
+    """``reference.md``: the rows an existing file holds for pages still in the folder that were not written now
+    (``written_now``: the experiments whose pages this call wrote), then the verdict rows of those pages."""
     path = out / REFERENCE_PAGE
     kept = []
     if path.exists():
         for line in path.read_text(encoding="utf-8").splitlines():
             m = _INDEX_ROW.match(line)
-            if m and m["name"] not in in_store and (out / m["page"]).exists():
+            if m and m["name"] not in written_now and (out / m["page"]).exists():
                 kept.append([f"[{m['name']}]({m['page']})", *(c.strip() for c in m["rest"].split(" | "))])
     now = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     lines = reference.summary_intro()
@@ -177,9 +177,9 @@ def write_leaderboards(
             ]
         )
     if reference_rows or (out / REFERENCE_PAGE).exists():
-        in_store = {e["name"] for e in store.experiments()}
-        written.append(_write_reference(out, reference_rows, in_store, label))
-        written.append(_write_reference_data(out, reference_seeds, in_store))
+        # Rows of pages not written now (another store's, or an experiment not chosen) stay as they are.
+        written.append(_write_reference(out, reference_rows, chosen, label))
+        written.append(_write_reference_data(out, reference_seeds, chosen))
     index_rows = _kept_index_rows(out / "index.md", {e["name"] for e in store.experiments()}) + index_rows
     now = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")
     index = [

@@ -205,3 +205,14 @@ values = { "CartPole-v1" = [20.0, 100.0], "Acrobot-v1" = [-90.0, 5.0] }
     assert main(["leaderboard", "--store", other, "--out", str(out), "--reps", "100"]) == 0
     assert (out / "reference.md").read_text().count("| [ref](ref.md) |") == 2
     assert len(list(csv.DictReader((out / "data" / "reference.csv").open()))) == 3
+    # So does a page of another experiment of the same store, written alone.
+    assert (
+        main(
+            ["bench", "--runs", "dqn", "--maps", "CartPole-v1", "--experiment", "y", "--store", store, "--quiet"]
+            + [a for k, v in TINY.items() for a in ("--set", f"{k}={v}")]
+        )
+        == 0
+    )
+    assert main(["leaderboard", "--store", store, "--experiment", "y", "--out", str(out), "--reps", "100"]) == 0
+    assert (out / "reference.md").read_text().count("| [ref](ref.md) |") == 2
+    assert len(list(csv.DictReader((out / "data" / "reference.csv").open()))) == 3
