@@ -272,7 +272,7 @@ def _want_str(v: Any, origin: str, key: str) -> str:
 
 def _want_str_list(v: Any, origin: str, key: str) -> list[str]:
     if isinstance(v, str):
-        v = split_list(v)
+        v = split_list(v, f"{origin}: {key}")
     if not isinstance(v, list) or not all(isinstance(x, str) and x.strip() for x in v):
         raise GridError(f"{origin}: {key} must be a list of names, got {v!r}")
     return [x.strip() for x in v]
@@ -295,9 +295,15 @@ def _flatten(table: Mapping[str, Any], prefix: str = "") -> dict[str, Any]:
     return out
 
 
-def split_list(text: str) -> list[str]:
-    """A comma-separated command-line list, blanks dropped."""
-    return [p.strip() for p in text.split(",") if p.strip()]
+def split_list(text: str, what: str = "list") -> list[str]:
+    """A comma-separated command-line list (``GridError`` for an empty entry, ``a,,b`` or a trailing comma:
+    a name left out by mistake); an all-blank text is the empty list."""
+    if not text.strip():
+        return []
+    parts = [p.strip() for p in text.split(",")]
+    if not all(parts):
+        raise GridError(f"{what} {text!r}: an empty entry (give names separated by single commas)")
+    return parts
 
 
 def parse_set(items: Iterable[str]) -> dict[str, str]:
@@ -486,6 +492,12 @@ def expand(spec: GridSpec) -> Experiment:
         task = (mp, cfg.env.kind, cfg.env.agents, cfg.env.placement_seed)
         if task not in digests:
             digests[task] = _map_digest(mp, "map", lambda: task_map(cfg), multi=cfg.env.kind == "multi")
+            if "@" not in mp:  # two names of one map (map1 and map1-v1) would run it twice as two "maps"
+                same = [t[0] for t, d in digests.items() if d == digests[task] and t[1:] == task[1:] and t != task]
+                if same:
+                    raise GridError(
+                        f"maps {same[0]!r} and {mp!r} are the same map (digest {digests[task][:12]}): give it once"
+                    )
         if eval_maps and not task_kind(cfg).heldout_eval:
             raise GridError(f"eval_maps: held-out evaluation is single-agent only (not with env.kind={cfg.env.kind})")
         label = cfg.label if cfg.label == "pded" else f"{cfg.label}+{agent_config.sampler_label(flat)}"
@@ -522,7 +534,7 @@ def merge_flags(
     spec = replace(base, set=dict(base.set), sweep=dict(base.sweep), page=dict(base.page))
     page = dict(spec.page)
     if page_sections is not None:
-        page["sections"] = split_list(page_sections)
+        page["sections"] = split_list(page_sections, "--page-sections")
     for key, value in (("primary", primary), ("second", second)):
         if value is not None:
             parts = split_list(value)
@@ -534,18 +546,18 @@ def merge_flags(
     if name is not None:
         spec.name = name
     if runs is not None:
-        spec.runs, spec.agents, spec.samplers = split_list(runs), [], []
+        spec.runs, spec.agents, spec.samplers = split_list(runs, "--runs"), [], []
     if agents is not None or samplers is not None:
         if agents is None and spec.runs:
             # --samplers on a spec of pairs: cross those pairs' agents instead.
             spec.agents = list(dict.fromkeys(r.partition(":")[0].strip() for r in spec.runs))
         spec.runs = []
         if agents is not None:
-            spec.agents = split_list(agents)
+            spec.agents = split_list(agents, "--agents")
         if samplers is not None:
-            spec.samplers = split_list(samplers)
+            spec.samplers = split_list(samplers, "--samplers")
     if maps is not None:
-        spec.maps = split_list(maps)
+        spec.maps = split_list(maps, "--maps")
     if seeds is not None:
         spec.seeds = seeds
     spec.set.update(parse_set(sets))
