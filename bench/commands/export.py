@@ -418,6 +418,13 @@ def handle(args: argparse.Namespace) -> int:
             report["jsonl"] = {"file": args.jsonl, **counts}
         if args.rliable:
             payload = rliable_scores(store, args.experiment[0] if args.experiment else None, args.metric)
+            left = next((st for st in store.status() if st.name == payload["experiment"]), None)
+            if left is not None and left.done < left.total:
+                print(
+                    f"perdpp export: --rliable: {payload['experiment']} has {left.done} of {left.total} cells done; "
+                    "the scores hold the finished runs only (an algorithm with none is absent)",
+                    file=sys.stderr,
+                )
             try:
                 Path(args.rliable).write_text(json.dumps(payload) + "\n", encoding="utf-8")
             except OSError as exc:

@@ -52,6 +52,25 @@ def test_rliable_scores_have_runs_by_tasks(store: Path, tmp_path: Path, capsys) 
     assert payload["metric"] == "final_success"
 
 
+def test_rliable_of_a_half_done_experiment_says_what_it_leaves_out(tmp_path: Path, capsys) -> None:
+    from perdpp.bench.store import CellRecord, Store
+
+    spec = merge_flags(GridSpec(name="half"), runs="dqn:uniform", maps="map1", seeds="0-3")
+    assert run_experiment(expand(spec), str(tmp_path / "s.db"), runner=scored_runner).ok
+    more = expand(merge_flags(GridSpec(name="half"), runs="dqn:uniform,elastic:uniform", maps="map1", seeds="0-3"))
+    records = [
+        CellRecord(c.key, c.config_hash, c.seed, c.agent, c.sampler, c.map, c.config, c.label, c.variant)
+        for c in more.cells
+    ]
+    with Store(tmp_path / "s.db") as st:  # the grid grows: elastic's 4 cells are registered, none run
+        st.register_experiment("half", records, source="test")
+    capsys.readouterr()
+    assert main(["export", "--store", str(tmp_path / "s.db"), "--rliable", str(tmp_path / "r.json")]) == 0
+    err = capsys.readouterr().err
+    assert "--rliable: half has 4 of 8 cells done; the scores hold the finished runs only" in err
+    assert set(json.loads((tmp_path / "r.json").read_text())["scores"]) == {"dqn+uniform"}
+
+
 def test_rliable_bad_requests_are_one_line(store: Path, tmp_path: Path, capsys) -> None:
     assert main(["export", "--store", str(store), "--rliable", str(tmp_path / "x.json"), "--experiment", "nope"]) == 2
     assert "not in the store" in capsys.readouterr().err
