@@ -48,16 +48,19 @@ from __future__ import annotations
 
 import argparse
 import csv
+import glob
 import json
 import lzma
 import os
 import shutil
+import socket
 import sys
 import tempfile
 from pathlib import Path
 from typing import Any
 
 from perdpp.bench.errors import UserError
+from perdpp.bench.liveness import process_gone
 from perdpp.bench.store import (
     DEFAULT_STORE,
     EPOCH_COLUMNS,
@@ -216,13 +219,26 @@ def _cell(v: Any) -> Any:
     return v
 
 
+def _staging(out: Path) -> str:
+    """The prefix of ``out``'s staging file or folder beside it: ``.NAME.PID.`` (a killed export's can be told
+    from a running one's by its pid), after clearing what exports of ``out`` killed before left there."""
+    for left in out.parent.glob(f".{glob.escape(out.name)}.*.*"):
+        pid = left.name[len(out.name) + 2 :].split(".", 1)[0]
+        if pid.isdigit() and int(pid) != os.getpid() and process_gone(socket.gethostname(), int(pid)):
+            if left.is_dir():
+                shutil.rmtree(left, ignore_errors=True)
+            else:
+                left.unlink(missing_ok=True)
+    return f".{out.name}.{os.getpid()}."
+
+
 def export_csv(store: Store, out: Path) -> list[Path]:
     """Write every table plus ``results.csv`` and ``curves.csv`` into ``out``; returns the files.
 
     All or nothing: see the module docstring.
     """
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.", dir=out.parent))
+    tmp = Path(tempfile.mkdtemp(prefix=_staging(out), dir=out.parent))
     try:
         names = [p.name for p in _write_all(store, tmp)]
         if not out.exists():
@@ -327,7 +343,7 @@ def export_jsonl(
     if records is None:
         records = jsonl_records(store, experiments)
     out.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{out.name}.", dir=out.parent)
+    fd, tmp = tempfile.mkstemp(prefix=_staging(out), dir=out.parent)
     try:
         with os.fdopen(fd, "wb") as raw, lzma.LZMAFile(raw, "wb", preset=6) as xz:
             for record in records:

@@ -1,8 +1,9 @@
-"""``perdpp export --rliable``: scores in rliable's shape; our IQM CI against scipy's bootstrap."""
+"""``perdpp export``: rliable scores and our IQM CI against scipy's bootstrap; staging files of a killed export."""
 
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -110,3 +111,26 @@ def test_results_csv_carries_the_revision_and_the_multi_agent_finals(store: Path
         rows = list(csv.DictReader(fh))
     assert len(rows) == 16 and {r["revision"] for r in rows} == {str(RESULTS_REVISION)}
     assert "final_joint_success" in rows[0] and rows[0]["final_joint_success"] == ""
+
+
+def test_an_export_clears_what_a_killed_export_of_the_same_target_left(store: Path, tmp_path: Path) -> None:
+    import subprocess
+    import sys
+
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    out = tmp_path / "csv"
+    left_dir = tmp_path / f".csv.{dead.pid}.abc123"
+    left_dir.mkdir()
+    (left_dir / "runs.csv").write_text("half written")
+    left_file = tmp_path / f".scores.jsonl.xz.{dead.pid}.def456"
+    left_file.write_text("half")
+    alive = tmp_path / f".csv.{os.getppid()}.ghi789"  # a running export's (its pid is alive): left alone
+    alive.mkdir()
+    other = tmp_path / f".other.{dead.pid}.jkl"  # another target's
+    other.mkdir()
+    assert main(["export", "--store", str(store), "--csv", str(out)]) == 0
+    assert not left_dir.exists() and alive.exists() and other.exists()
+    assert main(["export", "--store", str(store), "--jsonl", str(tmp_path / "scores.jsonl.xz")]) == 0
+    assert not left_file.exists()
+    assert not [p for p in tmp_path.iterdir() if p.name.startswith(f".csv.{os.getpid()}")]
