@@ -144,6 +144,8 @@ def storage_features(storage: Storage, slots: np.ndarray, keys: Sequence[NestedK
     Each column is centred and scaled over the K rows (a constant column becomes 0).
     """
     data = storage.get(torch.from_numpy(slots))
+    if isinstance(data, list):  # a ListStorage of tensordicts gives its items as a list
+        data = torch.stack(data)
     k = slots.shape[0]
     cols = []
     for key in keys:

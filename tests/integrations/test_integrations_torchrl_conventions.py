@@ -38,7 +38,9 @@ def _td(n: int, seed: int = 0, **extra: torch.Tensor) -> TensorDict:
     )
 
 
-def _td_fn(td: TensorDict) -> torch.Tensor:
+def _td_fn(td: TensorDict | list) -> torch.Tensor:
+    if isinstance(td, list):  # a ListStorage gives the stored items as a list
+        td = torch.stack(td)
     return td["next", "reward"].abs().reshape(-1) + 0.1
 
 
@@ -139,3 +141,26 @@ def test_alpha_from_zero_warns_that_priorities_wait_for_their_update() -> None:
 def test_max_priority_within_buffer_is_refused_in_one_line() -> None:
     with pytest.raises(ValueError, match="max_priority_within_buffer=True is not supported"):
         PERSampler(8, max_priority_within_buffer=True)
+
+
+@pytest.mark.parametrize("make", SAMPLERS)
+@pytest.mark.parametrize("storage", ["lazy_tensor", "lazy_memmap", "list"])
+def test_every_storage_kind_samples_with_its_info(make, storage: str, tmp_path) -> None:  # noqa: ANN001
+    from torchrl.data import LazyMemmapStorage, ListStorage, ReplayBuffer
+
+    n = 16
+    if storage == "list":  # a plain ReplayBuffer over a list of tensordicts
+        rb = ReplayBuffer(storage=ListStorage(n), sampler=make(n), batch_size=4)
+        rb.extend(list(_td(n).unbind(0)))
+        out, info = rb.sample(return_info=True)
+        assert len(out) == 4
+    else:
+        st = LazyTensorStorage(n) if storage == "lazy_tensor" else LazyMemmapStorage(n, scratch_dir=tmp_path)
+        rb = TensorDictReplayBuffer(storage=st, sampler=make(n), batch_size=4)
+        rb.extend(_td(n))
+        out, info = rb.sample(return_info=True)
+        assert out.batch_size == torch.Size([4])
+    idx = torch.as_tensor(info["index"]).reshape(-1)
+    assert idx.shape == (4,) and int(idx.min()) >= 0 and int(idx.max()) < n
+    w = torch.as_tensor(info["priority_weight"]).reshape(-1)
+    assert w.shape == (4,) and bool(torch.isfinite(w).all()) and bool((w > 0).all())
