@@ -19,7 +19,7 @@ class DPPParams:
     """Parameters of ``dpp`` (config keys ``sampler.<field>``)."""
 
     candidate_multiple: int = param(
-        4, "dpp / per_dpp / laber / per_laber: candidates K = multiple * batch_size (at most 64)", lo=1, hi=64
+        4, "dpp / per_dpp / laber / per_laber: candidates K = multiple * batch_size, multiple <= 64", lo=1, hi=64
     )
     bandwidth: float = param(
         0.0,

@@ -34,7 +34,7 @@ class LaBERParams:
     """Parameters of ``laber`` (config keys ``sampler.<field>``)."""
 
     candidate_multiple: int = param(
-        4, "dpp / per_dpp / laber / per_laber: candidates K = multiple * batch_size (at most 64)", lo=1, hi=64
+        4, "dpp / per_dpp / laber / per_laber: candidates K = multiple * batch_size, multiple <= 64", lo=1, hi=64
     )
     eps: float = param(1e-6, "PER: priority = (|td| + eps) ** alpha", lo=0.0, lo_open=True)
 

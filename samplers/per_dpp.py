@@ -69,7 +69,7 @@ class PERDPPParams(PERParams):
     """Parameters of ``per_dpp``: those of :class:`~samplers.per.PERParams` and the DPP stage's."""
 
     candidate_multiple: int = param(
-        4, "dpp / per_dpp / laber / per_laber: candidates K = multiple * batch_size (at most 64)", lo=1, hi=64
+        4, "dpp / per_dpp / laber / per_laber: candidates K = multiple * batch_size, multiple <= 64", lo=1, hi=64
     )
     refresh: str = param(
         "candidates",

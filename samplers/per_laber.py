@@ -33,7 +33,7 @@ class PERLaBERParams(PERParams):
     """Parameters of ``per_laber``: those of :class:`~samplers.per.PERParams` and the candidate multiple."""
 
     candidate_multiple: int = param(
-        4, "dpp / per_dpp / laber / per_laber: candidates K = multiple * batch_size (at most 64)", lo=1, hi=64
+        4, "dpp / per_dpp / laber / per_laber: candidates K = multiple * batch_size, multiple <= 64", lo=1, hi=64
     )
 
     def __post_init__(self) -> None:
