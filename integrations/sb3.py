@@ -50,6 +50,7 @@ from stable_baselines3.common.vec_env import VecNormalize
 from torch.nn import functional as F
 
 from perdpp.samplers import PERDPPIndexSampler, PERIndexSampler, transition_features
+from perdpp.samplers.features import standardise_rows
 from perdpp.samplers.index_sampler import LaBERIndexSampler, PERLaBERIndexSampler, PERRankIndexSampler, SlotTdFn
 from perdpp.samplers.registry import build_params
 
@@ -102,8 +103,11 @@ def _check_spaces(
             f"{owner} takes the observation spaces SB3's ReplayBuffer stores (Box, Discrete, MultiDiscrete, "
             f"MultiBinary), got {type(observation_space).__name__}"
         )
-    if not isinstance(action_space, spaces.Discrete):
-        raise ValueError(f"{owner} takes a Discrete action space (DQN), got {action_space}")
+    if not isinstance(action_space, (spaces.Box, spaces.Discrete, spaces.MultiDiscrete, spaces.MultiBinary)):
+        raise ValueError(
+            f"{owner} takes the action spaces SB3's ReplayBuffer stores (Box, Discrete, MultiDiscrete, "
+            f"MultiBinary), got {action_space}"
+        )
     if optimize_memory_usage:
         raise ValueError(
             f"{owner} does not support optimize_memory_usage=True (obs and next_obs share slots, so a "
@@ -204,7 +208,7 @@ class PERReplayBuffer(ReplayBuffer):
 
     def sample(self, batch_size: int, env: VecNormalize | None = None) -> PrioritizedReplayBufferSamples:
         """``batch_size`` transitions drawn by priority (with replacement), with IS weights and slots."""
-        self._count_unupdated()
+        self._before_sample()
         slots, weights = self.index_sampler.sample(batch_size)
         return self.gather(slots, weights, env)
 
@@ -269,6 +273,16 @@ class PERReplayBuffer(ReplayBuffer):
         rewards = (r * powers[None, :] * mask).sum(axis=1, keepdims=True, dtype=np.float32)
         discounts = (np.float32(self.gamma) ** steps.astype(np.float32)).reshape(-1, 1)
         return seq[np.arange(seq.shape[0]), steps - 1], rewards, discounts
+
+    def _before_sample(self) -> None:
+        """Slots SB3's arrays hold that :meth:`add` never announced (``pos`` and ``full`` set by hand, or arrays
+        filled directly) join the sampler at the running maximum priority, as new data does; then the count of
+        batches drawn without a priority update."""
+        filled = self.buffer_size * self.n_envs if self.full else self.pos * self.n_envs
+        known = len(self.index_sampler)
+        if filled > known:
+            self.index_sampler.add(np.arange(known, filled, dtype=np.int64))
+        self._count_unupdated()
 
     def _count_unupdated(self) -> None:
         self._unupdated += 1
@@ -340,18 +354,33 @@ class PERDPPReplayBuffer(PERReplayBuffer):
                 "train with perdpp.integrations.sb3.PERDQN (it attaches one), call "
                 "buffer.set_td_fn(fn), or pass replay_buffer_kwargs=dict(refresh='chosen')",
             )
-        self._count_unupdated()
+        self._before_sample()
         slots, weights = self.index_sampler.sample(batch_size, self._features, td_fn)
         return self.gather(slots, weights, env)
 
     def _features(self, slots: np.ndarray) -> np.ndarray:
         pos, env_idx = np.divmod(slots, self.n_envs)
-        return transition_features(
-            self.observations[pos, env_idx],
-            self.actions[pos, env_idx, 0],
-            self.rewards[pos, env_idx],
-            self.next_observations[pos, env_idx],
+        if isinstance(self.action_space, spaces.Discrete):
+            return transition_features(
+                self.observations[pos, env_idx],
+                self.actions[pos, env_idx, 0],
+                self.rewards[pos, env_idx],
+                self.next_observations[pos, env_idx],
+            )
+        # Other action spaces: the action's own numbers as columns in place of the one-hot.
+        k = slots.shape[0]
+        cols = np.concatenate(
+            [
+                np.asarray(self.observations[pos, env_idx], dtype=np.float64).reshape(k, -1),
+                np.asarray(self.next_observations[pos, env_idx], dtype=np.float64).reshape(k, -1),
+                np.asarray(self.rewards[pos, env_idx], dtype=np.float64).reshape(k, 1),
+                np.asarray(self.actions[pos, env_idx], dtype=np.float64).reshape(k, -1),
+            ],
+            axis=1,
         )
+        xt = np.ascontiguousarray(cols.T)
+        standardise_rows(xt)
+        return np.ascontiguousarray(xt.T)
 
 
 class _LaBERSampling(PERReplayBuffer):
@@ -367,7 +396,7 @@ class _LaBERSampling(PERReplayBuffer):
             f"{name} needs a TD function for its candidates: train with perdpp.integrations.sb3.PERDQN "
             "(it attaches one) or call buffer.set_td_fn(fn)",
         )
-        self._count_unupdated()
+        self._before_sample()
         slots, weights = self.index_sampler.sample(batch_size, td_fn)
         return self.gather(slots, weights, env)
 

@@ -149,8 +149,8 @@ def test_bad_use_is_a_clear_error() -> None:
         PERReplayBuffer(10, dict_obs, ACT)
     with pytest.raises(ValueError, match="optimize_memory_usage=False"):
         PERReplayBuffer(10, OBS, ACT, optimize_memory_usage=True)
-    with pytest.raises(ValueError, match="Discrete action space"):
-        PERDPPReplayBuffer(10, OBS, spaces.Box(-1, 1, (2,)))
+    with pytest.raises(ValueError, match="takes the action spaces SB3's ReplayBuffer stores"):
+        PERDPPReplayBuffer(10, OBS, spaces.Tuple((spaces.Discrete(2), spaces.Discrete(3))))
     with pytest.raises(ValueError, match="unknown parameter.*'beta'.*valid: alpha, beta0"):
         PERReplayBuffer(10, OBS, ACT, beta=0.5)
     with pytest.raises(ValueError, match="PERDQN needs a Discrete action space"):

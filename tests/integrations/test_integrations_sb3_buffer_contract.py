@@ -123,3 +123,38 @@ def test_a_saved_buffer_loads_into_a_new_model_that_trains_on(cls: type, tmp_pat
     updates = other._n_updates
     other.learn(40, reset_num_timesteps=False)
     assert other._n_updates > updates
+
+
+@pytest.mark.parametrize("cls", ALL, ids=lambda c: c.__name__)
+@pytest.mark.parametrize(
+    "act_space",
+    [spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32), spaces.MultiDiscrete([3, 2]), spaces.MultiBinary(3)],
+    ids=lambda s: type(s).__name__,
+)
+def test_the_action_spaces_sb3s_buffer_stores_are_taken(cls: type, act_space: spaces.Space) -> None:
+    obs_space = spaces.Box(-np.inf, np.inf, shape=(3,), dtype=np.float32)
+    ours = cls(16, obs_space, act_space, seed=0)
+    sb3 = ReplayBuffer(16, obs_space, act_space)
+    ours.set_td_fn(lambda s: np.abs(s.rewards.numpy().reshape(-1)) + 0.1)
+    act_space.seed(0)
+    rng = np.random.default_rng(0)
+    for _ in range(10):
+        o, n = rng.normal(size=(1, 3)).astype(np.float32), rng.normal(size=(1, 3)).astype(np.float32)
+        a, r = np.array([act_space.sample()]), rng.normal(size=1).astype(np.float32)
+        for b in (ours, sb3):
+            b.add(o, n, a, r, np.zeros(1), [{}])
+    _compare(ours, sb3)
+    s = ours.sample(4)  # PER-DPP's features take the action's own numbers where there is no one-hot
+    assert s.actions.shape == (4, *sb3.actions.shape[2:]) and torch.isfinite(s.weights).all()
+
+
+@pytest.mark.parametrize("cls", ALL, ids=lambda c: c.__name__)
+def test_slots_written_past_add_join_the_sampler(cls: type) -> None:
+    obs_space, act_space = _spaces("vector")
+    buf = cls(8, obs_space, act_space, seed=0)
+    buf.set_td_fn(lambda s: np.abs(s.rewards.numpy().reshape(-1)) + 0.1)
+    buf.observations[:] = np.arange(8, dtype=np.float32)[:, None, None]  # arrays filled by hand, as SB3's tests do
+    buf.full = True
+    s = buf.sample(6)
+    assert set(s.indices.tolist()) <= set(range(8)) and torch.isfinite(s.weights).all()
+    np.testing.assert_array_equal(s.observations[:, 0].numpy(), s.indices.astype(np.float32))
