@@ -820,10 +820,18 @@ class Store:
         description: str = "",
         protocol: str = "",
         spec: dict[str, Any] | None = None,
-    ) -> None:
-        """Record an experiment and its cells (idempotent: existing cells keep their state)."""
+    ) -> int:
+        """Record an experiment and its cells (idempotent: existing cells keep their state). The experiment is the
+        grid as registered last: returns how many done cells it held that this registration leaves out (they stay
+        in the store, and a later registration that names them again gets them back)."""
         now = time.time()
+        keep = {c.cell_key for c in cells}
         with self._write() as con:
+            before = con.execute(
+                f"SELECT ec.cell_key FROM experiment_cells ec JOIN cells c ON c.cell_key = ec.cell_key "
+                f"WHERE ec.experiment = ? AND c.state = 'done' AND {_DONE}",
+                (name,),
+            ).fetchall()
             con.execute(
                 "INSERT INTO experiments VALUES (?, ?, ?, ?, ?, ?, ?) ON CONFLICT (name) DO UPDATE SET "
                 "source = excluded.source, description = excluded.description, protocol = excluded.protocol, "
@@ -858,6 +866,7 @@ class Store:
                 "(SELECT cell_key FROM experiment_cells WHERE experiment = ?)",
                 (now, name),
             )
+        return sum(1 for (k,) in before if k not in keep)
 
     @_guarded
     def reset_cells(self, cell_keys: Iterable[str]) -> int:

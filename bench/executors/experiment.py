@@ -39,13 +39,15 @@ class BenchOutcome:
 
 
 def register(store: Store, exp: Experiment) -> None:
-    """Record ``exp`` and its cells in the store (existing cells keep their state)."""
+    """Record ``exp`` and its cells in the store (existing cells keep their state); one line when the grid is
+    narrower than the one registered under its name before (``--maps`` on a preset, say), whose page then
+    shows the narrower grid."""
     records = [
         CellRecord(c.key, c.config_hash, c.seed, c.agent, c.sampler, c.map, c.config, c.label, c.variant)
         for c in exp.cells
     ]
     spec = exp.spec
-    store.register_experiment(
+    dropped = store.register_experiment(
         spec.name,
         records,
         source=spec.source,
@@ -53,6 +55,13 @@ def register(store: Store, exp: Experiment) -> None:
         protocol=spec.protocol,
         spec=spec.to_dict(),
     )
+    if dropped:
+        print(
+            f"perdpp bench: experiment {spec.name} now holds this grid's {len(records)} cells; {dropped} done "
+            "cell(s) it held before are left out of it (and of its page and --experiment exports), though kept in "
+            "the store: run the whole grid (or --experiment another name) to have them back",
+            file=sys.stderr,
+        )
 
 
 #: Rough per-env-step cost relative to one-step DQN, measured on 2 cores with

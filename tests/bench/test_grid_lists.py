@@ -40,3 +40,22 @@ def test_distinct_maps_and_family_members_still_run(tmp_path, capsys) -> None:  
     args = ["bench", "--dry-run", "--runs", "dqn", "--maps", "map1,map1-v0,map2,sparse16@0-1"]
     assert main([*args, "--store", str(tmp_path / "s")]) == 0
     assert "5 cells" in capsys.readouterr().err
+
+
+def test_a_narrower_grid_under_an_experiments_name_says_what_it_leaves_out(tmp_path, capsys) -> None:  # noqa: ANN001
+    from perdpp.bench.executors.experiment import run_experiment
+    from perdpp.bench.grid import GridSpec, expand, merge_flags
+
+    def runner(task, progress) -> list[dict]:  # noqa: ANN001
+        return [{"seed": s, "map_digest": "x", "final_success": 0.5, "curve": []} for s in task.seeds]
+
+    store = str(tmp_path / "s.db")
+    wide = expand(merge_flags(GridSpec(name="e"), runs="dqn", maps="map1,map2", seeds="0-1"))
+    assert run_experiment(wide, store, runner=runner).ok
+    capsys.readouterr()
+    narrow = expand(merge_flags(GridSpec(name="e"), runs="dqn", maps="map1", seeds="0-1"))
+    assert run_experiment(narrow, store, runner=runner).ok
+    err = capsys.readouterr().err
+    assert "experiment e now holds this grid's 2 cells; 2 done cell(s) it held before are left out of it" in err
+    assert run_experiment(wide, store, runner=runner).ok  # the whole grid again: nothing left out, nothing rerun
+    assert "left out" not in capsys.readouterr().err
