@@ -28,6 +28,9 @@ import time
 from pathlib import Path
 
 SIDECARS = ("-wal", "-shm")
+#: A read-only open that fails in a folder this user can write is tried this many times, this far apart.
+_RETRIES = 40
+_RETRY_S = 0.05
 
 
 class SidecarProblem(Exception):
@@ -56,14 +59,21 @@ def connect_read_only(path: Path, timeout: float) -> sqlite3.Connection:
 
     ``SidecarProblem`` when a ``-wal`` exists that this user cannot open; other SQLite errors propagate.
     """
-    con = sqlite3.connect(uri(path, read_only=True), uri=True, timeout=timeout, check_same_thread=False)
-    try:
-        con.execute("SELECT count(*) FROM sqlite_master").fetchone()
-        return con
-    except sqlite3.OperationalError as exc:
-        con.close()
-        if not _cannot_write(exc):
-            raise
+    # Where this user can write the folder, a read-only open that fails is another process setting up the log
+    # (a store being created, its log index being rebuilt): it is tried again, and never read as immutable,
+    # which would miss what that process has committed to its log.
+    writable = os.access(path.parent, os.W_OK) and os.access(path, os.W_OK)
+    tries = _RETRIES if writable else 1
+    for attempt in range(tries):
+        con = sqlite3.connect(uri(path, read_only=True), uri=True, timeout=timeout, check_same_thread=False)
+        try:
+            con.execute("SELECT count(*) FROM sqlite_master").fetchone()
+            return con
+        except sqlite3.OperationalError as exc:
+            con.close()
+            if not _cannot_write(exc) or attempt == tries - 1 and writable:
+                raise
+        time.sleep(_RETRY_S)
     wal = sidecar(path, "-wal")
     if wal.exists() and wal.stat().st_size > 0:
         raise SidecarProblem(
