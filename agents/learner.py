@@ -238,7 +238,7 @@ def _np(x: np.ndarray | Tensor) -> np.ndarray:
     return np.ascontiguousarray(x.numpy() if isinstance(x, Tensor) else x, np.float32)
 
 
-def _network(
+def build_network(
     cfg: AgentConfig, seeds: list[int], obs_dim: int, n_actions: int, obs_shape: Sequence[int] | None
 ) -> tuple[mlp.Mlp | ConvNet, list[tuple[int, int]], np.ndarray]:
     """The ``agent.network``'s passes, its per-layer shapes (``agents.qnet`` views) and every seed's initial
@@ -293,7 +293,7 @@ class Learner:
         self.seeds = list(seeds)
         self.n_actions = n_actions
         n = len(self.seeds)
-        self.net, self.shapes, online = _network(cfg, self.seeds, obs_dim, n_actions, obs_shape)
+        self.net, self.shapes, online = build_network(cfg, self.seeds, obs_dim, n_actions, obs_shape)
         self._both = np.ascontiguousarray(np.stack([online, online]))  # [2, S, n]
         self._online, self._target_np = self._both[0], self._both[1]
         self._joint = self._both.reshape(2 * n, -1)

@@ -33,7 +33,7 @@ from perdpp.agents import mlp, qnet
 from perdpp.agents.config import ExperimentConfig, config_hash, from_flat
 from perdpp.agents.convnet import ConvNet
 from perdpp.agents.gym_task import GymTaskEnv, gym_task_of
-from perdpp.agents.learner import _network
+from perdpp.agents.learner import build_network
 from perdpp.agents.loop import Networks
 from perdpp.agents.result import RunResult
 from perdpp.agents.seeds import STREAM_EVAL, stream_seed
@@ -116,7 +116,7 @@ def _checkpoint(cfg: ExperimentConfig, networks: Networks) -> dict[str, Any]:
 def _gym_network(cfg: ExperimentConfig, task: GymTask) -> tuple[Any, list[tuple[int, int]]]:
     """The network a Gymnasium run of ``cfg`` trains (``agents.learner``'s, ``agent.network`` on ``task``'s
     spaces) and its per-layer shapes."""
-    net, shapes, _ = _network(cfg.agent, [0], task.obs_dim, task.n_actions, task.obs_shape)
+    net, shapes, _ = build_network(cfg.agent, [0], task.obs_dim, task.n_actions, task.obs_shape)
     return net, list(shapes)
 
 
