@@ -80,6 +80,19 @@ def _written_slots(slots: Any, capacity: int) -> np.ndarray:
     return out
 
 
+def _unwritten(slot: int, size: int) -> str:
+    """The refusal of a priority update on ``slot`` when only ``[0, size)`` has been written.
+
+    A slot not yet written has no priority to change: it is drawn from once it is added, at the running
+    maximum. TorchRL's own sampler accepts such an update and lets the write overwrite it; these samplers
+    sample only what was written, so the update is refused instead of being silently lost.
+    """
+    return (
+        f"slot {slot} is outside the filled part of the buffer [0, {size}): set a priority after the data is "
+        "written (new data gets the running maximum priority)"
+    )
+
+
 def _fresh_td(td_fn: SlotTdFn, cand: np.ndarray) -> np.ndarray:
     """``td_fn(cand)`` as float64 [K], one finite value >= 0 per candidate, or ValueError."""
     td = np.asarray(td_fn(cand), dtype=np.float64).reshape(-1)
@@ -195,9 +208,7 @@ class PERIndexSampler:
         if code == 1:
             check_td(td)
         if code == 2:
-            raise ValueError(
-                f"slot {int(idx[0, info])} is outside the filled part of the buffer [0, {int(self.size[0])})"
-            )
+            raise ValueError(_unwritten(int(idx[0, info]), int(self.size[0])))
         return int(info)
 
     def priorities(self, slots: np.ndarray) -> np.ndarray:
@@ -352,7 +363,7 @@ class PERRankIndexSampler:
         if code == 1:
             check_td(td)
         if code == 2:
-            raise ValueError(f"slot {int(idx[0, info])} is outside the filled part of the buffer [0, {len(self)})")
+            raise ValueError(_unwritten(int(idx[0, info]), len(self)))
         if code == 3:
             raise RuntimeError("per_rank: the rank order no longer matches its keys")
         return int(info)
@@ -674,7 +685,7 @@ class LaBERIndexSampler:
         check_td(td)
         if idx.size and (int(idx.min()) < 0 or int(idx.max()) >= self.size):
             bad = int(idx[(idx < 0) | (idx >= self.size)][0])
-            raise ValueError(f"slot {bad} is outside the filled part of the buffer [0, {self.size})")
+            raise ValueError(_unwritten(bad, self.size))
         return 0
 
     def sample(self, batch_size: int, td_fn: SlotTdFn | None = None) -> tuple[np.ndarray, np.ndarray]:

@@ -44,6 +44,22 @@ def _td_fn(td: TensorDict | list) -> torch.Tensor:
     return td["next", "reward"].abs().reshape(-1) + 0.1
 
 
+def _assert_same_state(a: object, b: object, where: str = "state") -> None:
+    assert type(a) is type(b), where
+    if isinstance(a, dict):
+        assert a.keys() == b.keys(), where
+        for key in a:
+            _assert_same_state(a[key], b[key], f"{where}[{key!r}]")
+    elif isinstance(a, (list, tuple)):
+        assert len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b)):
+            _assert_same_state(x, y, f"{where}[{i}]")
+    elif isinstance(a, (np.ndarray, torch.Tensor)):
+        assert np.array_equal(np.asarray(a), np.asarray(b)), where
+    else:
+        assert a == b, where
+
+
 SAMPLERS = [
     pytest.param(lambda n: PERSampler(n, alpha=0.8, seed=0), id="per"),
     pytest.param(lambda n: PERRankSampler(n, seed=0), id="per_rank"),
@@ -141,6 +157,21 @@ def test_alpha_from_zero_warns_that_priorities_wait_for_their_update() -> None:
 def test_max_priority_within_buffer_is_refused_in_one_line() -> None:
     with pytest.raises(ValueError, match="max_priority_within_buffer=True is not supported"):
         PERSampler(8, max_priority_within_buffer=True)
+
+
+@pytest.mark.parametrize("make", SAMPLERS)
+def test_a_priority_for_a_slot_not_yet_written_is_refused_and_changes_nothing(make) -> None:  # noqa: ANN001
+    # TorchRL's PrioritizedSampler takes update_priority on a slot before its write and lets the write's
+    # default priority replace it; ours samples only written slots, so the update is refused in one line.
+    sampler = make(8)
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(8), sampler=sampler, batch_size=2)
+    rb.extend(_td(3))
+    before = sampler.state_dict()
+    with pytest.raises(ValueError, match=r"slot 5 is outside the filled part of the buffer \[0, 3\): set a priority"):
+        rb.update_priority(torch.tensor([1, 5]), torch.tensor([2.0, 9.0]))
+    _assert_same_state(before, sampler.state_dict())
+    rb.extend(_td(3, seed=1))  # once written, the same update is taken
+    rb.update_priority(torch.tensor([1, 5]), torch.tensor([2.0, 9.0]))
 
 
 @pytest.mark.parametrize("make", SAMPLERS)
