@@ -10,7 +10,7 @@ TEST_STAMP := $(VENV)/.installed-test
 TORCH ?= torch==2.13.0
 TORCH_INDEX ?=
 
-.PHONY: setup setup-test bench paper test test-all lint docs microbench clean
+.PHONY: setup setup-test bench paper test test-all lint docs microbench cleanrl-env clean
 
 setup: $(STAMP)
 
@@ -62,6 +62,13 @@ docs: setup
 
 microbench: setup-test
 	$(BIN)/python -m pytest -q tests/benchmarks --benchmark-only
+
+# CleanRL's dqn.py needs an environment of its own (its pins: gymnasium 0.29, numpy 1) for
+# `perdpp microbench cleanrl`; the CleanRL checkout itself is yours (PERDPP_CLEANRL names it).
+cleanrl-env:
+	$(PYTHON) -m venv .venv-cleanrl
+	.venv-cleanrl/bin/pip install -q $(TORCH) $(if $(TORCH_INDEX),--index-url $(TORCH_INDEX))
+	.venv-cleanrl/bin/pip install -q 'gymnasium==0.29.1' 'numpy<2' 'tyro>=0.5.10' 'tensorboard>=2.10'
 
 # Also the numba caches (*.nbi/*.nbc beside each kernel's module): stale after a kernel edit.
 clean:
