@@ -44,7 +44,7 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3 import DQN
-from stable_baselines3.common.buffers import ReplayBuffer
+from stable_baselines3.common.buffers import NStepReplayBuffer, ReplayBuffer
 from stable_baselines3.common.type_aliases import ReplayBufferSamples
 from stable_baselines3.common.vec_env import VecNormalize
 from torch.nn import functional as F
@@ -115,8 +115,12 @@ def _check_spaces(
         )
 
 
-class PERReplayBuffer(ReplayBuffer):
-    """SB3 ``ReplayBuffer`` with proportional prioritized sampling (Schaul et al. 2016).
+class PERReplayBuffer(NStepReplayBuffer):
+    """SB3 replay buffer with proportional prioritized sampling (Schaul et al. 2016).
+
+    A ``NStepReplayBuffer`` (itself a ``ReplayBuffer``), as SB3's algorithms build for
+    ``n_steps > 1``; with ``n_steps=1``, the default, it samples one-step transitions as
+    ``ReplayBuffer`` does.
 
     Keyword parameters after SB3's: ``alpha``, ``beta0``, ``beta_steps``,
     ``eps``, ``weight_norm`` (see :class:`perdpp.samplers.per.PERParams`),
@@ -161,6 +165,8 @@ class PERReplayBuffer(ReplayBuffer):
             n_envs=n_envs,
             optimize_memory_usage=False,
             handle_timeout_termination=handle_timeout_termination,
+            n_steps=self.n_steps,
+            gamma=self.gamma,
         )
         seed = int(np.random.randint(0, 2**31 - 1)) if seed is None else seed
         self.index_sampler = self._make_index_sampler(np.random.default_rng(seed))
@@ -442,6 +448,14 @@ class PERLaBERReplayBuffer(_LaBERSampling):
         return PERLaBERIndexSampler(self.buffer_size * self.n_envs, self.params, rng)
 
 
+class UnsupportedActionSpace(ValueError, AssertionError):
+    """An env whose actions are not Discrete given to ``PERDQN``.
+
+    A ValueError, as every refusal of a bad argument here; also an AssertionError, the class SB3's ``DQN``
+    raises for the same env, so code written against DQN catches it unchanged.
+    """
+
+
 def _check_env_actions(env: Any) -> None:
     space = getattr(env, "action_space", None)
     if isinstance(env, str):  # an id, as SB3 takes one: its registered action space, without stepping it
@@ -454,7 +468,7 @@ def _check_env_actions(env: Any) -> None:
         space = made.action_space
         made.close()
     if space is not None and not isinstance(space, spaces.Discrete):
-        raise ValueError(
+        raise UnsupportedActionSpace(
             f"PERDQN needs a Discrete action space (it picks argmax Q), got {space}; "
             "wrap or choose an env with Discrete actions"
         )
@@ -563,4 +577,5 @@ __all__ = [
     "PERRankReplayBuffer",
     "PERReplayBuffer",
     "PrioritizedReplayBufferSamples",
+    "UnsupportedActionSpace",
 ]

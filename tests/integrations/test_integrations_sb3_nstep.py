@@ -141,9 +141,25 @@ def test_a_dict_observation_space_is_one_line_naming_the_valid_ones() -> None:
         PERReplayBuffer(8, d, ACT)
 
 
-def test_a_continuous_action_env_id_is_the_readmes_value_error() -> None:
+def test_a_continuous_action_env_id_is_the_readmes_value_error_and_sb3s_assertion_error() -> None:
+    from stable_baselines3 import DQN
+
     with pytest.raises(ValueError, match="PERDQN needs a Discrete action space"):
         PERDQN("MlpPolicy", "Pendulum-v1")
+    with pytest.raises(AssertionError):  # what SB3's own DQN raises, so code written for it catches ours
+        DQN("MlpPolicy", "Pendulum-v1")
+    with pytest.raises(AssertionError, match="PERDQN needs a Discrete action space"):
+        PERDQN("MlpPolicy", "Pendulum-v1")
+
+
+def test_the_buffers_are_sb3s_n_step_buffers_with_the_models_n_and_gamma() -> None:
+    from stable_baselines3.common.buffers import NStepReplayBuffer
+
+    one = PERDQN("MlpPolicy", "CartPole-v1", seed=0)
+    assert isinstance(one.replay_buffer, NStepReplayBuffer) and one.replay_buffer.n_steps == 1
+    model = PERDQN("MlpPolicy", "CartPole-v1", n_steps=3, gamma=0.989, seed=0)
+    assert isinstance(model.replay_buffer, NStepReplayBuffer)
+    assert (model.replay_buffer.n_steps, model.replay_buffer.gamma) == (3, 0.989)
 
 
 def test_loading_a_plain_sb3_buffer_is_refused_and_the_model_keeps_its_own(tmp_path) -> None:  # noqa: ANN001
