@@ -15,11 +15,13 @@ classes in for SB3's before the tests import it:
   ``PERDQN`` training from each of our buffers (``tests/test_utils.py`` is left out: it
   imports ``ale_py``).
 
-Each failure is then sorted by its message: a refusal this adapter makes on purpose
-(Dict observations, ``HerReplayBuffer``, ``optimize_memory_usage=True``, and SB3's
-``DictReplayBuffer`` which cannot run with ``ReplayBuffer`` swapped out under it) is
-listed as *by design*; anything else is a *failure*. The script prints one line per
-buffer and suite and exits 1 when any failure is not by design.
+Each suite also runs once with SB3's own classes (the baseline). A failure is then
+sorted: a test that fails with SB3's own classes too is listed apart; a refusal this
+adapter makes on purpose (Dict observations, ``HerReplayBuffer``,
+``optimize_memory_usage=True``, and SB3's ``DictReplayBuffer`` which cannot run with
+``ReplayBuffer`` swapped out under it), found by its message, is *by design*; anything
+else is a *failure*. The script prints one line per buffer and suite and exits 1 when
+any failure is neither.
 """
 
 from __future__ import annotations
@@ -57,10 +59,12 @@ import stable_baselines3.dqn
 
 import perdpp.integrations.sb3 as ours
 
-ours_buffer = getattr(ours, os.environ["PERDPP_SB3_BUFFER"])
+ours_buffer = getattr(ours, os.environ["PERDPP_SB3_BUFFER"], None)  # unset: SB3's own classes (the baseline)
 suite = os.environ["PERDPP_SB3_SUITE"]
 
-if suite == "buffers":
+if ours_buffer is None:
+    pass
+elif suite == "buffers":
 
     class ReplayBuffer(ours_buffer):
         def __init__(self, *args, **kwargs):
@@ -115,7 +119,7 @@ def _outcomes(report: Path) -> dict[str, list]:
 
 
 def run_suite(root: Path, suite: str, buffer: str) -> dict[str, list]:
-    """One suite with one of our buffers swapped in; the sorted outcomes."""
+    """One suite with one of our buffers swapped in (``buffer`` "sb3": none, SB3's own classes); the outcomes."""
     tests = root / "tests"
     if suite == "buffers":
         args = [str(tests / "test_buffers.py"), str(tests / "test_n_step_replay.py")]
@@ -143,16 +147,28 @@ def main(argv: list[str] | None = None) -> int:
     root = fetch_tests(Path(args.out).resolve())
     summary, clean = {}, True
     for suite in ("buffers", "dqn") if args.suite == "all" else (args.suite,):
+        # The baseline: the same tests with SB3's own classes. A test that fails there too is not ours to fix.
+        base = run_suite(root, suite, "sb3")
+        summary[f"{suite}/sb3"] = base
+        failing_anyway = {f["test"] for f in base["failed"] + base["by_design"]}
+        print(
+            f"{suite:7s} {'(SB3 own classes)':21s} passed {len(base['passed']):3d}  skipped {len(base['skipped']):2d}  "
+            f"failed {len(base['failed']) + len(base['by_design']):2d}"
+        )
         for buffer in chosen:
             got = run_suite(root, suite, buffer)
+            got["fails_with_sb3_too"] = [f for f in got["failed"] if f["test"] in failing_anyway]
+            got["failed"] = [f for f in got["failed"] if f["test"] not in failing_anyway]
             summary[f"{suite}/{buffer}"] = got
             clean &= not got["failed"]
             print(
                 f"{suite:7s} {buffer:21s} passed {len(got['passed']):3d}  skipped {len(got['skipped']):2d}  "
-                f"refused by design {len(got['by_design']):2d}  failed {len(got['failed']):2d}"
+                f"refused by design {len(got['by_design']):2d}  fails with SB3's own too "
+                f"{len(got['fails_with_sb3_too']):2d}  failed {len(got['failed']):2d}"
             )
-            for f in got["failed"]:
-                print(f"    FAILED {f['test']}: {f['message']}")
+            for f in got["failed"] + got["fails_with_sb3_too"]:
+                tag = "FAILED" if f in got["failed"] else "FAILS WITH SB3'S OWN TOO"
+                print(f"    {tag} {f['test']}: {f['message']}")
     (root / "summary.json").write_text(json.dumps(summary, indent=1))
     print(f"stable-baselines3 {version('stable-baselines3')}; reports and summary.json in {root}")
     return 0 if clean else 1
