@@ -20,6 +20,11 @@ def medians(data: Mapping[str, Sequence[Mapping[str, Any]]]) -> dict[str, float]
     return {k: statistics.median(m["steps_per_s"] for m in v) for k, v in data.items() if "steps_per_s" in v[0]}
 
 
+def median_run(runs: Sequence[Mapping[str, Any]]) -> Mapping[str, Any]:
+    """The run of median ``steps_per_s`` among a row's repeats (the upper middle one of an even count)."""
+    return sorted(runs, key=lambda m: m["steps_per_s"])[len(runs) // 2]
+
+
 def when_and_where() -> list[str]:
     """The page's date and commit line, and its machine line with the load average at the end."""
     commit, dirty = git_info()

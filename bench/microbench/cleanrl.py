@@ -35,7 +35,7 @@ from perdpp import agents
 from perdpp.bench.errors import UserError
 from perdpp.bench.executors.provenance import version_of
 from perdpp.bench.grid import load_preset
-from perdpp.bench.microbench._page import medians, ratio_rows, when_and_where
+from perdpp.bench.microbench._page import median_run, medians, ratio_rows, when_and_where
 
 PAGE = "microbench-cleanrl"
 ENV_ID = "CartPole-v1"
@@ -132,7 +132,7 @@ def _env_bound(data: dict[str, list[dict[str, Any]]], row: str) -> float | None:
     med = medians(data)
     if PEER not in med or row not in data:
         return None
-    m = sorted(data[row], key=lambda x: x["steps_per_s"])[len(data[row]) // 2]
+    m = median_run(data[row])
     env_per_step = m["timing"]["env_s"] / m["env_steps"]  # the group's env time over all its seeds' steps
     return (1.0 / med[PEER]) / env_per_step if env_per_step > 0 else None
 
@@ -177,7 +177,7 @@ def page(data: dict[str, list[dict[str, Any]]], quick: bool) -> str:
     for name, seeds in ROWS:
         if not seeds or name not in data:
             continue
-        m = sorted(data[name], key=lambda x: x["steps_per_s"])[len(data[name]) // 2]
+        m = median_run(data[name])
         t = m["timing"]
         bound = _env_bound(data, name)
         lines.append(

@@ -26,6 +26,7 @@ from perdpp import agents
 from perdpp.bench.executors.provenance import version_of
 from perdpp.bench.microbench._page import medians, ratio_rows, when_and_where
 
+PAGE = "microbench-minatar"
 ENV_ID = "MinAtar/Breakout-v0"
 #: The settings of both sides (the minatar-dqn preset's, learning from frame 500).
 COMMON = {

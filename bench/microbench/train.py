@@ -22,7 +22,7 @@ import torch
 
 from perdpp import agents
 from perdpp.bench.executors.provenance import version_of
-from perdpp.bench.microbench._page import medians, ratio_rows, when_and_where
+from perdpp.bench.microbench._page import median_run, medians, ratio_rows, when_and_where
 from perdpp.bench.microbench._profiling import profile_table
 
 COMMON = {
@@ -174,7 +174,7 @@ def page(data: dict[str, list[dict[str, Any]]], quick: bool) -> str:
     for name, v in data.items():
         if "timing" not in v[0] or "steps_per_s" not in v[0]:
             continue
-        m = sorted(v, key=lambda x: x["steps_per_s"])[len(v) // 2]
+        m = median_run(v)
         t = m["timing"]
         lines.append(
             f"| {name} | {m['wall_s']:.2f} | {t['env_s']:.2f} | {t['learner_s']:.2f} | {t['sampler_s']:.2f} "
