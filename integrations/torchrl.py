@@ -25,7 +25,9 @@ PER-DPP's DPP stage reads its features from named keys of the stored
 tensordict (``feature_keys``, each flattened and concatenated, then every
 column standardised over the candidates, as :mod:`perdpp.samplers.features`
 does); with one-hot actions the default keys give the paper's
-``[obs, next_obs, reward, one-hot action]``. The candidate refresh
+``[obs, next_obs, reward, one-hot action]``; a storage of plain tensors (a
+``LazyTensorStorage`` or a ``ListStorage`` of same-size tensors) gives each item,
+flattened, as its features instead. The candidate refresh
 (``refresh="candidates"``, the paper's order) calls ``td_fn(candidates)``
 with the tensordict of the K candidates and expects their ``|TD|`` [K].
 :class:`LaBERSampler` and :class:`PERLaBERSampler` score their K candidates
@@ -47,7 +49,7 @@ from typing import Any
 
 import numpy as np
 import torch
-from tensordict import TensorDictBase
+from tensordict import TensorDictBase, is_tensor_collection
 from torchrl.data.replay_buffers.samplers import PrioritizedSampler, Sampler
 from torchrl.data.replay_buffers.storages import Storage
 
@@ -67,7 +69,21 @@ def _rng(seed: int | None) -> np.random.Generator:
     return np.random.default_rng(seed)
 
 
+def _number(value: Any) -> Any:
+    """A one-element tensor (what TorchRL's ``ParameterScheduler`` sets) as a Python number; anything else as is."""
+    if isinstance(value, torch.Tensor) and value.numel() == 1 and value.dtype != torch.bool:
+        return value.item()
+    return value
+
+
 def _as_slots(index: Any) -> np.ndarray:
+    # A storage with ndim > 1 names an item by its coordinates: a tuple, or rows of a [N, ndim] tensor.
+    if isinstance(index, tuple) or (getattr(index, "ndim", 1) >= 2 and index.shape[-1] > 1):
+        shape = "a tuple" if isinstance(index, tuple) else f"shape {tuple(index.shape)}"
+        raise ValueError(
+            f"these samplers support 1-D storages only (e.g. LazyTensorStorage(N)), got a multi-dimensional index "
+            f"({shape}) from a storage with ndim > 1"
+        )
     if isinstance(index, torch.Tensor):
         return index.detach().to("cpu", torch.int64).numpy().reshape(-1)
     return np.asarray(index, dtype=np.int64).reshape(-1)
@@ -101,6 +117,10 @@ def _begin_sample(sampler: Any, storage: Storage) -> None:
         seed = int(torch.randint(0, 2**62, (1,), generator=gen, device=gen.device).item())
         sampler.index.rng = np.random.default_rng(seed)
 
+
+#: TorchRL's reductions of a priority per step of a stored trajectory to one per item (its buffers read
+#: ``sampler.reduction``).
+_REDUCTIONS = ("max", "min", "mean", "median", "sum")
 
 #: TorchRL's message for sampling an empty storage.
 _EMPTY_STORAGE = "Cannot sample from an empty storage (an empty buffer)."
@@ -139,14 +159,29 @@ def _slot_td_fn(storage: Storage, fn: TdFn) -> SlotTdFn:
 
 
 def storage_features(storage: Storage, slots: np.ndarray, keys: Sequence[NestedKey]) -> np.ndarray:
-    """Standardised DPP features float64 [K, F] of ``slots``: ``keys`` of the stored tensordict, flattened.
+    """Standardised DPP features float64 [K, F] of ``slots``: ``keys`` of the stored tensordicts (or
+    tensorclasses), flattened; for a storage of plain tensors, each stored item flattened.
 
     Each column is centred and scaled over the K rows (a constant column becomes 0).
     """
     data = storage.get(torch.from_numpy(slots))
-    if isinstance(data, list):  # a ListStorage of tensordicts gives its items as a list
-        data = torch.stack(data)
+    if isinstance(data, list) and data and all(is_tensor_collection(item) for item in data):
+        data = torch.stack(data)  # a ListStorage of tensordicts gives its items as a list
+    elif isinstance(data, list) and data and all(isinstance(item, torch.Tensor) for item in data):
+        if len({item.numel() for item in data}) == 1:  # a ListStorage of tensors of one size
+            data = torch.stack([item.reshape(-1) for item in data])
     k = slots.shape[0]
+    if isinstance(data, torch.Tensor):  # a storage of plain tensors: each item, flattened, is its features
+        xt = np.ascontiguousarray(data.detach().to("cpu", torch.float64).reshape(k, -1).numpy().T)
+        standardise_rows(xt)
+        return np.ascontiguousarray(xt.T)
+    if is_tensor_collection(data) and not isinstance(data, TensorDictBase):
+        data = data.to_tensordict()  # a tensorclass
+    if not isinstance(data, TensorDictBase):
+        raise ValueError(
+            f"the DPP features are named keys of stored tensordicts (or the items of a tensor storage), but this "
+            f"storage holds {type(data).__name__} items: store tensors or tensordicts"
+        )
     cols = []
     for key in keys:
         value = data.get(key, None)
@@ -188,6 +223,18 @@ class _IndexState:
     def _empty(self) -> None:
         self.index.clear()
 
+    def _written(self, index: Any) -> np.ndarray:
+        """The slots a write names (index -1 dropped), refused in one line when the storage is larger than
+        this sampler: TorchRL's own trees, rounded up to a power of two, may take such a slot silently."""
+        slots = _written(index)
+        if slots.size and int(slots.max()) >= self._max_capacity:
+            raise ValueError(
+                f"{type(self).__name__}(max_capacity={self._max_capacity}) was given slot {int(slots.max())}: the "
+                "storage holds more items than the sampler; build the sampler with the storage's size "
+                "(max_capacity=storage.max_size)"
+            )
+        return slots
+
     def state_dict(self) -> dict[str, Any]:
         return {"rule": self.rule, "index": self.index.state_dict()}
 
@@ -216,6 +263,10 @@ class PERSampler(_IndexState, PrioritizedSampler):
         max_capacity: slots of the storage.
         alpha, beta0, beta_steps, eps, weight_norm: as :class:`perdpp.samplers.per.PERParams`
             (beta anneals from ``beta0`` to 1 over ``beta_steps`` samples).
+        beta: one fixed IS exponent instead of the annealed one, as TorchRL's ``PrioritizedSampler`` takes it.
+        reduction: how TorchRL's buffers reduce a priority per step of a stored trajectory to one per item
+            (``max``, ``min``, ``mean``, ``median`` or ``sum``; they read ``sampler.reduction``).
+        device: ``None`` or the CPU, where these samplers run.
         seed: seed of the sampler's own generator.
 
     ``sample`` returns the slots and ``{"priority_weight": w}``, float32 IS weights in (0, 1].
@@ -229,7 +280,28 @@ class PERSampler(_IndexState, PrioritizedSampler):
 
     # PrioritizedSampler.__init__ is not called: it builds TorchRL's C++ segment
     # trees (whose extension may not load); these samplers keep their own.
-    def __init__(self, max_capacity: int, *, seed: int | None = None, **params: Any) -> None:
+    def __init__(
+        self,
+        max_capacity: int,
+        *,
+        seed: int | None = None,
+        beta: float | None = None,
+        reduction: str = "max",
+        device: Any = None,
+        **params: Any,
+    ) -> None:
+        if beta is not None and ({"beta0", "beta_steps"} & set(params)):
+            raise ValueError(
+                f"{type(self).__name__}: give beta (one fixed IS exponent, as TorchRL's PrioritizedSampler) or "
+                "beta0/beta_steps (annealed from beta0 to 1), not both"
+            )
+        if reduction not in _REDUCTIONS:
+            raise ValueError(
+                f"{type(self).__name__}: reduction {reduction!r} is not one of {', '.join(_REDUCTIONS)} "
+                "(how a priority per step of a stored trajectory becomes one per item)"
+            )
+        if device is not None and torch.device(device).type != "cpu":
+            raise ValueError(f"{type(self).__name__}: device {str(device)!r}: these samplers run on the CPU only")
         if params.pop("max_priority_within_buffer", False):
             raise ValueError(
                 f"{type(self).__name__}: max_priority_within_buffer=True is not supported: new data gets the running "
@@ -237,9 +309,11 @@ class PERSampler(_IndexState, PrioritizedSampler):
                 "beside the sum and min trees, which these samplers do not keep"
             )
         self._max_capacity = int(max_capacity)
-        self.params = build_params(self.rule, params)
+        self.params = build_params(self.rule, {k: _number(v) for k, v in params.items()})
         self.index = self._make_index(_rng(seed))
-        self.reduction = "max"
+        if beta is not None:
+            self.beta = beta
+        self.reduction = reduction
         self.dtype = torch.float
         self._max_priority_within_buffer = False
         self._device = None
@@ -262,10 +336,11 @@ class PERSampler(_IndexState, PrioritizedSampler):
     def alpha(self, value: float) -> None:
         """As TorchRL's: the stored priorities follow the new exponent at once (from alpha 0 they cannot, and
         keep their value until updated, with a warning), so ``ParameterScheduler`` can anneal it."""
-        if not self.index.set_alpha(value):
+        value = _number(value)
+        if not self.index.set_alpha(value) and len(self.index):
             warnings.warn(
-                f"{type(self).__name__}: alpha set from 0 to {value}; the stored priorities (all equal at alpha 0) "
-                "keep their value until they are next updated",
+                f"{type(self).__name__}: alpha moved away from 0 (to {value}); the stored priorities (all equal at "
+                "alpha 0) keep their value until they are next updated",
                 stacklevel=2,
             )
         self.params = self.index.params
@@ -279,14 +354,12 @@ class PERSampler(_IndexState, PrioritizedSampler):
     def beta(self, value: float) -> None:
         """A value set here (by ``ParameterScheduler``, say) is used by every later draw in place of the
         sampler's own beta0 -> 1 schedule."""
-        self.index.set_beta(value)
+        self.index.set_beta(_number(value))
 
     @property
     def default_priority(self) -> float:
         """The raw priority whose ``(p + eps) ** alpha`` is the running maximum (new data's priority)."""
-        if self.params.alpha == 0:
-            return 1.0
-        return max(float(self.index.max_prio[0]) ** (1.0 / self.params.alpha) - self.params.eps, 0.0)
+        return self.index.raw_max()
 
     def _maybe_init_from_storage(self, storage: Storage | None) -> None:
         pass
@@ -297,18 +370,18 @@ class PERSampler(_IndexState, PrioritizedSampler):
         if storage is not None:
             n = len(storage)
             if n > len(self.index):
-                self.index.add(np.arange(len(self.index), n, dtype=np.int64))
+                self.index.add(self._written(np.arange(len(self.index), n, dtype=np.int64)))
 
     # writes ------------------------------------------------------------------------
 
     def add(self, index: int | torch.Tensor) -> None:
-        self.index.add(_written(index))
+        self.index.add(self._written(index))
 
     def extend(self, index: torch.Tensor | tuple) -> None:
-        self.index.add(_written(index))
+        self.index.add(self._written(index))
 
     def mark_update(self, index: int | torch.Tensor, *, storage: Storage | None = None) -> None:
-        self.index.add(_written(index))
+        self.index.add(self._written(index))
 
     @torch.no_grad()
     def update_priority(
@@ -495,16 +568,16 @@ class LaBERSampler(_IndexState, Sampler):
         if storage is not None:
             n = len(storage)
             if n > len(self.index):
-                self.index.add(np.arange(len(self.index), n, dtype=np.int64))
+                self.index.add(self._written(np.arange(len(self.index), n, dtype=np.int64)))
 
     def add(self, index: int | torch.Tensor) -> None:
-        self.index.add(_written(index))
+        self.index.add(self._written(index))
 
     def extend(self, index: torch.Tensor | tuple) -> None:
-        self.index.add(_written(index))
+        self.index.add(self._written(index))
 
     def mark_update(self, index: int | torch.Tensor, *, storage: Storage | None = None) -> None:
-        self.index.add(_written(index))
+        self.index.add(self._written(index))
 
     @torch.no_grad()
     def update_priority(

@@ -144,13 +144,18 @@ class PERIndexSampler:
     def set_alpha(self, value: float) -> bool:
         """Priority exponent ``value`` (>= 0) from now on. Stored priorities ``(|td| + eps) ** alpha`` are raised to
         ``value / alpha`` so they follow it at once; from alpha 0 they cannot be (every priority is 1 there) and
-        keep that until updated. Returns False in that case."""
+        keep that until updated, while new data gets the running maximum of the raw ``|td|`` kept at alpha 0,
+        raised to ``value``. Returns False in that case."""
         check_real("alpha", value, low=0.0)
         old = float(self.params.alpha)
         if float(value) == old:
             return True
+        if float(value) == 0.0:
+            self.zero_alpha_max = self.raw_max()
         self.params = dataclasses.replace(self.params, alpha=float(value))
         if old == 0.0:
+            # New data still gets the running maximum: the raw maximum kept while alpha was 0, raised to the new alpha.
+            self.max_prio[0] = float(power_of(np.array([self.zero_alpha_max + self.params.eps]), float(value))[0])
             return False
         n = int(self.size[0])
         ratio = float(value) / old
@@ -164,9 +169,17 @@ class PERIndexSampler:
         self.tree = SumTree(1, self.capacity)
         self.max_prio = np.ones(1, dtype=np.float64)
         self.size = np.zeros(1, dtype=np.int64)
+        # At alpha 0 every priority is 1, so the running maximum of the raw |td| is kept here instead.
+        self.zero_alpha_max = 1.0
 
     def __len__(self) -> int:
         return int(self.size[0])
+
+    def raw_max(self) -> float:
+        """The running maximum as a raw ``|td|``: the value whose ``(|td| + eps) ** alpha`` new data gets."""
+        if self.params.alpha == 0:
+            return self.zero_alpha_max
+        return max(float(self.max_prio[0]) ** (1.0 / self.params.alpha) - self.params.eps, 0.0)
 
     # priorities ------------------------------------------------------------------
 
@@ -209,6 +222,8 @@ class PERIndexSampler:
             check_td(td)
         if code == 2:
             raise ValueError(_unwritten(int(idx[0, info]), int(self.size[0])))
+        if p.alpha == 0 and td.size:
+            self.zero_alpha_max = max(self.zero_alpha_max, float(np.abs(td).max()))
         return int(info)
 
     def priorities(self, slots: np.ndarray) -> np.ndarray:
@@ -259,6 +274,7 @@ class PERIndexSampler:
             "beta": float(self.beta),
             "beta_fixed": self.beta_fixed,
             "alpha": float(self.params.alpha),
+            "zero_alpha_max": self.zero_alpha_max,
             "rng": self.rng.bit_generator.state,
         }
 
@@ -276,6 +292,7 @@ class PERIndexSampler:
         self.beta_fixed = None if state.get("beta_fixed") is None else float(state["beta_fixed"])
         if "alpha" in state and float(state["alpha"]) != float(self.params.alpha):  # the leaves already follow it
             self.params = dataclasses.replace(self.params, alpha=float(state["alpha"]))
+        self.zero_alpha_max = float(state.get("zero_alpha_max", 1.0))
         self.rng.bit_generator.state = state["rng"]
 
     def stats(self) -> dict[str, Any]:

@@ -146,12 +146,21 @@ def test_bad_use_is_a_clear_error() -> None:
         rb.sample()
     with pytest.raises(ValueError, match="finite and >= 0"):
         rb.update_priority(torch.tensor([1]), torch.tensor([-1.0]))
-    with pytest.raises(ValueError, match="unknown parameter.*'beta'"):
-        PERSampler(10, beta=0.4)
+    with pytest.raises(ValueError, match="unknown parameter.*'gamma'"):
+        PERSampler(10, gamma=0.4)
+    with pytest.raises(ValueError, match="give beta .* or beta0/beta_steps"):
+        PERSampler(10, beta=0.4, beta0=0.5)
+    with pytest.raises(ValueError, match="reduction 'last' is not one of max, min, mean, median, sum"):
+        PERSampler(10, reduction="last")
+    with pytest.raises(ValueError, match="CPU only"):
+        PERSampler(10, device="meta")
     rb2 = TensorDictReplayBuffer(storage=LazyTensorStorage(8, ndim=2), sampler=PERSampler(8), batch_size=2)
-    rb2.extend(TensorDict({"observation": torch.zeros(2, 4, 3)}, batch_size=[2, 4]))
+    with pytest.raises(ValueError, match=r"1-D storages only .*multi-dimensional index \(shape \(8, 2\)\)"):
+        rb2.extend(TensorDict({"observation": torch.zeros(2, 4, 3)}, batch_size=[2, 4]))
     with pytest.raises(ValueError, match="1-D storages only"):
         rb2.sample()
+    with pytest.raises(ValueError, match="1-D storages only"):
+        PERSampler(8).update_priority((torch.tensor([0]), torch.tensor([1])), torch.tensor([1.0]))
 
 
 def _dqn_on_maze(steps: int, seed: int = 0) -> tuple[QValueActor, PERDPPSampler, int]:
@@ -238,3 +247,81 @@ def test_dqn_loss_loop_reaches_the_goal() -> None:
         return int(td["action"].argmax())
 
     assert greedy_reaches_goal(act, small_maze_env())
+
+
+def test_torchrl_constructor_keywords_behave_as_torchrl() -> None:
+    """beta= is one fixed IS exponent and reduction= is what TorchRL's buffers read, as in PrioritizedSampler."""
+    s = PERSampler(16, alpha=0.7, beta=0.9, reduction="mean", seed=0)
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(16), sampler=s, batch_size=4, priority_key="td_error")
+    rb.extend(TensorDict({"observation": torch.randn(8, 4, 3)}, batch_size=[8]))
+    for _ in range(3):
+        rb.sample()
+        assert s.beta == 0.9
+    assert s.reduction == "mean"
+    # A priority per step of each stored trajectory is reduced by the sampler's reduction.
+    batch = rb.sample()
+    batch["td_error"] = torch.full((4, 4), 2.0)
+    batch["td_error"][:, 0] = 10.0
+    rb.update_tensordict_priority(batch)
+    slot = int(batch["index"][0])
+    assert s.index.priorities(np.array([slot]))[0] == pytest.approx((4.0 + 1e-6) ** 0.7)
+
+
+def test_storage_larger_than_the_sampler_is_one_line() -> None:
+    """TorchRL's own trees are rounded up to a power of two and may take such a slot; ours refuse it clearly."""
+    rb = TensorDictReplayBuffer(sampler=PERSampler(5), batch_size=2)  # ListStorage(1000)
+    rb.extend(TensorDict({"a": torch.zeros(3, 1)}, batch_size=[3]))
+    with pytest.raises(ValueError, match=r"PERSampler\(max_capacity=5\) was given slot 7: the storage holds more"):
+        rb.extend(TensorDict({"a": torch.zeros(5, 1)}, batch_size=[5]))
+
+
+def test_new_data_keeps_the_running_maximum_through_alpha_zero() -> None:
+    """Annealing alpha to 0 and back: new data still gets the raw running maximum raised to the new alpha."""
+    s = PERSampler(10, alpha=1.0, eps=1e-6)
+    s.extend(torch.arange(6))
+    s.update_priority(torch.arange(6), torch.arange(1.0, 7.0))
+    s.alpha = 0.0
+    assert s.default_priority == pytest.approx(6.0)
+    s.update_priority(torch.tensor([0]), torch.tensor([9.0]))  # tracked at alpha 0 too
+    assert s.default_priority == pytest.approx(9.0)
+    with pytest.warns(UserWarning, match="away from 0"):
+        s.alpha = 0.5
+    s.extend(torch.tensor([6]))
+    assert s.index.priorities(np.array([6]))[0] == pytest.approx((9.0 + 1e-6) ** 0.5)
+    restored = PERSampler(10, alpha=1.0, eps=1e-6)
+    s.alpha = 0.0
+    restored.load_state_dict(s.state_dict())
+    assert restored.default_priority == pytest.approx(9.0)
+
+
+def test_dpp_features_from_a_storage_of_plain_items_is_one_line() -> None:
+    """A ListStorage of plain Python items has no named keys for the DPP's features."""
+    from torchrl.data import ListStorage, ReplayBuffer
+
+    rb = ReplayBuffer(storage=ListStorage(16), sampler=PERDPPSampler(16, refresh="chosen"), batch_size=2)
+    rb.extend([[1.0, 2.0]] * 8)
+    with pytest.raises(ValueError, match=r"DPP features are named keys .* but this storage holds list items"):
+        rb.sample()
+
+
+def test_dpp_features_of_a_plain_tensor_storage_are_its_items() -> None:
+    from torchrl.data import ListStorage, ReplayBuffer
+
+    from perdpp.integrations.torchrl import storage_features
+
+    storage = LazyTensorStorage(8)
+    storage.set(torch.arange(4), torch.tensor([[0.0, 1.0], [2.0, 1.0], [4.0, 1.0], [6.0, 1.0]]))
+    x = storage_features(storage, np.arange(4), ())
+    np.testing.assert_allclose(x[:, 0], (np.array([0, 2, 4, 6]) - 3) / np.std([0, 2, 4, 6]))
+    np.testing.assert_array_equal(x[:, 1], 0.0)  # a constant column
+    sampler = PERDPPSampler(16, refresh="chosen")
+    rb = ReplayBuffer(storage=LazyTensorStorage(16), sampler=sampler)
+    rb.extend(torch.randn(8, 3))
+    _, info = rb.sample(4, return_info=True)
+    assert len(set(info["index"].tolist())) == 4  # PER-DPP's batch: distinct slots
+    listed = ListStorage(8)
+    listed.set(list(range(4)), [torch.tensor([0.0, 1.0]), torch.tensor([2.0, 1.0]), torch.tensor([4.0, 1.0]), x[:1, 0]])
+    with pytest.raises(ValueError, match="this storage holds list items"):  # tensors of two sizes
+        storage_features(listed, np.arange(4), ())
+    listed.set([3], [torch.tensor([6.0, 1.0])])
+    np.testing.assert_allclose(storage_features(listed, np.arange(4), ()), x)

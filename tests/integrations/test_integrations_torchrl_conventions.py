@@ -3,6 +3,8 @@ buffer's generator, ParameterScheduler on alpha and beta, and a clear refusal of
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 import pytest
 
@@ -195,3 +197,38 @@ def test_every_storage_kind_samples_with_its_info(make, storage: str, tmp_path) 
     assert idx.shape == (4,) and int(idx.min()) >= 0 and int(idx.max()) < n
     w = torch.as_tensor(info["priority_weight"]).reshape(-1)
     assert w.shape == (4,) and bool(torch.isfinite(w).all()) and bool((w > 0).all())
+
+
+def test_tensor_valued_alpha_and_beta_as_torchrl_schedulers_set_them() -> None:
+    """TorchRL's schedulers and configs may hold one-element tensors; they are taken as numbers."""
+    sampler = PERSampler(8, alpha=torch.tensor(1.0), beta=torch.tensor(0.1), seed=0)
+    assert (sampler.alpha, sampler.beta) == (1.0, pytest.approx(0.1))
+    rb = TensorDictReplayBuffer(storage=LazyTensorStorage(8), sampler=sampler, batch_size=4)
+    rb.extend(_td(8))
+    sched = LinearScheduler(sampler, param_name="alpha", final_value=torch.tensor(0.5), num_steps=2)
+    sched.step()
+    sched.step()
+    assert isinstance(sampler.alpha, float) and sampler.alpha == pytest.approx(0.5)
+    sampler.beta = torch.tensor(0.7)
+    rb.sample()
+    assert sampler.index.beta == pytest.approx(0.7)
+
+
+def test_alpha_set_on_an_empty_sampler_does_not_warn() -> None:
+    sampler = PERSampler(4, alpha=0.0, seed=0)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sampler.alpha = 0.5
+        sampler.alpha = 0.0
+
+
+def test_a_loaded_state_does_not_alias_its_source() -> None:
+    sampler = PERSampler(8, alpha=0.7, seed=0)
+    sampler.extend(torch.arange(5))
+    sampler.update_priority(torch.arange(5), torch.arange(1.0, 6.0))
+    state = sampler.state_dict()
+    again = PERSampler(8, alpha=0.7, seed=0)
+    again.load_state_dict(state)
+    before = again.index.priorities(np.arange(5)).copy()
+    state["index"]["leaves"][:] += 1000.0
+    np.testing.assert_array_equal(again.index.priorities(np.arange(5)), before)
