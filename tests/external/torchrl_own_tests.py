@@ -18,19 +18,20 @@ module that holds the name, by one of our samplers:
   sampler's state (tree entries in the float32 of TorchRL's trees), so those tests check
   our values;
 - the samplers that score candidates (PER-DPP, PER-LaBER) get a TD function that
-  returns the stored priority key (``td_error``, else ``pk``), else 1.
+  returns the stored priority key (``td_error``, else ``pk``), else 1; PER-DPP's features
+  are every numeric key the stored tensordicts hold (TorchRL's tests name their own).
 
 The tests run are ``test/rb/test_prioritized.py`` whole and the tests of
-``test_samplers.py``, ``test_rb_core.py`` and ``test_writers.py`` whose ids name
-prioritized replay. Each selection also runs with TorchRL's own classes (the baseline).
-A failure is then sorted: one that fails with TorchRL's own classes too, for a reason
-other than its C++ trees not loading, is listed apart; a refusal our samplers make on
-purpose, found by its message (each with its reason in ``BY_DESIGN``), is *by design*;
-a test that checks a rule the sampler does not follow on purpose (``BY_RULE``: rank PER's
-ranks, the candidate refresh of PER-DPP and PER-LaBER, TorchRL's internal state) is *by
-design* for that sampler;
-anything else is a *failure*. The script prints one line per sampler and exits 1 when
-any failure is neither.
+``test_samplers.py``, ``test_rb_core.py``, ``test_writers.py``, ``test_ensemble.py`` and
+``test_storages.py`` whose ids name prioritized replay. Each selection also runs with
+TorchRL's own classes (the baseline). A failure is then sorted: one that fails with
+TorchRL's own classes too, for a reason other than its C++ trees not loading, is listed
+apart; a refusal our samplers make on purpose, found by its message (each with its
+reason in ``BY_DESIGN``), is *by design*; a test that checks a rule the sampler does not
+follow on purpose (``BY_RULE``: rank PER's ranks, the candidate refresh of PER-DPP and
+PER-LaBER, TorchRL's internal state) is *by design* for that sampler; anything else is a
+*failure*. The script prints one line per sampler and exits 1 when any failure is
+neither.
 """
 
 from __future__ import annotations
@@ -119,11 +120,11 @@ BY_RULE = (
 #: A baseline failure with this message says only that TorchRL's C++ trees do not load with this torch.
 NO_EXTENSION = "SegmentTree"
 
+_NAMED = "prioritized or Prioritized or prb or PRB"
 SELECTIONS = (
     ("rb/test_prioritized.py", None),
-    ("rb/test_samplers.py", "prioritized or Prioritized or prb"),
-    ("rb/test_rb_core.py", "prioritized or Prioritized or prb"),
-    ("rb/test_writers.py", "prioritized or Prioritized or prb"),
+    *((f"rb/{name}.py", _NAMED) for name in ("test_samplers", "test_rb_core", "test_writers", "test_ensemble")),
+    ("rb/test_storages.py", _NAMED),
 )
 
 PLUGIN = '''# Written by perdpp's tests/external/torchrl_own_tests.py: ours in place of TorchRL's PrioritizedSampler.
