@@ -32,9 +32,11 @@ import os
 import subprocess
 import sys
 import tarfile
-import xml.etree.ElementTree as ET
 from importlib.metadata import version
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from own_suite import outcomes, split_and_print  # noqa: E402
 
 BUFFERS = ("PERReplayBuffer", "PERRankReplayBuffer", "PERDPPReplayBuffer", "LaBERReplayBuffer", "PERLaBERReplayBuffer")
 
@@ -99,23 +101,8 @@ def fetch_tests(out: Path) -> Path:
 
 
 def _outcomes(report: Path) -> dict[str, list]:
-    """passed / skipped / by_design / failed test ids from a junit report (failed and by-design with messages)."""
-    got: dict[str, list] = {"passed": [], "skipped": [], "by_design": [], "failed": []}
-    for case in ET.parse(report).getroot().iter("testcase"):
-        name = f"{case.get('classname')}::{case.get('name')}"
-        bad = case.find("failure")
-        if bad is None:
-            bad = case.find("error")
-        if case.find("skipped") is not None:
-            got["skipped"].append(name)
-        elif bad is None:
-            got["passed"].append(name)
-        else:
-            text = f"{bad.get('message', '')}\n{bad.text or ''}"
-            why = next((reason for needle, reason in BY_DESIGN if needle in text), None)
-            line = (bad.get("message") or "").splitlines()[0][:200] if bad.get("message") else ""
-            got["by_design" if why else "failed"].append({"test": name, "message": line, "why": why})
-    return got
+    """The report's outcomes, a failure by design when ``BY_DESIGN`` names its message."""
+    return outcomes(report, lambda name, text: next((r for needle, r in BY_DESIGN if needle in text), None))
 
 
 def run_suite(root: Path, suite: str, buffer: str) -> dict[str, list]:
@@ -157,18 +144,8 @@ def main(argv: list[str] | None = None) -> int:
         )
         for buffer in chosen:
             got = run_suite(root, suite, buffer)
-            got["fails_with_sb3_too"] = [f for f in got["failed"] if f["test"] in failing_anyway]
-            got["failed"] = [f for f in got["failed"] if f["test"] not in failing_anyway]
             summary[f"{suite}/{buffer}"] = got
-            clean &= not got["failed"]
-            print(
-                f"{suite:7s} {buffer:21s} passed {len(got['passed']):3d}  skipped {len(got['skipped']):2d}  "
-                f"refused by design {len(got['by_design']):2d}  fails with SB3's own too "
-                f"{len(got['fails_with_sb3_too']):2d}  failed {len(got['failed']):2d}"
-            )
-            for f in got["failed"] + got["fails_with_sb3_too"]:
-                tag = "FAILED" if f in got["failed"] else "FAILS WITH SB3'S OWN TOO"
-                print(f"    {tag} {f['test']}: {f['message']}")
+            clean &= split_and_print(f"{suite:7s} {buffer:21s}", got, failing_anyway, "SB3")
     (root / "summary.json").write_text(json.dumps(summary, indent=1))
     print(f"stable-baselines3 {version('stable-baselines3')}; reports and summary.json in {root}")
     return 0 if clean else 1

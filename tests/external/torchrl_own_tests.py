@@ -42,9 +42,11 @@ import os
 import shutil
 import subprocess
 import sys
-import xml.etree.ElementTree as ET
 from importlib.metadata import version
 from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from own_suite import outcomes, split_and_print  # noqa: E402
 
 SAMPLERS = ("PERSampler", "PERRankSampler", "PERDPPSampler", "PERLaBERSampler")
 
@@ -243,24 +245,13 @@ def copy_tests(source: Path, out: Path) -> Path:
 
 
 def _outcomes(report: Path, sampler: str) -> dict[str, list]:
-    """passed / skipped / by_design / failed test ids from a junit report (failed and by-design with messages)."""
-    got: dict[str, list] = {"passed": [], "skipped": [], "by_design": [], "failed": []}
-    for case in ET.parse(report).getroot().iter("testcase"):
-        name = f"{case.get('classname')}::{case.get('name')}"
-        bad = case.find("failure")
-        if bad is None:
-            bad = case.find("error")
-        if case.find("skipped") is not None:
-            got["skipped"].append(name)
-        elif bad is None:
-            got["passed"].append(name)
-        else:
-            text = f"{bad.get('message', '')}\n{bad.text or ''}"
-            why = next((reason for needle, reason in BY_DESIGN if needle in text), None)
-            why = why or next((r for s, needle, r in BY_RULE if s in (sampler, "*") and needle in name), None)
-            line = (bad.get("message") or "").splitlines()[0][:200] if bad.get("message") else ""
-            got["by_design" if why else "failed"].append({"test": name, "message": line, "why": why})
-    return got
+    """The report's outcomes, a failure by design when ``BY_DESIGN`` or ``BY_RULE`` (for ``sampler``) names it."""
+
+    def reason(name: str, text: str) -> str | None:
+        why = next((r for needle, r in BY_DESIGN if needle in text), None)
+        return why or next((r for s, needle, r in BY_RULE if s in (sampler, "*") and needle in name), None)
+
+    return outcomes(report, reason)
 
 
 def run_selection(out: Path, path: str, select: str | None, sampler: str) -> dict[str, list]:
@@ -318,18 +309,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     for sampler in chosen:
         got = _merge([run_selection(out, path, select, sampler) for path, select in SELECTIONS])
-        got["fails_with_torchrl_too"] = [f for f in got["failed"] if f["test"] in failing_anyway]
-        got["failed"] = [f for f in got["failed"] if f["test"] not in failing_anyway]
         summary[sampler] = got
-        clean &= not got["failed"]
-        print(
-            f"{sampler:21s} passed {len(got['passed']):3d}  skipped {len(got['skipped']):2d}  "
-            f"refused by design {len(got['by_design']):2d}  fails with TorchRL's own too "
-            f"{len(got['fails_with_torchrl_too']):2d}  failed {len(got['failed']):2d}"
-        )
-        for f in got["failed"] + got["fails_with_torchrl_too"]:
-            tag = "FAILED" if f in got["failed"] else "FAILS WITH TORCHRL'S OWN TOO"
-            print(f"    {tag} {f['test']}: {f['message']}")
+        clean &= split_and_print(f"{sampler:21s}", got, failing_anyway, "TorchRL")
     (out / "summary.json").write_text(json.dumps(summary, indent=1))
     print(f"torchrl {version('torchrl')}; tests from {args.source}; reports and summary.json in {out}")
     return 0 if clean else 1
