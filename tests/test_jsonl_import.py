@@ -16,8 +16,8 @@ from pathlib import Path
 
 import pytest
 
+from perdpp.bench.archive import JSONL_FORMAT, JSONL_SUFFIX, unpack_curve
 from perdpp.bench.cli import main
-from perdpp.bench.commands.export import JSONL_FORMAT, JSONL_SUFFIX, unpack_curve
 from perdpp.bench.revision import RESULTS_REVISION
 from perdpp.bench.store import Store
 
@@ -372,6 +372,58 @@ def test_a_grid_run_in_pieces(trained: tuple[Path, Path], tmp_path: Path, capsys
     shutil.copy(store, a)
     code, out, err = run(capsys, "import", str(piece), "--store", str(a))
     assert code == 2 and f"{piece}:3: cell {recs[2]['cell_key']} is already in" in err, err
+
+
+def test_a_folder_of_pieces_adds_each_session_once(
+    trained: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Export into a folder twice around a bench: the second piece holds only the new cells, a third export
+    writes nothing, and the folder imports to a store that exports what the store it came from exports."""
+    store, export = trained
+    recs = lines(export)
+    half = write(tmp_path / "half.jsonl.gz", [recs[0], recs[1], recs[3]])
+    b, arc = tmp_path / "b.db", tmp_path / "arc"
+    assert run(capsys, "import", str(half), "--store", str(b))[0] == 0
+    code, out, err = run(capsys, "export", "--store", str(b), "--jsonl", f"{arc}/")
+    assert code == 0 and f"wrote {arc / '001.jsonl.xz'} (2 done cells" in out and "0 more are in" in out, err
+    assert run(capsys, "bench", *GRID, "--store", str(b), "--quiet")[0] == 0
+    code, out, err = run(capsys, "export", "--store", str(b), "--jsonl", str(arc))  # an existing folder
+    assert code == 0 and f"wrote {arc / '002.jsonl.xz'} (2 done cells" in out and "2 more are in" in out, err
+    assert {r["cell_key"] for r in lines(arc / "002.jsonl.xz") if r["kind"] == "cell"} == {
+        recs[2]["cell_key"],
+        recs[4]["cell_key"],
+    }
+    code, out, _ = run(capsys, "export", "--store", str(b), "--jsonl", f"{arc}/")
+    assert (
+        code == 0 and "nothing new" in out and sorted(p.name for p in arc.iterdir()) == ["001.jsonl.xz", "002.jsonl.xz"]
+    )
+    c = tmp_path / "c.db"
+    code, out, err = run(capsys, "import", f"{arc}/", "--store", str(c))
+    assert code == 0 and "4 cells imported, 0 already present, from 2 files" in out, err
+    whole_b, whole_c = tmp_path / f"wb{JSONL_SUFFIX}", tmp_path / f"wc{JSONL_SUFFIX}"
+    assert run(capsys, "export", "--store", str(b), "--jsonl", str(whole_b))[0] == 0
+    assert run(capsys, "export", "--store", str(c), "--jsonl", str(whole_c))[0] == 0
+    assert raw_lines(whole_b) == raw_lines(whole_c)
+    # The original store trained every cell itself: its own runs of the cells b trained stop it, naming the piece.
+    code, out, err = run(capsys, "export", "--store", str(store), "--jsonl", f"{arc}/")
+    assert code == 2 and out == "" and err.count("\n") == 1, err
+    assert f"002.jsonl.xz: holds cell {recs[2]['cell_key']} with other results" in err
+    assert sorted(p.name for p in arc.iterdir()) == ["001.jsonl.xz", "002.jsonl.xz"]
+
+
+def test_folder_mistakes_are_one_line(
+    trained: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    store, _ = trained
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    code, out, err = run(capsys, "import", str(empty), "--store", str(tmp_path / "x.db"))
+    assert code == 2 and err.count("\n") == 1 and "a folder with no export files" in err, err
+    assert not (tmp_path / "x.db").exists()
+    plain = tmp_path / "plain"
+    plain.write_text("x")
+    code, _, err = run(capsys, "export", "--store", str(store), "--jsonl", f"{plain}/")
+    assert code == 2 and err.count("\n") == 1 and "is a file, not a folder of pieces" in err, err
 
 
 def test_an_older_results_revision_is_imported_and_said(

@@ -34,6 +34,13 @@ Line format 2 (this one): a curve whose epochs all have the same keys is written
 epoch objects), and the file is xz-compressed: a third of the size of format 1
 (gzip, one object per epoch), whose files ``perdpp import`` still reads.
 
+--jsonl FOLDER/ (a name ending in a slash, or a folder that exists) writes the folder's next
+piece, ``NNN.jsonl.xz`` after its highest-numbered one, with the done cells that none of its
+pieces holds and the experiment lines; ``perdpp import FOLDER/`` reads every piece. A grid run
+over several sessions so adds each session's cells once. A cell a piece holds with other results
+(run again with ``--fresh``, or by a bench whose store was not built from the folder) stops the
+export in one line; with nothing new no piece is written.
+
 --experiment selects (repeatable; default every experiment); with --jsonl its
 cells and those experiments only.
 
@@ -59,6 +66,7 @@ import tempfile
 from pathlib import Path
 from typing import Any
 
+from perdpp.bench.archive import JSONL_FORMAT, JSONL_SUFFIX, content, held_cells, next_piece, pack_curve, pieces
 from perdpp.bench.errors import UserError
 from perdpp.bench.liveness import process_gone
 from perdpp.bench.store import (
@@ -91,43 +99,6 @@ DIAGNOSTIC_COLUMNS = (
     "reuse_gini",
     "start_cells",
 )
-
-#: The layout of a ``--jsonl`` line this perdpp writes (see the module docstring).
-JSONL_FORMAT = 2
-JSONL_SUFFIX = ".jsonl.xz"
-#: Every line format ``perdpp import`` reads, with the name ending its files were written with.
-JSONL_FORMATS = {1: ".jsonl.gz", 2: ".jsonl.xz"}
-
-
-def pack_curve(curve: Any) -> Any:
-    """A run's per-epoch curve as format 2 writes it: columns where every epoch has the same keys, else as it is."""
-    if not isinstance(curve, list) or not curve or not all(isinstance(e, dict) for e in curve):
-        return curve
-    keys = list(curve[0])
-    if any(list(e) != keys for e in curve):
-        return curve
-    return {"epochs": len(curve), "columns": {k: [e[k] for e in curve] for k in keys}}
-
-
-def unpack_curve(curve: Any) -> Any:
-    """The list of epoch objects of a curve :func:`pack_curve` wrote (a list is returned as it is); raises
-    ValueError on columns that do not make one."""
-    if not isinstance(curve, dict):
-        return curve
-    n, columns = curve.get("epochs"), curve.get("columns")
-    if (
-        set(curve) != {"epochs", "columns"}
-        or not isinstance(n, int)
-        or isinstance(n, bool)
-        or n < 1
-        or not isinstance(columns, dict)
-        or not columns
-    ):
-        raise ValueError('result curve columns are not {"epochs": n, "columns": {key: [n values]}}')
-    if not all(isinstance(v, list) and len(v) == n for v in columns.values()):
-        raise ValueError(f"result curve columns are not all {n} values long")
-    return [{k: v[i] for k, v in columns.items()} for i in range(n)]
-
 
 #: The experiment row fields a ``--jsonl`` experiment line carries.
 EXPERIMENT_FIELDS = ("name", "source", "description", "protocol", "spec_json", "created_at", "updated_at")
@@ -186,7 +157,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--jsonl",
         metavar="FILE",
         help=f"write the done cells, per-epoch curves included, as xz JSON "
-        f"lines for perdpp import (name ends {JSONL_SUFFIX})",
+        f"lines for perdpp import (name ends {JSONL_SUFFIX}); a FOLDER/ gets its next piece, with the cells "
+        "its earlier pieces do not hold",
     )
     p.add_argument(
         "--experiment",
@@ -357,6 +329,50 @@ def export_jsonl(
     return {"experiments": len(records) - cells, "cells": cells}
 
 
+def is_folder(target: str) -> bool:
+    """Whether ``--jsonl`` names a folder of pieces: one that exists, or a name ending in a slash."""
+    return target.endswith(("/", os.sep)) or Path(target).is_dir()
+
+
+def export_piece(
+    store: Store,
+    folder: Path,
+    experiments: list[str] | None = None,
+    records: list[dict[str, Any]] | None = None,
+) -> dict[str, Any]:
+    """Write the folder's next piece: the done cells (``records``, or the store's) that none of its pieces
+    holds, with the experiment lines. A cell a piece holds with other content stops it in one line; with no new
+    cell nothing is written. Returns the counts and the piece (None when nothing was written)."""
+    if folder.exists() and not folder.is_dir():
+        raise UserError(f"--jsonl {folder}/: {folder} is a file, not a folder of pieces")
+    folder.mkdir(parents=True, exist_ok=True)
+    held = held_cells(pieces(folder))
+    if records is None:
+        records = jsonl_records(store, experiments)
+    fresh: list[dict[str, Any]] = []
+    earlier = 0
+    for r in records:
+        if r["kind"] != "cell":
+            continue
+        there = held.get(r["cell_key"])
+        if there is None:
+            fresh.append(r)
+        elif there[1] == content(r):
+            earlier += 1
+        else:
+            raise UserError(
+                f"{there[0]}: holds cell {r['cell_key']} with other results than {store.path} (the store ran it "
+                f"again: --fresh, or the folder was not imported first); export into another folder, or build the "
+                f"store with perdpp import {folder}/ before perdpp bench"
+            )
+    counts: dict[str, Any] = {"experiments": sum(1 for r in records if r["kind"] == "experiment")}
+    if not fresh:
+        return {**counts, "cells": 0, "earlier": earlier, "piece": None}
+    piece = next_piece(folder)
+    export_jsonl(store, piece, records=[r for r in records if r["kind"] == "experiment"] + fresh)
+    return {**counts, "cells": len(fresh), "earlier": earlier, "piece": str(piece)}
+
+
 def rliable_scores(store: Store, experiment: str | None, metric: str | None = None) -> dict[str, Any]:
     """One experiment's per-run ``metric`` as rliable's ``{algorithm: runs x tasks}`` (lists of floats).
 
@@ -418,7 +434,10 @@ def handle(args: argparse.Namespace) -> int:
             try:
                 chosen = _chosen_experiments(store, args.experiment)
                 records, found = salvage_records(store, chosen) if args.salvage else (None, None)
-                counts = export_jsonl(store, Path(args.jsonl), chosen, records)
+                if is_folder(args.jsonl):
+                    counts = export_piece(store, Path(args.jsonl), chosen, records)
+                else:
+                    counts = export_jsonl(store, Path(args.jsonl), chosen, records)
                 if found is not None:
                     print(f"perdpp export: --salvage: {found.line(counts['cells'])}", file=sys.stderr)
             except OSError as exc:
@@ -472,5 +491,13 @@ def handle(args: argparse.Namespace) -> int:
         print(f"perdpp export: wrote {len(report['csv'])} CSV files to {args.csv}")
     if "jsonl" in report:
         j = report["jsonl"]
-        print(f"perdpp export: wrote {args.jsonl} ({j['cells']} done cells of {j['experiments']} experiments)")
+        if "piece" not in j:
+            print(f"perdpp export: wrote {args.jsonl} ({j['cells']} done cells of {j['experiments']} experiments)")
+        elif j["piece"] is None:
+            print(f"perdpp export: nothing new for {args.jsonl}: its pieces hold all {j['earlier']} done cells")
+        else:
+            print(
+                f"perdpp export: wrote {j['piece']} ({j['cells']} done cells of {j['experiments']} experiments; "
+                f"{j['earlier']} more are in the folder's earlier pieces)"
+            )
     return 0

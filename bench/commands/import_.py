@@ -15,7 +15,9 @@ trained on (the digest ``perdpp bench`` compares before it reuses a cell). The
 first problem is one line naming ``file:line`` and exit code 2, with the store
 as it was. Files of every line format are read (``JSONL_FORMATS``: format 2's
 ``.jsonl.xz``, the older format 1's ``.jsonl.gz``, or either uncompressed). Then all
-files go in one transaction: every cell or none.
+files go in one transaction: every cell or none. A folder stands for its pieces
+(``perdpp export --jsonl FOLDER/`` writes them; see :mod:`perdpp.bench.archive`), read
+in name order; an experiment that several files hold takes the last file's row.
 
 A cell already done in the store with the same content (config, map digest,
 result, run provenance) is skipped and counted as present, so importing twice
@@ -29,17 +31,15 @@ created from the file; one already there keeps its own description and spec.
 from __future__ import annotations
 
 import argparse
-import gzip
 import json
-import lzma
 import math
-import zlib
-from collections.abc import Iterator, Mapping
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
 from perdpp.bench import revision as _revision
-from perdpp.bench.commands.export import EXPERIMENT_FIELDS, JSONL_FORMATS, JSONL_SUFFIX, unpack_curve
+from perdpp.bench.archive import JSONL_FORMATS, ArchiveFileError, expand, lines, unpack_curve
+from perdpp.bench.commands.export import EXPERIMENT_FIELDS
 from perdpp.bench.errors import UserError
 from perdpp.bench.store import DEFAULT_STORE, FINAL_COLUMNS, Store, cell_key
 
@@ -99,7 +99,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         "files",
         nargs="+",
         metavar="FILE",
-        help=f"files written by perdpp export --jsonl ({', '.join(JSONL_FORMATS.values())})",
+        help=f"files written by perdpp export --jsonl ({', '.join(JSONL_FORMATS.values())}), or folders of "
+        "its pieces (every piece, in name order)",
     )
     p.add_argument(
         "--store",
@@ -121,33 +122,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 FINAL_METRICS = (*FINAL_COLUMNS, "final_joint_success", "final_return")
 
 
-class ImportFileError(UserError):
-    """A line (or file) that cannot be imported: ``file:line: what is wrong``."""
-
-
-def _lines(path: Path) -> Iterator[tuple[int, str]]:
-    """(line number, text) of a ``.jsonl.xz``, ``.jsonl.gz`` or plain ``.jsonl`` file; a bad file is one line."""
-    opener = lzma.open if path.name.endswith(".xz") else gzip.open if path.name.endswith(".gz") else open
-    try:
-        with opener(path, "rb") as fh:
-            for n, raw in enumerate(fh, 1):
-                try:
-                    yield n, raw.decode("utf-8")
-                except UnicodeDecodeError as exc:
-                    raise ImportFileError(f"{path}:{n}: not UTF-8 text ({exc.reason})") from None
-    except FileNotFoundError:
-        raise ImportFileError(f"{path}: no such file") from None
-    except IsADirectoryError:
-        raise ImportFileError(f"{path}: is a folder (give files written by perdpp export --jsonl)") from None
-    except gzip.BadGzipFile:
-        raise ImportFileError(f"{path}: not a gzip file (perdpp export --jsonl writes {JSONL_SUFFIX})") from None
-    except (EOFError, zlib.error, lzma.LZMAError) as exc:
-        packing = "xz" if path.name.endswith(".xz") else "gzip"
-        if isinstance(exc, lzma.LZMAError) and "format" in str(exc).lower():
-            raise ImportFileError(f"{path}: not an xz file (perdpp export --jsonl writes {JSONL_SUFFIX})") from None
-        raise ImportFileError(f"{path}: damaged or cut-off {packing} data ({exc}); export it again") from None
-    except OSError as exc:
-        raise ImportFileError(f"{path}: cannot read ({exc.strerror or exc})") from None
+#: A line (or file) that cannot be imported: ``file:line: what is wrong``.
+ImportFileError = ArchiveFileError
 
 
 def _check_fields(where: str, what: str, obj: Mapping[str, Any], fields: Mapping[str, tuple[type, ...]]) -> None:
@@ -208,7 +184,7 @@ def read_file(path: Path) -> tuple[list[dict[str, Any]], list[tuple[str, dict[st
     experiments: list[dict[str, Any]] = []
     names: set[str] = set()
     cells: list[tuple[str, dict[str, Any]]] = []
-    for n, text in _lines(path):
+    for n, text in lines(path):
         where = f"{path}:{n}"
         if not text.strip():
             raise ImportFileError(f"{where}: empty line (each line is one JSON object)")
@@ -291,10 +267,13 @@ def check_maps(cells: list[tuple[str, dict[str, Any]]]) -> None:
 def handle(args: argparse.Namespace) -> int:
     experiments: list[dict[str, Any]] = []
     cells: list[tuple[str, dict[str, Any]]] = []
-    for f in args.files:
-        exps, got = read_file(Path(f))
+    files = expand(args.files)
+    for f in files:
+        exps, got = read_file(f)
         experiments += exps
         cells += got
+    # An experiment in several files (the pieces of a folder) takes the row of the last: the newest piece.
+    experiments = list({e["name"]: e for e in experiments}.values())
     check_maps(cells)
     path = Path(args.store)
     made = not path.exists()
@@ -310,14 +289,14 @@ def handle(args: argparse.Namespace) -> int:
                     pass  # never made (a path under a file): nothing to remove
         raise
     older = sum(1 for _, c in cells if c["revision"] < _revision.RESULTS_REVISION)
-    report = {**counts, "cells": len(cells), "older_revision": older, "files": len(args.files), "store": args.store}
+    report = {**counts, "cells": len(cells), "older_revision": older, "files": len(files), "store": args.store}
     if args.json:
         print(json.dumps(report))
         return 0
     line = (
         f"perdpp import: {counts['imported']} cells imported, {counts['present']} already present"
         + (f", {counts['replaced']} replaced" if args.replace else "")
-        + f", from {len(args.files)} file{'s' if len(args.files) != 1 else ''} into {args.store}"
+        + f", from {len(files)} file{'s' if len(files) != 1 else ''} into {args.store}"
     )
     if older:
         line += (
