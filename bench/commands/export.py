@@ -491,13 +491,11 @@ def handle(args: argparse.Namespace) -> int:
         print(f"perdpp export: wrote {len(report['csv'])} CSV files to {args.csv}")
     if "jsonl" in report:
         j = report["jsonl"]
+        of = f"{j['cells']} done cells of {j['experiments']} experiment{'s' if j['experiments'] != 1 else ''}"
         if "piece" not in j:
-            print(f"perdpp export: wrote {args.jsonl} ({j['cells']} done cells of {j['experiments']} experiments)")
+            print(f"perdpp export: wrote {args.jsonl} ({of})")
         elif j["piece"] is None:
             print(f"perdpp export: nothing new for {args.jsonl}: its pieces hold all {j['earlier']} done cells")
         else:
-            print(
-                f"perdpp export: wrote {j['piece']} ({j['cells']} done cells of {j['experiments']} experiments; "
-                f"{j['earlier']} more are in the folder's earlier pieces)"
-            )
+            print(f"perdpp export: wrote {j['piece']} ({of}; {j['earlier']} more are in the folder's earlier pieces)")
     return 0
