@@ -79,6 +79,7 @@ from typing import Any, TypeVar
 
 from perdpp.bench import revision as _revision
 from perdpp.bench import store_files, wal_scan
+from perdpp.bench.archive import CONTENT_FIELDS
 from perdpp.bench.errors import UserError
 from perdpp.bench.liveness import process_gone
 
@@ -261,7 +262,8 @@ class StoreError(UserError):
 
 
 #: What makes two copies of a cell the same cell (its claim bookkeeping and memberships aside).
-_CONTENT_KEYS = ("config_hash", "seed", "revision", "agent", "sampler", "map", "map_digest", "config", "result", "run")
+#: The fields of a copied cell that are its content (one list for the import and for an archive folder's export).
+_CONTENT_KEYS = CONTENT_FIELDS
 
 
 class CellConflict(StoreError):
