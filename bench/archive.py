@@ -9,6 +9,16 @@ too, so each one imports alone.
 
 This module holds what both commands share: the line format and its curve packing, reading a
 file's lines, and the pieces of a folder.
+
+Precision. An archive holds every metric exactly (success rates, returns, episode counts and
+lengths, the greedy evaluations, every final value) and the per-epoch diagnostics and timings of
+``ROUNDED_COLUMNS`` to ``ROUNDED_DIGITS`` significant digits. Those columns are averages of noisy
+quantities that the pages show with a few digits; their full float64 spelling
+is nearly incompressible and made up half of every archive. Rounding is idempotent, so a store
+rebuilt from an archive exports to the same bytes, and two cells are compared in this form
+(:func:`content`, :func:`comparable`), so a store that ran a cell finds that cell's archived
+copy the same. A cell run again gives its archived metrics and rounded diagnostics (its
+timings, which no two runs share, aside).
 """
 
 from __future__ import annotations
@@ -16,6 +26,7 @@ from __future__ import annotations
 import gzip
 import json
 import lzma
+import math
 import zlib
 from collections.abc import Iterable, Iterator, Mapping
 from pathlib import Path
@@ -24,14 +35,73 @@ from typing import Any
 from perdpp.bench.errors import UserError
 
 #: The layout of a ``--jsonl`` line this perdpp writes (see the module docstring).
-JSONL_FORMAT = 2
+JSONL_FORMAT = 3
 JSONL_SUFFIX = ".jsonl.xz"
-#: Every line format ``perdpp import`` reads, with the name ending its files were written with.
-JSONL_FORMATS = {1: ".jsonl.gz", 2: ".jsonl.xz"}
+#: Every line format ``perdpp import`` reads, with the name ending its files were written with: format 1
+#: (gzip, one object per epoch), 2 (xz, curves as columns, every value in full), 3 (format 2 with the
+#: diagnostics of ``ROUNDED_COLUMNS`` rounded).
+JSONL_FORMATS = {1: ".jsonl.gz", 2: ".jsonl.xz", 3: ".jsonl.xz"}
+#: The name endings of export files, each once.
+JSONL_ENDINGS = tuple(dict.fromkeys(JSONL_FORMATS.values()))
+
+#: The per-epoch curve columns an archive holds to ``ROUNDED_DIGITS`` significant digits: the learner's and
+#: the sampler's diagnostics and the timings. Every other column (the metrics) is held exactly.
+ROUNDED_COLUMNS = frozenset(
+    {
+        "loss",
+        "td_mean_abs",
+        "q_mean_abs",
+        "q_max_abs",
+        "target_gap",
+        "batch_spread",
+        "batch_logdet",
+        "reuse_top1",
+        "reuse_gini",
+        "inclusion_cv",
+        "never_drawn",
+        "keep_centroid_corr",
+        "first_pick_lowest",
+        "wall_s",
+        "clustering_s",
+    }
+)
+ROUNDED_DIGITS = 4
+
+
+def _rounded(value: Any) -> Any:
+    """A finite non-zero float to ``ROUNDED_DIGITS`` significant digits; anything else as it is."""
+    if isinstance(value, float) and value != 0.0 and math.isfinite(value):
+        return float(f"{value:.{ROUNDED_DIGITS}g}")
+    return value
+
+
+def round_curve(curve: Any) -> Any:
+    """``curve`` (a list of epoch objects, or packed columns) with its ``ROUNDED_COLUMNS`` rounded; idempotent."""
+    if isinstance(curve, list):
+        return [
+            {k: _rounded(v) if k in ROUNDED_COLUMNS else v for k, v in e.items()} if isinstance(e, dict) else e
+            for e in curve
+        ]
+    if isinstance(curve, dict) and isinstance(curve.get("columns"), dict):
+        columns = {
+            k: [_rounded(x) for x in v] if k in ROUNDED_COLUMNS and isinstance(v, list) else v
+            for k, v in curve["columns"].items()
+        }
+        return {**curve, "columns": columns}
+    return curve
+
+
+def comparable(field: str, value: Any) -> Any:
+    """A content field of a cell in the precision an archive holds it (``result``'s curve rounded)."""
+    if field == "result" and isinstance(value, dict) and "curve" in value:
+        return {**value, "curve": round_curve(value["curve"])}
+    return value
 
 
 def pack_curve(curve: Any) -> Any:
-    """A run's per-epoch curve as format 2 writes it: columns where every epoch has the same keys, else as it is."""
+    """A run's per-epoch curve as format 3 writes it: columns where every epoch has the same keys, else as it
+    is; either way with ``ROUNDED_COLUMNS`` rounded."""
+    curve = round_curve(curve)
     if not isinstance(curve, list) or not curve or not all(isinstance(e, dict) for e in curve):
         return curve
     keys = list(curve[0])
@@ -97,8 +167,7 @@ def lines(path: Path) -> Iterator[tuple[int, str]]:
 
 def pieces(folder: Path) -> list[Path]:
     """The export files in ``folder``, in name order (every ending ``perdpp import`` reads)."""
-    endings = tuple(JSONL_FORMATS.values())
-    return sorted(p for p in folder.iterdir() if p.is_file() and p.name.endswith(endings))
+    return sorted(p for p in folder.iterdir() if p.is_file() and p.name.endswith(JSONL_ENDINGS))
 
 
 def expand(paths: Iterable[str | Path]) -> list[Path]:
@@ -109,7 +178,7 @@ def expand(paths: Iterable[str | Path]) -> list[Path]:
             found = pieces(p)
             if not found:
                 raise ArchiveFileError(
-                    f"{p}: a folder with no export files in it (pieces end {', '.join(JSONL_FORMATS.values())})"
+                    f"{p}: a folder with no export files in it (pieces end {', '.join(JSONL_ENDINGS)})"
                 )
             out += found
         else:
@@ -124,7 +193,8 @@ def next_piece(folder: Path) -> Path:
 
 
 def content(cell: Mapping[str, Any]) -> str:
-    """A cell line's content in one spelling (the curve unpacked), for telling whether two lines hold one run."""
+    """A cell line's content in one spelling (the curve unpacked, in an archive's precision), for telling
+    whether two lines hold one run."""
     fields = {k: cell.get(k) for k in CONTENT_FIELDS}
     result = fields["result"]
     if isinstance(result, dict) and isinstance(result.get("curve"), dict):
@@ -132,6 +202,7 @@ def content(cell: Mapping[str, Any]) -> str:
             fields["result"] = {**result, "curve": unpack_curve(result["curve"])}
         except ValueError:
             pass  # compared as written: a damaged curve differs from any sound one
+    fields["result"] = comparable("result", fields["result"])
     return json.dumps(fields, sort_keys=True)
 
 

@@ -79,7 +79,7 @@ from typing import Any, TypeVar
 
 from perdpp.bench import revision as _revision
 from perdpp.bench import store_files, wal_scan
-from perdpp.bench.archive import CONTENT_FIELDS
+from perdpp.bench.archive import CONTENT_FIELDS, comparable
 from perdpp.bench.errors import UserError
 from perdpp.bench.liveness import process_gone
 
@@ -1237,7 +1237,7 @@ class Store:
                 for m in c["experiments"]:
                     joins.setdefault(m["name"], []).append((int(m["index"]), c["cell_key"], m["label"], m["variant"]))
                 if c["cell_key"] in runs:  # the same cell twice in these files
-                    if all(_canonical(runs[c["cell_key"]][k]) == _canonical(c[k]) for k in _CONTENT_KEYS):
+                    if all(_same(k, runs[c["cell_key"]][k], c[k]) for k in _CONTENT_KEYS):
                         counts["present"] += 1
                         continue
                     raise CellConflict(
@@ -1247,7 +1247,7 @@ class Store:
                 row = con.execute(self._COPY_QUERY + " AND c.cell_key = ?", (c["cell_key"],)).fetchone()
                 if row is not None:
                     here = self._copy_of(dict(row))
-                    differ = [k for k in _CONTENT_KEYS if _canonical(here[k]) != _canonical(c[k])]
+                    differ = [k for k in _CONTENT_KEYS if not _same(k, here[k], c[k])]
                     if not differ:
                         counts["present"] += 1
                         continue
@@ -1526,6 +1526,11 @@ def _insert_run(
 def _canonical(obj: Any) -> str:
     """One spelling of a JSON value, for comparing a cell's content (NaN equal to NaN)."""
     return json.dumps(obj, sort_keys=True, default=_json_default)
+
+
+def _same(field: str, here: Any, there: Any) -> bool:
+    """Whether two cells' values of a content field agree in the precision an archive holds them."""
+    return _canonical(comparable(field, here)) == _canonical(comparable(field, there))
 
 
 def _num(value: Any) -> float | int | None:

@@ -6,6 +6,7 @@ epochs); every test works on copies of its store and its export.
 
 from __future__ import annotations
 
+import csv
 import gzip
 import hashlib
 import json
@@ -16,7 +17,7 @@ from pathlib import Path
 
 import pytest
 
-from perdpp.bench.archive import JSONL_FORMAT, JSONL_SUFFIX, unpack_curve
+from perdpp.bench.archive import JSONL_FORMAT, JSONL_SUFFIX, ROUNDED_COLUMNS, comparable, round_curve, unpack_curve
 from perdpp.bench.cli import main
 from perdpp.bench.revision import RESULTS_REVISION
 from perdpp.bench.store import Store
@@ -83,6 +84,29 @@ def page(path: Path, store: Path) -> str:
     return re.sub(r"\d{4}-\d\d-\d\d \d\d:\d\d UTC", "TIME", path.read_text().replace(str(store), "STORE"))
 
 
+def same_table(a: Path, b: Path) -> bool:
+    """Two CSV tables agree: every column exactly, a ``ROUNDED_COLUMNS`` one to the archive's precision."""
+    with a.open(newline="") as fa, b.open(newline="") as fb:
+        ra, rb = list(csv.DictReader(fa)), list(csv.DictReader(fb))
+    if len(ra) != len(rb):
+        return False
+    for x, y in zip(ra, rb, strict=True):
+        if list(x) != list(y):
+            return False
+        for k in x:
+            if x[k] == y[k]:
+                continue
+            if k in ROUNDED_COLUMNS:
+                if abs(float(x[k]) - float(y[k])) > 5e-4 * abs(float(x[k])):
+                    return False
+            elif k.endswith("_json"):  # an epoch's other columns as one object
+                if round_curve([json.loads(x[k])]) != round_curve([json.loads(y[k])]):
+                    return False
+            else:
+                return False
+    return True
+
+
 def digest(path: Path) -> str | None:
     if not path.exists():
         return None
@@ -103,7 +127,17 @@ def test_export_holds_every_done_cell_with_its_curve(trained: tuple[Path, Path])
     assert [c["cell_key"] for c in cells] == list(stored)  # grid order
     for c in cells:
         run_ = stored[c["cell_key"]]
-        assert c["result"] == run_["result"] and c["config"] == run_["config"]
+        assert c["result"] == comparable("result", run_["result"]) and c["config"] == run_["config"]
+        full = run_["result"]["curve"]  # the store's own run: every value in full
+        for mine, theirs in zip(c["result"]["curve"], full, strict=True):
+            assert {k: v for k, v in mine.items() if k not in ROUNDED_COLUMNS} == {
+                k: v for k, v in theirs.items() if k not in ROUNDED_COLUMNS
+            }  # every metric exactly
+            for k in ROUNDED_COLUMNS & set(mine):
+                assert mine[k] == theirs[k] or abs(mine[k] - theirs[k]) <= 5e-4 * abs(theirs[k])
+        assert {k: v for k, v in c["result"].items() if k != "curve"} == {
+            k: v for k, v in run_["result"].items() if k != "curve"
+        }  # the final values exactly
         assert c["cell_key"].endswith(f"@r{RESULTS_REVISION}") and c["revision"] == RESULTS_REVISION
         assert len(c["result"]["curve"]) == 2 and "wall_s" in c["result"]
         assert c["experiments"] == [{"name": "tiny", "label": run_["label"], "variant": "", "index": cells.index(c)}]
@@ -131,6 +165,33 @@ def test_a_format_1_file_imports_to_the_same_store(
     assert out_a.read_bytes() == out_b.read_bytes() == export.read_bytes()
 
 
+def test_a_format_2_file_and_the_store_it_came_from_match_its_export(
+    trained: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """Format 2 holds every value in full: it imports to the store format 3 rebuilds, and the trained store
+    (full precision) finds its own archive's cells present, so the comparison is in the archive's precision."""
+    store, export = trained
+    with Store(store, create=False) as st:
+        full = {r["cell_key"]: r["result"] for r in st.runs("tiny")}
+    v2 = [{**r, "format": 2} for r in lines(export)]
+    for r in v2:
+        if r["kind"] == "cell":
+            r["result"] = {**r["result"], "curve": full[r["cell_key"]]["curve"]}
+    assert any(r["result"]["curve"] != c["result"]["curve"] for r, c in zip(v2[1:], lines(export)[1:], strict=True))
+    b = tmp_path / "b.db"
+    assert run(capsys, "import", str(write(tmp_path / "v2.jsonl.xz", v2)), "--store", str(b))[0] == 0
+    again = tmp_path / f"b{JSONL_SUFFIX}"
+    assert run(capsys, "export", "--store", str(b), "--jsonl", str(again))[0] == 0
+    assert again.read_bytes() == export.read_bytes()
+    mine = tmp_path / "a.db"
+    for suffix in ("", "-wal"):
+        if Path(f"{store}{suffix}").exists():
+            shutil.copy(f"{store}{suffix}", f"{mine}{suffix}")
+    code, out, err = run(capsys, "import", str(export), "--store", str(mine), "--json")
+    assert code == 0, err
+    assert json.loads(out)["present"] == 4 and json.loads(out)["imported"] == 0
+
+
 def test_round_trip_gives_the_same_store(
     trained: tuple[Path, Path], tmp_path: Path, capsys: pytest.CaptureFixture[str]
 ) -> None:
@@ -152,8 +213,8 @@ def test_round_trip_gives_the_same_store(
     csvs = sorted(p.name for p in (tmp_path / "csv-a").iterdir())
     assert "results.csv" in csvs and "curves.csv" in csvs
     for n in csvs:
-        if n != "meta.csv":
-            assert (tmp_path / "csv-a" / n).read_text() == (tmp_path / "csv-b" / n).read_text(), n
+        if n not in ("meta.csv", "runs.csv"):  # runs.csv holds each run's whole result as JSON
+            assert same_table(tmp_path / "csv-a" / n, tmp_path / "csv-b" / n), n
     pages = sorted(p.relative_to(tmp_path / "lb-a") for p in (tmp_path / "lb-a").rglob("*.md"))
     assert pages
     for name in pages:
@@ -236,8 +297,8 @@ def _broken(recs: list[dict], case: str) -> tuple[list[dict] | bytes, int, str]:
         cell["experiments"][0]["name"] = "nowhere"
         return recs, 3, "experiment 'nowhere'"
     if case == "format":
-        cell["format"] = 3
-        return recs, 3, "format 3"
+        cell["format"] = 99
+        return recs, 3, "line format 99 is not one this perdpp reads (1, 2, 3)"
     if case == "curve":
         cell["result"]["curve"][1] = 5
         return recs, 3, "curve is not a list of epoch objects"

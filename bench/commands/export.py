@@ -29,10 +29,12 @@ cells not yet done are not written. The bytes depend on the store's content only
 (sorted keys, the store's order, no time stamp), so the same store exports to the
 same file, and so does a store rebuilt from that file.
 
-Line format 2 (this one): a curve whose epochs all have the same keys is written as
+Line format 3 (this one): a curve whose epochs all have the same keys is written as
 ``{"epochs": n, "columns": {key: [value of epoch 1, ...]}}`` (else as its list of
-epoch objects), and the file is xz-compressed: a third of the size of format 1
-(gzip, one object per epoch), whose files ``perdpp import`` still reads.
+epoch objects), its diagnostics and timings (``perdpp.bench.archive.ROUNDED_COLUMNS``) to
+four significant digits and every metric exactly, and the file is xz-compressed. Format 2 is
+format 3 with every value in full, format 1 gzip with one object per epoch; ``perdpp import``
+reads both.
 
 --jsonl FOLDER/ (a name ending in a slash, or a folder that exists) writes the folder's next
 piece, ``NNN.jsonl.xz`` after its highest-numbered one, with the done cells that none of its

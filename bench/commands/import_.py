@@ -13,8 +13,9 @@ those cells again at this code's revision), a cell key that matches its config
 hash, seed and revision, and a map that still reads as the map the cell was
 trained on (the digest ``perdpp bench`` compares before it reuses a cell). The
 first problem is one line naming ``file:line`` and exit code 2, with the store
-as it was. Files of every line format are read (``JSONL_FORMATS``: format 2's
-``.jsonl.xz``, the older format 1's ``.jsonl.gz``, or either uncompressed). Then all
+as it was. Files of every line format are read (``JSONL_FORMATS``: formats 3 and 2's
+``.jsonl.xz``, the older format 1's ``.jsonl.gz``, or any uncompressed), and every curve goes
+into the store in an archive's precision (:mod:`perdpp.bench.archive`). Then all
 files go in one transaction: every cell or none. A folder stands for its pieces
 (``perdpp export --jsonl FOLDER/`` writes them; see :mod:`perdpp.bench.archive`), read
 in name order; an experiment that several files hold takes the last file's row.
@@ -38,7 +39,15 @@ from pathlib import Path
 from typing import Any
 
 from perdpp.bench import revision as _revision
-from perdpp.bench.archive import JSONL_FORMATS, ArchiveFileError, expand, lines, unpack_curve
+from perdpp.bench.archive import (
+    JSONL_ENDINGS,
+    JSONL_FORMATS,
+    ArchiveFileError,
+    expand,
+    lines,
+    round_curve,
+    unpack_curve,
+)
 from perdpp.bench.commands.export import EXPERIMENT_FIELDS
 from perdpp.bench.errors import UserError
 from perdpp.bench.store import DEFAULT_STORE, FINAL_COLUMNS, Store, cell_key
@@ -99,7 +108,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "files",
         nargs="+",
         metavar="FILE",
-        help=f"files written by perdpp export --jsonl ({', '.join(JSONL_FORMATS.values())}), or folders of "
+        help=f"files written by perdpp export --jsonl ({', '.join(JSONL_ENDINGS)}), or folders of "
         "its pieces (every piece, in name order)",
     )
     p.add_argument(
@@ -214,7 +223,7 @@ def read_file(path: Path) -> tuple[list[dict[str, Any]], list[tuple[str, dict[st
             result = obj.get("result")
             if isinstance(result, dict) and "curve" in result:
                 try:
-                    obj["result"] = {**result, "curve": unpack_curve(result["curve"])}
+                    obj["result"] = {**result, "curve": round_curve(unpack_curve(result["curve"]))}
                 except ValueError as exc:
                     raise ImportFileError(f"{where}: {exc}") from None
             _check_cell(where, obj)
