@@ -153,3 +153,18 @@ def test_one_step_mechanism_with_several_samplers_is_a_crossing(store_path: Path
     text = "\n".join(crossing.section(page, FigureDir(tmp_path, tmp_path.name)))
     primary = next(line for line in text.splitlines() if line.startswith("| primary |"))
     assert "per_dpp vs per_laber (pooled over dqn)" in primary and "| 8 | 8 |" in primary
+
+
+def test_the_header_names_returns_not_success_rates(text: str) -> None:
+    stats = next(line for line in text.splitlines() if line.startswith("- **Statistics:**"))
+    assert stats.endswith("Scores are episode returns, each on its task's own scale.")
+    assert "Success rates" not in stats
+
+
+def test_units_follow_the_kinds_of_runs() -> None:
+    from perdpp.bench.leaderboard.sections.header import units_text
+
+    maze, gym = {"config": {"env.kind": "single"}}, {"config": {"env.kind": "gym"}}
+    assert units_text([maze]) == "Success rates in %."
+    assert units_text([gym, gym]).startswith("Scores are episode returns")
+    assert units_text([maze, gym]).startswith("Success rates (mazes) in %; scores on Gymnasium tasks are episode")

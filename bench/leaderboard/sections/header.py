@@ -11,6 +11,7 @@ from perdpp.agents.config import KEYS
 from perdpp.bench import revision
 from perdpp.bench.leaderboard.format import seed_text
 from perdpp.bench.leaderboard.model import FigureDir, Page
+from perdpp.bench.leaderboard.replay import is_gym
 
 
 def section(page: Page, figs: FigureDir) -> list[str]:
@@ -54,13 +55,23 @@ def section(page: Page, figs: FigureDir) -> list[str]:
         f"- **Protocol:** {meta.get('protocol', '') or 'see the configuration below'}",
         f"- **Compute:** {wall / 60:.1f} min of lockstep-group wall time, summed over groups",
         f"- **Statistics:** IQM with 95% stratified-bootstrap percentile CIs over seeds ({page.reps} "
-        "replicates), as rliable; mean +- sample std beside it. Success rates in %.",
+        f"replicates), as rliable; mean +- sample std beside it. {units_text(runs)}",
         "",
     ]
     lines += config_block(runs)
     if not runs:
         lines += ["No finished runs yet: `perdpp status` shows progress.", ""]
     return lines
+
+
+def units_text(runs: list[dict[str, Any]]) -> str:
+    """What the page's numbers are: success rates (mazes) in %, returns (Gymnasium tasks) as they are."""
+    gym = sum(1 for r in runs if is_gym(r))
+    if gym == 0:
+        return "Success rates in %."
+    if gym == len(runs):
+        return "Scores are episode returns, each on its task's own scale."
+    return "Success rates (mazes) in %; scores on Gymnasium tasks are episode returns, each on its task's own scale."
 
 
 def bench_command(meta: dict[str, Any]) -> str:
