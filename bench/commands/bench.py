@@ -11,7 +11,11 @@ the grid's cells claimed by a bench this host cannot vouch for are reported on o
 line: a claim from another host is waited for (until its lease runs out), a lease
 from the future stops the command; ``--clear-leases`` hands both kinds back first.
 SIGTERM stops the command as Ctrl-C does: finished cells stay, running ones are
-handed back, one line, exit code 143.
+handed back, one line, exit code 143. ``--claim-for DURATION`` stops it gently
+instead, for a machine held for a known time (a batch job, a session): no group is
+claimed once the duration has passed, the running groups finish and are committed,
+and the command ends with the cells left named on one line (exit code 0); the same
+command resumes them.
 """
 
 from __future__ import annotations
@@ -115,8 +119,31 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="first hand back this grid's cells claimed from another host or with a lease from the future "
         "(when the bench holding them is gone)",
     )
+    run.add_argument(
+        "--claim-for",
+        metavar="DURATION",
+        help="claim no new lockstep group after this long (e.g. 5400, 90m, 1.5h); running groups finish, "
+        "the rest is left for the same command to resume (default: no limit)",
+    )
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=handle)
+
+
+#: The units ``--claim-for`` takes, in seconds.
+DURATION_UNITS = {"": 1.0, "s": 1.0, "m": 60.0, "h": 3600.0}
+
+
+def parse_duration(text: str) -> float:
+    """``--claim-for``'s value in seconds: a positive number with an optional unit s, m or h."""
+    value = text.strip().lower()
+    unit = value[-1:] if value[-1:] in ("s", "m", "h") else ""
+    try:
+        seconds = float(value[: len(value) - len(unit)]) * DURATION_UNITS[unit]
+    except ValueError:
+        seconds = math.nan
+    if not (math.isfinite(seconds) and seconds > 0):
+        raise UserError(f"--claim-for must be a positive duration such as 5400, 90m or 1.5h, got {text!r}")
+    return seconds
 
 
 def _tuned_sets(params: str, storage: str | None) -> list[str]:
@@ -284,6 +311,7 @@ def handle(args: argparse.Namespace) -> int:
         raise UserError("--address needs --executor ray")
     if args.ship_wheel and args.executor != "ray":
         raise UserError("--ship-wheel needs --executor ray")
+    claim_s = parse_duration(args.claim_for) if args.claim_for is not None else None
     exp = experiment_from_args(args)
     if args.dry_run:
         groups = exp.groups()
@@ -334,6 +362,7 @@ def handle(args: argparse.Namespace) -> int:
     if args.executor == "local":
         workers = capped_workers(args.workers, len(exp.groups()))
     t0 = time.monotonic()
+    claim_until = None if claim_s is None else time.time() + claim_s
     try:
         check_leases(args.store, exp, args.clear_leases)
         with sigterm_as_interrupt():
@@ -347,6 +376,7 @@ def handle(args: argparse.Namespace) -> int:
                 lease_s=args.lease_s,
                 progress=not args.quiet,
                 ray_init=ray_init,
+                claim_until=claim_until,
             )
     except Terminated:
         print(
@@ -365,6 +395,14 @@ def handle(args: argparse.Namespace) -> int:
         f"wall {time.monotonic() - t0:.0f} s",
         file=sys.stderr,
     )
+    left = out.total - out.done_after
+    window_ended = claim_until is not None and left > 0 and not out.failures and time.time() >= claim_until
+    if window_ended:
+        print(
+            f"perdpp bench: --claim-for {args.claim_for} ended the claims: {left} cells left; rerun the same "
+            "command to resume",
+            file=sys.stderr,
+        )
     for f in out.failures:
         print(f"perdpp bench: failed: {f}", file=sys.stderr)
-    return 0 if out.ok else 1
+    return 0 if out.ok or window_ended else 1

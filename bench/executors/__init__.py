@@ -36,8 +36,13 @@ def run(
     bar: ProgressBar | None = None,
     ray_init: dict[str, Any] | None = None,
     session: str | None = None,
+    claim_until: float | None = None,
 ) -> WorkerReport:
-    """Run ``tasks`` with the named executor; unknown names list the valid ones."""
+    """Run ``tasks`` with the named executor; unknown names list the valid ones.
+
+    ``claim_until`` (a ``time.time()`` value): no group is claimed after it; groups already
+    running finish and are committed, the rest stay for a later run.
+    """
     if executor == "local":
         from perdpp.bench.executors.local import run_local
 
@@ -50,6 +55,7 @@ def run(
             lease_s=lease_s,
             bar=bar,
             session=session,
+            claim_until=claim_until,
         )
     if executor == "ray":
         from perdpp.bench.executors.ray_driver import run_ray
@@ -64,6 +70,7 @@ def run(
             bar=bar,
             init_kwargs=ray_init,
             session=session,
+            claim_until=claim_until,
         )
     raise ValueError(f"unknown executor {executor!r} (valid: {', '.join(EXECUTORS)})")
 

@@ -2,8 +2,9 @@
 
 The task file is JSON written by :mod:`bench.executors.local`: ``store``,
 ``session`` (the bench run's tag; the owner id adds this process's pid), ``runner``,
-``lease_s``, ``threads``, ``provenance``, ``tasks`` (GroupTask dicts), ``index``
-(this worker's number) and ``parent`` (the bench's pid). The worker claims, runs and
+``lease_s``, ``claim_until`` (a ``time.time()`` after which no group is claimed, or
+null), ``threads``, ``provenance``, ``tasks`` (GroupTask dicts), ``index`` (this
+worker's number) and ``parent`` (the bench's pid). The worker claims, runs and
 commits on its own; exit code 0 when every cell it could reach is done, 1 when a group
 failed, 2 on a store fault (one line), 130 when its parent stopped it. It dies with
 its parent and leaves Ctrl-C to it (``bench.executors.lifecycle``).
@@ -54,6 +55,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             Provenance(**spec["provenance"]),
             lease_s=float(spec["lease_s"]),
             index=int(spec.get("index", 0)),
+            claim_until=spec.get("claim_until"),
         )
     except KeyboardInterrupt:
         return INTERRUPTED  # its claims are released; the bench prints the one line

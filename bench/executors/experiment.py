@@ -122,8 +122,10 @@ def run_experiment(
     progress: bool = False,
     provenance: Provenance | None = None,
     ray_init: dict[str, Any] | None = None,
+    claim_until: float | None = None,
 ) -> BenchOutcome:
-    """Run every unfinished cell of ``exp`` into the store at ``store_path``."""
+    """Run every unfinished cell of ``exp`` into the store at ``store_path`` (claiming none after
+    ``claim_until``, a ``time.time()`` value, when given)."""
     keys = [c.key for c in exp.cells]
     store = Store(store_path)
     try:
@@ -160,6 +162,7 @@ def run_experiment(
             bar=bar,
             ray_init=ray_init,
             session=session,
+            claim_until=claim_until,
         )
     store = Store(store_path, create=False)
     try:

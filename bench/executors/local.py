@@ -40,8 +40,11 @@ def run_local(
     lease_s: float = DEFAULT_LEASE_S,
     bar: ProgressBar | None = None,
     session: str | None = None,
+    claim_until: float | None = None,
 ) -> WorkerReport:
     """Run every task's unfinished cells with ``workers`` workers; returns a merged report.
+
+    No worker claims a group after ``claim_until`` (a ``time.time()`` value; None: no limit).
 
     Every worker's owner id ends with ``session``, so the cells this run
     committed can be counted in the store afterwards.
@@ -51,8 +54,12 @@ def run_local(
     session = session or new_session()
     if workers <= 1:
         with Monitor(store_path, keys, bar):
-            return work(store_path, new_owner(session), tasks, runner, provenance, lease_s=lease_s)
-    return _run_children(store_path, tasks, runner_path(runner), provenance, workers, lease_s, bar, keys, session)
+            return work(
+                store_path, new_owner(session), tasks, runner, provenance, lease_s=lease_s, claim_until=claim_until
+            )
+    return _run_children(
+        store_path, tasks, runner_path(runner), provenance, workers, lease_s, bar, keys, session, claim_until
+    )
 
 
 def _run_children(
@@ -65,6 +72,7 @@ def _run_children(
     bar: ProgressBar,
     keys: list[str],
     session: str,
+    claim_until: float | None,
 ) -> WorkerReport:
     threads = max(1, available_cpus() // workers)
     env = dict(os.environ, OMP_NUM_THREADS=str(threads), MKL_NUM_THREADS=str(threads))
@@ -78,6 +86,7 @@ def _run_children(
                 "session": session,
                 "runner": runner,
                 "lease_s": lease_s,
+                "claim_until": claim_until,
                 "threads": threads,
                 "provenance": asdict(provenance),
                 "tasks": [t.to_dict() for t in tasks],

@@ -71,8 +71,12 @@ def run_ray(
     bar: ProgressBar | None = None,
     init_kwargs: dict[str, Any] | None = None,
     session: str | None = None,
+    claim_until: float | None = None,
 ) -> WorkerReport:
-    """Run every task's unfinished cells on a Ray cluster (``address=None``: start a local one)."""
+    """Run every task's unfinished cells on a Ray cluster (``address=None``: start a local one).
+
+    No group is claimed after ``claim_until`` (a ``time.time()`` value; None: no limit); the
+    groups in flight then finish and the driver returns."""
     import ray
 
     if not ray.is_initialized():
@@ -103,7 +107,8 @@ def run_ray(
                     for i, t in enumerate(tasks)
                     if i not in given_up and any(states.get(k) != "done" and k not in busy for k in t.cell_keys)
                 ]
-                for i in pending:
+                closed = claim_until is not None and time.time() >= claim_until
+                for i in [] if closed else pending:
                     if len(inflight) >= slots:
                         break
                     t = tasks[i]
@@ -119,6 +124,8 @@ def run_ray(
                     busy |= got
                 leases.set(sorted(busy))
                 if not inflight:
+                    if closed:
+                        return report
                     if not any(
                         states.get(k) != "done" for i, t in enumerate(tasks) if i not in given_up for k in t.cell_keys
                     ):

@@ -105,13 +105,16 @@ def work(
     lease_s: float = DEFAULT_LEASE_S,
     poll_s: float = 1.0,
     index: int = 0,
+    claim_until: float | None = None,
 ) -> WorkerReport:
-    """Run every task's cells that nobody else has done, until all are done.
+    """Run every task's cells that nobody else has done, until all are done, or until ``claim_until``.
 
     Cells held by another live worker are waited for (and taken over if that
     worker's lease lapses), so when this returns without failures every cell
     of ``tasks`` is in the store. A runner exception releases the group's
-    claims, is recorded, and the group is not retried by this worker.
+    claims, is recorded, and the group is not retried by this worker. After
+    ``claim_until`` (a ``time.time()`` value; None: no limit) it claims nothing more and
+    returns once its running group is committed, leaving the rest for a later run.
     """
     run = resolve(runner)
     report = WorkerReport()
@@ -130,6 +133,8 @@ def work(
                 return report
             progressed = False
             for task in open_tasks:
+                if claim_until is not None and time.time() >= claim_until:
+                    return report
                 got = set(store.claim(owner, task.cell_keys, lease_s))
                 if not got:
                     continue

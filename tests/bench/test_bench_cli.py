@@ -36,6 +36,9 @@ BAD = [
     (["--set", "train.epochs=0"], r"train\.epochs"),
     (["--set", "no.such.key=1"], r"unknown config key 'no\.such\.key'"),
     (["--workers", "0"], r"--workers"),
+    (["--claim-for", "soon"], r"--claim-for must be a positive duration such as 5400, 90m or 1\.5h, got 'soon'"),
+    (["--claim-for", "0"], r"--claim-for must be a positive duration"),
+    (["--claim-for=-5m"], r"--claim-for must be a positive duration"),
 ]
 
 
@@ -232,3 +235,24 @@ def test_workers_are_capped_at_the_cores_and_the_groups(capsys: pytest.CaptureFi
     assert capped_workers(8, groups=30, cores=2) == 2
     assert "--workers 8: using 2 (2 cores)" in capsys.readouterr().err
     assert capped_workers(2, groups=30, cores=2) == 2 and capsys.readouterr().err == ""
+
+
+def test_claim_for_stops_claiming_in_every_worker_and_the_same_command_resumes(
+    tmp_path: Path, tiny: list[str], cli, capsys: pytest.CaptureFixture[str]
+) -> None:
+    store = tmp_path / "window.db"
+    grid = [*GRID, *tiny, "--quiet", "--store", str(store), "--workers", "2"]
+    # A window of a millisecond has ended before either worker process has started.
+    code, _, err = cli("bench", *grid, "--claim-for", "0.001s", capsys=capsys)
+    assert code == 0, err
+    assert "(0 run now, 0 already done)" in err
+    assert "--claim-for 0.001s ended the claims: 6 cells left; rerun the same command to resume" in err
+    assert _runs_per_cell(store) == {}
+    code, _, err = cli("bench", *grid, "--claim-for", "2h", capsys=capsys)
+    assert code == 0 and "(6 run now, 0 already done)" in err and "ended the claims" not in err
+
+
+def test_durations_read_seconds_minutes_and_hours() -> None:
+    from perdpp.bench.commands.bench import parse_duration
+
+    assert [parse_duration(t) for t in ("5400", "90s", "90m", "1.5h", " 2H ")] == [5400, 90, 5400, 5400, 7200]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import io
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -226,3 +227,24 @@ def test_step_progress_in_a_log_prints_once_a_minute() -> None:
     lines = buf.getvalue().splitlines()
     assert len(lines) == 1 and lines[0].startswith("[") and "1/1000 env steps" in lines[0]
     assert bar.line(1000, 0).endswith("1000/1000 env steps, took 0m00s")
+
+
+def test_no_group_is_claimed_after_the_claim_window_and_a_rerun_resumes(tmp_path: Path) -> None:
+    exp = expand(replace(merge_flags(GridSpec(name="inj"), runs="dqn", maps="map1", seeds="0-2"), group_size=1))
+    path = str(tmp_path / "s.db")
+    claim_until = time.time() + 2.0
+
+    def outlasting_runner(task: GroupTask, progress: Any) -> list[dict[str, Any]]:
+        """The first group runs past the window's end; the window closes while it runs."""
+        time.sleep(max(0.0, claim_until - time.time()) + 0.05)
+        return fake_runner(task, progress)
+
+    CALLS.clear()
+    out = run_experiment(exp, path, runner=outlasting_runner, claim_until=claim_until)
+    assert not out.ok and not out.failures and out.committed == 1 and out.done_after == 1
+    assert CALLS == [[0]]  # the running group finished and was committed; no other was claimed
+    with Store(path) as st:
+        states = st.cell_states(c.key for c in exp.cells)
+    assert sorted(states.values()) == ["done", "pending", "pending"]
+    out = run_experiment(exp, path, runner=fake_runner)
+    assert out.ok and out.committed == 2 and CALLS == [[0], [1], [2]]

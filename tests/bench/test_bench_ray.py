@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import pytest
@@ -27,6 +28,8 @@ def test_ray_runs_a_tiny_grid_and_the_driver_writes(tmp_path: Path) -> None:
     exp = expand(spec)
     ray.init(num_cpus=1, include_dashboard=False, log_to_driver=False)
     try:
+        closed = run_experiment(exp, str(store), executor="ray", claim_until=time.time() - 1.0)
+        assert not closed.failures and closed.committed == 0 and closed.done_after == 0  # the window had ended
         out = run_experiment(exp, str(store), executor="ray")
         assert out.ok and out.committed == 4
         again = run_experiment(exp, str(store), executor="ray")  # resume: nothing left
