@@ -399,8 +399,8 @@ def handle(args: argparse.Namespace) -> int:
     window_ended = claim_until is not None and left > 0 and not out.failures and time.time() >= claim_until
     if window_ended:
         print(
-            f"perdpp bench: --claim-for {args.claim_for} ended the claims: {left} cells left; rerun the same "
-            "command to resume",
+            f"perdpp bench: --claim-for {args.claim_for} ended the claims: {left} cell{'' if left == 1 else 's'} left; "
+            "rerun the same command to resume",
             file=sys.stderr,
         )
     for f in out.failures:
