@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# A throwaway PostgreSQL server on loopback for the tuning tests (issue 6).
+# A throwaway PostgreSQL server on loopback for the tuning tests.
 #
 #   eval "$(.ci/postgres.sh start)"   # exports PERDPP_TEST_POSTGRES_URL and PERDPP_TEST_POSTGRES_DATA
 #   .ci/postgres.sh stop "$PERDPP_TEST_POSTGRES_DATA"
